@@ -1,0 +1,30 @@
+# Primary config of `python -m fcn_gnn.train`.  Experiments are overlays: `+exp=NAME`
+# (conf/exp/*.yaml, `# @package _global_`); `exp` is deliberately not in this defaults list.
+defaults:
+  - data: default
+  - model: deepgcn
+  - trainer: default
+  - _self_
+
+task_name: train
+# name of the experiment overlay (set by each conf/exp/*.yaml)
+exp_name: default
+notes: null
+seed: 0
+# run directory for metrics, logs, checkpoints and plots; null = Hydra's run dir
+output_dir: null
+# baselines evaluated beside the network on every test set (fcn_gnn.baselines.BASELINES)
+baselines: [gap_exact, gap_fitted, majority]
+plots: true
+
+hydra:
+  run:
+    dir: outputs/${exp_name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/${exp_name}/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  job:
+    chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [exp, hydra/launcher, trainer.progress]

@@ -1,0 +1,286 @@
+"""PyG datasets of frictional-contact-network graphs, read from the sampler's HDF5 cache.
+
+One :class:`torch_geometric.data.Data` per saved frame, built with the one graph builder
+:func:`fcn_env.graph.build_graph` (the same one the env and sampler use):
+
+``x`` (N, F) node features, ``edge_index`` (2, 2m), ``edge_attr`` (2m, E), ``y`` (N,) node
+labels (float 0/1), ``edge_y`` (2m,) edge labels, plus what baselines, metrics and plots
+need: ``pos`` (N, 2) float64 (the positions the graph was built from, noise included),
+``radius`` (N,), ``overlap`` (2m,) float64 ``a_i + a_j - r_ij`` of the input positions,
+``fcn_pairs`` (M, 2) / ``fcn_states`` (M,) (the simulator's contacts, for snapshots) and
+graph attributes of the condition: ``phi``, ``stress``, ``mu_s``, ``mu_r``, ``F0``, ``kn``,
+``strain``, ``frictional``, ``noise_sigma``, ``box``, ``shift``, ``seed`` (run seed),
+``packing_seed`` (the independent start a frame was sheared from, -1 if unknown), ``frame``.
+
+Positional noise (microscopy-like inputs): Gaussian noise of standard deviation
+``noise_sigma`` (units of the small radius a) is added to the positions *before* the graph
+is built; labels stay those of the clean simulation.  The noise is reproducible: it is
+drawn from a generator seeded by ``(noise_seed, run seed, frame index)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch_geometric.data import Data
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "ConditionSpec",
+    "DatasetConfigError",
+    "FCNDataset",
+    "frame_to_data",
+    "split_train_val",
+]
+
+MODES = ("steady", "transient")
+
+
+class DatasetConfigError(ValueError):
+    """A data configuration value is invalid (names the key, value and what is allowed)."""
+
+
+def _wrap(pos, box, shift):
+    """Wrap positions into [0,Lx)x[0,Ly) with the Lees-Edwards shift (image at y+Ly is +shift)."""
+    lx, ly = float(box[0]), float(box[1])
+    pos = np.array(pos, dtype=np.float64, copy=True)
+    k = np.floor(pos[:, 1] / ly)
+    pos[:, 1] -= k * ly
+    pos[:, 0] -= k * shift
+    pos[:, 0] -= np.floor(pos[:, 0] / lx) * lx
+    return pos
+
+
+def _edge_distance(pos, links, box, shift):
+    """Float64 Lees-Edwards minimum-image distance |r_i - r_j| of each (i, j) link."""
+    lx, ly = float(box[0]), float(box[1])
+    d = pos[links[:, 0]] - pos[links[:, 1]]
+    k = np.floor(d[:, 1] / ly + 0.5)
+    d[:, 1] -= k * ly
+    d[:, 0] -= k * shift
+    d[:, 0] -= np.floor(d[:, 0] / lx + 0.5) * lx
+    return np.hypot(d[:, 0], d[:, 1])
+
+
+def frame_to_data(frame, config, *, noise_sigma: float = 0.0, rng=None,
+                  node_features: str = "radius", edge_features: str = "paper",
+                  max_gap: float = 0.5, seed: int = -1, frame_index: int = -1,
+                  packing_seed: int | None = None) -> Data:
+    """Build the PyG graph of one saved frame (see module docstring for its attributes)."""
+    from fcn_env.graph import build_graph, edge_labels
+
+    sigma = float(noise_sigma)
+    if sigma < 0 or not np.isfinite(sigma):
+        raise DatasetConfigError(f"data.noise_sigma={noise_sigma!r} is invalid: must be >= 0")
+    box = np.asarray(frame.box, dtype=np.float64)
+    shift = float(frame.shift)
+    pos = np.asarray(frame.positions, dtype=np.float64)
+    if sigma > 0:
+        if rng is None:
+            raise ValueError("frame_to_data: noise_sigma > 0 needs an rng")
+        pos = _wrap(pos + rng.normal(0.0, sigma, size=pos.shape), box, shift)
+    radii = np.asarray(frame.radii, dtype=np.float64)
+    g = build_graph(pos, radii, box, shift, max_gap=max_gap, node_features=node_features,
+                    edge_features=edge_features)
+    links = np.asarray(g.edge_links, dtype=np.int64).reshape(-1, 2)
+    overlap = radii[links[:, 0]] + radii[links[:, 1]] - _edge_distance(pos, links, box, shift)
+    pairs = np.asarray(frame.contact_pairs, dtype=np.int64).reshape(-1, 2)
+    states = np.asarray(frame.contact_states, dtype=np.int8).reshape(-1)
+    # with noisy inputs a contact may fall outside the cutoff: its label cannot be an edge label
+    ey = np.asarray(edge_labels(links, pairs, states, missing="ignore" if sigma > 0 else "raise"))
+    ey = ey.astype(np.float32)
+    friction = float(config.mu_s > 0 or config.mu_r > 0)
+    scal = lambda v: torch.tensor([float(v)], dtype=torch.float64)  # noqa: E731
+    return Data(
+        x=torch.as_tensor(np.asarray(g.nodes, dtype=np.float32)),
+        edge_index=torch.as_tensor(links.T.copy()),
+        edge_attr=torch.as_tensor(np.asarray(g.edges, dtype=np.float32)),
+        y=torch.as_tensor(np.asarray(frame.node_labels).astype(np.float32)),
+        edge_y=torch.as_tensor(ey),
+        pos=torch.as_tensor(pos),
+        radius=torch.as_tensor(radii),
+        overlap=torch.as_tensor(overlap),
+        fcn_pairs=torch.as_tensor(pairs),
+        fcn_states=torch.as_tensor(states),
+        phi=scal(config.phi), stress=scal(config.stress), mu_s=scal(config.mu_s),
+        mu_r=scal(config.mu_r), F0=scal(config.critical_load), kn=scal(config.kn_value),
+        strain=scal(frame.strain), frictional=scal(friction), noise_sigma=scal(sigma),
+        box=torch.as_tensor(box).view(1, 2), shift=scal(shift),
+        seed=torch.tensor([int(seed)]), frame=torch.tensor([int(frame_index)]),
+        packing_seed=torch.tensor([int(getattr(frame, "packing_seed", -1)
+                                       if packing_seed is None else packing_seed)]),
+    )
+
+
+@dataclasses.dataclass
+class ConditionSpec:
+    """One data condition: a simulation config and how to sample it.
+
+    ``sim`` holds :class:`fcn_env.SimConfig` fields; ``mode``/``n_frames``/``seeds``/
+    ``mode_kwargs`` are passed to :func:`fcn_gnn.sample.ensure_dataset`; ``noise_sigma``
+    is a float or a list (graphs cycle through the list); ``param``/``value`` label the
+    condition in tables and plots (e.g. ``phi``/``0.80``).
+    """
+
+    name: str
+    sim: dict
+    mode: str = "steady"
+    n_frames: int = 10
+    seeds: list = dataclasses.field(default_factory=lambda: [0])
+    mode_kwargs: dict = dataclasses.field(default_factory=dict)
+    noise_sigma: float | list = 0.0
+    param: str | None = None
+    value: float | None = None
+
+    _KEYS = ("name", "sim", "mode", "n_frames", "seeds", "mode_kwargs", "noise_sigma",
+             "param", "value")
+
+    @classmethod
+    def from_mapping(cls, d, where: str = "data") -> ConditionSpec:
+        d = dict(d)
+        unknown = sorted(set(d) - set(cls._KEYS))
+        if unknown:
+            raise DatasetConfigError(
+                f"{where}: unknown key(s) {unknown}; allowed: {list(cls._KEYS)}")
+        if "name" not in d:
+            raise DatasetConfigError(f"{where}: missing key 'name'")
+        spec = cls(**d)
+        spec.validate(where)
+        return spec
+
+    def validate(self, where: str = "data") -> None:
+        if self.mode not in MODES:
+            raise DatasetConfigError(
+                f"{where}.mode={self.mode!r} is invalid: allowed {list(MODES)}")
+        if isinstance(self.n_frames, bool) or not isinstance(self.n_frames, int) \
+                or self.n_frames < 1:
+            raise DatasetConfigError(
+                f"{where}.n_frames={self.n_frames!r} is invalid: must be an integer >= 1")
+        seeds = list(self.seeds)
+        if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0
+                            for s in seeds):
+            raise DatasetConfigError(
+                f"{where}.seeds={self.seeds!r} is invalid: a non-empty list of integers >= 0")
+        if len(set(seeds)) != len(seeds):
+            raise DatasetConfigError(f"{where}.seeds={self.seeds!r} has duplicates")
+        for s in self.sigmas:
+            if not isinstance(s, (int, float)) or s < 0:
+                raise DatasetConfigError(
+                    f"{where}.noise_sigma={self.noise_sigma!r} is invalid: numbers >= 0")
+
+    @property
+    def sigmas(self) -> list:
+        ns = self.noise_sigma
+        return [float(s) for s in ns] if isinstance(ns, (list, tuple)) else [float(ns)]
+
+    def sim_config(self):
+        from fcn_env import ConfigError, SimConfig
+
+        sim = dict(self.sim)
+        sim.pop("seed", None)  # the run seed comes from `seeds`
+        try:
+            return SimConfig.from_dict(sim)
+        except ConfigError as e:
+            raise DatasetConfigError(f"condition {self.name!r}: {e}") from e
+
+
+class FCNDataset(torch.utils.data.Dataset):
+    """A list of FCN graphs (``Data``) with the runs they came from."""
+
+    def __init__(self, graphs: Sequence[Data], name: str = "", spec: ConditionSpec | None = None,
+                 paths: Sequence[Path] = ()):
+        self.graphs = list(graphs)
+        self.name = name
+        self.spec = spec
+        self.paths = [Path(p) for p in paths]
+
+    def __len__(self):
+        return len(self.graphs)
+
+    def __getitem__(self, i):
+        return self.graphs[i]
+
+    def __iter__(self):
+        return iter(self.graphs)
+
+    @classmethod
+    def from_runs(cls, paths, *, name="", spec=None, noise_sigma=0.0, noise_seed=0,
+                  node_features="radius", edge_features="paper", max_gap=0.5,
+                  max_frames=None) -> FCNDataset:
+        """Read sampler HDF5 runs (``fcn_gnn.io.read_run``) into graphs."""
+        from fcn_gnn.io import read_run
+
+        sigmas = list(noise_sigma) if isinstance(noise_sigma, (list, tuple)) else [noise_sigma]
+        graphs = []
+        k = 0
+        for path in paths:
+            run = read_run(path)
+            seed = int(run.config.seed)
+            frames = run.frames if max_frames is None else run.frames[:max_frames]
+            for fi, frame in enumerate(frames):
+                sigma = float(sigmas[k % len(sigmas)])
+                k += 1
+                rng = np.random.default_rng([int(noise_seed), seed, fi, 7919])
+                graphs.append(frame_to_data(
+                    frame, run.config, noise_sigma=sigma, rng=rng, node_features=node_features,
+                    edge_features=edge_features, max_gap=max_gap, seed=seed, frame_index=fi))
+        if not graphs:
+            raise DatasetConfigError(f"condition {name!r}: the runs {list(paths)} hold no frames")
+        return cls(graphs, name=name, spec=spec, paths=paths)
+
+    @classmethod
+    def from_spec(cls, spec: ConditionSpec, cache_dir, *, noise_seed=0, node_features="radius",
+                  edge_features="paper", max_gap=0.5, sample=True) -> FCNDataset:
+        """Graphs of a condition, running the sampler for runs not in the cache."""
+        from fcn_gnn.sample import ensure_dataset
+
+        cfg = spec.sim_config()
+        if not sample:
+            raise DatasetConfigError("from_spec(sample=False) is not supported: the sampler "
+                                     "cache is the only source of runs")
+        paths = ensure_dataset(cfg, spec.mode, spec.n_frames, list(spec.seeds),
+                               Path(cache_dir), **dict(spec.mode_kwargs))
+        return cls.from_runs(paths, name=spec.name, spec=spec, noise_sigma=spec.sigmas,
+                             noise_seed=noise_seed, node_features=node_features,
+                             edge_features=edge_features, max_gap=max_gap,
+                             max_frames=spec.n_frames)
+
+
+def split_train_val(dataset: FCNDataset, val_fraction: float = 0.2, seed: int = 0,
+                    by: str = "run"):
+    """Seeded train/validation split; ``by="run"`` keeps the frames of one start together.
+
+    A start is a (run seed, packing seed) pair: in steady mode all frames of a run share it;
+    in transient mode every frame may come from its own independent packing.
+
+    Returns two lists of graphs.  ``val_fraction`` of the runs (or frames) go to validation,
+    at least one, and at least one stays in training.
+    """
+    if not 0.0 < float(val_fraction) < 1.0:
+        raise DatasetConfigError(
+            f"data.val_fraction={val_fraction!r} is invalid: must lie in (0, 1)")
+    if by not in ("run", "frame"):
+        raise DatasetConfigError(f"data.split_by={by!r} is invalid: allowed ['run', 'frame']")
+    graphs = list(dataset)
+    if by == "run":  # an independent start = (run seed, packing seed)
+        keys = [(int(g.seed.item()), int(g.packing_seed.item())) for g in graphs]
+    else:
+        keys = list(range(len(graphs)))
+    groups = sorted(set(keys))
+    if len(groups) < 2:
+        raise DatasetConfigError(
+            f"data.split_by={by!r} needs at least 2 {by}s to split, got {len(groups)} "
+            f"(add seeds or use data.split_by=frame)")
+    rng = np.random.default_rng(int(seed))
+    perm = rng.permutation(len(groups))
+    n_val = min(max(1, int(round(val_fraction * len(groups)))), len(groups) - 1)
+    val_groups = {groups[i] for i in perm[:n_val]}
+    train = [g for g, k in zip(graphs, keys, strict=True) if k not in val_groups]
+    val = [g for g, k in zip(graphs, keys, strict=True) if k in val_groups]
+    return train, val

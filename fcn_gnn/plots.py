@@ -1,0 +1,135 @@
+"""Figures of a training run (Agg backend, PNG files).
+
+* ``training_curves.png``: loss and accuracy against epoch (the paper's Fig. 2);
+* ``accuracy_vs_<param>.png``: accuracy and MCC of every model against each test parameter
+  (Fig. 4a style; the validation set is drawn at the training value when it has one);
+* ``snapshot_val.png``, ``snapshot_<test>.png``: FCN snapshots with misclassified
+  particles in red (Fig. 4c-n style), drawn by :func:`fcn_env.render.draw_fcn`.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["plot_history", "plot_vs_param", "plot_snapshot", "make_all"]
+
+
+def _figure(w=8.0, h=3.5, ncols=2):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(w, h))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, ncols)
+    return fig, np.atleast_1d(axes)
+
+
+def plot_history(history, path) -> Path:
+    if not history:
+        raise ValueError("plot_history: empty history")
+    ep = [r["epoch"] for r in history]
+    fig, (a, b) = _figure()
+    a.plot(ep, [r["train_loss"] for r in history], label="train")
+    a.plot(ep, [r["val_loss"] for r in history], label="validation")
+    a.set_xlabel("epoch")
+    a.set_ylabel("BCE loss")
+    a.set_yscale("log")
+    a.legend()
+    b.plot(ep, [r["train_accuracy"] for r in history], label="train")
+    b.plot(ep, [r["val_accuracy"] for r in history], label="validation")
+    best = [r["epoch"] for r in history if r.get("best")]
+    if best:
+        for ax in (a, b):
+            ax.axvline(best[-1], color="grey", ls=":", lw=1)
+    b.set_xlabel("epoch")
+    b.set_ylabel("accuracy (mean over graphs)")
+    b.legend()
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def _xscale(ax, values):
+    v = np.asarray([x for x in values if x is not None], dtype=float)
+    pos = v[v > 0]
+    if pos.size >= 2 and pos.max() / pos.min() > 50:
+        if np.any(v <= 0):
+            ax.set_xscale("symlog", linthresh=float(pos.min()))
+        else:
+            ax.set_xscale("log")
+
+
+def plot_vs_param(metrics: dict, param: str, path, keys=("accuracy", "mcc")) -> Path:
+    """Every model's ``keys`` against the value of ``param`` over the test conditions."""
+    conds = [(n, e) for n, e in metrics["conditions"].items()
+             if e["param"] == param and e["value"] is not None]
+    if not conds:
+        raise ValueError(f"plot_vs_param: no condition has param {param!r}")
+    models = list(conds[0][1]["models"])
+    fig, axes = _figure(4.0 * len(keys), 3.5, len(keys))
+    for ax, key in zip(axes, keys, strict=True):
+        for mi, m in enumerate(models):
+            pts = sorted((float(e["value"]), e["models"][m][key], n == "val") for n, e in conds)
+            x = [p[0] for p in pts]
+            ax.plot(x, [p[1] for p in pts], marker="os^vD"[mi % 5], label=m)
+            for xv, yv, is_val in pts:
+                if is_val:
+                    ax.scatter([xv], [yv], s=120, facecolors="none", edgecolors="k", zorder=3)
+        _xscale(ax, [float(e["value"]) for _, e in conds])
+        ax.set_xlabel(param)
+        ax.set_ylabel(key)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("circled: validation (training condition)", fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def plot_snapshot(graph, predicted, path, title=None) -> Path:
+    """FCN of one graph: frictional contacts, FCN particles outlined, errors in red."""
+    from fcn_env.render import draw_fcn
+
+    fig, (ax,) = _figure(5.0, 5.0, 1)
+    pairs = graph.fcn_pairs.numpy().reshape(-1, 2)
+    fr = graph.fcn_states.numpy() >= 2
+    y = graph.y.numpy() > 0.5
+    predicted = np.asarray(predicted, dtype=bool)
+    err = int(np.sum(predicted != y))
+    draw_fcn(graph.pos.numpy(), graph.radius.numpy(), graph.box.numpy().reshape(-1),
+             float(graph.shift.item()), pairs, fr, node_labels=y, predicted=predicted, ax=ax)
+    ax.set_title(f"{title or ''}  misclassified: {err}/{len(y)}", fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def _safe(name):
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in str(name))
+
+
+def make_all(plot_dir, history, metrics, graphs_by_cond, predictions) -> list[Path]:
+    plot_dir = Path(plot_dir)
+    plot_dir.mkdir(parents=True, exist_ok=True)
+    out = [plot_history(history, plot_dir / "training_curves.png")]
+    params = []
+    for n, e in metrics["conditions"].items():
+        if n != "val" and e["param"] is not None and e["param"] not in params:
+            params.append(e["param"])
+    for p in params:
+        out.append(plot_vs_param(metrics, p, plot_dir / f"accuracy_vs_{_safe(p)}.png"))
+    tests = [n for n in metrics["conditions"] if n != "val"]
+    for name in ["val"] + tests[-1:]:
+        g = graphs_by_cond[name][0]
+        m = metrics["conditions"][name]["models"]["deepgcn"]
+        title = f"{name} (deepgcn acc {m['accuracy']:.3f})"
+        if not math.isnan(m["accuracy"]):
+            out.append(plot_snapshot(g, predictions[name]["deepgcn"][0],
+                                     plot_dir / f"snapshot_{_safe(name)}.png", title))
+    return out

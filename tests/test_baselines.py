@@ -1,0 +1,153 @@
+"""Baselines on synthetic disk configurations with known labelling rules.
+
+``synthetic_frame`` builds a random bidisperse configuration and labels its contacts with a
+rule computed here by brute force (``fcn_env.graph.pairs_reference``), independently of the
+dataset's own overlap computation.
+"""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from fcn_env import SimConfig
+from fcn_env.graph import pairs_reference
+from fcn_gnn.baselines import GapExact, GapFitted, Majority, make_baselines
+from fcn_gnn.dataset import frame_to_data
+from fcn_gnn.metrics import binary_metrics
+
+torch.set_num_threads(1)
+
+
+def synthetic_frame(rng, n=60, phi=0.5, threshold=None, shift=0.37, size_ratio=1.4):
+    """Random disks; contact (i,j) is frictional iff overlap > threshold(a_i, a_j).
+
+    ``threshold``: float, or a callable of the two radii arrays (default 0.4, about the
+    median overlap of these random disks, so that labels are far from constant).
+    """
+    radii = np.where(np.arange(n) < n // 2, 1.0, size_ratio)
+    L = float(np.sqrt(np.pi * np.sum(radii**2) / phi))
+    pos = rng.uniform(0, L, size=(n, 2))
+    pairs, _, _, r = pairs_reference(pos, radii, (L, L), shift, max_gap=1e-9)
+    ov = radii[pairs[:, 0]] + radii[pairs[:, 1]] - r
+    keep = ov > 0
+    pairs, ov = pairs[keep], ov[keep]
+    if threshold is None:
+        threshold = 0.4
+    thr = threshold(radii[pairs[:, 0]], radii[pairs[:, 1]]) if callable(threshold) else threshold
+    states = np.where(ov > thr, 2, 1).astype(np.int8)
+    labels = np.zeros(n, dtype=np.int8)
+    labels[pairs[states >= 2].ravel()] = 1
+    return SimpleNamespace(positions=pos, radii=radii, angles=np.zeros(n), box=np.array([L, L]),
+                           shift=shift, strain=0.1, shear_rate=1.0, stress=np.zeros((2, 2)),
+                           contact_pairs=pairs, contact_states=states,
+                           normal_forces=ov, tangential_forces=np.zeros((len(ov), 2)),
+                           node_labels=labels, packing_seed=-1)
+
+
+def synthetic_graphs(n_graphs, seed=0, kn=1000.0, f0=400.0, n=60, threshold=None,
+                     noise_sigma=0.0, mu_s=0.5, **kw):
+    """Graphs labelled by the CLM rule kn*overlap > f0 (unless ``threshold`` is given)."""
+    cfg = SimConfig(n_particles=n, kn=kn, critical_load=f0, mu_s=mu_s)
+    rng = np.random.default_rng(seed)
+    thr = f0 / kn if threshold is None else threshold
+    out = []
+    for k in range(n_graphs):
+        fr = synthetic_frame(rng, n=n, threshold=thr, **kw)
+        out.append(frame_to_data(fr, cfg, noise_sigma=noise_sigma, rng=np.random.default_rng(k),
+                                 seed=seed * 1000 + k, frame_index=0))
+    return out
+
+
+def score(model, graphs):
+    return binary_metrics([g.y.numpy() > 0.5 for g in graphs], [model.predict(g) for g in graphs])
+
+
+def test_gap_exact_reproduces_clm_labels():
+    graphs = synthetic_graphs(5, seed=1)
+    prev = np.mean(np.concatenate([g.y.numpy() for g in graphs]))
+    assert 0.1 < prev < 0.95  # the test is not trivial
+    m = score(GapExact(), graphs)
+    assert m["accuracy"] == 1.0 and m["mcc"] == 1.0
+
+
+def test_gap_exact_uses_the_graph_kn_and_f0():
+    graphs = synthetic_graphs(3, seed=2, kn=1000.0, f0=400.0)
+    for g in graphs:  # pretend a 2x larger critical load: fewer frictional contacts predicted
+        g.F0 = g.F0 * 2
+    m = score(GapExact(), graphs)
+    assert m["recall"] < 0.95 and m["precision"] == 1.0
+
+
+def test_gap_exact_frictionless_and_zero_f0():
+    g0 = synthetic_graphs(2, seed=3, f0=0.0)  # F0 = 0: any overlap is frictional
+    assert score(GapExact(), g0)["accuracy"] == 1.0
+    assert all(GapExact().predict(g).sum() == (g.y.numpy() > 0).sum() for g in g0)
+    g1 = synthetic_graphs(2, seed=3, f0=0.0, mu_s=0.0)  # no friction: nothing is frictional
+    assert not any(GapExact().predict(g).any() for g in g1)
+
+
+def test_gap_fitted_recovers_unknown_threshold():
+    train = synthetic_graphs(6, seed=4)
+    test = synthetic_graphs(4, seed=5)
+    b = GapFitted().fit(train)
+    for thr in b.thresholds[0.0]:
+        assert thr == pytest.approx(0.4, abs=0.05)
+    assert score(b, test)["mcc"] > 0.97
+
+
+def test_gap_fitted_per_size_class_beats_single_threshold():
+    def rule(ai, aj):  # radius-dependent threshold, e.g. a radius-scaled spring
+        return 0.1 * (ai + aj) ** 2
+
+    train = synthetic_graphs(6, seed=6, threshold=rule)
+    test = synthetic_graphs(4, seed=7, threshold=rule)
+    per_class = GapFitted().fit(train)
+    single = GapFitted(max_radii=1).fit(train)  # 2 radii > 1: a single class
+    assert len(per_class.thresholds[0.0]) == 3 and len(single.thresholds[0.0]) == 1
+    m_pc, m_single = score(per_class, test)["mcc"], score(single, test)["mcc"]
+    assert m_pc > 0.97
+    assert m_pc > m_single + 0.02
+    # thresholds close to the true ones: (1,1) -> 0.4, (1,1.4) -> 0.576, (1.4,1.4) -> 0.784
+    np.testing.assert_allclose(per_class.thresholds[0.0], [0.4, 0.576, 0.784], atol=0.06)
+
+
+def test_gap_fitted_only_sees_training_graphs():
+    train = synthetic_graphs(4, seed=8, f0=300.0)  # threshold 0.3
+    test = synthetic_graphs(4, seed=9, f0=900.0)   # threshold 0.9
+    b = GapFitted().fit(train)
+    assert np.all(np.abs(b.thresholds[0.0] - 0.3) < 0.06)
+    assert score(b, test)["precision"] < 0.95  # it cannot know the test condition's F0
+    assert score(GapExact(), test)["accuracy"] == 1.0
+
+
+def test_noise_degrades_exact_rule_and_fitted_keeps_per_level_thresholds():
+    clean = synthetic_graphs(3, seed=10)
+    noisy = synthetic_graphs(3, seed=10, noise_sigma=0.1)
+    # the noisy graph is built from moved positions: same labels, different overlaps
+    assert torch.equal(clean[0].y, noisy[0].y)
+    assert not torch.allclose(clean[0].pos, noisy[0].pos)
+    assert score(GapExact(), noisy)["accuracy"] < 0.99
+    b = GapFitted().fit(clean + noisy)
+    assert set(b.thresholds) == {0.0, 0.1}
+    assert score(b, clean)["mcc"] > 0.97
+
+
+def test_majority():
+    graphs = synthetic_graphs(3, seed=11, f0=50.0)  # low threshold: mostly frictional
+    prev = np.mean(np.concatenate([g.y.numpy() for g in graphs]))
+    b = Majority().fit(graphs)
+    assert b.label == (prev > 0.5)
+    p = b.predict(graphs[0])
+    assert p.shape == (graphs[0].num_nodes,) and np.all(p == b.label)
+    with pytest.raises(RuntimeError):
+        Majority().predict(graphs[0])
+
+
+def test_make_baselines_names_and_errors():
+    graphs = synthetic_graphs(2, seed=12)
+    bs = make_baselines(["gap_exact", "gap_fitted", "majority"], graphs)
+    assert list(bs) == ["gap_exact", "gap_fitted", "majority"]
+    with pytest.raises(ValueError, match="unknown baseline 'nope'.*allowed"):
+        make_baselines(["nope"], graphs)
