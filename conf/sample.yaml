@@ -1,0 +1,18 @@
+# python -m fcn_gnn.sample [overrides]   (fcn_gnn/sample.py documents modes, cache and resumption)
+# Sweeps: python -m fcn_gnn.sample -m sim.phi=0.70,0.76 seeds=0,1 [hydra/launcher=joblib]
+defaults:
+  - sim: default          # presets: phi_sigma, sliding_friction, rolling_friction, strain, tiny
+  - _self_
+
+mode: steady              # steady | transient
+n_frames: 400             # frames per run (transient: independent starts per run)
+seeds: 0                  # a packing seed or a list of them ([0,1,2]); one file per seed
+cache_dir: data/cache     # relative paths resolve against the launch directory
+warmup_strain: 1.0        # steady: strain before the first frame
+frame_interval: 0.05      # steady: strain between frames
+target_strain: 0.04       # transient: strain of each start's frame
+rheology_interval: 0.01   # strain between rheology records (frame_interval, warmup_strain: multiples)
+progress: true            # tqdm progress bars
+on_corrupt: raise         # raise | regenerate (a corrupt cached file)
+verify: full              # full | header: how cached files are checked before reuse
+checkpoint_seconds: 60    # wall time between checkpoints of a run being sampled

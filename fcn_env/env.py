@@ -1,0 +1,414 @@
+"""Gymnasium environment: a sheared 2D dense suspension under an imposed shear stress."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from fcn_env.config import ConfigError, SimConfig
+from fcn_env.graph import (
+    EDGE_FEATURES,
+    NODE_FEATURES,
+    GraphObs,
+    build_graph,
+    edge_contact_states,
+)
+
+__all__ = ["REWARDS", "ShearSuspensionEnv"]
+
+_SIM_FIELDS = tuple(f.name for f in dataclasses.fields(SimConfig))
+
+
+def _reward_zero(env, action, info) -> float:
+    return 0.0
+
+
+def _reward_target_viscosity(env, action, info) -> float:
+    """``-|log(eta_r / target_eta_r)|``, capped at -10 (a jammed sample scores -10)."""
+    eta = info["eta_r"]
+    if info["jammed"] or not np.isfinite(eta) or eta <= 0:
+        return -10.0
+    return float(-min(abs(math.log(eta / env.target_eta_r)), 10.0))
+
+
+#: named reward tasks: ``reward=NAME``
+REWARDS: dict[str, Callable] = {
+    "zero": _reward_zero,
+    "target_viscosity": _reward_target_viscosity,
+}
+
+
+class ShearSuspensionEnv(gym.Env):
+    r"""A 2D dense non-Brownian suspension (LF-DEM) in simple shear under imposed stress.
+
+    ## Description
+
+    ``N`` bidisperse disks (radii 1 and ``size_ratio``) in a Lees-Edwards periodic box at
+    area fraction ``phi``, with Stokes drag, pairwise lubrication and frictional contacts
+    (Critical Load Model).  Each step imposes a shear stress :math:`\sigma/\sigma_0` (the
+    action) and advances the strain by ``strain_per_step``; the simulator takes as many
+    adaptive sub-steps as it needs.  The observation is the particle graph: one node per
+    disk and one edge per pair within the lubrication range (both directions), the input of
+    frictional-contact-network (FCN) predictors.
+
+    ## Action Space
+
+    ``Box(stress_low, stress_high, (1,), float32)``: the target shear stress
+    :math:`\sigma_{xy}/\sigma_0` of the next step.  The defaults are ``stress/10`` and
+    ``10*stress`` (the automatic spring constant scales with the configured ``stress``, so
+    overlaps stay small in this range).  An action outside the box raises ``ValueError``
+    (wrap with ``gymnasium.wrappers.ClipAction`` to clip instead).
+
+    ## Observation Space
+
+    ``Graph(node_space=Box(shape=(F,)), edge_space=Box(shape=(E,)))``, float32, built by
+    :func:`fcn_env.graph.build_graph` (see that module for the exact layout):
+
+    * nodes (N, F): ``node_features="radius"`` -> ``[a_i]``; ``"radius+coordination"`` ->
+      ``[a_i, number of geometric contacts]``.
+    * edge_links (2m, 2) int64, (source, target): every pair with reduced gap
+      ``xi = 2h/(a_i+a_j) < edge_max_gap`` (default: the lubrication range
+      ``lub_max_gap``), rows ``0..m-1`` with ``i < j`` and rows ``m..2m-1`` reversed.
+    * edges (2m, E): ``edge_features="paper"`` -> ``[r, dx, dy, sin(theta), cos(theta)]``,
+      ``(dx, dy) = r_target - r_source`` (Lees-Edwards minimum image), ``theta`` the angle to
+      the flow direction x; ``"paper+gap"`` adds the surface gap ``h`` (negative = overlap);
+      ``"paper+xi"`` the reduced gap.
+
+    ## Info
+
+    ``strain``, ``time``, ``shear_rate``, ``stress`` (2x2, :math:`\sigma/\sigma_0`),
+    ``target_stress``, ``eta_r``, ``Z``, ``Z_mu``, ``node_labels`` (N,) int8 (1 = particle
+    has a frictional contact), ``edge_labels`` (2m,) int8 aligned with ``edge_links``
+    (1 = the pair is in frictional contact), ``contact_state`` (2m,) int8 aligned with
+    ``edge_links`` (0 none, 1 frictionless, 2 sticking, 3 sliding), the simulator's
+    ``contact_pairs`` (M, 2), ``contact_states`` (M,), ``normal_forces`` (M,),
+    ``tangential_forces`` (M, 2), ``substeps`` (simulator steps taken) and ``jammed``.
+    With ``wall_time_info=True`` also ``wall_time`` (seconds the step spent in the simulator).
+    It is off by default because timings differ between identical runs and Gymnasium's
+    ``check_env`` requires identical info for identical seeds; the last step's wall time is
+    always available as ``env.unwrapped.last_wall_time``.
+
+    ## Rewards
+
+    ``reward=None`` or ``"zero"``: always 0 (the env is a simulator first).
+    ``reward="target_viscosity"``: ``-|log(eta_r / target_eta_r)|`` capped at -10 (and -10
+    when jammed): the agent chooses the stress that holds the relative viscosity at
+    ``target_eta_r`` (shear thickening makes this non-trivial).
+    ``reward=callable``: ``reward(env, action, info) -> float``.
+
+    ## Starting State
+
+    ``reset`` builds a fresh random packing at ``phi``; its seed is drawn from
+    ``self.np_random`` (so ``reset(seed=s)`` is reproducible).  ``options`` may carry
+    ``{"checkpoint": path}`` (a :meth:`fcn_env.Simulator.save` file, resumed bit-identically)
+    or ``{"state": s}`` with ``s`` an object or mapping with ``positions``, ``radii``,
+    ``box`` and optional ``angles`` (e.g. a ``SimState`` or an ``fcn_gnn.io.Frame``;
+    only unsheared states, ``shift == 0``, can be restarted this way), and
+    ``{"stress": value}`` to change the initial target stress.
+
+    ## Episode End
+
+    * Termination: the sample shear-jams (the simulator reports ``jammed``: the shear rate
+      stays below ``jam_rate * stress`` over ``jam_strain``), if ``terminate_on_jam``.
+    * Truncation: ``max_strain`` reached (if set), or ``max_episode_steps`` through
+      ``gymnasium.make`` (a ``TimeLimit`` wrapper).
+
+    ## Arguments
+
+    ``gymnasium.make("fcn_env/ShearSuspension-v0", **kwargs)`` after ``import fcn_env``:
+
+    * every :class:`fcn_env.SimConfig` field (``n_particles``, ``phi``, ``stress``, ``mu_s``,
+      ``mu_r``, ``critical_load``, ...; ``seed`` is ignored: the packing seed comes from
+      ``reset``); ``control`` must be ``"stress"``;
+    * ``strain_per_step=0.01``; ``stress_low``, ``stress_high`` (action bounds);
+    * ``node_features="radius"``, ``edge_features="paper"``, ``edge_max_gap=None``;
+    * ``reward=None``, ``target_eta_r=100.0``; ``terminate_on_jam=True``; ``max_strain=None``;
+    * ``wall_time_info=False``;
+    * ``render_mode=None | "rgb_array"``, ``render_size=480`` (pixels).
+
+    Set ``env.unwrapped.predicted_labels`` to an (N,) array to overlay a prediction in
+    ``render()`` (misclassified particles in red).
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        *,
+        strain_per_step: float = 0.01,
+        stress_low: float | None = None,
+        stress_high: float | None = None,
+        render_mode: str | None = None,
+        render_size: int = 480,
+        node_features: str = "radius",
+        edge_features: str = "paper",
+        edge_max_gap: float | None = None,
+        reward: str | Callable | None = None,
+        target_eta_r: float = 100.0,
+        terminate_on_jam: bool = True,
+        max_strain: float | None = None,
+        wall_time_info: bool = False,
+        **sim_fields: Any,
+    ):
+        unknown = sorted(set(sim_fields) - set(_SIM_FIELDS))
+        if unknown:
+            raise TypeError(
+                f"ShearSuspensionEnv got unknown argument(s) {unknown}; allowed: the SimConfig "
+                f"fields {list(_SIM_FIELDS)} and strain_per_step, stress_low, stress_high, "
+                "render_mode, render_size, node_features, edge_features, edge_max_gap, reward, "
+                "target_eta_r, terminate_on_jam, max_strain, wall_time_info")
+        self.config = SimConfig(**sim_fields)
+        if self.config.control != "stress":
+            raise ConfigError(
+                f"ShearSuspensionEnv: control={self.config.control!r} is not supported; the "
+                "action is the imposed stress, allowed: 'stress'")
+        if not (isinstance(strain_per_step, (int, float)) and math.isfinite(strain_per_step)
+                and strain_per_step > 0):
+            raise ValueError(f"strain_per_step={strain_per_step!r} is invalid: must be > 0")
+        self.strain_per_step = float(strain_per_step)
+        lo = self.config.stress / 10.0 if stress_low is None else float(stress_low)
+        hi = self.config.stress * 10.0 if stress_high is None else float(stress_high)
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+            raise ValueError(
+                f"stress_low={stress_low!r}, stress_high={stress_high!r} are invalid: need "
+                "finite 0 < stress_low < stress_high")
+        if not lo <= self.config.stress <= hi:
+            raise ValueError(
+                f"stress={self.config.stress!r} (the initial target) lies outside the action "
+                f"range [stress_low={lo}, stress_high={hi}]")
+        if node_features not in NODE_FEATURES:
+            raise ValueError(
+                f"node_features={node_features!r} is not supported; allowed: {sorted(NODE_FEATURES)}")
+        if edge_features not in EDGE_FEATURES:
+            raise ValueError(
+                f"edge_features={edge_features!r} is not supported; allowed: {sorted(EDGE_FEATURES)}")
+        self.node_features = node_features
+        self.edge_features = edge_features
+        self.edge_max_gap = float(self.config.lub_max_gap if edge_max_gap is None else edge_max_gap)
+        if not (math.isfinite(self.edge_max_gap) and self.edge_max_gap > 0):
+            raise ValueError(f"edge_max_gap={edge_max_gap!r} is invalid: must be > 0")
+        if reward is None:
+            reward = "zero"
+        if isinstance(reward, str):
+            if reward not in REWARDS:
+                raise ValueError(
+                    f"reward={reward!r} is not a known task; allowed: {sorted(REWARDS)} or a "
+                    "callable reward(env, action, info) -> float")
+            self.reward_name = reward
+            self._reward_fn = REWARDS[reward]
+        elif callable(reward):
+            self.reward_name = getattr(reward, "__name__", "custom")
+            self._reward_fn = reward
+        else:
+            raise ValueError(f"reward={reward!r} must be None, a task name {sorted(REWARDS)} "
+                             "or a callable")
+        if not (math.isfinite(target_eta_r) and target_eta_r > 0):
+            raise ValueError(f"target_eta_r={target_eta_r!r} is invalid: must be > 0")
+        self.target_eta_r = float(target_eta_r)
+        self.terminate_on_jam = bool(terminate_on_jam)
+        if max_strain is not None and not (math.isfinite(max_strain) and max_strain > 0):
+            raise ValueError(f"max_strain={max_strain!r} is invalid: must be None or > 0")
+        self.max_strain = None if max_strain is None else float(max_strain)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r} is not supported; allowed: "
+                             f"{self.metadata['render_modes']} or None")
+        self.render_mode = render_mode
+        self.render_size = int(render_size)
+        self.wall_time_info = bool(wall_time_info)
+        self.last_wall_time = 0.0
+
+        self.action_space = spaces.Box(low=np.float32(lo), high=np.float32(hi), shape=(1,),
+                                       dtype=np.float32)
+        self.observation_space = self._make_observation_space()
+        self.sim = None
+        self.predicted_labels = None
+        self._obs = None
+        self._last = None
+
+    # ------------------------------------------------------------------ spaces
+    def _make_observation_space(self) -> spaces.Graph:
+        cfg = self.config
+        a_max = max(1.0, cfg.size_ratio)
+        a_min = min(1.0, cfg.size_ratio)
+        r_max = 2.0 * a_max * (1.0 + self.edge_max_gap / 2.0) * 1.001
+        if self.node_features == "radius":
+            nlo, nhi = [a_min], [a_max]
+        else:
+            nlo, nhi = [a_min, 0.0], [a_max, float(cfg.n_particles - 1)]
+        node_space = spaces.Box(low=np.array(nlo, np.float32), high=np.array(nhi, np.float32),
+                                dtype=np.float32)
+        elo = [0.0, -r_max, -r_max, -1.0, -1.0]
+        ehi = [r_max, r_max, r_max, 1.0, 1.0]
+        if self.edge_features == "paper+gap":
+            elo.append(-2.0 * a_max)
+            ehi.append(r_max)
+        elif self.edge_features == "paper+xi":
+            elo.append(-2.0)
+            ehi.append(self.edge_max_gap)
+        edge_space = spaces.Box(low=np.array(elo, np.float32), high=np.array(ehi, np.float32),
+                                dtype=np.float32)
+        return spaces.Graph(node_space=node_space, edge_space=edge_space)
+
+    # ------------------------------------------------------------------ core API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        from fcn_env.simulator import Simulator
+
+        options = dict(options or {})
+        allowed = {"checkpoint", "state", "stress"}
+        if set(options) - allowed:
+            raise ValueError(f"reset options {sorted(set(options) - allowed)} are not "
+                             f"supported; allowed: {sorted(allowed)}")
+        if "checkpoint" in options and "state" in options:
+            raise ValueError("reset options: give either 'checkpoint' or 'state', not both")
+        # draw the packing seed from np_random in every case, so the RNG stream does not
+        # depend on the options
+        packing_seed = int(self.np_random.integers(0, 2**31 - 1))
+        cfg = self.config.replace(seed=packing_seed)
+        if "checkpoint" in options:
+            path = os.fspath(options["checkpoint"])
+            if not os.path.exists(path):
+                raise FileNotFoundError(f"reset option checkpoint={path!r}: no such file")
+            self.sim = Simulator.load(path)
+            self._check_loaded_config(self.sim)
+        elif "state" in options:
+            self.sim = self._from_state(cfg, options["state"])
+        else:
+            self.sim = Simulator(cfg)
+        if "stress" in options:
+            s = float(options["stress"])
+            self._check_stress(s, "reset option stress")
+            self.sim.target_stress = s
+        self.packing_seed = packing_seed
+        self._last = {"steps": 0, "wall_time": 0.0, "jammed": False}
+        obs, info = self._observe()
+        return obs, info
+
+    def step(self, action):
+        if self.sim is None:
+            raise RuntimeError("ShearSuspensionEnv.step called before reset")
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (1,):
+            raise ValueError(f"action must have shape (1,) (the target stress), got {np.shape(action)}")
+        stress = float(a[0])
+        self._check_stress(stress, "action")
+        self.sim.target_stress = stress
+        res = self.sim.advance(strain=self.strain_per_step)
+        self._last = res
+        obs, info = self._observe()
+        reward = float(self._reward_fn(self, a.astype(np.float32), info))
+        terminated = bool(self.terminate_on_jam and info["jammed"])
+        truncated = bool(self.max_strain is not None
+                         and info["strain"] >= self.max_strain - 1e-12 and not terminated)
+        return obs, reward, terminated, truncated, info
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array'")
+            return None
+        if self.sim is None:
+            raise RuntimeError("ShearSuspensionEnv.render called before reset")
+        from fcn_env.render import render_rgb
+
+        st = self.sim.state
+        o = self._sim_obs
+        return render_rgb(st.positions, st.radii, st.box, st.shift, o.contact_pairs,
+                          np.asarray(o.contact_states) >= 2, node_labels=o.node_labels,
+                          predicted=self.predicted_labels, size=self.render_size)
+
+    def close(self):
+        self.sim = None
+
+    # ------------------------------------------------------------------ helpers
+    def _check_stress(self, s, what):
+        lo, hi = float(self.action_space.low[0]), float(self.action_space.high[0])
+        tol = 1e-6 * hi
+        if not (math.isfinite(s) and lo - tol <= s <= hi + tol):
+            raise ValueError(f"{what}={s!r} is outside the action space [stress_low={lo}, "
+                             f"stress_high={hi}] (use gymnasium.wrappers.ClipAction to clip)")
+
+    def _check_loaded_config(self, sim):
+        cfg = getattr(sim, "config", None)
+        if cfg is None:
+            return
+        if cfg.n_particles != self.config.n_particles:
+            raise ValueError(
+                f"checkpoint has n_particles={cfg.n_particles}, the env was made with "
+                f"n_particles={self.config.n_particles} (the observation space depends on it)")
+
+    def _from_state(self, cfg, state):
+        from fcn_env.simulator import Simulator
+
+        def get(name, default=None):
+            if isinstance(state, dict):
+                return state.get(name, default)
+            return getattr(state, name, default)
+
+        missing = [k for k in ("positions", "radii", "box") if get(k) is None]
+        if missing:
+            raise ValueError(f"reset option state lacks {missing}; needs positions, radii, box "
+                             "(and optionally angles)")
+        shift = float(get("shift", 0.0) or 0.0)
+        if shift != 0.0:
+            raise ValueError(
+                f"reset option state has Lees-Edwards shift={shift}; restarting a sheared "
+                "state from arrays would change its periodic images. Use {'checkpoint': path} "
+                "(Simulator.save) to resume a sheared state")
+        positions = np.asarray(get("positions"), dtype=np.float64)
+        if positions.shape != (self.config.n_particles, 2):
+            raise ValueError(f"reset option state has positions of shape {positions.shape}; "
+                             f"the env needs ({self.config.n_particles}, 2)")
+        return Simulator.from_arrays(cfg, positions, np.asarray(get("radii"), np.float64),
+                                     tuple(np.asarray(get("box"), np.float64)),
+                                     angles=get("angles"))
+
+    def _observe(self):
+        st = self.sim.state
+        o = self.sim.observe()
+        self._sim_obs = o
+        g = build_graph(st.positions, st.radii, st.box, st.shift, max_gap=self.edge_max_gap,
+                        node_features=self.node_features, edge_features=self.edge_features)
+        states = edge_contact_states(g.edge_links, o.contact_pairs, o.contact_states)
+        obs = spaces.GraphInstance(nodes=g.nodes, edges=g.edges, edge_links=g.edge_links)
+        last = self._last or {}
+        jammed = bool(last.get("jammed", False) or getattr(o, "jammed", False))
+        info = {
+            "strain": float(st.strain),
+            "time": float(st.time),
+            "shear_rate": float(o.shear_rate),
+            "stress": np.array(o.stress, dtype=np.float64),
+            "target_stress": float(self.sim.target_stress),
+            "eta_r": float(o.eta_r),
+            "Z": float(o.Z),
+            "Z_mu": float(o.Z_mu),
+            "node_labels": np.array(o.node_labels, dtype=np.int8),
+            "edge_labels": (states >= 2).astype(np.int8),
+            "contact_state": states,
+            "contact_pairs": np.array(o.contact_pairs, dtype=np.int64),
+            "contact_states": np.array(o.contact_states, dtype=np.int8),
+            "normal_forces": np.array(o.normal_forces, dtype=np.float64),
+            "tangential_forces": np.array(o.tangential_forces, dtype=np.float64),
+            "substeps": int(last.get("steps", 0)),
+            "jammed": jammed,
+        }
+        self.last_wall_time = float(last.get("wall_time", 0.0))
+        if self.wall_time_info:
+            info["wall_time"] = self.last_wall_time
+        self._obs = obs
+        return obs, info
+
+    @property
+    def graph(self) -> GraphObs | None:
+        """The last observation as a :class:`fcn_env.graph.GraphObs`."""
+        return None if self._obs is None else GraphObs(*self._obs)

@@ -1,0 +1,347 @@
+"""HDF5 run files: one file per (condition, seed) run, written by :mod:`fcn_gnn.sample`.
+
+File layout (``FORMAT_VERSION = 1``)
+------------------------------------
+Root attributes:
+  ``format`` = ``"fcn-run"``, ``format_version``, ``fcn_env_version`` (``fcn_env.__version__``
+  of the writer), ``complete`` (bool; only a finished run is ``True``), ``n_frames``,
+  ``config_json`` (the full :class:`fcn_env.SimConfig` as JSON, the authoritative copy) and
+  ``meta_json`` (the sampler's metadata as JSON).
+Group ``config``: one attribute per ``SimConfig`` field, for h5dump/HDFView readers; a ``None``
+  value (e.g. ``kn=None``, automatic) is stored as the string ``"None"``.
+Group ``meta``: the scalar/string entries of ``meta`` as attributes (JSON holds all of it).
+Group ``frames`` (F frames of N particles; every array float64 unless said otherwise):
+  ``positions`` (F, N, 2), ``radii`` (F, N), ``angles`` (F, N), ``box`` (F, 2), ``shift``,
+  ``strain``, ``shear_rate``, ``time``, ``eta_r`` (F,), ``stress`` (F, 2, 2),
+  ``node_labels`` (F, N) int8, ``packing_seed`` (F,) int64,
+  contacts of all frames concatenated: ``contact_offsets`` (F+1,) int64 (frame f owns rows
+  ``offsets[f]:offsets[f+1]``), ``contact_pairs`` (C, 2) int32, ``contact_states`` (C,) int8,
+  ``normal_forces`` (C,), ``tangential_forces`` (C, 2).
+Group ``rheology``: 1D arrays of equal length (``strain``, ``shear_rate``, ``eta_r``, ``Z``,
+  ``Z_mu``, and whatever else the sampler records), sampled finer than the frames.
+
+Datasets are gzip-compressed with the shuffle filter and carry Fletcher-32 checksums, so a
+damaged chunk is reported on read instead of returning wrong numbers.
+
+Writes are atomic: the file is written under a temporary name in the same directory and
+renamed over the target with :func:`os.replace`, so a reader never sees half a file.
+:func:`read_run` refuses incomplete, version-mismatched and corrupt files with a
+:class:`DatasetError` naming the file and the problem.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+import fcn_env
+from fcn_env.config import ConfigError, SimConfig
+
+__all__ = ["FORMAT_VERSION", "DatasetError", "Frame", "RunData", "read_run", "write_run",
+           "frame_from_sim"]
+
+FORMAT_VERSION = 1
+_FORMAT = "fcn-run"
+
+
+class DatasetError(RuntimeError):
+    """A run file cannot be used: missing, incomplete, corrupt or from another version."""
+
+
+@dataclass
+class Frame:
+    """One configuration with its contacts and labels (see the module docstring for units)."""
+
+    positions: np.ndarray  #: (N, 2) float64
+    radii: np.ndarray  #: (N,)
+    angles: np.ndarray  #: (N,)
+    box: np.ndarray  #: (2,) = (Lx, Ly)
+    shift: float  #: Lees-Edwards offset of the image above the box
+    strain: float
+    shear_rate: float
+    stress: np.ndarray  #: (2, 2), sigma/sigma0
+    contact_pairs: np.ndarray  #: (M, 2) int64, i < j
+    contact_states: np.ndarray  #: (M,) int8: 1 frictionless, 2 sticking, 3 sliding
+    normal_forces: np.ndarray  #: (M,)
+    tangential_forces: np.ndarray  #: (M, 2)
+    node_labels: np.ndarray  #: (N,) int8
+    time: float = float("nan")
+    eta_r: float = float("nan")
+    packing_seed: int = -1  #: seed of the packing this frame was sheared from
+
+
+@dataclass
+class RunData:
+    """A run: its config, root attributes (``attrs["meta"]`` = the sampler's metadata),
+    frames and rheology series."""
+
+    config: SimConfig
+    attrs: dict
+    frames: list[Frame]
+    rheology: dict = field(default_factory=dict)
+
+
+def frame_from_sim(sim) -> Frame:
+    """Snapshot a :class:`fcn_env.Simulator` into a :class:`Frame`."""
+    st = sim.state
+    o = sim.observe()
+    return Frame(
+        positions=np.array(st.positions, dtype=np.float64),
+        radii=np.array(st.radii, dtype=np.float64),
+        angles=np.array(st.angles, dtype=np.float64),
+        box=np.array(st.box, dtype=np.float64),
+        shift=float(st.shift),
+        strain=float(st.strain),
+        shear_rate=float(o.shear_rate),
+        stress=np.array(o.stress, dtype=np.float64).reshape(2, 2),
+        contact_pairs=np.array(o.contact_pairs, dtype=np.int64).reshape(-1, 2),
+        contact_states=np.array(o.contact_states, dtype=np.int8).reshape(-1),
+        normal_forces=np.array(o.normal_forces, dtype=np.float64).reshape(-1),
+        tangential_forces=np.array(o.tangential_forces, dtype=np.float64).reshape(-1, 2),
+        node_labels=np.array(o.node_labels, dtype=np.int8).reshape(-1),
+        time=float(st.time),
+        eta_r=float(o.eta_r),
+        packing_seed=int(sim.config.seed),
+    )
+
+
+# ---------------------------------------------------------------------------- writing
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"meta value {o!r} of type {type(o).__name__} is not JSON-serialisable")
+
+
+def _ds(g, name, data, dtype=None):
+    data = np.asarray(data, dtype=dtype)
+    kw = {}
+    if data.size > 0 and data.ndim > 0:
+        kw = dict(compression="gzip", compression_opts=4, shuffle=True, fletcher32=True,
+                  chunks=True)
+    g.create_dataset(name, data=data, **kw)
+
+
+def write_run(path, config: SimConfig, frames: list[Frame], rheology: dict | None = None,
+              meta: dict | None = None, complete: bool = True) -> Path:
+    """Write a run file atomically (temporary file in the same directory + ``os.replace``).
+
+    ``complete=False`` marks a checkpoint of an unfinished run (the sampler's ``.partial``
+    files); :func:`read_run` refuses such a file unless ``allow_incomplete=True``.
+    """
+    path = Path(path)
+    if not isinstance(config, SimConfig):
+        raise TypeError(f"config must be a SimConfig, got {type(config).__name__}")
+    frames = list(frames)
+    rheology = dict(rheology or {})
+    meta = dict(meta or {})
+    meta_json = json.dumps(meta, default=_json_default, sort_keys=True)
+    n_part = {len(f.radii) for f in frames}
+    if len(n_part) > 1:
+        raise ValueError(f"all frames of a run must have the same number of particles, got {n_part}")
+    lengths = {k: len(np.asarray(v).reshape(-1)) for k, v in rheology.items()}
+    if len(set(lengths.values())) > 1:
+        raise ValueError(f"rheology series must have equal lengths, got {lengths}")
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["format"] = _FORMAT
+            f.attrs["format_version"] = FORMAT_VERSION
+            f.attrs["fcn_env_version"] = fcn_env.__version__
+            f.attrs["complete"] = False
+            f.attrs["n_frames"] = len(frames)
+            f.attrs["config_json"] = json.dumps(config.to_dict(), sort_keys=True)
+            f.attrs["meta_json"] = meta_json
+            gc = f.create_group("config")
+            for k, v in config.to_dict().items():
+                gc.attrs[k] = "None" if v is None else v
+            gm = f.create_group("meta")
+            for k, v in meta.items():
+                if isinstance(v, (bool, int, float, str, np.generic)):
+                    gm.attrs[k] = v
+                elif v is None:
+                    gm.attrs[k] = "None"
+            _write_frames(f.create_group("frames"), frames)
+            gr = f.create_group("rheology")
+            for k, v in rheology.items():
+                _ds(gr, k, np.asarray(v).reshape(-1))
+            f.attrs["complete"] = bool(complete)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _write_frames(g, frames):
+    nf = len(frames)
+    n = len(frames[0].radii) if nf else 0
+    if nf == 0:
+        g.attrs["n_particles"] = 0
+        return
+    g.attrs["n_particles"] = n
+
+    def stack(name, dtype, shape):
+        out = np.empty((nf, *shape), dtype=dtype)
+        for k, fr in enumerate(frames):
+            v = np.asarray(getattr(fr, name), dtype=dtype)
+            if v.shape != shape:
+                raise ValueError(f"frame {k}: {name} has shape {v.shape}, expected {shape}")
+            out[k] = v
+        return out
+
+    _ds(g, "positions", stack("positions", np.float64, (n, 2)))
+    _ds(g, "radii", stack("radii", np.float64, (n,)))
+    _ds(g, "angles", stack("angles", np.float64, (n,)))
+    _ds(g, "box", stack("box", np.float64, (2,)))
+    _ds(g, "stress", stack("stress", np.float64, (2, 2)))
+    _ds(g, "node_labels", stack("node_labels", np.int8, (n,)))
+    for name in ("shift", "strain", "shear_rate", "time", "eta_r"):
+        _ds(g, name, np.array([float(getattr(fr, name)) for fr in frames], dtype=np.float64))
+    _ds(g, "packing_seed", np.array([int(fr.packing_seed) for fr in frames], dtype=np.int64))
+    counts = []
+    for k, fr in enumerate(frames):
+        m = np.asarray(fr.contact_pairs).reshape(-1, 2).shape[0]
+        for name, tail in (("contact_states", ()), ("normal_forces", ()),
+                           ("tangential_forces", (2,))):
+            v = np.asarray(getattr(fr, name))
+            if v.reshape(-1, *tail).shape[0] != m or v.size != m * int(np.prod(tail or (1,))):
+                raise ValueError(f"frame {k}: {name} has shape {v.shape} for {m} contact pairs")
+        counts.append(m)
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    _ds(g, "contact_offsets", offsets)
+
+    def cat(name, dtype, tail):
+        parts = [np.asarray(getattr(fr, name), dtype=dtype).reshape(-1, *tail) for fr in frames]
+        return np.concatenate(parts, axis=0) if parts else np.zeros((0, *tail), dtype)
+
+    pairs = cat("contact_pairs", np.int64, (2,))
+    if pairs.size and (pairs.min() < 0 or pairs.max() >= n):
+        raise ValueError(f"contact_pairs index outside [0, {n})")
+    _ds(g, "contact_pairs", pairs.astype(np.int32))
+    _ds(g, "contact_states", cat("contact_states", np.int8, ()))
+    _ds(g, "normal_forces", cat("normal_forces", np.float64, ()))
+    _ds(g, "tangential_forces", cat("tangential_forces", np.float64, (2,)))
+
+
+# ---------------------------------------------------------------------------- reading
+def _str(v):
+    return v.decode() if isinstance(v, bytes) else str(v)
+
+
+def read_header(path) -> dict:
+    """Root attributes of a run file (cheap: no frames read); ``DatasetError`` if unreadable."""
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"{path}: no such run file")
+    try:
+        with h5py.File(path, "r") as f:
+            return _header(f, path)
+    except DatasetError:
+        raise
+    except Exception as e:  # h5py raises OSError for truncated/garbled files
+        raise DatasetError(f"{path}: corrupt or not an HDF5 run file ({type(e).__name__}: {e})") from e
+
+
+def _header(f, path) -> dict:
+    attrs = {k: (_str(v) if isinstance(v, (bytes, str)) else
+                 (v.item() if isinstance(v, np.generic) else v)) for k, v in f.attrs.items()}
+    if attrs.get("format") != _FORMAT:
+        raise DatasetError(f"{path}: not an fcn run file (format={attrs.get('format')!r}, "
+                           f"expected {_FORMAT!r})")
+    try:
+        attrs["meta"] = json.loads(attrs.get("meta_json", "{}"))
+    except json.JSONDecodeError as e:
+        raise DatasetError(f"{path}: corrupt meta_json attribute ({e})") from e
+    return attrs
+
+
+def read_run(path, allow_incomplete: bool = False, check_version: bool = True,
+             frames: bool = True) -> RunData:
+    """Read a run file written by :func:`write_run`.
+
+    Raises :class:`DatasetError` (naming the file and the problem) when the file is missing,
+    not an HDF5 run file, corrupt (including checksum failures), incomplete (unless
+    ``allow_incomplete``), written by another format version, or written by another
+    ``fcn_env`` version (unless ``check_version=False``).  ``frames=False`` skips the frames
+    (header, config and rheology only).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"{path}: no such run file")
+    try:
+        with h5py.File(path, "r") as f:
+            attrs = _header(f, path)
+            if attrs.get("format_version") != FORMAT_VERSION:
+                raise DatasetError(
+                    f"{path}: format_version={attrs.get('format_version')!r}, this reader "
+                    f"reads {FORMAT_VERSION}; regenerate the dataset")
+            if check_version and attrs.get("fcn_env_version") != fcn_env.__version__:
+                raise DatasetError(
+                    f"{path}: written by fcn_env {attrs.get('fcn_env_version')!r}, this is "
+                    f"fcn_env {fcn_env.__version__!r}; regenerate the dataset (or read with "
+                    "check_version=False)")
+            if not bool(attrs.get("complete", False)) and not allow_incomplete:
+                raise DatasetError(
+                    f"{path}: incomplete run (complete=False: the run was interrupted or is "
+                    "still being written); rerun the sampler to resume/regenerate it")
+            try:
+                config = SimConfig.from_dict(json.loads(attrs["config_json"]))
+            except (KeyError, json.JSONDecodeError, ConfigError, TypeError) as e:
+                raise DatasetError(f"{path}: bad or missing config_json ({e})") from e
+            out_frames = _read_frames(f["frames"], path) if frames else []
+            if frames and len(out_frames) != int(attrs.get("n_frames", -1)):
+                raise DatasetError(f"{path}: n_frames={attrs.get('n_frames')} but "
+                                   f"{len(out_frames)} frames stored")
+            rheology = {k: f["rheology"][k][()] for k in f["rheology"]}
+            lengths = {len(v) for v in rheology.values()}
+            if len(lengths) > 1:
+                raise DatasetError(f"{path}: rheology series have unequal lengths {lengths}")
+    except DatasetError:
+        raise
+    except Exception as e:
+        raise DatasetError(f"{path}: corrupt or unreadable run file ({type(e).__name__}: {e})") from e
+    return RunData(config=config, attrs=attrs, frames=out_frames, rheology=rheology)
+
+
+def _read_frames(g, path) -> list[Frame]:
+    if "positions" not in g:
+        return []
+    d = {k: g[k][()] for k in g}
+    nf = d["positions"].shape[0]
+    off = d["contact_offsets"]
+    if off.shape != (nf + 1,) or off[0] != 0 or np.any(np.diff(off) < 0) \
+            or off[-1] != len(d["contact_pairs"]):
+        raise DatasetError(f"{path}: inconsistent contact_offsets")
+    for k in ("radii", "angles", "box", "stress", "node_labels", "shift", "strain",
+              "shear_rate", "time", "eta_r", "packing_seed"):
+        if d[k].shape[0] != nf:
+            raise DatasetError(f"{path}: frames/{k} has {d[k].shape[0]} rows for {nf} frames")
+    out = []
+    for k in range(nf):
+        a, b = int(off[k]), int(off[k + 1])
+        out.append(Frame(
+            positions=d["positions"][k], radii=d["radii"][k], angles=d["angles"][k],
+            box=d["box"][k], shift=float(d["shift"][k]), strain=float(d["strain"][k]),
+            shear_rate=float(d["shear_rate"][k]), stress=d["stress"][k],
+            contact_pairs=d["contact_pairs"][a:b].astype(np.int64),
+            contact_states=d["contact_states"][a:b], normal_forces=d["normal_forces"][a:b],
+            tangential_forces=d["tangential_forces"][a:b], node_labels=d["node_labels"][k],
+            time=float(d["time"][k]), eta_r=float(d["eta_r"][k]),
+            packing_seed=int(d["packing_seed"][k])))
+    return out
+

@@ -1,0 +1,496 @@
+"""Sample the simulator into HDF5 run files, cached by a hash of the sampling config.
+
+Modes
+-----
+``steady``
+    One packing (seed = the config's ``seed``) sheared under the configured stress by
+    ``warmup_strain``, then a frame every ``frame_interval`` of strain until ``n_frames``
+    frames are written (frame 0 at ``warmup_strain``).
+``transient``
+    ``n_frames`` independent starts: start ``k`` builds a fresh packing with seed
+    ``start_seed(config.seed, k)``, shears it from rest to ``target_strain`` and contributes
+    one frame (the paper's training set at strain 0.04 is of this kind).
+
+Both record a rheology series every ``rheology_interval`` of strain: ``strain`` and ``time``
+at the end of the interval, ``shear_rate`` (the interval mean, strain/time) and ``eta_r``
+(stress over that mean), ``Z`` and ``Z_mu`` (at the end of the interval), ``substeps``;
+transient runs add ``start`` (the start index).
+``frame_interval`` and ``warmup_strain`` must be whole multiples of ``rheology_interval``.
+
+Cache and resumption (:func:`ensure_dataset`)
+---------------------------------------------
+``cache_dir/<key>/seed_<k>.h5`` with ``key`` = :func:`sampling_key` (a hash of the full
+config except its seed, the mode and its parameters, ``n_frames``, the ``fcn_env`` version
+and the file format version; ``cache_dir/<key>/sampling.json`` holds the hashed content).
+A complete file is reused after it has been read back and checked; a corrupt one raises a
+:class:`fcn_gnn.io.DatasetError` (or, with ``on_corrupt="regenerate"``, is moved aside to
+``*.corrupt`` and sampled again).  While a run is sampled the sampler checkpoints every
+``checkpoint_seconds`` into ``seed_<k>.h5.partial`` (the frames so far, ``complete=False``)
+and, in steady mode, ``seed_<k>.h5.simckpt`` (``Simulator.save``); an interrupted run
+resumes from there and gives the same file as an uninterrupted one.  The final file is
+written atomically; a lock file serialises concurrent samplers of the same run.
+
+Command line (Hydra; ``conf/sample.yaml``, presets in ``conf/sim/``)::
+
+    python -m fcn_gnn.sample sim=phi_sigma sim.phi=0.76 n_frames=400 seeds=0
+    python -m fcn_gnn.sample -m sim=strain mode=transient target_strain=0.04 seeds=0,1
+    python -m fcn_gnn.sample -m hydra/launcher=joblib sim.phi=0.70,0.76,0.80
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+import fcn_env
+from fcn_env.config import SimConfig
+from fcn_gnn.io import FORMAT_VERSION, DatasetError, RunData, frame_from_sim, read_run, write_run
+
+__all__ = ["MODES", "SamplingSpec", "ensure_dataset", "run_path", "sample_run", "sampling_key",
+           "start_seed"]
+
+log = logging.getLogger(__name__)
+
+MODES = ("steady", "transient")
+_MODE_KWARGS = {
+    "steady": ("warmup_strain", "frame_interval", "rheology_interval"),
+    "transient": ("target_strain", "rheology_interval"),
+}
+_DEFAULTS = dict(warmup_strain=1.0, frame_interval=0.05, target_strain=0.04,
+                 rheology_interval=0.01)
+_RHEO_KEYS = ("strain", "time", "shear_rate", "eta_r", "Z", "Z_mu", "substeps")
+
+
+@dataclass(frozen=True)
+class SamplingSpec:
+    """What to sample (everything but the simulation config); validated."""
+
+    mode: str
+    n_frames: int
+    warmup_strain: float = 1.0
+    frame_interval: float = 0.05
+    target_strain: float = 0.04
+    rheology_interval: float = 0.01
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"mode={self.mode!r} is not supported; allowed: {list(MODES)}")
+        if isinstance(self.n_frames, bool) or not isinstance(self.n_frames, (int, np.integer)) \
+                or self.n_frames < 1:
+            raise ValueError(f"n_frames={self.n_frames!r} is invalid: must be an integer >= 1")
+        for name, lo_open in (("rheology_interval", True), ("frame_interval", True),
+                              ("target_strain", True), ("warmup_strain", False)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                    or v < 0 or (lo_open and v == 0):
+                raise ValueError(f"{name}={v!r} is invalid: must be a finite number "
+                                 f"{'> 0' if lo_open else '>= 0'}")
+        if self.mode == "steady":
+            self.increments("frame_interval")
+            self.increments("warmup_strain")
+
+    def increments(self, name) -> int:
+        """``name`` (a strain) as a whole number of rheology intervals; error otherwise."""
+        v = getattr(self, name)
+        k = round(v / self.rheology_interval)
+        if abs(k * self.rheology_interval - v) > 1e-9 * max(1.0, v) or (name != "warmup_strain"
+                                                                       and k < 1):
+            raise ValueError(
+                f"{name}={v!r} must be a whole multiple (>= 1) of rheology_interval="
+                f"{self.rheology_interval!r}")
+        return int(k)
+
+    def relevant(self) -> dict:
+        """The parameters that determine the data of this mode (hashed into the cache key)."""
+        d = {"mode": self.mode, "n_frames": int(self.n_frames)}
+        for k in _MODE_KWARGS[self.mode]:
+            d[k] = float(getattr(self, k))
+        return d
+
+
+def start_seed(seed: int, k: int) -> int:
+    """Packing seed of transient start ``k`` of a run with config seed ``seed``."""
+    return int(np.random.SeedSequence([int(seed), int(k)]).generate_state(1, dtype=np.uint32)[0])
+
+
+def _spec(mode, n_frames, kwargs) -> SamplingSpec:
+    unknown = sorted(set(kwargs) - set(_DEFAULTS))
+    if unknown:
+        raise TypeError(f"unknown sampling argument(s) {unknown}; allowed: {sorted(_DEFAULTS)}")
+    return SamplingSpec(mode=mode, n_frames=int(n_frames), **{**_DEFAULTS, **kwargs})
+
+
+def sampling_key(sim_config: SimConfig, mode: str, n_frames: int, **mode_kwargs) -> str:
+    """Hex hash identifying a dataset: the config without its seed, the sampling spec, the
+    fcn_env version and the file format version."""
+    return hashlib.sha256(json.dumps(_key_content(sim_config, _spec(mode, n_frames, mode_kwargs)),
+                                     sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _key_content(cfg: SimConfig, spec: SamplingSpec) -> dict:
+    c = cfg.to_dict()
+    c.pop("seed")
+    return {"config": c, "sampling": spec.relevant(), "fcn_env_version": fcn_env.__version__,
+            "format_version": FORMAT_VERSION}
+
+
+def run_path(cache_dir, sim_config: SimConfig, mode: str, n_frames: int, seed: int,
+             **mode_kwargs) -> Path:
+    """Where :func:`ensure_dataset` keeps the run of ``seed``."""
+    key = sampling_key(sim_config, mode, n_frames, **mode_kwargs)
+    return Path(cache_dir) / key / f"seed_{int(seed)}.h5"
+
+
+# ---------------------------------------------------------------------------- sampling
+class _Checkpointer:
+    """Periodic checkpoints of an unfinished run (``.partial`` + ``.simckpt``)."""
+
+    def __init__(self, path: Path, every_s: float):
+        self.partial = path.with_name(path.name + ".partial")
+        self.simckpt = path.with_name(path.name + ".simckpt")
+        self.every_s = float(every_s)
+        self._last = time.monotonic()
+
+    def due(self) -> bool:
+        return time.monotonic() - self._last >= self.every_s
+
+    def save(self, cfg, frames, rheo, meta, sim=None):
+        if sim is not None:
+            tmp = self.simckpt.with_name(self.simckpt.name + f".{os.getpid()}.tmp")
+            sim.save(tmp)
+            os.replace(tmp, self.simckpt)
+            meta = {**meta, "sim_strain": float(sim.state.strain)}
+        write_run(self.partial, cfg, frames, _rheo_arrays(rheo), meta, complete=False)
+        self._last = time.monotonic()
+
+    def load(self, cfg, spec):
+        """``(frames, rheo lists, meta, sim or None)`` of a usable checkpoint, else None."""
+        if not self.partial.exists():
+            return None
+        try:
+            run = read_run(self.partial, allow_incomplete=True)
+        except DatasetError as e:
+            log.warning("ignoring unusable checkpoint: %s", e)
+            return None
+        meta = run.attrs["meta"]
+        if run.config != cfg or meta.get("sampling") != spec.relevant():
+            log.warning("%s: checkpoint of another config; starting afresh", self.partial)
+            return None
+        sim = None
+        if spec.mode == "steady":
+            if not self.simckpt.exists():
+                return None
+            from fcn_env.simulator import Simulator
+
+            try:
+                sim = Simulator.load(self.simckpt)
+            except Exception as e:  # noqa: BLE001 - a broken checkpoint only costs a restart
+                log.warning("%s: unreadable simulator checkpoint (%s); starting afresh",
+                            self.simckpt, e)
+                return None
+            if float(sim.state.strain) != meta.get("sim_strain"):
+                log.warning("%s and %s disagree (interrupted while checkpointing); starting "
+                            "afresh", self.partial, self.simckpt)
+                return None
+        rheo = {k: list(np.asarray(v)) for k, v in run.rheology.items()}
+        return run.frames, rheo, meta, sim
+
+    def clear(self):
+        for p in (self.partial, self.simckpt):
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+
+
+def _rheo_arrays(rheo: dict) -> dict:
+    out = {}
+    for k, v in rheo.items():
+        out[k] = np.asarray(v, dtype=np.int64 if k in ("substeps", "start") else np.float64)
+    return out
+
+
+def _advance_and_record(rheo, sim, d, start=None):
+    """Advance the strain by ``d`` and append one rheology record; returns advance's dict."""
+    s0, t0 = float(sim.state.strain), float(sim.state.time)
+    sim.rheology(clear=True)
+    res = sim.advance(strain=d)
+    series = sim.rheology(clear=True)  # per-step series of the interval
+    st = sim.state
+    dt = float(st.time) - t0
+    # interval means: shear rate = strain / time, eta_r = stress / that (stress control)
+    rate = (float(st.strain) - s0) / dt if dt > 0 else float(res["shear_rate"])
+    eta = float(sim.target_stress) / rate if rate > 0 else float("inf")
+    if len(series["Z"]):
+        z, zmu = float(series["Z"][-1]), float(series["Z_mu"][-1])
+    else:
+        o = sim.observe()
+        z, zmu = float(o.Z), float(o.Z_mu)
+    rheo.setdefault("strain", []).append(float(st.strain))
+    rheo.setdefault("time", []).append(float(st.time))
+    rheo.setdefault("shear_rate", []).append(rate)
+    rheo.setdefault("eta_r", []).append(eta)
+    rheo.setdefault("Z", []).append(z)
+    rheo.setdefault("Z_mu", []).append(zmu)
+    rheo.setdefault("substeps", []).append(int(res["steps"]))
+    if start is not None:
+        rheo.setdefault("start", []).append(int(start))
+    return res
+
+
+def sample_run(sim_config: SimConfig, mode: str, n_frames: int, warmup_strain: float = 1.0,
+               frame_interval: float = 0.05, target_strain: float = 0.04,
+               rheology_interval: float = 0.01, progress: bool = True,
+               _checkpoint: _Checkpointer | None = None) -> RunData:
+    """Sample one run in memory (see the module docstring); returns a :class:`RunData`
+    whose ``attrs["meta"]`` describes the sampling (``write_run`` stores it)."""
+    if not isinstance(sim_config, SimConfig):
+        raise TypeError(f"sim_config must be a fcn_env.SimConfig, got {type(sim_config).__name__}")
+    spec = SamplingSpec(mode=mode, n_frames=int(n_frames), warmup_strain=warmup_strain,
+                        frame_interval=frame_interval, target_strain=target_strain,
+                        rheology_interval=rheology_interval)
+    if spec.mode == "steady":
+        frames, rheo, meta = _sample_steady(sim_config, spec, progress, _checkpoint)
+    else:
+        frames, rheo, meta = _sample_transient(sim_config, spec, progress, _checkpoint)
+    attrs = {"meta": meta, "complete": True, "fcn_env_version": fcn_env.__version__}
+    return RunData(config=sim_config, attrs=attrs, frames=frames, rheology=_rheo_arrays(rheo))
+
+
+def _base_meta(cfg, spec):
+    return {"sampling": spec.relevant(), "seed": int(cfg.seed), "jammed": False,
+            "cpu_time": 0.0, "wall_time": 0.0, "substeps": 0}
+
+
+def _bar(total, desc, progress, initial=0):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, desc=desc, disable=not progress, leave=False,
+                dynamic_ncols=True)
+
+
+def _sample_steady(cfg, spec, progress, ckpt):
+    from fcn_env.simulator import Simulator
+
+    n_warm = spec.increments("warmup_strain")
+    per = spec.increments("frame_interval")
+    total = n_warm + (spec.n_frames - 1) * per
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    resumed = ckpt.load(cfg, spec) if ckpt is not None else None
+    if resumed is not None:
+        frames, rheo, meta, sim = resumed
+        done = int(meta["increments_done"])
+        log.info("resuming %s at strain %.4g with %d frames", ckpt.partial, sim.state.strain,
+                 len(frames))
+    else:
+        frames, rheo, meta, done = [], {}, _base_meta(cfg, spec), 0
+        sim = Simulator(cfg)
+        if n_warm == 0:
+            frames.append(frame_from_sim(sim))
+    cpu_before, wall_before = meta["cpu_time"], meta["wall_time"]
+    bar = _bar(total, f"steady seed={cfg.seed}", progress, initial=done)
+    try:
+        while done < total and len(frames) < spec.n_frames:
+            res = _advance_and_record(rheo, sim, spec.rheology_interval)
+            done += 1
+            meta["substeps"] += int(res["steps"])
+            bar.update(1)
+            if res["jammed"]:
+                meta["jammed"] = True
+                meta["jammed_at_strain"] = float(sim.state.strain)
+                log.warning("seed %d shear-jammed at strain %.4g after %d of %d frames; the run "
+                            "is stored with the frames so far", cfg.seed, sim.state.strain,
+                            len(frames), spec.n_frames)
+                break
+            if done >= n_warm and (done - n_warm) % per == 0:
+                frames.append(frame_from_sim(sim))
+                bar.set_postfix(frames=len(frames))
+                if ckpt is not None and ckpt.due() and len(frames) < spec.n_frames:
+                    meta.update(increments_done=done,
+                                cpu_time=cpu_before + time.process_time() - cpu0,
+                                wall_time=wall_before + time.perf_counter() - wall0)
+                    ckpt.save(cfg, frames, rheo, meta, sim=sim)
+    finally:
+        bar.close()
+    meta.update(increments_done=done, cpu_time=cpu_before + time.process_time() - cpu0,
+                wall_time=wall_before + time.perf_counter() - wall0, n_frames_written=len(frames))
+    return frames, rheo, meta
+
+
+def _sample_transient(cfg, spec, progress, ckpt):
+    from fcn_env.simulator import Simulator
+
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    resumed = ckpt.load(cfg, spec) if ckpt is not None else None
+    if resumed is not None:
+        frames, rheo, meta, _ = resumed
+        log.info("resuming %s with %d of %d starts done", ckpt.partial, len(frames), spec.n_frames)
+    else:
+        frames, rheo, meta = [], {}, _base_meta(cfg, spec)
+        meta["jammed_starts"] = []
+    cpu_before, wall_before = meta["cpu_time"], meta["wall_time"]
+    bar = _bar(spec.n_frames, f"transient seed={cfg.seed}", progress, initial=len(frames))
+    try:
+        for k in range(len(frames), spec.n_frames):
+            sim = Simulator(cfg.replace(seed=start_seed(cfg.seed, k)))
+            remaining = spec.target_strain
+            while remaining > 1e-12:
+                d = min(spec.rheology_interval, remaining)
+                if remaining - d < 1e-9 * spec.target_strain:
+                    d = remaining
+                res = _advance_and_record(rheo, sim, d, start=k)
+                remaining -= d
+                meta["substeps"] += int(res["steps"])
+                if res["jammed"]:
+                    meta["jammed_starts"].append(k)
+                    log.warning("start %d (seed %d) shear-jammed at strain %.4g before the "
+                                "target %.4g; its frame is the jammed state", k, sim.config.seed,
+                                sim.state.strain, spec.target_strain)
+                    break
+            frames.append(frame_from_sim(sim))
+            bar.update(1)
+            if ckpt is not None and ckpt.due() and len(frames) < spec.n_frames:
+                meta.update(cpu_time=cpu_before + time.process_time() - cpu0,
+                            wall_time=wall_before + time.perf_counter() - wall0)
+                ckpt.save(cfg, frames, rheo, meta)
+    finally:
+        bar.close()
+    meta["jammed"] = bool(meta["jammed_starts"])
+    meta.update(cpu_time=cpu_before + time.process_time() - cpu0,
+                wall_time=wall_before + time.perf_counter() - wall0, n_frames_written=len(frames))
+    return frames, rheo, meta
+
+
+# ---------------------------------------------------------------------------- cache
+@contextlib.contextmanager
+def _locked(path: Path):
+    import fcntl
+
+    lock = path.with_name(path.name + ".lock")
+    with open(lock, "a+") as fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+
+
+def _check_cached(path: Path, cfg: SimConfig, spec: SamplingSpec, verify: str) -> None:
+    run = read_run(path, frames=(verify == "full"))
+    meta = run.attrs.get("meta", {})
+    if run.config != cfg:
+        raise DatasetError(f"{path}: holds config {run.config}, expected {cfg} (a foreign file "
+                           "in the cache directory?)")
+    if meta.get("sampling") != spec.relevant():
+        raise DatasetError(f"{path}: sampled with {meta.get('sampling')}, expected "
+                           f"{spec.relevant()}")
+
+
+def ensure_dataset(sim_config: SimConfig, mode: str, n_frames: int, seeds, cache_dir,
+                   progress: bool = True, on_corrupt: str = "raise", verify: str = "full",
+                   checkpoint_seconds: float = 60.0, **mode_kwargs) -> list[Path]:
+    """Make sure ``cache_dir/<key>/seed_<s>.h5`` exists and is complete for every seed;
+    return the paths (in the order of ``seeds``).
+
+    Args:
+        sim_config: the condition; its ``seed`` is replaced by each of ``seeds``.
+        mode, n_frames, **mode_kwargs: see :func:`sample_run`.
+        on_corrupt: ``"raise"`` (default): an existing unreadable/inconsistent file raises
+            :class:`DatasetError` naming it; ``"regenerate"``: it is renamed ``*.corrupt``
+            and sampled again.
+        verify: ``"full"`` reads every cached file back completely (checksums included);
+            ``"header"`` only its attributes.
+        checkpoint_seconds: wall time between checkpoints of a run being sampled.
+    """
+    if not isinstance(sim_config, SimConfig):
+        raise TypeError(f"sim_config must be a fcn_env.SimConfig, got {type(sim_config).__name__}")
+    if on_corrupt not in ("raise", "regenerate"):
+        raise ValueError(f"on_corrupt={on_corrupt!r} is not supported; allowed: "
+                         "['raise', 'regenerate']")
+    if verify not in ("full", "header"):
+        raise ValueError(f"verify={verify!r} is not supported; allowed: ['full', 'header']")
+    spec = _spec(mode, n_frames, mode_kwargs)
+    if isinstance(seeds, (int, np.integer)):
+        seeds = [int(seeds)]
+    seeds = [int(s) for s in seeds]
+    if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
+        raise ValueError(f"seeds={seeds!r} must be a non-empty list of distinct integers >= 0")
+    content = _key_content(sim_config, spec)
+    key = hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
+    d = Path(cache_dir) / key
+    d.mkdir(parents=True, exist_ok=True)
+    info = d / "sampling.json"
+    if not info.exists():
+        tmp = d / f".sampling.json.{os.getpid()}.tmp"
+        tmp.write_text(json.dumps(content, indent=2, sort_keys=True))
+        os.replace(tmp, info)
+    kw = {k: getattr(spec, k) for k in _DEFAULTS}
+    paths = []
+    for s in seeds:
+        cfg = sim_config.replace(seed=s)
+        path = d / f"seed_{s}.h5"
+        with _locked(path):
+            if path.exists():
+                try:
+                    _check_cached(path, cfg, spec, verify)
+                    log.info("reusing %s", path)
+                    paths.append(path)
+                    continue
+                except DatasetError as e:
+                    if on_corrupt == "raise":
+                        raise DatasetError(
+                            f"cached run is unusable: {e}. Delete the file or run with "
+                            "on_corrupt='regenerate'") from e
+                    bad = path.with_name(path.name + ".corrupt")
+                    log.warning("%s; moving it to %s and sampling again", e, bad)
+                    os.replace(path, bad)
+            ckpt = _Checkpointer(path, checkpoint_seconds)
+            run = sample_run(cfg, spec.mode, spec.n_frames, progress=progress, _checkpoint=ckpt,
+                             **kw)
+            meta = dict(run.attrs["meta"], sampling_key=key)
+            write_run(path, cfg, run.frames, run.rheology, meta, complete=True)
+            ckpt.clear()
+            log.info("wrote %s (%d frames, %.1f CPU s)", path, len(run.frames), meta["cpu_time"])
+        paths.append(path)
+    return paths
+
+
+# ---------------------------------------------------------------------------- CLI
+def _main(cfg) -> list[str]:
+    from omegaconf import OmegaConf
+
+    try:
+        from hydra.utils import to_absolute_path
+    except ImportError:  # pragma: no cover
+        to_absolute_path = os.path.abspath
+    sim = OmegaConf.to_container(cfg.sim, resolve=True)
+    sim_config = SimConfig.from_dict(sim)
+    seeds = OmegaConf.to_container(cfg.seeds) if OmegaConf.is_list(cfg.seeds) else cfg.seeds
+    paths = ensure_dataset(
+        sim_config, cfg.mode, cfg.n_frames, seeds, to_absolute_path(str(cfg.cache_dir)),
+        progress=bool(cfg.progress), on_corrupt=cfg.on_corrupt, verify=cfg.verify,
+        checkpoint_seconds=float(cfg.checkpoint_seconds), warmup_strain=float(cfg.warmup_strain),
+        frame_interval=float(cfg.frame_interval), target_strain=float(cfg.target_strain),
+        rheology_interval=float(cfg.rheology_interval))
+    for p in paths:
+        print(p)
+    return [str(p) for p in paths]
+
+
+def _hydra_entry():
+    import hydra
+
+    conf_dir = str(Path(__file__).resolve().parent.parent / "conf")
+    main = hydra.main(version_base="1.3", config_path=conf_dir, config_name="sample")(_main)
+    main()
+
+
+if __name__ == "__main__":
+    _hydra_entry()
