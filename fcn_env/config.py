@@ -1,0 +1,191 @@
+"""Simulation configuration: one frozen, validated dataclass.
+
+Units (code units, used everywhere inside :mod:`fcn_env`)
+---------------------------------------------------------
+* length: the small-particle radius ``a = 1``;
+* viscous force: ``6 pi eta0 = 1`` (so ``eta0 = 1/(6 pi)``);
+* force: ``F0 = 1`` (the Critical Load force) when ``critical_load > 0``.
+  In the rate-independent limit (``critical_load = 0``) there is no physical force
+  scale: forces are measured in the same unit (call it ``F*``), the imposed stress
+  ``stress`` is in ``sigma* = F*/(6 pi a^2)`` and only the stiffness ratio
+  ``kn / (stress * a)`` matters (the rheology is stress-independent for rigid particles);
+* stress: reported as ``sigma / sigma0`` with ``sigma0 = F0 / (6 pi a^2)`` (LF-DEM's
+  convention; the paper writes ``F0/a^2``, which differs by the factor ``6 pi``);
+* shear rate: in units of ``F0 / (6 pi eta0 a^2)``; with these units two
+  non-interacting particles under stress control shear at exactly
+  ``shear_rate = stress`` and ``eta_r = 1``;
+* time: ``1 / shear-rate unit``; strain is dimensionless.
+
+The 2D monolayer counts as a slab of thickness ``a``: stresses are forces per ``a * L``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, fields
+
+__all__ = ["SimConfig", "ConfigError"]
+
+
+class ConfigError(ValueError):
+    """A configuration value is outside what the simulator accepts."""
+
+
+#: Highest area fraction the packing generator is asked to reach.  Random bidisperse
+#: disks (size ratio 1.4) jam near phi_J ~ 0.84, the largest value the generator is asked for.
+PHI_MAX = 0.84
+
+
+def _bad(name, value, allowed):
+    return ConfigError(f"SimConfig.{name}={value!r} is invalid: {allowed}")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Parameters of one 2D LF-DEM simulation (see module docstring for units).
+
+    Every field is validated in ``__post_init__``; a bad value raises
+    :class:`ConfigError` naming the field, the value and what is allowed.
+    """
+
+    #: number of disks N (bidisperse; N_small/N_large = size_ratio**2 for equal areas)
+    n_particles: int = 400
+    #: area fraction phi = sum(pi a_i^2) / (Lx Ly)
+    phi: float = 0.76
+    #: large/small radius ratio
+    size_ratio: float = 1.4
+    #: "stress" (imposed sigma_xy, the paper's setting) or "rate" (imposed shear rate)
+    control: str = "stress"
+    #: imposed shear stress sigma_xy / sigma0 (stress control)
+    stress: float = 10.0
+    #: imposed shear rate (rate control), units F0/(6 pi eta0 a^2); 0 = quiescent fluid
+    shear_rate: float = 0.0
+    #: sliding friction coefficient mu_s (0 disables tangential springs)
+    mu_s: float = 0.5
+    #: rolling friction coefficient mu_r (0 disables rolling springs)
+    mu_r: float = 0.0
+    #: Critical Load Model force F0 in force units (1 = the CLM; 0 = rate-independent)
+    critical_load: float = 1.0
+    #: normal spring constant (force/length); None = kn_per_stress * stress scale
+    kn: float | None = None
+    #: automatic kn = kn_per_stress * max(stress, 1) (LF-DEM scales kn with the stress).
+    #: With the default 1000 the mean overlap stays ~1e-3 a at phi <= 0.80.
+    kn_per_stress: float = 1000.0
+    #: tangential (sliding) spring constant over kn
+    kt_ratio: float = 0.5
+    #: rolling spring constant over kn
+    kr_ratio: float = 0.5
+    #: lubrication regularisation delta (in units of the reduced gap xi = 2h/(a_i+a_j))
+    lub_delta: float = 1e-3
+    #: lubrication range: pairs with reduced gap xi < lub_max_gap interact
+    lub_max_gap: float = 0.5
+    #: maximum displacement per step (units of a) used by the adaptive time step
+    disp_max: float = 2e-3
+    #: "euler" or "predictor_corrector"
+    integrator: str = "euler"
+    #: seed of the initial packing
+    seed: int = 0
+    #: box aspect ratio Ly / Lx
+    aspect: float = 1.0
+    #: Verlet skin of the neighbour list (units of a)
+    skin: float = 0.4
+    #: shear-jamming criterion: eta_r above 1/jam_rate (i.e. shear rate below
+    #: jam_rate * stress) ...
+    jam_rate: float = 1e-4
+    #: ... for the time a free suspension would need to shear by this strain
+    jam_strain: float = 0.02
+    #: a step whose largest overlap exceeds this (units of a) aborts with a diagnosis
+    max_overlap_abort: float = 0.2
+    #: linear solver: "auto" (factor reuse + preconditioned CG), "direct" (factor every step)
+    solver: str = "auto"
+    #: refactor the resistance matrix when preconditioned CG needs more iterations than this
+    refactor_iters: int = 5
+    #: relative residual of the preconditioned CG solves
+    solver_rtol: float = 1e-6
+
+    # ------------------------------------------------------------------ validation
+    def __post_init__(self):
+        def num(name, lo=None, hi=None, lo_open=False, hi_open=False, allowed=None):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise _bad(name, v, allowed or "must be a real number")
+            if not math.isfinite(v):
+                raise _bad(name, v, allowed or "must be finite")
+            if lo is not None and (v < lo or (lo_open and v == lo)):
+                raise _bad(name, v, allowed)
+            if hi is not None and (v > hi or (hi_open and v == hi)):
+                raise _bad(name, v, allowed)
+
+        if isinstance(self.n_particles, bool) or not isinstance(self.n_particles, int):
+            raise _bad("n_particles", self.n_particles, "must be an integer >= 2")
+        if self.n_particles < 2:
+            raise _bad("n_particles", self.n_particles, "must be an integer >= 2")
+        num("phi", 0.0, PHI_MAX, lo_open=True,
+            allowed=f"area fraction must lie in (0, {PHI_MAX}] (random bidisperse disks jam near 0.84)")
+        num("size_ratio", 1.0, 10.0, allowed="large/small radius ratio must lie in [1, 10]")
+        if self.control not in ("stress", "rate"):
+            raise _bad("control", self.control, "must be 'stress' or 'rate'")
+        num("stress", 0.0, lo_open=True, allowed="imposed stress sigma/sigma0 must be > 0")
+        num("shear_rate", 0.0, allowed="shear rate must be >= 0 (0 = quiescent fluid)")
+        num("mu_s", 0.0, allowed="sliding friction must be >= 0")
+        num("mu_r", 0.0, allowed="rolling friction must be >= 0")
+        num("critical_load", 0.0, allowed="critical load F0 must be >= 0 (0 = rate-independent)")
+        if self.kn is not None:
+            num("kn", 0.0, lo_open=True, allowed="spring constant must be > 0 (or None for automatic)")
+        num("kn_per_stress", 0.0, lo_open=True, allowed="must be > 0")
+        num("kt_ratio", 0.0, lo_open=True, allowed="must be > 0")
+        num("kr_ratio", 0.0, lo_open=True, allowed="must be > 0")
+        num("lub_delta", 0.0, 1.0, lo_open=True, allowed="regularisation must lie in (0, 1]")
+        num("lub_max_gap", 0.0, 5.0, lo_open=True, allowed="reduced gap cutoff must lie in (0, 5]")
+        num("disp_max", 0.0, 0.1, lo_open=True, allowed="displacement per step must lie in (0, 0.1] a")
+        if self.integrator not in ("euler", "predictor_corrector"):
+            raise _bad("integrator", self.integrator, "must be 'euler' or 'predictor_corrector'")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise _bad("seed", self.seed, "must be a non-negative integer")
+        num("aspect", 0.1, 10.0, allowed="Ly/Lx must lie in [0.1, 10]")
+        num("skin", 0.0, 2.0, lo_open=True, allowed="neighbour skin must lie in (0, 2] a")
+        num("jam_rate", 0.0, 1.0, lo_open=True, allowed="must lie in (0, 1]")
+        num("jam_strain", 0.0, lo_open=True, allowed="must be > 0")
+        num("max_overlap_abort", 0.0, 1.0, lo_open=True, allowed="must lie in (0, 1] a")
+        if self.solver not in ("auto", "direct"):
+            raise _bad("solver", self.solver, "must be 'auto' or 'direct'")
+        if isinstance(self.refactor_iters, bool) or not isinstance(self.refactor_iters, int) \
+                or self.refactor_iters < 1:
+            raise _bad("refactor_iters", self.refactor_iters, "must be an integer >= 1")
+        num("solver_rtol", 0.0, 1e-3, lo_open=True, allowed="must lie in (0, 1e-3]")
+
+    # ------------------------------------------------------------------ derived values
+    @property
+    def kn_value(self) -> float:
+        """The normal spring constant actually used (force per length, F = kn * overlap)."""
+        if self.kn is not None:
+            return float(self.kn)
+        scale = self.stress if self.control == "stress" else self.shear_rate
+        return float(self.kn_per_stress * max(scale, 1.0))
+
+    @property
+    def kt_value(self) -> float:
+        return self.kt_ratio * self.kn_value
+
+    @property
+    def kr_value(self) -> float:
+        return self.kr_ratio * self.kn_value
+
+    def replace(self, **changes) -> SimConfig:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SimConfig:
+        """Build from a mapping; unknown keys raise a ConfigError naming them."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ConfigError(
+                f"unknown SimConfig field(s) {unknown}; allowed: {sorted(names)}")
+        return cls(**dict(d))
+

@@ -1,0 +1,216 @@
+"""Contact springs: normal repulsion, Cundall–Strack sliding and Luding-style rolling friction.
+
+Conventions (code units: force F0 = 1, length a = 1):
+
+* A listed pair (i, j) is in contact when ``overlap = a_i + a_j - r_ij > 0``;
+  ``n = (r_i - r_j)/r`` points from j to i and ``t = z x n``.
+* Normal force on i: ``F_N = kn * overlap * n`` (no radius scaling of kn; LF-DEM instead uses
+  ``kn * (a_i + a_j)/2 * overlap``).
+* Sliding: the stretch ``xi`` (a 2-vector) accumulates the tangential slip velocity of the contact
+  points, ``slip = U_i - U_j - (a_i Omega_i + a_j Omega_j) t`` (full velocities, Lees–Edwards image
+  velocity included), and is re-projected on the current tangent line before use.  Force on i
+  ``F_T = -kt xi``; torques ``-a_i (n x F_T)`` on i and ``-a_j (n x F_T)`` on j.
+* Rolling: ``psi`` accumulates ``a_ij (Omega_j - Omega_i) t`` with ``a_ij = 2 a_i a_j/(a_i + a_j)``;
+  quasi-force ``F_R = kr psi`` gives the torque ``a_ij (n x F_R)`` on i and the opposite on j and no
+  force.  (LF-DEM applies a_i and a_j on the two particles; we use the reduced radius on both, so
+  rolling torques are equal and opposite.)
+* Coulomb: ``|F_T| <= mu_s F_lim``, ``|F_R| <= mu_r F_lim``; beyond, the stretch is rescaled onto the
+  cone and the contact is sliding.  Critical Load Model: friction acts only when
+  ``kn * overlap > F0``, with ``F_lim = kn * overlap - F0`` (as LF-DEM); below it the contact is
+  frictionless and its stretches are reset.  With F0 = 0, ``F_lim = F_N``.
+* States: 0 no contact, 1 frictionless contact, 2 frictional sticking, 3 frictional sliding.
+
+Unused terms cost nothing: the kernels are specialised on the flags ``use_slide`` / ``use_roll``
+(both False when mu_s = mu_r = 0) so a frictionless scene never touches the stretch arrays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def contact_forces(radii, pairs, dx, dy, r, xi, psi, kn, kt, kr, mu_s, mu_r, F0,
+                   use_slide, use_roll, F, fn_out, ft_out, fr_out, state, S):
+    """Spring forces for the current geometry; caps and resets the stretches in place.
+
+    Writes the generalized force ``F`` (3N: Fx, Fy, Tz), per-pair normal force magnitude,
+    tangential force on i (m, 2), rolling quasi-force (m, 2), state, and the virial
+    ``S = sum r_ij (x) f_i`` (2x2; stress is -sym(S)/V).  Returns (n_contacts, max_overlap).
+    """
+    F[:] = 0.0
+    S[:, :] = 0.0
+    n_contact = 0
+    max_ov = 0.0
+    for p in range(pairs.shape[0]):
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        ai = radii[i]
+        aj = radii[j]
+        ov = ai + aj - r[p]
+        fn_out[p] = 0.0
+        ft_out[p, 0] = 0.0
+        ft_out[p, 1] = 0.0
+        fr_out[p, 0] = 0.0
+        fr_out[p, 1] = 0.0
+        if ov <= 0.0:
+            state[p] = 0
+            if use_slide:
+                xi[p, 0] = 0.0
+                xi[p, 1] = 0.0
+            if use_roll:
+                psi[p, 0] = 0.0
+                psi[p, 1] = 0.0
+            continue
+        n_contact += 1
+        if ov > max_ov:
+            max_ov = ov
+        nx = dx[p] / r[p]
+        ny = dy[p] / r[p]
+        fn = kn * ov
+        fn_out[p] = fn
+        fx = fn * nx
+        fy = fn * ny
+        st = 1
+        flim = fn - F0
+        if (use_slide or use_roll) and flim > 0.0:
+            st = 2
+            if use_slide:
+                # re-project the stretch on the tangent line (n may have turned)
+                d = xi[p, 0] * nx + xi[p, 1] * ny
+                xi[p, 0] -= d * nx
+                xi[p, 1] -= d * ny
+                tx = -kt * xi[p, 0]
+                ty = -kt * xi[p, 1]
+                mag = np.sqrt(tx * tx + ty * ty)
+                cap = mu_s * flim
+                if mag > cap:
+                    s = cap / mag
+                    xi[p, 0] *= s
+                    xi[p, 1] *= s
+                    tx *= s
+                    ty *= s
+                    st = 3
+                ft_out[p, 0] = tx
+                ft_out[p, 1] = ty
+                fx += tx
+                fy += ty
+                # torque of the tangential force at the contact point: z.(n x F_T)
+                nxt = nx * ty - ny * tx
+                F[3 * i + 2] -= ai * nxt
+                F[3 * j + 2] -= aj * nxt
+            if use_roll:
+                d = psi[p, 0] * nx + psi[p, 1] * ny
+                psi[p, 0] -= d * nx
+                psi[p, 1] -= d * ny
+                rx = kr * psi[p, 0]
+                ry = kr * psi[p, 1]
+                mag = np.sqrt(rx * rx + ry * ry)
+                cap = mu_r * flim
+                if mag > cap:
+                    s = cap / mag
+                    psi[p, 0] *= s
+                    psi[p, 1] *= s
+                    rx *= s
+                    ry *= s
+                    st = 3
+                fr_out[p, 0] = rx
+                fr_out[p, 1] = ry
+                aij = 2.0 * ai * aj / (ai + aj)
+                tq = aij * (nx * ry - ny * rx)
+                F[3 * i + 2] += tq
+                F[3 * j + 2] -= tq
+        else:
+            if use_slide:
+                xi[p, 0] = 0.0
+                xi[p, 1] = 0.0
+            if use_roll:
+                psi[p, 0] = 0.0
+                psi[p, 1] = 0.0
+        state[p] = st
+        F[3 * i] += fx
+        F[3 * i + 1] += fy
+        F[3 * j] -= fx
+        F[3 * j + 1] -= fy
+        S[0, 0] += dx[p] * fx
+        S[0, 1] += dx[p] * fy
+        S[1, 0] += dy[p] * fx
+        S[1, 1] += dy[p] * fy
+    return n_contact, max_ov
+
+
+@njit(cache=True)
+def contact_velocities(radii, pairs, dx, dy, r, state, U, shear_rate, use_slide, use_roll,
+                       slip, roll):
+    """Slip and rolling velocities of frictional contacts for non-affine velocities U.
+
+    Full velocities: affine relative velocity ``shear_rate * dy`` (minimum image, so the
+    Lees–Edwards image velocity is included) and ambient rotation ``-shear_rate/2``.
+    Returns the largest tangential slip speed among sliding contacts.
+    """
+    vmax = 0.0
+    om_inf = -0.5 * shear_rate
+    for p in range(pairs.shape[0]):
+        if state[p] < 2:
+            continue
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        ai = radii[i]
+        aj = radii[j]
+        nx = dx[p] / r[p]
+        ny = dy[p] / r[p]
+        tx, ty = -ny, nx
+        oi = U[3 * i + 2] + om_inf
+        oj = U[3 * j + 2] + om_inf
+        if use_slide:
+            ux = U[3 * i] - U[3 * j] + shear_rate * dy[p]
+            uy = U[3 * i + 1] - U[3 * j + 1]
+            w = ai * oi + aj * oj
+            sx = ux - w * tx
+            sy = uy - w * ty
+            d = sx * nx + sy * ny
+            sx -= d * nx
+            sy -= d * ny
+            slip[p, 0] = sx
+            slip[p, 1] = sy
+            if state[p] == 3:
+                v = np.sqrt(sx * sx + sy * sy)
+                if v > vmax:
+                    vmax = v
+        if use_roll:
+            aij = 2.0 * ai * aj / (ai + aj)
+            roll[p, 0] = aij * (oj - oi) * tx
+            roll[p, 1] = aij * (oj - oi) * ty
+    return vmax
+
+
+@njit(cache=True)
+def advance_springs(state, xi, psi, slip, roll, dt, use_slide, use_roll):
+    """Stretch increments of frictional contacts: xi += slip dt, psi += roll dt."""
+    for p in range(state.shape[0]):
+        if state[p] < 2:
+            continue
+        if use_slide:
+            xi[p, 0] += slip[p, 0] * dt
+            xi[p, 1] += slip[p, 1] * dt
+        if use_roll:
+            psi[p, 0] += roll[p, 0] * dt
+            psi[p, 1] += roll[p, 1] * dt
+
+
+@njit(cache=True)
+def transfer_springs(old_keys, old_xi, old_psi, new_keys, new_xi, new_psi):
+    """Carry stretches of pairs present in both sorted key lists (key = i * N + j)."""
+    new_xi[:, :] = 0.0
+    new_psi[:, :] = 0.0
+    a = 0
+    for b in range(new_keys.shape[0]):
+        k = new_keys[b]
+        while a < old_keys.shape[0] and old_keys[a] < k:
+            a += 1
+        if a < old_keys.shape[0] and old_keys[a] == k:
+            new_xi[b, 0] = old_xi[a, 0]
+            new_xi[b, 1] = old_xi[a, 1]
+            new_psi[b, 0] = old_psi[a, 0]
+            new_psi[b, 1] = old_psi[a, 1]

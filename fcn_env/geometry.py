@@ -1,0 +1,70 @@
+"""Lees–Edwards periodic box.
+
+Convention: the box is ``[0, Lx) x [0, Ly)``; the periodic image of the box at ``y + Ly`` is
+displaced by ``+shift`` in x, where ``shift = strain * Ly`` (mod Lx) and it moves with velocity
+``+shear_rate * Ly`` relative to the box.  Simple shear: ``u_inf = shear_rate * y * x_hat``.
+
+All kernels take the box explicitly (``Lx, Ly, shift``) and are numba-compiled.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def min_image(dx, dy, Lx, Ly, shift):
+    """Lees–Edwards minimum image of a separation (dx, dy) = r_i - r_j.
+
+    Returns (dx, dy, k) where k is the number of boxes crossed in y (the image of j that is
+    nearest to i sits k boxes above the box, so its affine velocity is shear_rate * k * Ly higher).
+    """
+    k = np.floor(dy / Ly + 0.5)
+    dy = dy - k * Ly
+    dx = dx - k * shift
+    dx = dx - np.floor(dx / Lx + 0.5) * Lx
+    return dx, dy, k
+
+
+@njit(cache=True)
+def wrap_positions(pos, Lx, Ly, shift):
+    """Bring positions back into the box in place, applying the Lees–Edwards shift.
+
+    A disk that leaves through the top (y >= Ly) re-enters at y - Ly with x - shift.
+    Positions only are changed: velocities are stored as non-affine, which are continuous
+    across the boundary.
+    """
+    n = pos.shape[0]
+    for i in range(n):
+        ky = np.floor(pos[i, 1] / Ly)
+        if ky != 0.0:
+            pos[i, 1] -= ky * Ly
+            pos[i, 0] -= ky * shift
+        pos[i, 0] -= np.floor(pos[i, 0] / Lx) * Lx
+        # guard against round-off putting a coordinate exactly on the upper edge
+        if pos[i, 0] >= Lx:
+            pos[i, 0] -= Lx
+        if pos[i, 1] >= Ly:
+            pos[i, 1] -= Ly
+
+
+def box_for(radii: np.ndarray, phi: float, aspect: float = 1.0) -> tuple[float, float]:
+    """Box (Lx, Ly) holding disks of the given radii at area fraction phi, Ly = aspect * Lx."""
+    area = float(np.pi * np.sum(radii**2))
+    Lx = np.sqrt(area / (phi * aspect))
+    return float(Lx), float(aspect * Lx)
+
+
+def bidisperse_radii(n: int, size_ratio: float) -> np.ndarray:
+    """Radii 1 and size_ratio with equal total area of each species (small ones first).
+
+    N_small / N_large = size_ratio**2 (1.96 for 1.4: 265 small, 135 large for N = 400).
+    """
+    n_small = int(round(n * size_ratio**2 / (1.0 + size_ratio**2)))
+    n_small = min(max(n_small, 1 if n > 1 else n), n)
+    if size_ratio == 1.0:
+        n_small = n
+    radii = np.ones(n)
+    radii[n_small:] = size_ratio
+    return radii

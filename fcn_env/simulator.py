@@ -1,0 +1,634 @@
+"""The 2D LF-DEM simulator: state, one time step, stress control, observables, checkpoints.
+
+One step (DESIGN §2.4–2.5):
+
+1. neighbour list check (rebuild + spring transfer + new sparse pattern when stale);
+2. pair geometry (Lees–Edwards minimum image);
+3. contact springs (explicit, capped by Coulomb and the Critical Load Model);
+4. assembly of the resistance matrix R and the strain forcing F_E (shear rate 1);
+5. one solve with two right-hand sides: ``R U_H = F_E`` and ``R U_C = F_contact + F_ext``;
+6. stress control: ``shear_rate = (sigma_target - sigma_C,xy) / sigma_H,xy`` so that the total
+   ``sigma_xy = shear_rate * sigma_H,xy + sigma_C,xy`` equals the target to round-off;
+   (rate control imposes the shear rate instead);
+7. adaptive time step ``dt = disp_max / max(max |U'|, max sliding speed, shear_rate * a)`` and
+   Euler or predictor–corrector update of positions, angles, strain and spring stretches.
+
+Units are those of :mod:`fcn_env.config`; stresses leave the simulator in sigma0 units.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time as _time
+from dataclasses import dataclass, field
+
+import h5py
+import numpy as np
+
+from fcn_env import contacts, hydro
+from fcn_env.config import ConfigError, SimConfig
+from fcn_env.geometry import bidisperse_radii, box_for, wrap_positions
+from fcn_env.neighbors import find_pairs, list_is_stale, pair_separations
+from fcn_env.packing import random_packing
+from fcn_env.solver import ResistanceSolver
+
+SIX_PI = 6.0 * np.pi
+CHECKPOINT_FORMAT = 1
+
+
+class SimulationError(RuntimeError):
+    """The simulation cannot continue (blow-up, absurd overlap); the message says why."""
+
+
+@dataclass
+class SimState:
+    """Snapshot of the configuration (copies; editing them does not change the simulator)."""
+
+    positions: np.ndarray
+    angles: np.ndarray
+    radii: np.ndarray
+    box: tuple
+    strain: float
+    time: float
+    shift: float
+
+
+@dataclass
+class Observation:
+    """Contacts, stresses and labels of the current configuration (see docs/architecture.md)."""
+
+    contact_pairs: np.ndarray
+    contact_states: np.ndarray
+    normal_forces: np.ndarray
+    tangential_forces: np.ndarray
+    rolling_forces: np.ndarray
+    stress: np.ndarray
+    stress_parts: dict
+    shear_rate: float
+    eta_r: float
+    Z: float
+    Z_mu: float
+    Z_nr: float
+    Z_mu_nr: float
+    frictional_fraction: float
+    node_labels: np.ndarray
+    edge_labels: np.ndarray
+    strain: float
+    time: float
+    jammed: bool
+    max_overlap: float
+    mean_overlap: float
+    extra: dict = field(default_factory=dict)
+
+    def __getitem__(self, key):  # mapping-style access for convenience
+        return getattr(self, key)
+
+    def keys(self):
+        return [k for k in self.__dataclass_fields__]
+
+
+@dataclass
+class _Eval:
+    """Everything one force/velocity evaluation produces."""
+
+    shear_rate: float
+    U: np.ndarray
+    U_H: np.ndarray
+    U_C: np.ndarray
+    dx: np.ndarray
+    dy: np.ndarray
+    r: np.ndarray
+    n_contact: int
+    max_overlap: float
+    S_contact: np.ndarray
+    S_lub_H: np.ndarray
+    S_lub_C: np.ndarray
+    sigma_H: float
+    sigma_C: float
+
+
+class Simulator:
+    """2D LF-DEM simulation of a sheared bidisperse suspension (see module docstring).
+
+    Parameters
+    ----------
+    config:
+        A :class:`SimConfig`.  The packing is drawn from ``config.seed``.
+    """
+
+    def __init__(self, config: SimConfig, *, _arrays=None):
+        if not isinstance(config, SimConfig):
+            raise ConfigError(f"config must be a SimConfig, got {type(config).__name__}")
+        self.config = config
+        if _arrays is None:
+            radii = bidisperse_radii(config.n_particles, config.size_ratio)
+            box = box_for(radii, config.phi, config.aspect)
+            rng = np.random.default_rng(config.seed)
+            pos = random_packing(radii, box, rng)
+            angles = np.zeros(len(radii))
+        else:
+            pos, radii, box, angles = _arrays
+        self.n = len(radii)
+        self.radii = np.ascontiguousarray(radii, dtype=np.float64)
+        self.Lx, self.Ly = float(box[0]), float(box[1])
+        self.pos = np.ascontiguousarray(pos, dtype=np.float64).copy()
+        self.angles = np.ascontiguousarray(angles, dtype=np.float64).copy()
+        wrap_positions(self.pos, self.Lx, self.Ly, 0.0)
+        self.strain = 0.0
+        self.time = 0.0
+        self.volume = self.Lx * self.Ly  # monolayer = slab of thickness a = 1
+        self.target_stress = float(config.stress)
+        self.shear_rate = float(config.shear_rate) if config.control == "rate" else 0.0
+        self.external_force = np.zeros((self.n, 3))
+        self.kn = config.kn_value
+        self.kt = config.kt_value
+        self.kr = config.kr_value
+        self.use_slide = config.mu_s > 0.0
+        self.use_roll = config.mu_r > 0.0
+        self.jammed = False
+        self._low_time = 0.0
+        self.steps = 0
+        self.timings = dict.fromkeys(
+            ("neighbors", "contacts", "assembly", "solve", "stress", "integrate"), 0.0)
+        self.solver = ResistanceSolver(config.solver, config.refactor_iters, config.solver_rtol)
+        self._X0 = np.zeros((2, 3 * self.n))
+        self._rheo = {k: [] for k in ("strain", "time", "shear_rate", "eta_r", "Z", "Z_mu")}
+        self.r_list = 2.0 * self.radii.max() * (1.0 + 0.5 * config.lub_max_gap) + config.skin
+        self.pairs = np.zeros((0, 2), dtype=np.int64)
+        self.keys = np.zeros(0, dtype=np.int64)
+        self.xi = np.zeros((0, 2))
+        self.psi = np.zeros((0, 2))
+        self._rebuild_list()
+        self.last_eta_r = float("nan")
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_arrays(cls, config: SimConfig, positions, radii, box, angles=None) -> Simulator:
+        """Start from given disks: positions (N, 2), radii (N,), box = (Lx, Ly)."""
+        pos = np.asarray(positions, dtype=np.float64)
+        rad = np.asarray(radii, dtype=np.float64)
+        if pos.ndim != 2 or pos.shape[1] != 2:
+            raise ConfigError(f"positions must have shape (N, 2), got {pos.shape}")
+        if rad.shape != (pos.shape[0],):
+            raise ConfigError(f"radii must have shape ({pos.shape[0]},), got {rad.shape}")
+        if pos.shape[0] < 2:
+            raise ConfigError(f"need at least 2 particles, got {pos.shape[0]}")
+        if not np.all(np.isfinite(pos)):
+            raise ConfigError("positions contain NaN or inf")
+        if not np.all(np.isfinite(rad)) or np.any(rad <= 0):
+            raise ConfigError("radii must be finite and > 0")
+        box = tuple(float(b) for b in box)
+        if len(box) != 2 or not all(np.isfinite(box)) or min(box) <= 0:
+            raise ConfigError(f"box must be (Lx, Ly) with positive finite entries, got {box}")
+        if angles is None:
+            angles = np.zeros(len(rad))
+        cfg = config
+        if config.n_particles != len(rad):
+            cfg = config.replace(n_particles=len(rad))
+        return cls(cfg, _arrays=(pos, rad, box, np.asarray(angles, dtype=np.float64)))
+
+    # ------------------------------------------------------------------ state
+    @property
+    def box(self) -> tuple:
+        return (self.Lx, self.Ly)
+
+    @property
+    def shift(self) -> float:
+        return float(np.fmod(self.strain * self.Ly, self.Lx) % self.Lx)
+
+    def _shift_at(self, strain):
+        return float(np.fmod(strain * self.Ly, self.Lx) % self.Lx)
+
+    @property
+    def state(self) -> SimState:
+        return SimState(self.pos.copy(), self.angles.copy(), self.radii.copy(), self.box,
+                        float(self.strain), float(self.time), self.shift)
+
+    # ------------------------------------------------------------------ neighbour list
+    def _rebuild_list(self):
+        t0 = _time.perf_counter()
+        cfg = self.config
+        wrap_positions(self.pos, self.Lx, self.Ly, self.shift)
+        pairs = find_pairs(self.pos, self.radii, self.box, self.shift, cfg.lub_max_gap,
+                           skin=cfg.skin)
+        keys = pairs[:, 0] * self.n + pairs[:, 1]
+        xi = np.zeros((len(pairs), 2))
+        psi = np.zeros((len(pairs), 2))
+        contacts.transfer_springs(self.keys, self.xi, self.psi, keys, xi, psi)
+        self.pairs, self.keys, self.xi, self.psi = pairs, keys, xi, psi
+        self._rebuild_list_from(pairs)
+        self.timings["neighbors"] += _time.perf_counter() - t0
+
+    def _list_stale(self):
+        d = np.sqrt((self._disp**2).sum(axis=1).max()) if self.n else 0.0
+        return list_is_stale(d, self.strain - self._strain_at_build, self.r_list,
+                             self.config.skin)
+
+    # ------------------------------------------------------------------ one evaluation
+    def _evaluate(self, pos, strain, xi, psi, solver, X0, target_stress, shear_rate):
+        """Forces, velocities and stress control at (pos, strain, springs); caps springs."""
+        cfg = self.config
+        tm = self.timings
+        t0 = _time.perf_counter()
+        dx, dy, r, _k = pair_separations(pos, self.pairs, self.Lx, self.Ly, self._shift_at(strain))
+        S_c = np.zeros((2, 2))
+        n_contact, max_ov = contacts.contact_forces(
+            self.radii, self.pairs, dx, dy, r, xi, psi, self.kn, self.kt, self.kr,
+            cfg.mu_s, cfg.mu_r, cfg.critical_load, self.use_slide, self.use_roll,
+            self.F_C, self.fn, self.ft, self.fr, self.cstate, S_c)
+        t1 = _time.perf_counter()
+        hydro.assemble(self.radii, self.pairs, dx, dy, r, cfg.lub_delta, cfg.lub_max_gap,
+                       self.indptr, self.loc_ii, self.loc_ij, self.loc_ji, self.data,
+                       self.F_E, self.coef)
+        t2 = _time.perf_counter()
+        B = np.empty((2, 3 * self.n))
+        B[0] = self.F_E
+        B[1] = self.F_C
+        B[1] += self.external_force.reshape(-1)
+        X = solver.solve(self.data, B, X0)
+        t3 = _time.perf_counter()
+        U_H, U_C = X[0], X[1]
+        S_H = hydro.lubrication_forces(self.pairs, dx, dy, r, self.coef, U_H, 1.0, self.flub)
+        S_C = hydro.lubrication_forces(self.pairs, dx, dy, r, self.coef, U_C, 0.0, self.flub)
+        V = self.volume
+        # xy components of -sym(virial)/V in code units; solvent 2 eta0 E: eta0 = 1/(6 pi)
+        sig_H = 1.0 / SIX_PI - 0.5 * (S_H[0, 1] + S_H[1, 0]) / V
+        sig_C = -0.5 * (S_C[0, 1] + S_C[1, 0] + S_c[0, 1] + S_c[1, 0]) / V
+        if cfg.control == "stress":
+            gd = (target_stress / SIX_PI - sig_C) / sig_H
+        else:
+            gd = shear_rate
+        U = gd * U_H + U_C
+        tm["contacts"] += t1 - t0
+        tm["assembly"] += t2 - t1
+        tm["solve"] += t3 - t2
+        tm["stress"] += _time.perf_counter() - t3
+        if not (np.isfinite(gd) and np.all(np.isfinite(U))):
+            raise SimulationError(self._diagnose("non-finite velocities", max_ov, gd))
+        if max_ov > cfg.max_overlap_abort:
+            raise SimulationError(self._diagnose(
+                f"overlap {max_ov:.3g} a exceeds max_overlap_abort={cfg.max_overlap_abort}",
+                max_ov, gd))
+        return _Eval(gd, U, U_H, U_C, dx, dy, r, n_contact, max_ov, S_c, S_H, S_C, sig_H, sig_C)
+
+    def _diagnose(self, what, max_ov, gd):
+        cfg = self.config
+        return (f"simulation stopped at step {self.steps}, strain {self.strain:.5g}: {what} "
+                f"(shear rate {gd!r}, kn={self.kn:g}, stress={self.target_stress:g}, "
+                f"phi={cfg.phi}, disp_max={cfg.disp_max}). Stiffer springs (kn) or a smaller "
+                f"disp_max usually cure this; phi near jamming may simply not flow.")
+
+    def _timestep(self, ev, vslip):
+        cfg = self.config
+        U = ev.U
+        ux = U[0::3]
+        uy = U[1::3]
+        vmax = np.sqrt((ux * ux + uy * uy).max())
+        rate = abs(ev.shear_rate)
+        scale = max(vmax, vslip, rate)
+        floor = cfg.jam_rate * (self.target_stress if cfg.control == "stress"
+                                else max(cfg.shear_rate, 1.0))
+        return cfg.disp_max / max(scale, floor)
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, dt_limit=None, strain_goal=None):
+        """One time step.
+
+        ``dt_limit`` caps dt (to land on a requested time); ``strain_goal`` caps dt so that the
+        strain does not pass it with the shear rate of this step (exact for Euler).
+        """
+        if self._list_stale():
+            self._rebuild_list()
+        cfg = self.config
+        if cfg.integrator == "euler":
+            ev, dt = self._step_euler(dt_limit, strain_goal)
+        else:
+            ev, dt = self._step_pc(dt_limit, strain_goal)
+        self.steps += 1
+        self.shear_rate = ev.shear_rate
+        # shear jamming: the shear rate stays below jam_rate * free-suspension rate
+        if cfg.control == "stress":
+            if ev.shear_rate < cfg.jam_rate * self.target_stress:
+                self._low_time += dt
+            else:
+                self._low_time = 0.0
+            if self._low_time * self.target_stress >= cfg.jam_strain:
+                self.jammed = True
+            eta = self.target_stress / ev.shear_rate if ev.shear_rate != 0 else np.inf
+        else:
+            sig = ev.shear_rate * ev.sigma_H + ev.sigma_C
+            eta = sig / (ev.shear_rate / SIX_PI) if ev.shear_rate != 0 else np.nan
+        self.last_eta_r = float(eta)
+        nf = int(np.count_nonzero(self.cstate >= 2))
+        rh = self._rheo
+        rh["strain"].append(self.strain)
+        rh["time"].append(self.time)
+        rh["shear_rate"].append(ev.shear_rate)
+        rh["eta_r"].append(eta)
+        rh["Z"].append(2.0 * ev.n_contact / self.n)
+        rh["Z_mu"].append(2.0 * nf / self.n)
+        return dt
+
+    def _velocities_and_slip(self, pos, strain, xi, psi, solver, X0):
+        ev = self._evaluate(pos, strain, xi, psi, solver, X0, self.target_stress, self.shear_rate)
+        vslip = contacts.contact_velocities(
+            self.radii, self.pairs, ev.dx, ev.dy, ev.r, self.cstate, ev.U, ev.shear_rate,
+            self.use_slide, self.use_roll, self.slip, self.roll)
+        return ev, vslip
+
+    def _move(self, pos, ang, U, gd, y_affine, dt):
+        pos[:, 0] += (U[0::3] + gd * y_affine) * dt
+        pos[:, 1] += U[1::3] * dt
+        ang += (U[2::3] - 0.5 * gd) * dt
+
+    def _limit_dt(self, dt, gd, dt_limit, strain_goal):
+        if dt_limit is not None:
+            dt = min(dt, dt_limit)
+        if strain_goal is not None and gd > 0:
+            dt = min(dt, max(strain_goal - self.strain, 0.0) / gd)
+        return dt
+
+    def _step_euler(self, dt_limit, strain_goal):
+        ev, vslip = self._velocities_and_slip(self.pos, self.strain, self.xi, self.psi,
+                                              self.solver, self._X0)
+        t0 = _time.perf_counter()
+        self._X0[0] = ev.U_H
+        self._X0[1] = ev.U_C
+        dt = self._limit_dt(self._timestep(ev, vslip), ev.shear_rate, dt_limit, strain_goal)
+        contacts.advance_springs(self.cstate, self.xi, self.psi, self.slip, self.roll, dt,
+                                 self.use_slide, self.use_roll)
+        self._move(self.pos, self.angles, ev.U, ev.shear_rate, self.pos[:, 1].copy(), dt)
+        self._disp[:, 0] += ev.U[0::3] * dt
+        self._disp[:, 1] += ev.U[1::3] * dt
+        self.strain += ev.shear_rate * dt
+        self.time += dt
+        wrap_positions(self.pos, self.Lx, self.Ly, self.shift)
+        self.timings["integrate"] += _time.perf_counter() - t0
+        return ev, dt
+
+    def _step_pc(self, dt_limit, strain_goal):
+        pos0 = self.pos.copy()
+        ang0 = self.angles.copy()
+        ev0, vslip0 = self._velocities_and_slip(self.pos, self.strain, self.xi, self.psi,
+                                                self.solver, self._X0)
+        self._X0[0] = ev0.U_H
+        self._X0[1] = ev0.U_C
+        # the corrected shear rate is not known yet: the goal is met to O(dt^2) only
+        dt = self._limit_dt(self._timestep(ev0, vslip0), ev0.shear_rate, dt_limit, strain_goal)
+        fr0 = self.cstate >= 2
+        slip0 = self.slip.copy()
+        roll0 = self.roll.copy()
+        xi0 = self.xi.copy()
+        psi0 = self.psi.copy()
+        # predictor
+        pos1 = pos0.copy()
+        ang1 = ang0.copy()
+        self._move(pos1, ang1, ev0.U, ev0.shear_rate, pos0[:, 1], dt)
+        xi1 = xi0 + slip0 * dt * fr0[:, None]
+        psi1 = psi0 + roll0 * dt * fr0[:, None]
+        strain1 = self.strain + ev0.shear_rate * dt
+        ev1, _v = self._velocities_and_slip(pos1, strain1, xi1, psi1, self.solver, self._X0)
+        t0 = _time.perf_counter()
+        fr1 = (self.cstate >= 2)[:, None]
+        # corrector: trapezoidal average of the two velocity evaluations
+        self.pos[:] = pos0
+        self.angles[:] = ang0
+        self._move(self.pos, self.angles, ev0.U, ev0.shear_rate, pos0[:, 1], 0.5 * dt)
+        self._move(self.pos, self.angles, ev1.U, ev1.shear_rate, pos1[:, 1], 0.5 * dt)
+        keep = fr0[:, None]
+        self.xi[:] = xi0 + 0.5 * dt * (slip0 * keep + self.slip * fr1 * keep)
+        self.psi[:] = psi0 + 0.5 * dt * (roll0 * keep + self.roll * fr1 * keep)
+        Ua = 0.5 * (ev0.U + ev1.U)
+        self._disp[:, 0] += Ua[0::3] * dt
+        self._disp[:, 1] += Ua[1::3] * dt
+        gd = 0.5 * (ev0.shear_rate + ev1.shear_rate)
+        self.strain += gd * dt
+        self.time += dt
+        wrap_positions(self.pos, self.Lx, self.Ly, self.shift)
+        # the shear rate reported for this step is the one used on average
+        ev1.shear_rate = gd
+        ev1.U = Ua
+        self.timings["integrate"] += _time.perf_counter() - t0
+        return ev1, dt
+
+    def advance(self, strain=None, time=None, progress=False, stop_on_jam=True):
+        """Advance by a strain increment or a time increment (exactly one of them).
+
+        Returns ``{strain, time, steps, jammed, wall_time, shear_rate, eta_r}``.  Under stress
+        control a shear-jammed sample stops early with ``jammed=True`` (unless stop_on_jam=False).
+        """
+        if (strain is None) == (time is None):
+            raise ValueError("advance() needs exactly one of strain= or time=")
+        w0 = _time.perf_counter()
+        steps0 = self.steps
+        if strain is not None:
+            strain = float(strain)
+            if not np.isfinite(strain) or strain < 0:
+                raise ValueError(f"advance(strain={strain!r}): must be a finite value >= 0")
+            if self.config.control == "rate" and self.shear_rate == 0 and strain > 0:
+                raise ValueError("advance(strain=...) with shear_rate=0 never gets there; "
+                                 "use advance(time=...)")
+            goal = self.strain + strain
+            bar = _bar(progress, strain, "strain")
+            last = self.strain
+            while self.strain < goal - 1e-12 * max(1.0, abs(goal)):
+                self.step(strain_goal=goal)
+                if bar is not None:
+                    bar.update(max(0.0, min(self.strain, goal) - last))
+                    last = min(self.strain, goal)
+                if self.jammed and stop_on_jam:
+                    break
+        else:
+            time = float(time)
+            if not np.isfinite(time) or time < 0:
+                raise ValueError(f"advance(time={time!r}): must be a finite value >= 0")
+            goal = self.time + time
+            bar = _bar(progress, time, "time")
+            last = self.time
+            while self.time < goal - 1e-15 * max(1.0, goal):
+                self.step(dt_limit=goal - self.time)
+                if bar is not None:
+                    bar.update(self.time - last)
+                    last = self.time
+                if self.jammed and stop_on_jam:
+                    break
+        if bar is not None:
+            bar.close()
+        return {"strain": self.strain, "time": self.time, "steps": self.steps - steps0,
+                "jammed": self.jammed, "wall_time": _time.perf_counter() - w0,
+                "shear_rate": self.shear_rate, "eta_r": self.last_eta_r}
+
+    # ------------------------------------------------------------------ observables
+    def rheology(self, clear=False) -> dict:
+        """Per-step time series (strain, time, shear_rate, eta_r, Z, Z_mu) since the last clear."""
+        out = {k: np.asarray(v, dtype=np.float64) for k, v in self._rheo.items()}
+        if clear:
+            for v in self._rheo.values():
+                v.clear()
+        return out
+
+    def observe(self) -> Observation:
+        """Contacts, forces, stresses and labels of the current configuration (no side effects)."""
+        cfg = self.config
+        if self._list_stale():
+            self._rebuild_list()
+        xi = self.xi.copy()
+        psi = self.psi.copy()
+        solver = ResistanceSolver("direct")
+        solver.set_pattern(self.indptr, self.indices)
+        saved_t = dict(self.timings)
+        ev = self._evaluate(self.pos, self.strain, xi, psi, solver, None, self.target_stress,
+                            self.shear_rate)
+        self.timings = saved_t
+        gd = ev.shear_rate
+        V = self.volume
+        S_lub = hydro.lubrication_forces(self.pairs, ev.dx, ev.dy, ev.r, self.coef, ev.U, gd,
+                                         self.flub)
+        inc = self.cstate > 0
+        idx = np.nonzero(inc)[0]
+        pairs = self.pairs[idx]
+        dxy = np.column_stack([ev.dx[idx], ev.dy[idx]])
+        nvec = dxy / ev.r[idx, None]
+        fn = self.fn[idx]
+        ft = self.ft[idx]
+
+        def part(S):
+            S = -0.5 * (S + S.T) / V
+            return SIX_PI * S  # sigma0 units
+
+        S_n = dxy.T @ (fn[:, None] * nvec)
+        S_t = dxy.T @ ft
+        parts = {
+            "solvent": gd * np.array([[0.0, 1.0], [1.0, 0.0]]),
+            "lubrication": part(S_lub),
+            "contact_normal": part(S_n),
+            "contact_tangential": part(S_t),
+        }
+        stress = sum(parts.values())
+        states = self.cstate[idx].astype(np.int8)
+        fric = states >= 2
+        n = self.n
+        zc = np.bincount(pairs.ravel(), minlength=n)
+        zf = np.bincount(pairs[fric].ravel(), minlength=n)
+        node = (zf > 0).astype(np.int8)
+        nonrattler = zf >= 2
+        nnr = int(nonrattler.sum())
+        Z_nr = float(zc[nonrattler].sum() / nnr) if nnr else 0.0
+        Z_mu_nr = float(zf[nonrattler].sum() / nnr) if nnr else 0.0
+        ov = self.radii[pairs[:, 0]] + self.radii[pairs[:, 1]] - ev.r[idx]
+        if cfg.control == "stress":
+            eta = self.target_stress / gd if gd != 0 else np.inf
+        else:
+            eta = stress[0, 1] / gd if gd != 0 else np.nan
+        return Observation(
+            contact_pairs=pairs.copy(), contact_states=states,
+            normal_forces=fn.copy(), tangential_forces=ft.copy(),
+            rolling_forces=self.fr[idx].copy(), stress=stress, stress_parts=parts,
+            shear_rate=float(gd), eta_r=float(eta), Z=2.0 * len(idx) / n,
+            Z_mu=2.0 * int(fric.sum()) / n, Z_nr=Z_nr, Z_mu_nr=Z_mu_nr,
+            frictional_fraction=float(fric.mean()) if len(idx) else 0.0,
+            node_labels=node, edge_labels=fric.astype(np.int8), strain=float(self.strain),
+            time=float(self.time), jammed=bool(self.jammed),
+            max_overlap=float(ov.max()) if len(ov) else 0.0,
+            mean_overlap=float(ov.mean()) if len(ov) else 0.0,
+            extra={"velocities": ev.U.reshape(n, 3).copy(), "sigma_H": ev.sigma_H,
+                   "sigma_C": ev.sigma_C})
+
+    # ------------------------------------------------------------------ checkpoints
+    def save(self, path):
+        """Write an HDF5 checkpoint atomically (temporary file, then rename)."""
+        path = os.fspath(path)
+        tmp = path + ".tmp"
+        with h5py.File(tmp, "w") as f:
+            f.attrs["format"] = CHECKPOINT_FORMAT
+            from fcn_env import __version__
+
+            f.attrs["version"] = __version__
+            f.attrs["config"] = json.dumps(self.config.to_dict())
+            for name in ("pos", "angles", "radii", "pairs", "xi", "psi", "_disp", "_X0",
+                         "external_force"):
+                f.create_dataset(name, data=getattr(self, name))
+            if self.solver.factor_data is not None:
+                f.create_dataset("factor_data", data=self.solver.factor_data)
+            for name in ("Lx", "Ly", "strain", "time", "target_stress", "shear_rate",
+                         "_low_time", "_strain_at_build", "last_eta_r"):
+                f.attrs[name] = float(getattr(self, name))
+            f.attrs["steps"] = int(self.steps)
+            f.attrs["jammed"] = bool(self.jammed)
+            f.attrs["complete"] = True
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path) -> Simulator:
+        """Restore a checkpoint written by :meth:`save`; continuing is bit-identical."""
+        path = os.fspath(path)
+        try:
+            f = h5py.File(path, "r")
+        except OSError as e:
+            raise SimulationError(f"cannot open checkpoint {path!r}: {e}") from e
+        with f:
+            if not f.attrs.get("complete", False) or "format" not in f.attrs:
+                raise SimulationError(f"{path!r} is not a complete fcn_env checkpoint")
+            if int(f.attrs["format"]) != CHECKPOINT_FORMAT:
+                raise SimulationError(f"{path!r}: checkpoint format {f.attrs['format']} "
+                                      f"(this version reads {CHECKPOINT_FORMAT})")
+            cfg = SimConfig.from_dict(json.loads(f.attrs["config"]))
+            sim = cls(cfg, _arrays=(f["pos"][...], f["radii"][...],
+                                    (f.attrs["Lx"], f.attrs["Ly"]), f["angles"][...]))
+            for name in ("strain", "time", "target_stress", "shear_rate", "_low_time",
+                         "_strain_at_build", "last_eta_r"):
+                setattr(sim, name, float(f.attrs[name]))
+            sim.pos[:] = f["pos"][...]
+            sim.steps = int(f.attrs["steps"])
+            sim.jammed = bool(f.attrs["jammed"])
+            pairs = f["pairs"][...].astype(np.int64)
+            sim.keys = pairs[:, 0] * sim.n + pairs[:, 1]
+            sim.pairs = pairs
+            sim.xi = f["xi"][...]
+            sim.psi = f["psi"][...]
+            strain_at_build = sim._strain_at_build
+            sim._install_pattern()
+            sim._strain_at_build = strain_at_build
+            sim._disp = f["_disp"][...]
+            sim._X0 = f["_X0"][...]
+            sim.external_force = f["external_force"][...]
+            if "factor_data" in f:
+                sim.solver.factorize(f["factor_data"][...])
+        return sim
+
+    def _install_pattern(self):
+        """Re-create per-pair arrays and the matrix pattern for the current pair list."""
+        xi, psi, keys = self.xi, self.psi, self.keys
+        saved_pos = self.pos.copy()
+        self._rebuild_list_from(self.pairs)
+        self.xi, self.psi, self.keys = xi, psi, keys
+        self.pos[:] = saved_pos
+
+    def _rebuild_list_from(self, pairs):
+        m = len(pairs)
+        (self.indptr, self.indices, self.loc_ii, self.loc_ij,
+         self.loc_ji) = hydro.build_pattern(self.n, pairs)
+        self.data = np.zeros(len(self.indices))
+        self.F_E = np.zeros(3 * self.n)
+        self.F_C = np.zeros(3 * self.n)
+        self.coef = np.zeros((m, 7))
+        self.fn = np.zeros(m)
+        self.ft = np.zeros((m, 2))
+        self.fr = np.zeros((m, 2))
+        self.cstate = np.zeros(m, dtype=np.int8)
+        self.slip = np.zeros((m, 2))
+        self.roll = np.zeros((m, 2))
+        self.flub = np.zeros((m, 2))
+        self.solver.set_pattern(self.indptr, self.indices)
+        self._disp = np.zeros((self.n, 2))
+        self._strain_at_build = self.strain
+
+
+def _bar(progress, total, unit):
+    if not progress:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, unit=unit, bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} {unit} "
+                "[{elapsed}<{remaining}]")
