@@ -1,0 +1,165 @@
+"""fcn_env.graph: the graph builder against a brute-force search, features, labels, PyG."""
+
+import numpy as np
+import pytest
+
+from fcn_env.graph import (
+    EDGE_FEATURES,
+    GraphObs,
+    build_graph,
+    edge_contact_states,
+    edge_labels,
+    pairs_reference,
+    to_pyg,
+)
+
+
+def _random_config(n=40, phi=0.6, seed=0, shift_frac=0.37):
+    rng = np.random.default_rng(seed)
+    radii = np.where(np.arange(n) % 3 == 0, 1.4, 1.0)
+    area = np.pi * np.sum(radii**2) / phi
+    lx = np.sqrt(area / 1.3)
+    ly = area / lx
+    pos = rng.random((n, 2)) * [lx, ly]
+    return pos, radii, (lx, ly), shift_frac * lx
+
+
+def _crossing_config(shift):
+    """Two disks touching across the top/bottom boundary through the sheared image."""
+    lx, ly = 12.0, 10.0
+    radii = np.array([1.0, 1.0, 1.4])
+    # particle 1 near the top at x = 3; its image below the box sits at x = 3 - shift
+    pos = np.array([[(3.0 - shift) % lx + 0.3, 0.5], [3.0, ly - 1.2], [7.0, 5.0]])
+    return pos, radii, (lx, ly)
+
+
+def _as_set(pairs):
+    return {tuple(p) for p in np.asarray(pairs).tolist()}
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("shift_frac", [0.0, 0.37, 0.91])
+def test_pairs_match_brute_force(seed, shift_frac):
+    pos, radii, box, shift = _random_config(seed=seed, shift_frac=shift_frac)
+    g = build_graph(pos, radii, box, shift, max_gap=0.5)
+    ref_pairs, rdx, rdy, rr = pairs_reference(pos, radii, box, shift, 0.5)
+    m = len(ref_pairs)
+    assert m > 10
+    assert g.edge_links.shape == (2 * m, 2)
+    assert _as_set(g.edge_links[:m]) == _as_set(ref_pairs)
+    # first half i<j, second half the reverses in the same order
+    assert np.all(g.edge_links[:m, 0] < g.edge_links[:m, 1])
+    np.testing.assert_array_equal(g.edge_links[m:], g.edge_links[:m, ::-1])
+    # features of link (i -> j): r_j - r_i = -(r_i - r_j) of the reference
+    lookup = {p: k for k, p in enumerate(map(tuple, ref_pairs.tolist()))}
+    k = np.array([lookup[tuple(p)] for p in g.edge_links[:m].tolist()])
+    np.testing.assert_allclose(g.edges[:m, 0], rr[k], rtol=1e-6)
+    np.testing.assert_allclose(g.edges[:m, 1], -rdx[k], atol=1e-5)
+    np.testing.assert_allclose(g.edges[:m, 2], -rdy[k], atol=1e-5)
+    np.testing.assert_allclose(g.edges[m:, 1], rdx[k], atol=1e-5)
+    np.testing.assert_allclose(g.edges[:m, 3], -rdy[k] / rr[k], atol=1e-6)
+    np.testing.assert_allclose(g.edges[:m, 4], -rdx[k] / rr[k], atol=1e-6)
+
+
+def test_pair_across_lees_edwards_boundary():
+    shift = 4.7
+    pos, radii, box = _crossing_config(shift)
+    g = build_graph(pos, radii, box, shift, max_gap=0.5)
+    ref = pairs_reference(pos, radii, box, shift, 0.5)[0]
+    assert (0, 1) in _as_set(ref)
+    assert _as_set(g.edge_links[: len(g.edge_links) // 2]) == _as_set(ref)
+    # link 0 -> 1 points up through the boundary: from (x0, 0.5) to the image of 1 at
+    # (3 - shift, -1.2): dy = -1.7, dx = -0.3
+    k = [tuple(p) for p in g.edge_links.tolist()].index((0, 1))
+    np.testing.assert_allclose(g.edges[k, 1:3], [-0.3, -1.7], atol=1e-5)
+    # without the shift the same positions are far apart: the LE image is what connects them
+    g0 = build_graph(pos, radii, box, 0.0, max_gap=0.5)
+    assert (0, 1) not in _as_set(g0.edge_links)
+
+
+def test_node_features_dtypes_and_gap_features():
+    pos, radii, box, shift = _random_config(phi=0.75, seed=3)
+    g = build_graph(pos, radii, box, shift, edge_features="paper+gap",
+                    node_features="radius+coordination")
+    assert isinstance(g, GraphObs)
+    assert g.nodes.dtype == np.float32 and g.edges.dtype == np.float32
+    assert g.edge_links.dtype == np.int64
+    assert g.nodes.shape == (len(radii), 2) and g.edges.shape[1] == 6
+    np.testing.assert_array_equal(g.nodes[:, 0], radii.astype(np.float32))
+    i, j = g.edge_links[:, 0], g.edge_links[:, 1]
+    gap = g.edges[:, 0].astype(np.float64) - radii[i] - radii[j]
+    np.testing.assert_allclose(g.edges[:, 5], gap, atol=1e-5)
+    # coordination = number of overlapping neighbours
+    half = len(i) // 2
+    touching = g.edges[:half, 5] < 0
+    z = np.bincount(i[:half][touching], minlength=len(radii)) + \
+        np.bincount(j[:half][touching], minlength=len(radii))
+    np.testing.assert_array_equal(g.nodes[:, 1], z)
+    assert z.sum() > 0
+    gx = build_graph(pos, radii, box, shift, edge_features="paper+xi")
+    s = radii[i] + radii[j]
+    np.testing.assert_allclose(gx.edges[:, 5], 2 * gap / s, atol=1e-5)
+    assert np.all(gx.edges[:, 5] < 0.5)
+    assert set(EDGE_FEATURES) == {"paper", "paper+gap", "paper+xi"}
+
+
+def test_max_gap_cutoff_is_the_reduced_gap():
+    pos, radii, box, shift = _random_config(seed=4)
+    for max_gap in (0.05, 0.5, 1.5):
+        g = build_graph(pos, radii, box, shift, max_gap=max_gap, edge_features="paper+xi")
+        ref = pairs_reference(pos, radii, box, shift, max_gap)[0]
+        assert len(g.edge_links) == 2 * len(ref)
+        if len(ref):
+            assert g.edges[:, 5].max() < max_gap
+
+
+def test_empty_graph():
+    radii = np.ones(3)
+    pos = np.array([[1.0, 1.0], [10.0, 10.0], [1.0, 10.0]])
+    g = build_graph(pos, radii, (20.0, 20.0), 3.0)
+    assert g.edges.shape == (0, 5) and g.edge_links.shape == (0, 2)
+    assert g.nodes.shape == (3, 1)
+
+
+def test_bad_options_name_the_parameter():
+    pos, radii, box, shift = _random_config()
+    with pytest.raises(ValueError, match="edge_features='nope'.*allowed"):
+        build_graph(pos, radii, box, shift, edge_features="nope")
+    with pytest.raises(ValueError, match="node_features='nope'.*allowed"):
+        build_graph(pos, radii, box, shift, node_features="nope")
+    with pytest.raises(ValueError, match="max_gap"):
+        build_graph(pos, radii, box, shift, max_gap=-1.0)
+    with pytest.raises(ValueError, match="radii"):
+        build_graph(pos, radii[:-1], box, shift)
+
+
+def test_edge_labels_and_states():
+    links = np.array([[0, 1], [1, 2], [0, 3], [1, 0], [2, 1], [3, 0]])
+    pairs = np.array([[1, 2], [0, 1]])
+    states = np.array([3, 1], dtype=np.int8)
+    np.testing.assert_array_equal(edge_contact_states(links, pairs, states), [1, 3, 0, 1, 3, 0])
+    lab = edge_labels(links, pairs, states)
+    assert lab.dtype == np.int8
+    np.testing.assert_array_equal(lab, [0, 1, 0, 0, 1, 0])
+    np.testing.assert_array_equal(edge_labels(links, np.zeros((0, 2)), np.zeros(0)), 0)
+    # a frictional contact that is no edge of the graph is an error, unless ignored
+    with pytest.raises(ValueError, match="not edges of the graph"):
+        edge_labels(links, np.array([[2, 3]]), np.array([2]))
+    np.testing.assert_array_equal(
+        edge_labels(links, np.array([[2, 3]]), np.array([2]), missing="ignore"), 0)
+
+
+def test_to_pyg():
+    import torch
+    pos, radii, box, shift = _random_config(seed=5)
+    g = build_graph(pos, radii, box, shift)
+    y = np.arange(len(radii)) % 2
+    d = to_pyg(g, y=y, strain=0.5)
+    assert d.num_nodes == len(radii)
+    assert d.x.dtype == torch.float32 and d.edge_attr.dtype == torch.float32
+    assert d.edge_index.dtype == torch.int64
+    np.testing.assert_array_equal(d.edge_index.numpy(), g.edge_links.T)
+    np.testing.assert_array_equal(d.edge_attr.numpy(), g.edges)
+    np.testing.assert_array_equal(d.y.numpy(), y)
+    assert d.strain == 0.5
+    d.validate(raise_on_error=True)
