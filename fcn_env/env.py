@@ -23,6 +23,8 @@ from fcn_env.graph import (
 
 __all__ = ["REWARDS", "ShearSuspensionEnv"]
 
+_RAGGED_KEYS = ("edge_labels", "contact_state", "contact_pairs", "contact_states",
+                "normal_forces", "tangential_forces")
 _SIM_FIELDS = tuple(f.name for f in dataclasses.fields(SimConfig))
 
 
@@ -95,6 +97,17 @@ class ShearSuspensionEnv(gym.Env):
     ``check_env`` requires identical info for identical seeds; the last step's wall time is
     always available as ``env.unwrapped.last_wall_time``.
 
+    ## Vector environments
+
+    Graph observations do not batch: ``SyncVectorEnv``/``AsyncVectorEnv`` (the latter with
+    ``shared_memory=False``) return a tuple of graphs.  Gymnasium's vector envs stack info
+    arrays and assume equal shapes across sub-envs, which the per-edge and per-contact entries
+    (``edge_labels``, ``contact_state``, ``contact_pairs``, ``contact_states``,
+    ``normal_forces``, ``tangential_forces``) do not have; make the envs with
+    ``ragged_info="list"`` to get those entries as Python lists (stored per sub-env in an
+    object array by the vector env).  Fixed-size entries (``node_labels``, ``stress``,
+    scalars) stay numpy in both modes.
+
     ## Rewards
 
     ``reward=None`` or ``"zero"``: always 0 (the env is a simulator first).
@@ -130,7 +143,7 @@ class ShearSuspensionEnv(gym.Env):
     * ``strain_per_step=0.01``; ``stress_low``, ``stress_high`` (action bounds);
     * ``node_features="radius"``, ``edge_features="paper"``, ``edge_max_gap=None``;
     * ``reward=None``, ``target_eta_r=100.0``; ``terminate_on_jam=True``; ``max_strain=None``;
-    * ``wall_time_info=False``;
+    * ``wall_time_info=False``; ``ragged_info="ndarray" | "list"`` (see Vector environments);
     * ``render_mode=None | "rgb_array"``, ``render_size=480`` (pixels).
 
     Set ``env.unwrapped.predicted_labels`` to an (N,) array to overlay a prediction in
@@ -159,6 +172,7 @@ class ShearSuspensionEnv(gym.Env):
         terminate_on_jam: bool = True,
         max_strain: float | None = None,
         wall_time_info: bool = False,
+        ragged_info: str = "ndarray",
         **sim_fields: Any,
     ):
         unknown = sorted(set(sim_fields) - set(_SIM_FIELDS))
@@ -167,7 +181,7 @@ class ShearSuspensionEnv(gym.Env):
                 f"ShearSuspensionEnv got unknown argument(s) {unknown}; allowed: the SimConfig "
                 f"fields {list(_SIM_FIELDS)} and strain_per_step, stress_low, stress_high, "
                 "render_mode, render_size, node_features, edge_features, edge_max_gap, reward, "
-                "target_eta_r, terminate_on_jam, max_strain, wall_time_info")
+                "target_eta_r, terminate_on_jam, max_strain, wall_time_info, ragged_info")
         self.config = SimConfig(**sim_fields)
         if self.config.control != "stress":
             raise ConfigError(
@@ -226,6 +240,10 @@ class ShearSuspensionEnv(gym.Env):
         self.render_mode = render_mode
         self.render_size = int(render_size)
         self.wall_time_info = bool(wall_time_info)
+        if ragged_info not in ("ndarray", "list"):
+            raise ValueError(f"ragged_info={ragged_info!r} is not supported; allowed: "
+                             "['ndarray', 'list']")
+        self.ragged_info = ragged_info
         self.last_wall_time = 0.0
 
         self.action_space = spaces.Box(low=np.float32(lo), high=np.float32(hi), shape=(1,),
@@ -403,6 +421,9 @@ class ShearSuspensionEnv(gym.Env):
             "jammed": jammed,
         }
         self.last_wall_time = float(last.get("wall_time", 0.0))
+        if self.ragged_info == "list":
+            for k in _RAGGED_KEYS:
+                info[k] = info[k].tolist()
         if self.wall_time_info:
             info["wall_time"] = self.last_wall_time
         self._obs = obs
