@@ -36,7 +36,6 @@ import os
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import h5py
 import numpy as np
@@ -44,7 +43,7 @@ import numpy as np
 import fcn_env
 from fcn_env.config import ConfigError, SimConfig
 
-__all__ = ["FORMAT_VERSION", "DatasetError", "Frame", "RunData", "read_run", "write_run",
+__all__ = ["FORMAT_VERSION", "DatasetError", "IncompleteRunError", "Frame", "RunData", "read_run", "write_run",
            "frame_from_sim"]
 
 FORMAT_VERSION = 1
@@ -53,6 +52,10 @@ _FORMAT = "fcn-run"
 
 class DatasetError(RuntimeError):
     """A run file cannot be used: missing, incomplete, corrupt or from another version."""
+
+
+class IncompleteRunError(DatasetError):
+    """The file is a readable run file whose run did not finish (``complete=False``)."""
 
 
 @dataclass
@@ -296,7 +299,7 @@ def read_run(path, allow_incomplete: bool = False, check_version: bool = True,
                     f"fcn_env {fcn_env.__version__!r}; regenerate the dataset (or read with "
                     "check_version=False)")
             if not bool(attrs.get("complete", False)) and not allow_incomplete:
-                raise DatasetError(
+                raise IncompleteRunError(
                     f"{path}: incomplete run (complete=False: the run was interrupted or is "
                     "still being written); rerun the sampler to resume/regenerate it")
             try:

@@ -22,7 +22,9 @@ Cache and resumption (:func:`ensure_dataset`)
 ``cache_dir/<key>/seed_<k>.h5`` with ``key`` = :func:`sampling_key` (a hash of the full
 config except its seed, the mode and its parameters, ``n_frames``, the ``fcn_env`` version
 and the file format version; ``cache_dir/<key>/sampling.json`` holds the hashed content).
-A complete file is reused after it has been read back and checked; a corrupt one raises a
+A complete file is reused after it has been read back and checked; an incomplete one (never
+written by this sampler under the final name, but possible from other writers) is sampled
+again; a corrupt one raises a
 :class:`fcn_gnn.io.DatasetError` (or, with ``on_corrupt="regenerate"``, is moved aside to
 ``*.corrupt`` and sampled again).  While a run is sampled the sampler checkpoints every
 ``checkpoint_seconds`` into ``seed_<k>.h5.partial`` (the frames so far, ``complete=False``)
@@ -53,7 +55,15 @@ import numpy as np
 
 import fcn_env
 from fcn_env.config import SimConfig
-from fcn_gnn.io import FORMAT_VERSION, DatasetError, RunData, frame_from_sim, read_run, write_run
+from fcn_gnn.io import (
+    FORMAT_VERSION,
+    DatasetError,
+    IncompleteRunError,
+    RunData,
+    frame_from_sim,
+    read_run,
+    write_run,
+)
 
 __all__ = ["MODES", "SamplingSpec", "ensure_dataset", "run_path", "sample_run", "sampling_key",
            "start_seed"]
@@ -443,6 +453,9 @@ def ensure_dataset(sim_config: SimConfig, mode: str, n_frames: int, seeds, cache
                     log.info("reusing %s", path)
                     paths.append(path)
                     continue
+                except IncompleteRunError as e:
+                    log.warning("%s; sampling it again", e)
+                    path.unlink()
                 except DatasetError as e:
                     if on_corrupt == "raise":
                         raise DatasetError(

@@ -25,5 +25,5 @@ jam_rate: 0.0001
 jam_strain: 0.02
 max_overlap_abort: 0.2
 solver: auto
-refactor_iters: 8
-solver_rtol: 1.0e-10
+refactor_iters: 5
+solver_rtol: 1.0e-06
