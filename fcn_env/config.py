@@ -111,7 +111,7 @@ class SimConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise _bad(name, v, allowed or "must be a real number")
             if not math.isfinite(v):
-                raise _bad(name, v, allowed or "must be finite")
+                raise _bad(name, v, "must be finite" + (f"; {allowed}" if allowed else ""))
             if lo is not None and (v < lo or (lo_open and v == lo)):
                 raise _bad(name, v, allowed)
             if hi is not None and (v > hi or (hi_open and v == hi)):

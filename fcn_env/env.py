@@ -138,8 +138,9 @@ class ShearSuspensionEnv(gym.Env):
     ``gymnasium.make("fcn_env/ShearSuspension-v0", **kwargs)`` after ``import fcn_env``:
 
     * every :class:`fcn_env.SimConfig` field (``n_particles``, ``phi``, ``stress``, ``mu_s``,
-      ``mu_r``, ``critical_load``, ...; ``seed`` is ignored: the packing seed comes from
-      ``reset``); ``control`` must be ``"stress"``;
+      ``mu_r``, ``critical_load``, ...); ``control`` must be ``"stress"``.  Packings are
+      seeded from ``reset``: a ``seed`` given here only seeds the first ``reset()`` called
+      without one;
     * ``strain_per_step=0.01``; ``stress_low``, ``stress_high`` (action bounds);
     * ``node_features="radius"``, ``edge_features="paper"``, ``edge_max_gap=None``;
     * ``reward=None``, ``target_eta_r=100.0``; ``terminate_on_jam=True``; ``max_strain=None``;
@@ -182,6 +183,7 @@ class ShearSuspensionEnv(gym.Env):
                 f"fields {list(_SIM_FIELDS)} and strain_per_step, stress_low, stress_high, "
                 "render_mode, render_size, node_features, edge_features, edge_max_gap, reward, "
                 "target_eta_r, terminate_on_jam, max_strain, wall_time_info, ragged_info")
+        self._default_seed = sim_fields.get("seed")
         self.config = SimConfig(**sim_fields)
         if self.config.control != "stress":
             raise ConfigError(
@@ -280,6 +282,8 @@ class ShearSuspensionEnv(gym.Env):
 
     # ------------------------------------------------------------------ core API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is None and self._np_random is None and self._default_seed is not None:
+            seed = int(self._default_seed)
         super().reset(seed=seed)
         from fcn_env.simulator import Simulator
 
@@ -323,6 +327,9 @@ class ShearSuspensionEnv(gym.Env):
         self._check_stress(stress, "action")
         self.sim.target_stress = stress
         res = self.sim.advance(strain=self.strain_per_step)
+        # the simulator keeps a per-step rheology series; drop it so long episodes do not
+        # grow memory (the step's summary is in info)
+        self.sim.rheology(clear=True)
         self._last = res
         obs, info = self._observe()
         reward = float(self._reward_fn(self, a.astype(np.float32), info))

@@ -125,11 +125,17 @@ def random_packing(radii: np.ndarray, box: tuple[float, float], rng: np.random.G
     pos = np.column_stack([rng.uniform(0, Lx, n), rng.uniform(0, Ly, n)])
     phi_start = min(0.4, phi)
     s_start = np.sqrt(phi_start / phi)
-    for s in np.linspace(s_start, 1.0 + margin, stages):
-        relax_overlaps(pos, radii * s, box, tol=1e-6 * s)
-    worst = relax_overlaps(pos, radii * (1.0 + margin), box, tol=1e-12)
-    # verify with the true radii: every gap must be positive
-    pairs = find_pairs(pos, radii, box, 0.0, 0.0, skin=0.0)
+    # slower growth packs denser before jamming: retry with more stages near phi_J
+    for n_stages in (stages, 4 * stages, 16 * stages):
+        start = pos.copy()
+        for s in np.linspace(s_start, 1.0 + margin, n_stages):
+            relax_overlaps(pos, radii * s, box, tol=1e-6 * s)
+        worst = relax_overlaps(pos, radii * (1.0 + margin), box, tol=1e-12)
+        # verify with the true radii: every gap must be positive
+        pairs = find_pairs(pos, radii, box, 0.0, 0.0, skin=0.0)
+        if worst <= 1e-9 and len(pairs) == 0:
+            break
+        pos = start
     if worst > 1e-9 or len(pairs) > 0:
         raise PackingError(
             f"could not remove overlaps at phi={phi:.4f} (largest overlap {worst:.3g} a, "

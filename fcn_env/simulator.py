@@ -161,11 +161,22 @@ class Simulator:
         self.psi = np.zeros((0, 2))
         self._rebuild_list()
         self.last_eta_r = float("nan")
+        # Explicit springs: when the flow is slow, disp_max alone would let dt grow past the
+        # stability limit of a contact's normal mode, dt < 2 tau with tau = (dashpot + drag)/kn
+        # for the least damped (smallest) pair.  Half of tau keeps Euler monotone there.
+        amin = float(self.radii.min())
+        aeff = amin / 2.0
+        self._dt_stable = 0.5 * (aeff**2 / (config.lub_delta * amin) + aeff) / self.kn
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_arrays(cls, config: SimConfig, positions, radii, box, angles=None) -> Simulator:
-        """Start from given disks: positions (N, 2), radii (N,), box = (Lx, Ly)."""
+    def from_arrays(cls, config: SimConfig, positions, radii, box, angles=None,
+                    strain=0.0) -> Simulator:
+        """Start from given disks: positions (N, 2), radii (N,), box = (Lx, Ly).
+
+        ``strain`` sets the initial accumulated strain, hence the Lees–Edwards offset
+        ``strain * Ly mod Lx`` of the periodic images.
+        """
         pos = np.asarray(positions, dtype=np.float64)
         rad = np.asarray(radii, dtype=np.float64)
         if pos.ndim != 2 or pos.shape[1] != 2:
@@ -183,10 +194,17 @@ class Simulator:
             raise ConfigError(f"box must be (Lx, Ly) with positive finite entries, got {box}")
         if angles is None:
             angles = np.zeros(len(rad))
+        if not np.isfinite(strain):
+            raise ConfigError(f"strain={strain!r} must be finite")
         cfg = config
         if config.n_particles != len(rad):
             cfg = config.replace(n_particles=len(rad))
-        return cls(cfg, _arrays=(pos, rad, box, np.asarray(angles, dtype=np.float64)))
+        sim = cls(cfg, _arrays=(pos, rad, box, np.asarray(angles, dtype=np.float64)))
+        if strain:
+            sim.strain = float(strain)
+            sim.keys = np.zeros(0, dtype=np.int64)
+            sim._rebuild_list()
+        return sim
 
     # ------------------------------------------------------------------ state
     @property
@@ -289,7 +307,7 @@ class Simulator:
         scale = max(vmax, vslip, rate)
         floor = cfg.jam_rate * (self.target_stress if cfg.control == "stress"
                                 else max(cfg.shear_rate, 1.0))
-        return cfg.disp_max / max(scale, floor)
+        return min(cfg.disp_max / max(scale, floor), self._dt_stable)
 
     # ------------------------------------------------------------------ stepping
     def step(self, dt_limit=None, strain_goal=None):
