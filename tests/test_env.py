@@ -74,6 +74,13 @@ def test_same_seed_same_observations_different_seed_differs():
     assert not (o4.edges.shape == o3.edges.shape and np.array_equal(o4.edges, o3.edges))
 
 
+def test_seed_kwarg_seeds_the_first_reset_only():
+    a = gym.make(ENV_ID, seed=11, **SMALL)
+    b = gym.make(ENV_ID, **SMALL)
+    _same_obs(a.reset()[0], b.reset(seed=11)[0])
+    _same_obs(a.reset(seed=4)[0], b.reset(seed=4)[0])
+
+
 def test_observation_and_info_content():
     env = gym.make(ENV_ID, **DENSE)
     obs, info = env.reset(seed=1)
