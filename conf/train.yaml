@@ -22,7 +22,7 @@ hydra:
     dir: outputs/${exp_name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/${exp_name}/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+    subdir: ${hydra.job.num}
   job:
     chdir: false
     config:

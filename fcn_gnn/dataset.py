@@ -5,7 +5,8 @@ One :class:`torch_geometric.data.Data` per saved frame, built with the one graph
 
 ``x`` (N, F) node features, ``edge_index`` (2, 2m), ``edge_attr`` (2m, E), ``y`` (N,) node
 labels (float 0/1), ``edge_y`` (2m,) edge labels, plus what baselines, metrics and plots
-need: ``pos`` (N, 2) float64 (the positions the graph was built from, noise included),
+need (``edge_attr`` may append the ``extra_edge_features`` of :data:`EXTRA_EDGE_FEATURES`):
+``pos`` (N, 2) float64 (the positions the graph was built from, noise included),
 ``radius`` (N,), ``overlap`` (2m,) float64 ``a_i + a_j - r_ij`` of the input positions,
 ``fcn_pairs`` (M, 2) / ``fcn_states`` (M,) (the simulator's contacts, for snapshots) and
 graph attributes of the condition: ``phi``, ``stress``, ``mu_s``, ``mu_r``, ``F0``, ``kn``,
@@ -40,6 +41,9 @@ __all__ = [
 ]
 
 MODES = ("steady", "transient")
+#: edge features computed here (float64 positions) and appended to the graph builder's:
+#: ``"overlap"`` = max(a_i + a_j - r_ij, 0) / overlap_scale (DESIGN §5: "the overlap scaled")
+EXTRA_EDGE_FEATURES = ("overlap",)
 
 
 class DatasetConfigError(ValueError):
@@ -71,7 +75,8 @@ def _edge_distance(pos, links, box, shift):
 def frame_to_data(frame, config, *, noise_sigma: float = 0.0, rng=None,
                   node_features: str = "radius", edge_features: str = "paper",
                   max_gap: float = 0.5, seed: int = -1, frame_index: int = -1,
-                  packing_seed: int | None = None) -> Data:
+                  packing_seed: int | None = None, extra_edge_features=(),
+                  overlap_scale: float = 1e-3) -> Data:
     """Build the PyG graph of one saved frame (see module docstring for its attributes)."""
     from fcn_env.graph import build_graph, edge_labels
 
@@ -95,12 +100,22 @@ def frame_to_data(frame, config, *, noise_sigma: float = 0.0, rng=None,
     # with noisy inputs a contact may fall outside the cutoff: its label cannot be an edge label
     ey = np.asarray(edge_labels(links, pairs, states, missing="ignore" if sigma > 0 else "raise"))
     ey = ey.astype(np.float32)
+    edge_attr = np.asarray(g.edges, dtype=np.float32)
+    extra = []
+    for name in extra_edge_features:
+        if name not in EXTRA_EDGE_FEATURES:
+            raise DatasetConfigError(f"data.extra_edge_features entry {name!r} is invalid: "
+                                     f"allowed {list(EXTRA_EDGE_FEATURES)}")
+        if name == "overlap":  # overlap in units of overlap_scale, 0 for gaps
+            extra.append(np.maximum(overlap, 0.0) / float(overlap_scale))
+    if extra:
+        edge_attr = np.concatenate([edge_attr, np.stack(extra, 1).astype(np.float32)], 1)
     friction = float(config.mu_s > 0 or config.mu_r > 0)
     scal = lambda v: torch.tensor([float(v)], dtype=torch.float64)  # noqa: E731
     return Data(
         x=torch.as_tensor(np.asarray(g.nodes, dtype=np.float32)),
         edge_index=torch.as_tensor(links.T.copy()),
-        edge_attr=torch.as_tensor(np.asarray(g.edges, dtype=np.float32)),
+        edge_attr=torch.as_tensor(edge_attr),
         y=torch.as_tensor(np.asarray(frame.node_labels).astype(np.float32)),
         edge_y=torch.as_tensor(ey),
         pos=torch.as_tensor(pos),
@@ -212,7 +227,8 @@ class FCNDataset(torch.utils.data.Dataset):
     @classmethod
     def from_runs(cls, paths, *, name="", spec=None, noise_sigma=0.0, noise_seed=0,
                   node_features="radius", edge_features="paper", max_gap=0.5,
-                  max_frames=None) -> FCNDataset:
+                  max_frames=None, extra_edge_features=(), overlap_scale=1e-3,
+                  allow_empty=False) -> FCNDataset:
         """Read sampler HDF5 runs (``fcn_gnn.io.read_run``) into graphs."""
         from fcn_gnn.io import read_run
 
@@ -229,27 +245,33 @@ class FCNDataset(torch.utils.data.Dataset):
                 rng = np.random.default_rng([int(noise_seed), seed, fi, 7919])
                 graphs.append(frame_to_data(
                     frame, run.config, noise_sigma=sigma, rng=rng, node_features=node_features,
-                    edge_features=edge_features, max_gap=max_gap, seed=seed, frame_index=fi))
-        if not graphs:
+                    edge_features=edge_features, max_gap=max_gap, seed=seed, frame_index=fi,
+                    extra_edge_features=tuple(extra_edge_features), overlap_scale=overlap_scale))
+        if not graphs and not allow_empty:
             raise DatasetConfigError(f"condition {name!r}: the runs {list(paths)} hold no frames")
         return cls(graphs, name=name, spec=spec, paths=paths)
 
     @classmethod
     def from_spec(cls, spec: ConditionSpec, cache_dir, *, noise_seed=0, node_features="radius",
-                  edge_features="paper", max_gap=0.5, sample=True) -> FCNDataset:
-        """Graphs of a condition, running the sampler for runs not in the cache."""
+                  edge_features="paper", max_gap=0.5, progress=True, extra_edge_features=(),
+                  overlap_scale=1e-3, allow_empty=False) -> FCNDataset:
+        """Graphs of a condition, running the sampler for runs not in the cache.
+
+        A run that shear-jams stops early and may hold fewer frames (or none); with
+        ``allow_empty`` a condition without any frame gives an empty dataset.
+        """
         from fcn_gnn.sample import ensure_dataset
 
         cfg = spec.sim_config()
-        if not sample:
-            raise DatasetConfigError("from_spec(sample=False) is not supported: the sampler "
-                                     "cache is the only source of runs")
+        log.info("condition %r: %s runs x %d frames (%s), sampling what is not cached in %s",
+                 spec.name, len(spec.seeds), spec.n_frames, spec.mode, cache_dir)
         paths = ensure_dataset(cfg, spec.mode, spec.n_frames, list(spec.seeds),
-                               Path(cache_dir), **dict(spec.mode_kwargs))
+                               Path(cache_dir), progress=progress, **dict(spec.mode_kwargs))
         return cls.from_runs(paths, name=spec.name, spec=spec, noise_sigma=spec.sigmas,
                              noise_seed=noise_seed, node_features=node_features,
                              edge_features=edge_features, max_gap=max_gap,
-                             max_frames=spec.n_frames)
+                             max_frames=spec.n_frames, extra_edge_features=extra_edge_features,
+                             overlap_scale=overlap_scale, allow_empty=allow_empty)
 
 
 def split_train_val(dataset: FCNDataset, val_fraction: float = 0.2, seed: int = 0,

@@ -44,7 +44,7 @@ TOP_KEYS = {"data", "model", "trainer", "seed", "output_dir", "baselines", "plot
             "hydra", "exp_name", "notes"}
 DATA_KEYS = {"cache_dir", "node_features", "edge_features", "max_gap", "val_fraction",
              "split_by", "split_seed", "noise_seed", "sim", "sampling", "train", "tests",
-             "test_seed_offset"}
+             "test_seed_offset", "extra_edge_features", "overlap_scale"}
 TRAINER_KEYS = {"max_epochs", "patience", "min_delta", "optimizer", "batch_size", "eval_batch_size",
                 "device", "deterministic", "num_threads", "progress", "checkpoint_every",
                 "resume", "tensorboard", "pos_weight", "max_time_s"}
@@ -118,6 +118,16 @@ def build_conditions(cfg: DictConfig):
     if len(set(names)) != len(names) or "val" in names:
         raise TrainConfigError(f"data.tests names must be unique and not 'val': {names}")
     return train_spec, tests
+
+
+def graph_kwargs(cfg: DictConfig) -> dict:
+    """Keyword arguments of :meth:`FCNDataset.from_spec` from ``cfg.data``."""
+    d = cfg.data
+    return dict(node_features=d.node_features, edge_features=d.edge_features,
+                max_gap=float(d.max_gap), noise_seed=int(d.noise_seed),
+                progress=bool(cfg.trainer.progress),
+                extra_edge_features=tuple(d.extra_edge_features),
+                overlap_scale=float(d.overlap_scale))
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -403,15 +413,21 @@ def train(cfg: DictConfig) -> dict:
     seed_everything(seed, bool(tcfg.deterministic))
     device = pick_device(str(tcfg.device))
     train_spec, test_specs = build_conditions(cfg)
-    gkw = dict(node_features=dcfg.node_features, edge_features=dcfg.edge_features,
-               max_gap=float(dcfg.max_gap), noise_seed=int(dcfg.noise_seed))
+    gkw = graph_kwargs(cfg)
     cache = Path(dcfg.cache_dir)
     t_data = time.perf_counter()
     try:
         full = FCNDataset.from_spec(train_spec, cache, **gkw)
         train_graphs, val_graphs = split_train_val(full, dcfg.val_fraction, dcfg.split_seed,
                                                    dcfg.split_by)
-        tests = [(s, FCNDataset.from_spec(s, cache, **gkw)) for s in test_specs]
+        tests, skipped = [], {}
+        for s in test_specs:
+            ds = FCNDataset.from_spec(s, cache, allow_empty=True, **gkw)
+            if len(ds) == 0:  # e.g. every run of the condition shear-jammed before a frame
+                skipped[s.name] = "no frames (the runs shear-jammed before the first frame)"
+                log.warning("test condition %r skipped: %s", s.name, skipped[s.name])
+            else:
+                tests.append((s, ds))
     except (ValueError, KeyError) as e:  # DatasetConfigError, ConfigError, sampler errors
         if isinstance(e, DatasetConfigError | TrainConfigError):
             raise
@@ -433,7 +449,7 @@ def train(cfg: DictConfig) -> dict:
     # ---- evaluation: DeepGCN and baselines on validation and every test set
     baselines = make_baselines(list(cfg.baselines), train_graphs)
     conds = [("val", train_spec, val_graphs)] + [(s.name, s, ds.graphs) for s, ds in tests]
-    metrics = {"conditions": {}}
+    metrics = {"conditions": {}, "skipped": skipped}
     predictions = {}
     t_inf = 0.0
     n_inf = 0
@@ -470,25 +486,29 @@ def train(cfg: DictConfig) -> dict:
     return {"metrics": metrics, "output_dir": str(out_dir), **metrics["training"]}
 
 
-def _hydra_main():
-    import hydra
+def _task(cfg: DictConfig):
+    """The Hydra task: fills ``output_dir`` from Hydra's run dir and calls :func:`train`."""
     from hydra.core.hydra_config import HydraConfig
 
-    @hydra.main(version_base="1.3", config_path="../conf", config_name="train")
-    def main(cfg: DictConfig):
-        if cfg.output_dir is None:
-            OmegaConf.set_struct(cfg, False)
-            cfg.output_dir = HydraConfig.get().runtime.output_dir
-            OmegaConf.set_struct(cfg, True)
-        result = train(cfg)
-        return result["best_val_loss"]
-
-    return main
+    if cfg.output_dir is None:
+        OmegaConf.set_struct(cfg, False)
+        cfg.output_dir = HydraConfig.get().runtime.output_dir
+        OmegaConf.set_struct(cfg, True)
+    result = train(cfg)
+    return result["best_val_loss"]
 
 
-def main():  # console entry point
-    _hydra_main()()
+def main():
+    """Console entry point (``python -m fcn_gnn.train``)."""
+    import hydra
+
+    conf = str(Path(__file__).resolve().parents[1] / "conf")
+    return hydra.main(version_base="1.3", config_path=conf, config_name="train")(_task)()
 
 
 if __name__ == "__main__":
-    main()
+    # run the functions of the importable module, not of ``__main__``: launchers that pickle
+    # the task (joblib, submitit) can then refer to it by name
+    from fcn_gnn import train as _module
+
+    _module.main()

@@ -1,11 +1,14 @@
 # Data of one training condition and its test conditions, sampled by fcn_gnn.sample into
 # the HDF5 cache (keyed by config hash; sweeps reuse it).  Paper scale: N = 400,
 # 400 graphs per condition (320 train / 80 validation).
-cache_dir: ${oc.env:FCN_CACHE,data_cache}
+cache_dir: ${oc.env:FCN_CACHE,data/cache}   # shared with `python -m fcn_gnn.sample`
 # fcn_env.graph feature sets: node "radius" | "radius+coordination";
 # edge "paper" ([r, dx, dy, sin, cos]) | "paper+gap" (adds surface gap h) | "paper+xi"
 node_features: radius
 edge_features: paper
+# extra edge features computed from float64 positions: [] or [overlap] (max(overlap,0)/overlap_scale)
+extra_edge_features: []
+overlap_scale: 1.0e-3
 # edges: pairs with reduced gap xi < max_gap (the lubrication range)
 max_gap: 0.5
 val_fraction: 0.2

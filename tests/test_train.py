@@ -1,0 +1,293 @@
+"""Trainer tests: every experiment config end to end on tiny data through the real sampler
+and simulator, sweeps (basic and joblib launchers), the Slurm preset, resume, determinism,
+early stopping and config errors."""
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import OmegaConf
+
+from fcn_gnn.dataset import DatasetConfigError
+from fcn_gnn.train import EarlyStopping, TrainConfigError, train
+
+torch.set_num_threads(1)
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf"
+EXPS = sorted(p.stem for p in (CONF / "exp").glob("*.yaml"))
+TINY_STEADY = {"warmup_strain": 0.02, "frame_interval": 0.01}
+MODELS = {"deepgcn", "gap_exact", "gap_fitted", "majority"}
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("fcn_cache")
+
+
+def compose_cfg(overrides=(), hydra_cfg=False):
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose("train", overrides=list(overrides), return_hydra_config=hydra_cfg)
+
+
+def shrink(cfg, out, cache, n=24, epochs=1):
+    """The composed config on tiny data: N = n disks, 3 runs x 2 frames for training, one
+    1-frame run per test condition, short strains (transient targets capped at 0.06)."""
+    OmegaConf.set_struct(cfg, False)
+    cfg.output_dir = str(out)
+    cfg.data.cache_dir = str(cache)
+    cfg.data.sim.n_particles = n
+    cfg.trainer.max_epochs = epochs
+    cfg.trainer.progress = False
+    cfg.trainer.num_threads = 1
+    s = cfg.data.sampling
+    s.seeds = [0, 1, 2]
+    s.n_frames = 2
+    if s.mode == "steady":
+        s.mode_kwargs = dict(TINY_STEADY)
+    for t in list(cfg.data.tests) + [cfg.data.train]:
+        mode = t.get("mode", s.mode)
+        if t is not cfg.data.train:
+            t.n_frames = 1
+            t.seeds = [1000]
+        if mode == "steady":
+            t.mode_kwargs = dict(TINY_STEADY)
+        else:
+            tgt = t.get("mode_kwargs", s.mode_kwargs).get("target_strain", 0.04)
+            t.mode_kwargs = {"target_strain": min(float(tgt), 0.06)}
+    return cfg
+
+
+def test_exp_is_not_in_primary_defaults():
+    primary = OmegaConf.load(CONF / "train.yaml")
+    names = [next(iter(d)) if not isinstance(d, str) else d for d in primary.defaults]
+    assert not any(str(n).lstrip("+").startswith("exp") for n in names)
+    assert {"data", "model", "trainer"} <= set(names)
+    assert {"quickstart", "noise", "strain_transient"} <= set(EXPS)
+    for e in EXPS:
+        assert (CONF / "exp" / f"{e}.yaml").read_text().startswith("# @package _global_")
+
+
+@pytest.mark.parametrize("exp", EXPS)
+def test_every_exp_runs_one_epoch_on_tiny_data(exp, tmp_path, cache):
+    cfg = shrink(compose_cfg([f"+exp={exp}"]), tmp_path / "run", cache)
+    n_tests = len(cfg.data.tests)
+    res = train(cfg)
+    out = Path(res["output_dir"])
+    m = json.loads((out / "metrics.json").read_text())
+    # a condition is scored, or skipped because its tiny runs shear-jammed before a frame
+    assert set(m["conditions"]) | set(m["skipped"]) == {"val"} | {t.name for t in cfg.data.tests}
+    assert len(m["conditions"]) + len(m["skipped"]) == n_tests + 1
+    assert len(m["conditions"]) >= 2
+    for reason in m["skipped"].values():
+        assert "jammed" in reason
+    for name, entry in m["conditions"].items():
+        assert set(entry["models"]) == MODELS, name
+        for model, mm in entry["models"].items():
+            assert 0.0 <= mm["accuracy"] <= 1.0 and -1.0 <= mm["mcc"] <= 1.0, (name, model)
+            assert mm["n_graphs"] >= 1
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    assert len(rows) == 4 * len(m["conditions"])
+    assert {r["model"] for r in rows} == MODELS
+    hist = list(csv.DictReader(open(out / "history.csv")))
+    assert len(hist) == 1 and res["epochs_run"] == 1
+    assert (out / "checkpoints" / "last.pt").is_file()
+    assert (out / "checkpoints" / "best.pt").is_file()
+    assert list((out / "tensorboard").glob("events.out.tfevents.*"))
+    plots = {p.name for p in (out / "plots").glob("*.png")}
+    assert "training_curves.png" in plots and "snapshot_val.png" in plots
+    assert any(p.startswith("accuracy_vs_") for p in plots)
+    assert any(p.startswith("snapshot_") and p != "snapshot_val.png" for p in plots)
+    # the sampler wrote the runs the experiment needed into the cache
+    assert list(Path(cache).glob("*/seed_*.h5"))
+    # on clean inputs the exact CLM rule reproduces the simulator's labels
+    for name, entry in m["conditions"].items():
+        if exp != "noise" or name in ("sigma0",):
+            assert entry["models"]["gap_exact"]["accuracy"] == 1.0, name
+
+
+def test_quickstart_is_small_and_documented():
+    cfg = compose_cfg(["+exp=quickstart"])
+    assert cfg.data.sim.n_particles <= 200
+    assert len(cfg.data.sampling.seeds) * cfg.data.sampling.n_frames <= 200
+    assert len(cfg.data.tests) >= 1
+    text = (CONF / "exp" / "quickstart.yaml").read_text()
+    assert "N = 200" in text and "minutes" in text
+
+
+def test_defaults_match_paper():
+    cfg = compose_cfg([])
+    assert cfg.model.hidden == 64 and cfg.model.num_layers == 2
+    assert cfg.model.aggr == "softmax" and cfg.model.learn_t
+    assert cfg.trainer.optimizer._target_ == "torch.optim.Adam"
+    assert cfg.trainer.optimizer.lr == 0.005 and cfg.trainer.patience == 15
+    assert cfg.data.val_fraction == 0.2
+    assert cfg.data.sim.n_particles == 400
+    assert len(cfg.data.sampling.seeds) * cfg.data.sampling.n_frames == 400
+
+
+def _tiny_quickstart(tmp_path, cache, extra=()):
+    cfg = compose_cfg(["+exp=quickstart", "model.hidden=8", "model.dropout=0.2", *extra])
+    return shrink(cfg, tmp_path, cache)
+
+
+def test_resume_continues_bit_identically(tmp_path, cache):
+    full = _tiny_quickstart(tmp_path / "full", cache)
+    full.trainer.max_epochs = 4
+    full.trainer.patience = 100
+    full.plots = False
+    r_full = train(full)
+    part = _tiny_quickstart(tmp_path / "part", cache)
+    part.trainer.patience = 100
+    part.trainer.max_epochs = 2
+    part.plots = False
+    train(part)
+    resumed = _tiny_quickstart(tmp_path / "part", cache)
+    resumed.trainer.patience = 100
+    resumed.trainer.max_epochs = 4
+    resumed.trainer.resume = "auto"
+    resumed.plots = False
+    r_res = train(resumed)
+    a = torch.load(tmp_path / "full/checkpoints/last.pt", weights_only=False)
+    b = torch.load(tmp_path / "part/checkpoints/last.pt", weights_only=False)
+    assert a["epoch"] == b["epoch"] == 3
+    for k in a["model"]:
+        assert torch.equal(a["model"][k], b["model"][k]), k
+    assert [h["val_loss"] for h in a["history"]] == [h["val_loss"] for h in b["history"]]
+    assert r_full["metrics"]["conditions"] == r_res["metrics"]["conditions"]
+    hist = list(csv.DictReader(open(tmp_path / "part/history.csv")))
+    assert [int(h["epoch"]) for h in hist] == [0, 1, 2, 3]
+
+
+def test_same_seed_same_result_other_seed_differs(tmp_path, cache):
+    r = []
+    for i, seed in enumerate((0, 0, 1)):
+        cfg = _tiny_quickstart(tmp_path / str(i), cache, [f"seed={seed}"])
+        cfg.trainer.max_epochs = 2
+        cfg.plots = False
+        r.append(train(cfg))
+    va = [x["metrics"]["conditions"]["val"]["models"]["deepgcn"] for x in r]
+    h = [[row["train_loss"] for row in
+          csv.DictReader(open(tmp_path / str(i) / "history.csv"))] for i in range(3)]
+    assert h[0] == h[1] and va[0] == va[1]
+    assert h[0] != h[2]
+
+
+def test_early_stopping_stops_and_keeps_best(tmp_path, cache):
+    es = EarlyStopping(patience=2)
+    assert es.step(1.0, 0) and not es.step(1.0, 1) and not es.stop
+    assert not es.step(1.5, 2) and es.stop and es.best_epoch == 0
+    cfg = _tiny_quickstart(tmp_path, cache)
+    cfg.trainer.optimizer.lr = 0.0  # loss never improves after the first epoch
+    cfg.trainer.patience = 3
+    cfg.trainer.max_epochs = 50
+    cfg.plots = False
+    res = train(cfg)
+    assert res["stopped_early"] and res["epochs_run"] == 4 and res["best_epoch"] == 0
+
+
+@pytest.mark.parametrize("override, match", [
+    ("+data.bogus=1", r"data\.bogus"),
+    ("+trainer.lr=0.1", r"trainer\.lr.*allowed in trainer"),
+    ("+colour=red", r"colour"),
+    ("trainer.device=tpu", r"trainer\.device='tpu'"),
+    ("trainer.patience=0", r"trainer\.patience=0"),
+    ("baselines=[gap_exact,oracle]", r"'oracle'.*allowed"),
+])
+def test_config_errors_name_key_value_allowed(override, match, tmp_path, cache):
+    cfg = shrink(compose_cfg(["+exp=quickstart", override]), tmp_path, cache)
+    with pytest.raises(TrainConfigError, match=match):
+        train(cfg)
+
+
+def test_condition_errors(tmp_path, cache):
+    cfg = shrink(compose_cfg(["+exp=quickstart"]), tmp_path, cache)
+    cfg.data.tests[0].colour = "red"
+    with pytest.raises(DatasetConfigError, match=r"data\.tests\[0\].*'colour'.*allowed"):
+        train(cfg)
+    cfg = shrink(compose_cfg(["+exp=quickstart", "data.sampling.mode=steadyish"]), tmp_path, cache)
+    with pytest.raises(DatasetConfigError, match=r"mode='steadyish'.*allowed"):
+        train(cfg)
+    cfg = shrink(compose_cfg(["+exp=quickstart", "data.sim.phi=0.95"]), tmp_path, cache)
+    with pytest.raises(DatasetConfigError, match=r"phi=0\.95"):
+        train(cfg)
+
+
+def test_slurm_launcher_preset_composes():
+    cfg = compose_cfg(["+exp=quickstart", "hydra/launcher=slurm"], hydra_cfg=True)
+    lc = cfg.hydra.launcher
+    assert lc._target_.endswith("submitit_launcher.SlurmLauncher")
+    assert lc.timeout_min == 240 and lc.cpus_per_task == 8 and lc.gpus_per_node == 0
+    assert "partition" in lc and "submitit_folder" in lc
+    gpu = compose_cfg(["+exp=quickstart", "hydra/launcher=slurm_gpu",
+                       "hydra.launcher.partition=gpu"], hydra_cfg=True).hydra.launcher
+    assert gpu.gpus_per_node == 1 and gpu.partition == "gpu"
+    from hydra.utils import instantiate
+
+    # construct the launcher (no job is submitted); the ${hydra.*} interpolations only
+    # resolve inside a real run, so fill those two fields in
+    conf = OmegaConf.to_container(lc, resolve=False) | {"submitit_folder": "x", "name": "fcn"}
+    launcher = instantiate(conf)
+    assert type(launcher).__name__ == "SlurmLauncher"
+
+
+def _sweep(tmp_path, cache, extra):
+    tiny = ("{name:phi0.76,param:phi,value:0.76,sim:{phi:0.76},n_frames:1,seeds:[1000],"
+            "mode_kwargs:{warmup_strain:0.02,frame_interval:0.01}}")
+    cmd = [sys.executable, "-m", "fcn_gnn.train", "-m", "+exp=quickstart",
+           "model.hidden=4,8", "data.sim.n_particles=24", "data.sampling.n_frames=2",
+           "data.sampling.seeds=[0,1,2]",
+           "data.sampling.mode_kwargs={warmup_strain:0.02,frame_interval:0.01}",
+           f"data.tests=[{tiny}]", "trainer.max_epochs=1", "trainer.progress=false",
+           "trainer.num_threads=1", "plots=false", f"data.cache_dir={cache}",
+           f"hydra.sweep.dir={tmp_path}", *extra]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
+    assert p.returncode == 0, p.stderr[-3000:]
+    runs = sorted(tmp_path.glob("*/metrics.json"))
+    assert len(runs) == 2, list(tmp_path.iterdir())
+    hidden = sorted(json.loads(r.read_text())["training"]["n_parameters"] for r in runs)
+    assert hidden[0] < hidden[1]  # the two jobs really used hidden=4 and hidden=8
+    return p
+
+
+def test_multirun_sweep_basic_launcher(tmp_path, cache):
+    _sweep(tmp_path, cache, [])
+
+
+def test_multirun_sweep_joblib_launcher(tmp_path, cache):
+    p = _sweep(tmp_path, cache, ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"])
+    assert "Joblib" in p.stdout + p.stderr
+
+
+def test_inference_predictions_match_checkpoint(tmp_path, cache):
+    """best.pt reloads into a model that reproduces the reported validation accuracy."""
+    from hydra.utils import instantiate
+
+    from fcn_gnn.dataset import FCNDataset, split_train_val
+    from fcn_gnn.metrics import binary_metrics
+    from fcn_gnn.train import build_conditions, graph_kwargs, predict_graphs
+
+    cfg = _tiny_quickstart(tmp_path, cache)
+    cfg.trainer.max_epochs = 2
+    cfg.plots = False
+    res = train(cfg)
+    ck = torch.load(tmp_path / "checkpoints/best.pt", weights_only=False)
+    spec, _ = build_conditions(cfg)
+    ds = FCNDataset.from_spec(spec, cache, **graph_kwargs(cfg))
+    _, val = split_train_val(ds, cfg.data.val_fraction, cfg.data.split_seed, cfg.data.split_by)
+    model = instantiate(cfg.model, node_dim=val[0].x.shape[1], edge_dim=val[0].edge_attr.shape[1])
+    model.load_state_dict(ck["model"])
+    p = predict_graphs(model, val, torch.device("cpu"))
+    m = binary_metrics([g.y.numpy() > 0.5 for g in val], p)
+    assert m["accuracy"] == pytest.approx(
+        res["metrics"]["conditions"]["val"]["models"]["deepgcn"]["accuracy"])
+    assert np.isfinite(res["inference_graphs_per_s"])
