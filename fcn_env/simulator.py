@@ -331,7 +331,9 @@ class Simulator:
                 self._low_time += dt
             else:
                 self._low_time = 0.0
-            if self._low_time * self.target_stress >= cfg.jam_strain:
+            # jammed once the time spent below the threshold rate exceeds the time needed to
+            # shear by jam_strain at that rate: a dip of a flowing sample does not qualify
+            if self._low_time * cfg.jam_rate * self.target_stress >= cfg.jam_strain:
                 self.jammed = True
             eta = self.target_stress / ev.shear_rate if ev.shear_rate != 0 else np.inf
         else:
@@ -573,6 +575,7 @@ class Simulator:
                          "_low_time", "_strain_at_build", "last_eta_r"):
                 f.attrs[name] = float(getattr(self, name))
             f.attrs["steps"] = int(self.steps)
+            f.attrs["refactor_next"] = bool(self.solver._refactor_next)
             f.attrs["jammed"] = bool(self.jammed)
             f.attrs["complete"] = True
         os.replace(tmp, path)
@@ -613,6 +616,7 @@ class Simulator:
             sim.external_force = f["external_force"][...]
             if "factor_data" in f:
                 sim.solver.factorize(f["factor_data"][...])
+            sim.solver._refactor_next = bool(f.attrs["refactor_next"])
         return sim
 
     def _install_pattern(self):

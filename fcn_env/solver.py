@@ -4,8 +4,9 @@ The resistance matrix changes a little every step (gaps change by ~disp_max), bu
 pattern only changes when the neighbour list is rebuilt.  A fresh sparse LDL^T factorisation
 (qdldl, AMD ordering, symbolic analysis reused by ``update``) costs ~1.5 ms for N = 400, about as
 much as the rest of a step.  So in ``auto`` mode the last factor is kept as the preconditioner of
-a conjugate-gradient solve (numba, both right-hand sides at once); when CG needs more than
-``refactor_iters`` iterations, the current matrix is factorised again and solved directly.
+a conjugate-gradient solve (numba, both right-hand sides in lockstep, so each sweep through
+the matrix and the factor serves both); when CG needs more than ``refactor_iters``
+iterations, the next matrix is factorised afresh and solved directly.
 ``direct`` mode factorises every step (the reference for tests and benchmarks).
 
 The result does not depend on the solve path beyond the CG tolerance: the stress-control identity
@@ -21,90 +22,123 @@ from numba import njit
 
 
 @njit(cache=True)
-def _matvec(indptr, indices, data, x, y):
-    # A is symmetric and stored in full, so the CSC product is the ordinary product
-    y[:] = 0.0
-    for c in range(x.shape[0]):
-        xc = x[c]
-        if xc == 0.0:
-            continue
+def _matvec2(indptr, indices, data, X, Y):
+    """Y = A X for X of shape (n, 2): one sweep through A serves both columns."""
+    Y[:, :] = 0.0
+    for c in range(X.shape[0]):
+        x0 = X[c, 0]
+        x1 = X[c, 1]
         for k in range(indptr[c], indptr[c + 1]):
-            y[indices[k]] += data[k] * xc
+            r = indices[k]
+            a = data[k]
+            Y[r, 0] += a * x0
+            Y[r, 1] += a * x1
 
 
 @njit(cache=True)
-def _ldl_solve(Lp, Li, Lx, D, perm, b, out, work):
-    """out = A^{-1} b with P A P^T = L D L^T (L unit lower, CSC, strict part stored)."""
-    n = b.shape[0]
+def _ldl_solve2(Lp, Li, Lx, D, perm, B, out, work):
+    """out = A^{-1} B for B of shape (n, 2), both columns in one sweep through L."""
+    n = B.shape[0]
     for k in range(n):
-        work[k] = b[perm[k]]
+        work[k, 0] = B[perm[k], 0]
+        work[k, 1] = B[perm[k], 1]
     for j in range(n):
-        wj = work[j]
-        if wj != 0.0:
-            for k in range(Lp[j], Lp[j + 1]):
-                work[Li[k]] -= Lx[k] * wj
-    for j in range(n):
-        work[j] /= D[j]
-    for j in range(n - 1, -1, -1):
-        s = work[j]
+        w0 = work[j, 0]
+        w1 = work[j, 1]
         for k in range(Lp[j], Lp[j + 1]):
-            s -= Lx[k] * work[Li[k]]
-        work[j] = s
+            i = Li[k]
+            l = Lx[k]
+            work[i, 0] -= l * w0
+            work[i, 1] -= l * w1
+    for j in range(n):
+        work[j, 0] /= D[j]
+        work[j, 1] /= D[j]
+    for j in range(n - 1, -1, -1):
+        s0 = work[j, 0]
+        s1 = work[j, 1]
+        for k in range(Lp[j], Lp[j + 1]):
+            i = Li[k]
+            l = Lx[k]
+            s0 -= l * work[i, 0]
+            s1 -= l * work[i, 1]
+        work[j, 0] = s0
+        work[j, 1] = s1
     for k in range(n):
-        out[perm[k]] = work[k]
+        out[perm[k], 0] = work[k, 0]
+        out[perm[k], 1] = work[k, 1]
 
 
 @njit(cache=True)
-def _pcg(indptr, indices, data, Lp, Li, Lx, D, perm, B, X, rtol, max_iter):
-    """Preconditioned CG on each row of B (nrhs, n), starting from X; X is overwritten.
+def _pcg2(indptr, indices, data, Lp, Li, Lx, D, perm, B, X, rtol, max_iter):
+    """Two preconditioned CG solves in lockstep (B, X of shape (n, 2)); X is overwritten.
 
-    Returns the largest iteration count, or -1 if some column did not converge.
+    Each column keeps its own step lengths; a converged column stops changing.  Returns the
+    iteration count, or -1 if a column did not converge within max_iter.
     """
-    nrhs, n = B.shape
-    r = np.empty(n)
-    z = np.empty(n)
-    p = np.empty(n)
-    q = np.empty(n)
-    work = np.empty(n)
-    worst = 0
-    for c in range(nrhs):
-        b = B[c]
-        x = X[c].copy()
-        bnorm = np.sqrt(np.dot(b, b))
-        if bnorm == 0.0:
-            X[c] = 0.0
-            continue
-        _matvec(indptr, indices, data, x, q)
+    n = B.shape[0]
+    R = np.empty((n, 2))
+    Z = np.empty((n, 2))
+    P = np.zeros((n, 2))
+    Q = np.empty((n, 2))
+    work = np.empty((n, 2))
+    bn = np.zeros(2)
+    rz = np.zeros(2)
+    active = np.zeros(2, dtype=np.bool_)
+    _matvec2(indptr, indices, data, X, Q)
+    for c in range(2):
+        s = 0.0
+        t = 0.0
         for k in range(n):
-            r[k] = b[k] - q[k]
-        rn = np.sqrt(np.dot(r, r))
-        it = 0
-        if rn > rtol * bnorm:
-            _ldl_solve(Lp, Li, Lx, D, perm, r, z, work)
-            p[:] = z
-            rz = np.dot(r, z)
-            while it < max_iter:
-                it += 1
-                _matvec(indptr, indices, data, p, q)
-                alpha = rz / np.dot(p, q)
-                for k in range(n):
-                    x[k] += alpha * p[k]
-                    r[k] -= alpha * q[k]
-                rn = np.sqrt(np.dot(r, r))
-                if rn <= rtol * bnorm:
-                    break
-                _ldl_solve(Lp, Li, Lx, D, perm, r, z, work)
-                rz_new = np.dot(r, z)
-                beta = rz_new / rz
-                rz = rz_new
-                for k in range(n):
-                    p[k] = z[k] + beta * p[k]
-            if rn > rtol * bnorm:
-                return -1
-        X[c] = x
-        if it > worst:
-            worst = it
-    return worst
+            R[k, c] = B[k, c] - Q[k, c]
+            s += B[k, c] * B[k, c]
+            t += R[k, c] * R[k, c]
+        bn[c] = np.sqrt(s)
+        active[c] = np.sqrt(t) > rtol * bn[c]
+        if bn[c] == 0.0:
+            X[:, c] = 0.0
+            active[c] = False
+    if not (active[0] or active[1]):
+        return 0
+    _ldl_solve2(Lp, Li, Lx, D, perm, R, Z, work)
+    for c in range(2):
+        if active[c]:
+            s = 0.0
+            for k in range(n):
+                P[k, c] = Z[k, c]
+                s += R[k, c] * Z[k, c]
+            rz[c] = s
+    it = 0
+    while it < max_iter:
+        it += 1
+        _matvec2(indptr, indices, data, P, Q)
+        for c in range(2):
+            if not active[c]:
+                continue
+            pq = 0.0
+            for k in range(n):
+                pq += P[k, c] * Q[k, c]
+            alpha = rz[c] / pq
+            t = 0.0
+            for k in range(n):
+                X[k, c] += alpha * P[k, c]
+                R[k, c] -= alpha * Q[k, c]
+                t += R[k, c] * R[k, c]
+            if np.sqrt(t) <= rtol * bn[c]:
+                active[c] = False
+        if not (active[0] or active[1]):
+            return it
+        _ldl_solve2(Lp, Li, Lx, D, perm, R, Z, work)
+        for c in range(2):
+            if not active[c]:
+                continue
+            s = 0.0
+            for k in range(n):
+                s += R[k, c] * Z[k, c]
+            beta = s / rz[c]
+            rz[c] = s
+            for k in range(n):
+                P[k, c] = Z[k, c] + beta * P[k, c]
+    return -1
 
 
 class ResistanceSolver:
@@ -126,6 +160,7 @@ class ResistanceSolver:
         self._qd = None
         self._factor = None
         self.factor_data = None  # matrix values of the current factor (saved in checkpoints)
+        self._refactor_next = False
         self.n_factor = 0
         self.n_solve = 0
         self.cg_iters = 0
@@ -136,6 +171,7 @@ class ResistanceSolver:
         self._qd = None
         self._factor = None
         self.factor_data = None
+        self._refactor_next = False
 
     def _csc(self, data):
         n = len(self.indptr) - 1
@@ -159,25 +195,30 @@ class ResistanceSolver:
 
     def _direct(self, B, X):
         Lp, Li, Lx, D, perm = self._factor
-        work = np.empty(B.shape[1])
-        for c in range(B.shape[0]):
-            _ldl_solve(Lp, Li, Lx, D, perm, B[c], X[c], work)
+        _ldl_solve2(Lp, Li, Lx, D, perm, B, X, np.empty_like(B))
 
     def solve(self, data, B, X0=None):
-        """Solve R x = b for each row b of B (k, n); R given by ``data`` on the current pattern."""
-        B = np.ascontiguousarray(B, dtype=np.float64)
-        X = np.zeros_like(B) if X0 is None else np.array(X0, dtype=np.float64, order="C")
+        """Solve R x = b for both rows b of B (2, n); R given by ``data`` on the current pattern.
+
+        ``X0`` (2, n) is the initial guess of the iterative path (the previous step's solution).
+        """
+        Bt = np.ascontiguousarray(np.asarray(B, dtype=np.float64).T)
+        Xt = np.zeros_like(Bt) if X0 is None else np.ascontiguousarray(np.asarray(X0).T)
         self.n_solve += 1
-        if self.mode == "direct" or self._factor is None:
+        if self.mode == "direct" or self._factor is None or self._refactor_next:
+            self._refactor_next = False
             self.factorize(data)
-            self._direct(B, X)
-            return X
+            self._direct(Bt, Xt)
+            return np.ascontiguousarray(Xt.T)
         Lp, Li, Lx, D, perm = self._factor
-        it = _pcg(self.indptr, self.indices, data, Lp, Li, Lx, D, perm, B, X, self.rtol,
-                  self.refactor_iters)
+        it = _pcg2(self.indptr, self.indices, data, Lp, Li, Lx, D, perm, Bt, Xt, self.rtol,
+                   3 * self.refactor_iters)
         if it < 0:
             self.factorize(data)
-            self._direct(B, X)
-            return X
+            self._direct(Bt, Xt)
+            return np.ascontiguousarray(Xt.T)
         self.cg_iters += it
-        return X
+        # the stale factor has stopped paying: factor the next matrix afresh
+        if it > self.refactor_iters:
+            self._refactor_next = True
+        return np.ascontiguousarray(Xt.T)

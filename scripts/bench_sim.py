@@ -1,0 +1,465 @@
+"""Simulator benchmarks: speed, speed against error, rheology curves and hard cases.
+
+Each section writes ``docs/bench/<section>.json``; ``report`` turns them into
+``docs/benchmarks.md`` and the plots in ``docs/figures/``.  Run on an otherwise idle machine::
+
+    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench_sim.py reference
+    ... scaling | convergence | rheology | hard | all
+    python scripts/bench_sim.py report
+
+CPU time is ``time.process_time`` of this process (one thread); medians are over blocks of
+strain inside one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from fcn_env import SimConfig, SimulationError, Simulator  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "docs" / "bench"
+FIG = ROOT / "docs" / "figures"
+
+REFERENCE = dict(n_particles=400, phi=0.76, stress=10.0, mu_s=0.5, mu_r=0.0, critical_load=1.0,
+                 kn=10_000.0, kt_ratio=0.5, lub_delta=1e-3, lub_max_gap=0.5, disp_max=1e-3,
+                 integrator="euler", seed=1)
+
+
+def save(name, data):
+    OUT.mkdir(parents=True, exist_ok=True)
+    data["_meta"] = {"python": platform.python_version(), "machine": platform.machine(),
+                     "date": time.strftime("%Y-%m-%d %H:%M"), "command": " ".join(sys.argv)}
+    tmp = OUT / f"{name}.json.tmp"
+    tmp.write_text(json.dumps(data, indent=1, default=float))
+    os.replace(tmp, OUT / f"{name}.json")
+    print(f"wrote {OUT / name}.json", flush=True)
+
+
+def block_stats(strain, values, n_blocks=10):
+    """Strain-weighted block averages: (mean, standard error, block means)."""
+    strain = np.asarray(strain)
+    values = np.asarray(values)
+    ds = np.diff(strain, prepend=strain[0])
+    edges = np.linspace(strain[0], strain[-1], n_blocks + 1)
+    means = []
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        m = (strain > a) & (strain <= b) & np.isfinite(values)
+        if ds[m].sum() > 0:
+            means.append(np.sum(values[m] * ds[m]) / ds[m].sum())
+    means = np.array(means)
+    if len(means) < 2:
+        return (float(means.mean()) if len(means) else float("nan")), float("nan"), means
+    return float(means.mean()), float(means.std(ddof=1) / np.sqrt(len(means))), means
+
+
+def measure(sim, strain, n_blocks=5):
+    """Shear by ``strain`` in blocks; CPU time, steps and phase timings per block."""
+    for k in sim.timings:
+        sim.timings[k] = 0.0
+    sim.rheology(clear=True)
+    f0, s0, c0 = sim.solver.n_factor, sim.solver.n_solve, sim.solver.cg_iters
+    steps0 = sim.steps
+    cpu = []
+    steps = []
+    jammed = False
+    for _ in range(n_blocks):
+        t = time.process_time()
+        st = sim.steps
+        r = sim.advance(strain=strain / n_blocks)
+        cpu.append(time.process_time() - t)
+        steps.append(sim.steps - st)
+        if r["jammed"]:
+            jammed = True
+            break
+    d_strain = strain / n_blocks
+    n = sim.steps - steps0
+    rh = sim.rheology()
+    eta = block_stats(rh["strain"], rh["eta_r"])
+    zmu = block_stats(rh["strain"], rh["Z_mu"])
+    z = block_stats(rh["strain"], rh["Z"])
+    cpu_per_strain = np.array(cpu) / d_strain
+    return {
+        "cpu_s_per_strain_median": float(np.median(cpu_per_strain)),
+        "cpu_s_per_strain_blocks": cpu_per_strain.tolist(),
+        "steps_per_strain_median": float(np.median(np.array(steps) / d_strain)),
+        "ms_per_step": float(1e3 * sum(cpu) / max(n, 1)),
+        "phase_ms_per_step": {k: 1e3 * v / max(n, 1) for k, v in sim.timings.items()},
+        "factorizations_per_step": (sim.solver.n_factor - f0) / max(n, 1),
+        "cg_iterations_per_solve": (sim.solver.cg_iters - c0) / max(sim.solver.n_solve - s0, 1),
+        "eta_r": eta[:2], "Z_mu": zmu[:2], "Z": z[:2], "steps": n, "jammed": jammed,
+    }
+
+
+def with_solver(sim, mode, **changes):
+    """Switch a loaded simulator to another solver mode / config values (benchmarks only)."""
+    from fcn_env.solver import ResistanceSolver
+
+    sim.config = sim.config.replace(solver=mode, **changes)
+    sim.solver = ResistanceSolver(mode, sim.config.refactor_iters, sim.config.solver_rtol)
+    sim.solver.set_pattern(sim.indptr, sim.indices)
+    return sim
+
+
+def warm(cfg, strain):
+    sim = Simulator(cfg)
+    sim.advance(strain=strain)
+    return sim
+
+
+# ----------------------------------------------------------------------------- sections
+def sec_reference(args):
+    cfg = SimConfig(**REFERENCE)
+    t = time.process_time()
+    sim = warm(cfg, 1.0)
+    warm_cpu = time.process_time() - t
+    out = {"config": cfg.to_dict(), "warmup_cpu_s": warm_cpu, "strain": args.strain,
+           "warmup": args.warmup, "variant_strain": args.variant_strain}
+    state = OUT / "reference_state.h5"
+    sim.save(state)
+    out["reference"] = measure(sim, args.strain)
+    # the same state with a fresh factorisation every step (the factor-reuse gain)
+    d = with_solver(Simulator.load(state), "direct")
+    out["direct_solver"] = measure(d, min(0.2, args.strain), n_blocks=2)
+    # factorisation floor: one qdldl update of the reference matrix
+    import qdldl
+
+    A = sim.solver._csc(sim.data)
+    qd = qdldl.Solver(A)
+    ts = []
+    for _ in range(50):
+        t0 = time.perf_counter()
+        qd.update(A)
+        ts.append(time.perf_counter() - t0)
+    out["factorization_ms_median"] = 1e3 * float(np.median(ts))
+    out["matrix"] = {"n": int(A.shape[0]), "nnz": int(A.nnz),
+                     "nnz_L": int(qd.factors()[0].nnz)}
+    variants = {
+        "phi=0.70": dict(phi=0.70),
+        "phi=0.80": dict(phi=0.80),
+        "sigma=100": dict(stress=100.0, kn=100_000.0),
+        "mu_r=0.1 (rolling on)": dict(mu_r=0.1),
+        "F0=0 (no CLM branch)": dict(critical_load=0.0),
+        "mu_s=0 (frictionless)": dict(mu_s=0.0),
+        "predictor_corrector": dict(integrator="predictor_corrector"),
+    }
+    out["variants"] = {}
+    for name, ch in variants.items():
+        print("variant", name, flush=True)
+        try:
+            s = warm(cfg.replace(**ch), args.warmup)
+            out["variants"][name] = measure(s, args.variant_strain)
+        except SimulationError as e:
+            out["variants"][name] = {"error": str(e)}
+        out["variants"][name]["changes"] = ch
+    save("reference", out)
+
+
+def sec_scaling(args):
+    out = {}
+    for n in (100, 400, 1600, 6400):
+        print("N", n, flush=True)
+        cfg = SimConfig(**{**REFERENCE, "n_particles": n})
+        t = time.process_time()
+        sim = warm(cfg, 0.2)
+        w = time.process_time() - t
+        res = measure(sim, 0.1 if n < 6400 else 0.05, n_blocks=2)
+        res["warmup_cpu_s"] = w
+        out[str(n)] = res
+    save("scaling", out)
+
+
+def sec_convergence(args):
+    base = SimConfig(**REFERENCE)
+    start = warm(base, 1.0)
+    OUT.mkdir(parents=True, exist_ok=True)
+    path = OUT / "convergence_state.h5"
+    start.save(path)
+    runs = {}
+    grid = [(i, dm) for i in ("euler", "predictor_corrector") for dm in (4e-3, 2e-3, 1e-3, 5e-4)]
+    short = 0.05
+    labels = {}
+    for integ, dm in grid + [("predictor_corrector", 2.5e-4)]:
+        name = f"{integ}:{dm:g}"
+        print("run", name, flush=True)
+        sim = with_solver(Simulator.load(path), "auto", disp_max=dm, integrator=integ)
+        t = time.process_time()
+        sim.advance(strain=short)
+        obs = sim.observe()
+        labels[name] = (obs.node_labels.copy(), sim.pos.copy())
+        cpu_short = time.process_time() - t
+        res = {"cpu_s_short": cpu_short}
+        if dm >= 5e-4:
+            res.update(measure(sim, args.strain, n_blocks=5))
+        runs[name] = res
+    ref_lab, ref_pos = labels["predictor_corrector:0.00025"]
+    for name, (lab, pos) in labels.items():
+        runs[name]["label_agreement_short"] = float(np.mean(lab == ref_lab))
+        d = pos - ref_pos
+        d -= np.round(d / start.Lx) * start.Lx
+        runs[name]["position_error_short"] = float(np.abs(d).max())
+    save("convergence", {"short_strain": short, "long_strain": args.strain, "runs": runs})
+
+
+def sec_rheology(args):
+    out = {}
+    for sigma in (10.0, 100.0):
+        for phi in (0.70, 0.72, 0.74, 0.76, 0.78, 0.80):
+            name = f"sigma={sigma:g},phi={phi:.2f}"
+            print(name, flush=True)
+            cfg = SimConfig(n_particles=400, phi=phi, stress=sigma, mu_s=0.5, mu_r=0.0,
+                            critical_load=1.0, disp_max=2e-3, seed=11)
+            try:
+                sim = warm(cfg, args.warmup)
+                res = measure(sim, args.strain, n_blocks=4)
+                obs = sim.observe()
+                res.update(Z_nr=obs.Z_nr, Z_mu_nr=obs.Z_mu_nr, mean_overlap=obs.mean_overlap,
+                           max_overlap=obs.max_overlap)
+            except SimulationError as e:
+                res = {"error": str(e)}
+            res.update(phi=phi, sigma=sigma)
+            out[name] = res
+            save("rheology", out)
+
+
+def sec_hard(args):
+    cases = {
+        "phi=0.80, sigma=100, mu_s=0.5, CLM": dict(phi=0.80, stress=100.0),
+        "phi=0.80, F0=0, mu_s=10": dict(phi=0.80, critical_load=0.0, mu_s=10.0),
+        "phi=0.70, mu_s=0.5, mu_r=0.5": dict(phi=0.70, mu_r=0.5),
+        "phi=0.76, kn x10": dict(kn=10 * SimConfig(stress=10.0).kn_value),
+    }
+    out = {}
+    for name, ch in cases.items():
+        print(name, flush=True)
+        cfg = SimConfig(**{"n_particles": 400, "stress": 10.0, "seed": 4, **ch})
+        t = time.process_time()
+        sim = Simulator(cfg)
+        mean_ov, max_ov = [], []
+        res = {"changes": ch, "kn": cfg.kn_value}
+        try:
+            while sim.strain < args.strain - 1e-9:
+                r = sim.advance(strain=min(0.1, args.strain - sim.strain))
+                o = sim.observe()
+                mean_ov.append(o.mean_overlap)
+                max_ov.append(o.max_overlap)
+                if r["jammed"]:
+                    break
+            res.update(strain=sim.strain, jammed=sim.jammed, steps=sim.steps,
+                       finite=bool(np.all(np.isfinite(sim.pos))),
+                       mean_overlap_mean=float(np.mean(mean_ov)),
+                       max_overlap_max=float(np.max(max_ov)), eta_r_last=o.eta_r, Z_mu=o.Z_mu)
+        except SimulationError as e:
+            res["error"] = str(e)
+        res["cpu_s"] = time.process_time() - t
+        out[name] = res
+        save("hard", out)
+
+
+# ----------------------------------------------------------------------------- report
+def _load(name):
+    p = OUT / f"{name}.json"
+    return json.loads(p.read_text()) if p.exists() else None
+
+
+def fmt(x, n=3):
+    return "–" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{n}g}"
+
+
+def sec_report(args):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    FIG.mkdir(parents=True, exist_ok=True)
+    L = ["# Benchmarks", "",
+         "All numbers measured on the project's 2-core CI machine class (one thread, "
+         "`OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1`), CPU time of the process.  "
+         "Regenerate with `python scripts/bench_sim.py all && python scripts/bench_sim.py report`.",
+         ""]
+    ref = _load("reference")
+    if ref:
+        r = ref["reference"]
+        L += ["## Reference scene", "",
+              "N = 400, φ = 0.76, σ/σ0 = 10, μs = 0.5, μr = 0, CLM (F0 = 1), kn = 10⁴ F0/a, "
+              "kt = 0.5 kn, δ = 1e-3, ξ_max = 0.5, contact dashpot = lubrication at contact, "
+              f"disp_max = 1e-3 a, Euler; warm-up to strain 1, measured over Δγ = {ref['strain']:g} "
+              "in 5 blocks (`python scripts/bench_sim.py reference`).", "",
+              "| quantity | value |", "|---|---|",
+              f"| CPU s per unit strain (median of blocks) | **{r['cpu_s_per_strain_median']:.1f}** |",
+              f"| speed-up over the reference C++ LF-DEM (110 CPU-s/strain, measured here by the issue author) | {110 / r['cpu_s_per_strain_median']:.1f}× |",
+              f"| steps per unit strain | {r['steps_per_strain_median']:.0f} |",
+              f"| ms per step | {r['ms_per_step']:.3f} |",
+              f"| factorisations per step | {r['factorizations_per_step']:.3f} |",
+              f"| CG iterations per solve (2 right-hand sides in lockstep) | {r['cg_iterations_per_solve']:.2f} |",
+              f"| one sparse LDLᵀ factorisation (qdldl, 3N = {ref['matrix']['n']}, nnz {ref['matrix']['nnz']}, nnz(L) {ref['matrix']['nnz_L']}) | {ref['factorization_ms_median']:.2f} ms |",
+              f"| η_r (mean ± s.e., block averages) | {r['eta_r'][0]:.1f} ± {r['eta_r'][1]:.1f} |",
+              f"| Z, Z_μ | {r['Z'][0]:.2f}, {r['Z_mu'][0]:.2f} |", ""]
+        if "direct_solver" in ref:
+            d = ref["direct_solver"]
+            L += [f"Factorising every step instead (`solver='direct'`, same state): "
+                  f"{d['cpu_s_per_strain_median']:.1f} CPU-s/strain, {d['ms_per_step']:.3f} ms/step; "
+                  f"factor reuse gains {d['ms_per_step'] / r['ms_per_step']:.2f}×.  "
+                  f"A step costs {r['ms_per_step'] / ref['factorization_ms_median']:.2f}× one "
+                  "factorisation: the factorisation floor is beaten by reusing the factor as a "
+                  "CG preconditioner.", ""]
+        L += ["Per-step breakdown (ms):", "", "| phase | ms/step |", "|---|---|"]
+        for k, v in r["phase_ms_per_step"].items():
+            L.append(f"| {k} | {v:.4f} |")
+        other = r["ms_per_step"] - sum(r["phase_ms_per_step"].values())
+        L += [f"| Python overhead and bookkeeping | {other:.4f} |", ""]
+        L += ["### Scenes", "", "| scene | CPU s/strain | steps/strain | ms/step | η_r | Z_μ |",
+              "|---|---|---|---|---|---|",
+              f"| reference | {r['cpu_s_per_strain_median']:.1f} | {r['steps_per_strain_median']:.0f} | {r['ms_per_step']:.3f} | {r['eta_r'][0]:.1f} | {r['Z_mu'][0]:.2f} |"]
+        for name, v in ref["variants"].items():
+            if "error" in v:
+                L.append(f"| {name} | error: {v['error'][:80]} | | | | |")
+                continue
+            L.append(f"| {name} | {v['cpu_s_per_strain_median']:.1f} | {v['steps_per_strain_median']:.0f} | {v['ms_per_step']:.3f} | {v['eta_r'][0]:.1f} | {v['Z_mu'][0]:.2f} |")
+        L += ["", f"Variants are warmed up for strain {ref['warmup']:g} and measured over "
+              f"Δγ = {ref['variant_strain']:g}, so their η_r is "
+              "indicative; their ms/step is what shows what an unused term costs (μr = 0 skips "
+              "the rolling arrays, F0 = 0 skips nothing measurable, μs = 0 skips all springs "
+              "but the normal one).", ""]
+    sc = _load("scaling")
+    if sc:
+        L += ["## Cost against N", "", "| N | ms/step | steps/strain | CPU s/strain | ms/step/N ×10³ |",
+              "|---|---|---|---|---|"]
+        ns = sorted(int(k) for k in sc if k.isdigit())
+        for n in ns:
+            v = sc[str(n)]
+            L.append(f"| {n} | {v['ms_per_step']:.2f} | {v['steps_per_strain_median']:.0f} | {v['cpu_s_per_strain_median']:.1f} | {1e3 * v['ms_per_step'] / n:.2f} |")
+        L += ["", "(`python scripts/bench_sim.py scaling`; warm-up strain 0.2, measured over 0.1, "
+              "0.05 for N = 6400.)", ""]
+        fig, ax = plt.subplots(figsize=(4, 3))
+        ax.loglog(ns, [sc[str(n)]["ms_per_step"] for n in ns], "o-")
+        ax.loglog(ns, [sc["400"]["ms_per_step"] * n / 400 for n in ns], "k--", lw=0.8,
+                  label="∝ N")
+        ax.set_xlabel("N")
+        ax.set_ylabel("ms per step")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(FIG / "scaling.png", dpi=120)
+        plt.close(fig)
+        L += ["![cost against N](figures/scaling.png)", ""]
+    cv = _load("convergence")
+    if cv:
+        L += ["## Speed against error", "",
+              f"From one steady-state configuration of the reference scene (strain 1): label "
+              f"agreement and largest position error after Δγ = {cv['short_strain']} against a "
+              f"predictor–corrector run at disp_max = 2.5e-4; η_r and Z_μ over the following "
+              f"Δγ = {cv['long_strain']} (block averages).  "
+              "`python scripts/bench_sim.py convergence`.", "",
+              "| integrator | disp_max | CPU s/strain | η_r ± s.e. | Z_μ | label agreement | position error |",
+              "|---|---|---|---|---|---|---|"]
+        pts = {}
+        for name, v in cv["runs"].items():
+            integ, dm = name.split(":")
+            if "cpu_s_per_strain_median" not in v:
+                continue
+            L.append(f"| {integ} | {dm} | {v['cpu_s_per_strain_median']:.1f} | {v['eta_r'][0]:.1f} ± {v['eta_r'][1]:.1f} | {v['Z_mu'][0]:.3f} | {v['label_agreement_short']:.4f} | {v['position_error_short']:.2e} |")
+            pts.setdefault(integ, []).append((v["cpu_s_per_strain_median"],
+                                              v["position_error_short"],
+                                              1 - v["label_agreement_short"]))
+        L.append("")
+        fig, axs = plt.subplots(1, 2, figsize=(8, 3))
+        for integ, p in pts.items():
+            p = np.array(sorted(p))
+            axs[0].loglog(p[:, 0], p[:, 1], "o-", label=integ)
+            axs[1].semilogx(p[:, 0], p[:, 2], "o-", label=integ)
+        axs[0].set_xlabel("CPU s per strain")
+        axs[0].set_ylabel("max position error (a)")
+        axs[1].set_xlabel("CPU s per strain")
+        axs[1].set_ylabel("node-label disagreement")
+        axs[0].legend()
+        fig.tight_layout()
+        fig.savefig(FIG / "speed_vs_error.png", dpi=120)
+        plt.close(fig)
+        L += ["![speed against error](figures/speed_vs_error.png)", ""]
+    rh = _load("rheology")
+    if rh:
+        L += ["## Rheology", "",
+              "N = 400, μs = 0.5, μr = 0, CLM, disp_max = 2e-3, automatic kn = 1000 σ/σ0; "
+              "η_r and Z_μ are strain-weighted block averages (mean ± standard error of 4 "
+              "blocks) after a warm-up.  Z_μ counts all particles (LF-DEM's convention); "
+              "Z_nr and Z_μ,nr count non-rattlers only (particles with ≥ 2 frictional contacts), "
+              "taken from the final frame.  `python scripts/bench_sim.py rheology`.", "",
+              "| σ/σ0 | φ | η_r | Z_μ | Z | Z_μ,nr | mean / max overlap (a) | CPU s/strain |",
+              "|---|---|---|---|---|---|---|---|"]
+        fig, axs = plt.subplots(1, 2, figsize=(8, 3))
+        for sigma in (10.0, 100.0):
+            rows = [v for v in rh.values() if v.get("sigma") == sigma and "eta_r" in v]
+            for v in rows:
+                L.append(f"| {sigma:g} | {v['phi']:.2f} | {v['eta_r'][0]:.1f} ± {v['eta_r'][1]:.1f} | {v['Z_mu'][0]:.2f} ± {v['Z_mu'][1]:.2f} | {v['Z'][0]:.2f} | {v['Z_mu_nr']:.2f} | {v['mean_overlap']:.1e} / {v['max_overlap']:.1e} | {v['cpu_s_per_strain_median']:.0f} |")
+            for v in rh.values():
+                if v.get("sigma") == sigma and "error" in v:
+                    L.append(f"| {sigma:g} | {v['phi']:.2f} | stopped: {v['error'][:70]} | | | | | |")
+            if rows:
+                ph = [v["phi"] for v in rows]
+                axs[0].errorbar(ph, [v["eta_r"][0] for v in rows],
+                                [v["eta_r"][1] for v in rows], marker="o", label=f"σ/σ0={sigma:g}")
+                axs[1].errorbar(ph, [v["Z_mu"][0] for v in rows],
+                                [v["Z_mu"][1] for v in rows], marker="o", label=f"σ/σ0={sigma:g}")
+        axs[0].set_yscale("log")
+        axs[0].set_xlabel("φ")
+        axs[0].set_ylabel("η_r")
+        axs[1].set_xlabel("φ")
+        axs[1].set_ylabel("Z_μ")
+        axs[0].legend()
+        fig.tight_layout()
+        fig.savefig(FIG / "rheology.png", dpi=120)
+        plt.close(fig)
+        L += ["", "![rheology](figures/rheology.png)", ""]
+    hd = _load("hard")
+    if hd:
+        L += ["## Hard cases", "", "N = 400, 2 strain units each (`python scripts/bench_sim.py hard`).",
+              "", "| case | kn | outcome | strain | mean overlap | max overlap | η_r (last) | CPU s |",
+              "|---|---|---|---|---|---|---|---|"]
+        for name, v in hd.items():
+            if "error" in v:
+                L.append(f"| {name} | {v['kn']:g} | stopped: {v['error'][:90]} | | | | | {v['cpu_s']:.0f} |")
+                continue
+            outcome = "shear-jammed" if v["jammed"] else "flows"
+            L.append(f"| {name} | {v['kn']:g} | {outcome} | {v['strain']:.2f} | {v['mean_overlap_mean']:.1e} | {v['max_overlap_max']:.1e} | {fmt(v['eta_r_last'])} | {v['cpu_s']:.0f} |")
+        L.append("")
+    for extra in ("benchmarks_sampling.md", "benchmarks_training.md"):
+        p = ROOT / "docs" / extra
+        if p.exists():
+            L += [f"See also [{extra}]({extra}).", ""]
+    (ROOT / "docs" / "benchmarks.md").write_text("\n".join(L))
+    print("wrote docs/benchmarks.md")
+
+
+SECTIONS = {"reference": sec_reference, "scaling": sec_scaling, "convergence": sec_convergence,
+            "rheology": sec_rheology, "hard": sec_hard, "report": sec_report}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("section", choices=[*SECTIONS, "all"])
+    ap.add_argument("--strain", type=float, default=1.0, help="measured strain window")
+    ap.add_argument("--warmup", type=float, default=1.0, help="warm-up strain for variants")
+    ap.add_argument("--variant-strain", type=float, default=0.5)
+    args = ap.parse_args(argv)
+    OUT.mkdir(parents=True, exist_ok=True)
+    if args.section == "all":
+        for name in ("reference", "scaling", "convergence", "rheology", "hard", "report"):
+            SECTIONS[name](args)
+    else:
+        SECTIONS[args.section](args)
+
+
+if __name__ == "__main__":
+    main()
