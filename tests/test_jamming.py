@@ -33,3 +33,20 @@ def test_blow_up_stops_with_diagnosis():
     sim = Simulator(cfg)
     with pytest.raises(SimulationError, match=r"overlap .* exceeds max_overlap_abort.*kn"):
         sim.advance(strain=0.5)
+
+
+@pytest.mark.parametrize("changes", [
+    dict(phi=0.80, stress=100.0),
+    dict(phi=0.80, critical_load=0.0, mu_s=10.0),
+    dict(phi=0.70, mu_r=0.5),
+    dict(kn=100_000.0),
+], ids=["phi0.80-sigma100", "F0=0-mu_s10", "mu_r0.5", "kn-x10"])
+def test_hard_cases_stay_finite_with_small_overlaps(changes):
+    """Short versions of the benchmark's hard cases (the 2-strain runs are in
+    scripts/bench_sim.py hard): finite state, mean overlap < 0.5% a, max < 5% a."""
+    cfg = SimConfig(**{"n_particles": 100, "phi": 0.76, "stress": 10.0, "seed": 4, **changes})
+    sim = Simulator(cfg)
+    sim.advance(strain=0.03)
+    obs = sim.observe()
+    assert np.all(np.isfinite(sim.pos)) and np.isfinite(obs.shear_rate)
+    assert obs.mean_overlap < 5e-3 and obs.max_overlap < 5e-2

@@ -1,0 +1,118 @@
+"""Command line: shear a suspension and report its rheology.
+
+    python -m fcn_env --phi 0.76 --stress 10 --strain 3 --out fcn.png
+
+Prints eta_r (strain-weighted mean over each interval), Z and Z_mu per interval with a progress
+bar, saves the final frictional contact network as a picture and, with ``--checkpoint``, the
+final state (resume with ``--resume``).  Any SimConfig field can be given as ``--set name=value``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from fcn_env.config import ConfigError, SimConfig
+from fcn_env.simulator import SimulationError, Simulator
+
+
+def _value(text):
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return {"None": None, "true": True, "false": False}.get(text, text)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m fcn_env", description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=400, help="number of particles (400)")
+    ap.add_argument("--phi", type=float, default=0.76, help="area fraction (0.76)")
+    ap.add_argument("--stress", type=float, default=10.0, help="imposed sigma/sigma0 (10)")
+    ap.add_argument("--strain", type=float, default=3.0, help="total strain (3)")
+    ap.add_argument("--interval", type=float, default=0.25, help="report interval in strain")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="any other SimConfig field, e.g. --set mu_s=1.0")
+    ap.add_argument("--out", default="fcn.png", help="picture of the final FCN ('' = none)")
+    ap.add_argument("--checkpoint", default="", help="save the final state here (HDF5)")
+    ap.add_argument("--resume", default="", help="continue from a checkpoint")
+    args = ap.parse_args(argv)
+    try:
+        if args.resume:
+            sim = Simulator.load(args.resume)
+        else:
+            extra = {}
+            for item in args.set:
+                if "=" not in item:
+                    raise ConfigError(f"--set expects FIELD=VALUE, got {item!r}")
+                k, v = item.split("=", 1)
+                extra[k] = _value(v)
+            cfg = SimConfig.from_dict(dict(n_particles=args.n, phi=args.phi, stress=args.stress,
+                                           seed=args.seed, **extra))
+            t0 = time.perf_counter()
+            sim = Simulator(cfg)
+            print(f"packed N={cfg.n_particles} at phi={cfg.phi} in "
+                  f"{time.perf_counter() - t0:.1f} s; box {sim.Lx:.2f} x {sim.Ly:.2f} a, "
+                  f"kn={sim.kn:g} F0/a", flush=True)
+    except (ConfigError, SimulationError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    from tqdm.auto import tqdm
+
+    print(f"{'strain':>8} {'eta_r':>10} {'Z':>6} {'Z_mu':>6} {'steps':>7}")
+    n_int = max(1, int(round(args.strain / args.interval)))
+    bar = tqdm(total=args.strain, unit="strain", bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} "
+               "strain [{elapsed}<{remaining}]", leave=False)
+    cpu = time.process_time()
+    try:
+        for _ in range(n_int):
+            sim.rheology(clear=True)
+            r = sim.advance(strain=args.strain / n_int)
+            rh = sim.rheology()
+            ds = np.diff(rh["strain"], prepend=rh["strain"][0] if len(rh["strain"]) else 0)
+            w = ds.sum()
+            eta = float(np.sum(rh["eta_r"] * ds) / w) if w > 0 else float("nan")
+            obs = sim.observe()
+            bar.update(args.strain / n_int)
+            tqdm.write(f"{sim.strain:8.3f} {eta:10.2f} {obs.Z:6.2f} {obs.Z_mu:6.2f} {r['steps']:7d}")
+            if r["jammed"]:
+                tqdm.write("shear-jammed: the shear rate stayed below "
+                           f"{sim.config.jam_rate:g} x sigma; stopping")
+                break
+    except SimulationError as e:
+        bar.close()
+        print(f"error: {e}", file=sys.stderr)
+        return 3
+    bar.close()
+    print(f"{sim.steps} steps, {time.process_time() - cpu:.1f} CPU s")
+    if args.checkpoint:
+        sim.save(args.checkpoint)
+        print(f"checkpoint: {args.checkpoint}")
+    if args.out:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from fcn_env.render import draw_fcn
+
+        obs = sim.observe()
+        st = sim.state
+        fig, ax = plt.subplots(figsize=(6, 6 * st.box[1] / st.box[0]))
+        draw_fcn(st.positions, st.radii, st.box, st.shift, obs.contact_pairs,
+                 obs.edge_labels, node_labels=obs.node_labels, ax=ax,
+                 title=f"phi={sim.config.phi}, sigma/sigma0={sim.target_stress:g}, "
+                       f"strain={sim.strain:.2f}, Z_mu={obs.Z_mu:.2f}")
+        fig.savefig(args.out, dpi=120, bbox_inches="tight")
+        plt.close(fig)
+        print(f"picture: {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
