@@ -7,7 +7,7 @@ defaults:
 mode: steady              # steady | transient
 n_frames: 400             # frames per run (transient: independent starts per run)
 seeds: 0                  # a packing seed or a list of them ([0,1,2]); one file per seed
-cache_dir: data/cache     # relative paths resolve against the launch directory
+cache_dir: ${oc.env:FCN_CACHE,data/cache}  # $FCN_CACHE or data/cache (relative: from the launch dir); shared with fcn_gnn.train
 warmup_strain: 1.0        # steady: strain before the first frame
 frame_interval: 0.05      # steady: strain between frames
 target_strain: 0.04       # transient: strain of each start's frame

@@ -94,14 +94,19 @@ def main(argv=None):
         ap.error("--frames must be >= 2 (the per-frame cost needs two frames)")
 
     cfg = SimConfig(n_particles=400, phi=0.76, stress=10.0)
+    load0 = os.getloadavg()[1]
     with tempfile.TemporaryDirectory() as tmp:
         s = bench_steady(cfg, args.frames, Path(tmp) / "steady")
         t = bench_transient(cfg, args.starts, Path(tmp) / "transient")
+    load1 = os.getloadavg()[1]
 
     full = 400
-    est_cpu = s["warm_cpu"] + (full - 1) * s["per_cpu"] + s["write_cpu"] * full / s["n"]
-    est_wall = s["warm_wall"] + (full - 1) * s["per_wall"]
-    measured_full = s["n"] >= full
+    measured_full = s["n"] == full
+    if measured_full:
+        est_cpu, est_wall = s["total_cpu"], s["total_wall"]
+    else:
+        est_cpu = s["warm_cpu"] + (full - 1) * s["per_cpu"] + s["write_cpu"] * full / s["n"]
+        est_wall = s["warm_wall"] + (full - 1) * s["per_wall"]
     fps_cpu = 1.0 / s["per_cpu"]
     fps_all = s["n"] / s["total_cpu"]
     lines = [
@@ -115,7 +120,9 @@ def main(argv=None):
         "CPU time is `time.process_time()` of the sampling process (all its threads); "
         "wall time is `time.perf_counter()`. Both go through the real sampler "
         "(`fcn_gnn.sample.ensure_dataset`: packing, shearing, observing, HDF5 write and "
-        "read-back check) into a fresh cache.",
+        "read-back check) into a fresh cache. 5-minute load average "
+        f"{load0:.1f} at the start and {load1:.1f} at the end (other jobs on the machine "
+        "inflate wall time more than CPU time).",
         "",
         "Condition: N = 400, phi = 0.76, sigma/sigma0 = 10, mu_s = 0.5, mu_r = 0, "
         "Critical Load Model (F0 = 1), all other SimConfig fields at their defaults "

@@ -277,10 +277,12 @@ TINY = ["sim=tiny", "sim.n_particles=16", "n_frames=2", "warmup_strain=0.01",
 
 def test_cli_run_and_joblib_sweep(tmp_path):
     cache = tmp_path / "cache"
-    r = _cli(*TINY, f"cache_dir={cache}", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+    r = _cli(*TINY, "seeds=[0,1]", f"cache_dir={cache}", f"hydra.run.dir={tmp_path / 'run'}",
+             cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    (line,) = [x for x in r.stdout.splitlines() if x.endswith(".h5")]
-    assert len(read_run(line).frames) == 2
+    lines = [x for x in r.stdout.splitlines() if x.endswith(".h5")]
+    assert [Path(x).name for x in lines] == ["seed_0.h5", "seed_1.h5"]
+    assert [len(read_run(x).frames) for x in lines] == [2, 2]
     r = _cli("-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", *TINY, "sim.phi=0.5,0.55",
              "seeds=0", f"cache_dir={cache}", f"hydra.sweep.dir={tmp_path / 'sweep'}",
              cwd=tmp_path)
