@@ -309,3 +309,18 @@ def test_cli_bad_value_names_field(tmp_path):
     r = _cli(*TINY, "sim.phi=1.5", f"cache_dir={tmp_path}", f"hydra.run.dir={tmp_path / 'r'}",
              cwd=tmp_path)
     assert r.returncode != 0 and "SimConfig.phi=1.5 is invalid" in r.stderr
+
+
+def test_concurrent_samplers_of_one_run_share_it(tmp_path):
+    """Two processes asking for the same run: one samples it, the other waits and reuses."""
+    cache = tmp_path / "cache"
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    procs = [subprocess.Popen([sys.executable, "-m", "fcn_gnn.sample", *TINY, "n_frames=4",
+                               f"cache_dir={cache}", f"hydra.run.dir={tmp_path / f'r{k}'}"],
+                              cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True) for k in range(2)]
+    outs = [p.communicate(timeout=300)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs
+    assert sum("wrote " in o for o in outs) == 1 and sum("reusing " in o for o in outs) == 1
+    (path,) = {x for o in outs for x in o.splitlines() if x.startswith(str(cache))}
+    assert len(read_run(path).frames) == 4
