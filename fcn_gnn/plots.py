@@ -3,6 +3,7 @@
 * ``training_curves.png``: loss and accuracy against epoch (the paper's Fig. 2);
 * ``accuracy_vs_<param>.png``: accuracy and MCC of every model against each test parameter
   (Fig. 4a style; the validation set is drawn at the training value when it has one);
+* ``rheology_vs_<param>.png``: mean eta_r and Z_mu of the conditions (Figs. 3, 5, 7, 9);
 * ``snapshot_val.png``, ``snapshot_<test>.png``: FCN snapshots with misclassified
   particles in red (Fig. 4c-n style), drawn by :func:`fcn_env.render.draw_fcn`.
 """
@@ -14,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_history", "plot_vs_param", "plot_snapshot", "make_all"]
+__all__ = ["plot_history", "plot_vs_param", "plot_rheology", "plot_snapshot", "make_all"]
 
 
 def _figure(w=8.0, h=3.5, ncols=2):
@@ -91,6 +92,30 @@ def plot_vs_param(metrics: dict, param: str, path, keys=("accuracy", "mcc")) -> 
     return path
 
 
+def plot_rheology(metrics: dict, param: str, path) -> Path:
+    """Mean eta_r and Z_mu of the conditions against ``param`` (paper's Figs. 3, 5, 7, 9)."""
+    conds = sorted(((float(e["value"]), e["rheology"]) for e in metrics["conditions"].values()
+                    if e["param"] == param and e["value"] is not None and "rheology" in e),
+                   key=lambda t: t[0])
+    if not conds:
+        raise ValueError(f"plot_rheology: no condition has param {param!r}")
+    fig, axes = _figure()
+    for ax, key, label in ((axes[0], "eta_r", r"$\eta_r$"), (axes[1], "z_mu", r"$Z_\mu$")):
+        pts = [(x, r[key], r[f"{key}_std"]) for x, r in conds if r.get(key) is not None]
+        if pts:
+            ax.errorbar([p[0] for p in pts], [p[1] for p in pts], yerr=[p[2] for p in pts],
+                        marker="o", capsize=3)
+        _xscale(ax, [x for x, _ in conds])
+        ax.set_xlabel(param)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].set_yscale("log")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    return path
+
+
 def plot_snapshot(graph, predicted, path, title=None) -> Path:
     """FCN of one graph: frictional contacts, FCN particles outlined, errors in red."""
     from fcn_env.render import draw_fcn
@@ -124,6 +149,8 @@ def make_all(plot_dir, history, metrics, graphs_by_cond, predictions) -> list[Pa
             params.append(e["param"])
     for p in params:
         out.append(plot_vs_param(metrics, p, plot_dir / f"accuracy_vs_{_safe(p)}.png"))
+        if p != "noise_sigma":
+            out.append(plot_rheology(metrics, p, plot_dir / f"rheology_vs_{_safe(p)}.png"))
     tests = [n for n in metrics["conditions"] if n != "val"]
     for name in ["val"] + tests[-1:]:
         g = graphs_by_cond[name][0]

@@ -234,6 +234,17 @@ def evaluate_model(predict, graphs) -> dict:
     return binary_metrics(labels, preds)
 
 
+def rheology_summary(graphs) -> dict:
+    """Mean and standard deviation over graphs of eta_r, Z_mu and the strain."""
+    out = {}
+    for key in ("eta_r", "z_mu", "strain"):
+        v = np.array([float(getattr(g, key).item()) for g in graphs if hasattr(g, key)])
+        v = v[np.isfinite(v)]
+        out[key] = float(v.mean()) if v.size else None
+        out[f"{key}_std"] = float(v.std()) if v.size else None
+    return out
+
+
 # ---------------------------------------------------------------------------- training
 class EarlyStopping:
     def __init__(self, patience=15, min_delta=0.0):
@@ -466,6 +477,7 @@ def train(cfg: DictConfig) -> dict:
             bp = [b.predict(g) for g in graphs]
             entry["models"][bname] = evaluate_model(bp, graphs)
             predictions[name][bname] = bp
+        entry["rheology"] = rheology_summary(graphs)
         metrics["conditions"][name] = entry
     metrics["training"] = {k: v for k, v in fit_info.items() if k != "history"}
     metrics["training"].update(

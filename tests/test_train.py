@@ -105,6 +105,10 @@ def test_every_exp_runs_one_epoch_on_tiny_data(exp, tmp_path, cache):
     plots = {p.name for p in (out / "plots").glob("*.png")}
     assert "training_curves.png" in plots and "snapshot_val.png" in plots
     assert any(p.startswith("accuracy_vs_") for p in plots)
+    if exp != "noise":
+        assert any(p.startswith("rheology_vs_") for p in plots)
+    for entry in m["conditions"].values():
+        assert entry["rheology"]["z_mu"] >= 0 and entry["rheology"]["eta_r"] > 0
     assert any(p.startswith("snapshot_") and p != "snapshot_val.png" for p in plots)
     # the sampler wrote the runs the experiment needed into the cache
     assert list(Path(cache).glob("*/seed_*.h5"))

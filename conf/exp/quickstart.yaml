@@ -32,4 +32,6 @@ model:
   standardize: true
 
 trainer:
-  max_epochs: 150
+  max_epochs: 100
+  max_time_s: 300     # safety cap on a slow or busy machine (best weights are kept)
+  num_threads: 1      # small graphs: one thread is as fast, and robust on a busy machine
