@@ -324,3 +324,28 @@ def test_concurrent_samplers_of_one_run_share_it(tmp_path):
     assert sum("wrote " in o for o in outs) == 1 and sum("reusing " in o for o in outs) == 1
     (path,) = {x for o in outs for x in o.splitlines() if x.startswith(str(cache))}
     assert len(read_run(path).frames) == 4
+
+
+def test_jammed_run_is_stored_complete_and_flagged(tmp_path, monkeypatch):
+    real = Simulator.advance
+    calls = {"n": 0}
+
+    def jamming(self, **kw):
+        out = real(self, **kw)
+        calls["n"] += 1
+        if calls["n"] == 4:  # warm-up (2) + 1 frame interval, then the sample jams
+            self.jammed = True
+            out = {**out, "jammed": True}
+        return out
+
+    monkeypatch.setattr(Simulator, "advance", jamming)
+    (p,) = ensure_dataset(CFG, "steady", 5, [0], tmp_path, progress=False, **STEADY)
+    run = read_run(p)
+    assert len(run.frames) == 2  # frames at strain 0.02 and 0.03; jammed during the next
+    assert run.attrs["meta"]["jammed"] is True
+    assert run.attrs["meta"]["jammed_at_strain"] == pytest.approx(0.04)
+    calls["n"] = 0
+    run = sample_run(CFG, "transient", 2, progress=False, target_strain=0.04,
+                     rheology_interval=0.01)
+    assert run.attrs["meta"]["jammed_starts"] == [0]  # start 0 jams in its 4th interval
+    assert len(run.frames) == 2
