@@ -95,6 +95,16 @@ def main(argv=None):
 
     cfg = SimConfig(n_particles=400, phi=0.76, stress=10.0)
     load0 = os.getloadavg()[1]
+    try:
+        import subprocess
+
+        rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                             capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "fcn_env"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+        rev += " (fcn_env modified)" if dirty else ""
+    except (OSError, subprocess.CalledProcessError):
+        rev = "unknown"
     with tempfile.TemporaryDirectory() as tmp:
         s = bench_steady(cfg, args.frames, Path(tmp) / "steady")
         t = bench_transient(cfg, args.starts, Path(tmp) / "transient")
@@ -113,7 +123,8 @@ def main(argv=None):
         "# Sampling benchmarks",
         "",
         f"Produced by `python scripts/bench_sampling.py --frames {args.frames} --starts "
-        f"{args.starts}` on {time.strftime('%Y-%m-%d')}; fcn_env {fcn_env.__version__}, "
+        f"{args.starts}` on {time.strftime('%Y-%m-%d')}; fcn_env {fcn_env.__version__} at "
+        f"commit {rev}, "
         f"Python {platform.python_version()}, {platform.processor() or platform.machine()}, "
         f"{os.cpu_count()} CPU cores visible, "
         f"NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'default')}. "
