@@ -122,8 +122,9 @@ class ShearSuspensionEnv(gym.Env):
     ``self.np_random`` (so ``reset(seed=s)`` is reproducible).  ``options`` may carry
     ``{"checkpoint": path}`` (a :meth:`fcn_env.Simulator.save` file, resumed bit-identically)
     or ``{"state": s}`` with ``s`` an object or mapping with ``positions``, ``radii``,
-    ``box`` and optional ``angles`` (e.g. a ``SimState`` or an ``fcn_gnn.io.Frame``;
-    only unsheared states, ``shift == 0``, can be restarted this way), and
+    ``box`` and optional ``angles`` and ``strain`` (or ``shift``), e.g. a ``SimState`` or an
+    ``fcn_gnn.io.Frame`` (contact spring stretches restart at zero: use a checkpoint for a
+    bit-identical resume), and
     ``{"stress": value}`` to change the initial target stress.
 
     ## Episode End
@@ -384,19 +385,18 @@ class ShearSuspensionEnv(gym.Env):
         if missing:
             raise ValueError(f"reset option state lacks {missing}; needs positions, radii, box "
                              "(and optionally angles)")
-        shift = float(get("shift", 0.0) or 0.0)
-        if shift != 0.0:
-            raise ValueError(
-                f"reset option state has Lees-Edwards shift={shift}; restarting a sheared "
-                "state from arrays would change its periodic images. Use {'checkpoint': path} "
-                "(Simulator.save) to resume a sheared state")
+        # the Lees-Edwards images depend on shift = strain * Ly (mod Lx): restart with the
+        # state's strain (or a strain that reproduces its shift); spring stretches restart at 0
+        box = tuple(np.asarray(get("box"), np.float64))
+        strain = get("strain")
+        if strain is None:
+            strain = float(get("shift", 0.0) or 0.0) / box[1]
         positions = np.asarray(get("positions"), dtype=np.float64)
         if positions.shape != (self.config.n_particles, 2):
             raise ValueError(f"reset option state has positions of shape {positions.shape}; "
                              f"the env needs ({self.config.n_particles}, 2)")
         return Simulator.from_arrays(cfg, positions, np.asarray(get("radii"), np.float64),
-                                     tuple(np.asarray(get("box"), np.float64)),
-                                     angles=get("angles"))
+                                     box, angles=get("angles"), strain=float(strain))
 
     def _observe(self):
         st = self.sim.state

@@ -268,8 +268,12 @@ def test_reset_from_checkpoint_and_state(tmp_path):
     obs_s, info_s = env2.reset(options={"state": state0})
     _same_obs(obs0, obs_s)
     assert info_s["strain"] == 0.0
-    with pytest.raises(ValueError, match="shift"):
-        env2.reset(options={"state": env.unwrapped.sim.state})
+    # a sheared state restarts with its strain, so its Lees-Edwards images are the same
+    sheared = env.unwrapped.sim.state
+    obs_h, info_h = env2.reset(options={"state": sheared})
+    assert info_h["strain"] == sheared.strain and env2.unwrapped.sim.shift == sheared.shift
+    np.testing.assert_array_equal(obs_h.edge_links, obs_a.edge_links)
+    np.testing.assert_array_equal(obs_h.edges, obs_a.edges)
     with pytest.raises(FileNotFoundError, match="checkpoint"):
         env2.reset(options={"checkpoint": tmp_path / "missing.h5"})
     with pytest.raises(ValueError, match="allowed"):
