@@ -55,7 +55,8 @@ def main():
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--max-epochs", type=int, default=300)
-    ap.add_argument("--threads", type=int, default=os.cpu_count())
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch threads (1 is fastest for these small graphs on a busy machine)")
     ap.add_argument("--cache", default=os.environ.get("FCN_CACHE", str(ROOT / "data/cache")))
     ap.add_argument("--out", default=str(ROOT / "docs/benchmarks_training.md"))
     ap.add_argument("--run-dir", default=str(ROOT / "outputs/bench_train"))
@@ -77,6 +78,7 @@ def main():
                    f"data.sampling.seeds=[{seeds}]", f"data.sampling.n_frames={args.frames}",
                    "data.sampling.mode_kwargs={warmup_strain:1.0,frame_interval:0.05}",
                    f"trainer.max_epochs={args.max_epochs}", "trainer.progress=false",
+                   "trainer.max_time_s=null", f"trainer.num_threads={args.threads}",
                    f"data.cache_dir={args.cache}", *feats])
     OmegaConf.set_struct(cfg, False)
     cfg.output_dir = str(Path(args.run_dir) / f"N{args.n_particles}_{args.features}")
