@@ -90,10 +90,10 @@ class SimConfig:
     aspect: float = 1.0
     #: Verlet skin of the neighbour list (units of a)
     skin: float = 0.4
-    #: shear-jamming criterion (stress control): the shear rate stays below
-    #: jam_rate * stress (eta_r above 1/jam_rate) ...
+    #: shear-jamming criterion (stress control): the mean shear rate over a time window
+    #: stays below jam_rate * stress (eta_r above 1/jam_rate) ...
     jam_rate: float = 1e-4
-    #: ... for longer than it takes to shear by jam_strain at that threshold rate
+    #: ... the window being the time it takes to shear by jam_strain at that threshold rate
     jam_strain: float = 0.02
     #: a step whose largest overlap exceeds this (units of a) aborts with a diagnosis
     max_overlap_abort: float = 0.2

@@ -147,7 +147,8 @@ class Simulator:
         self.use_slide = config.mu_s > 0.0
         self.use_roll = config.mu_r > 0.0
         self.jammed = False
-        self._low_time = 0.0
+        self._jam_t0 = 0.0  # start (time, strain) of the current jamming window
+        self._jam_g0 = 0.0
         self.steps = 0
         self.timings = dict.fromkeys(
             ("neighbors", "contacts", "assembly", "solve", "stress", "integrate"), 0.0)
@@ -325,16 +326,15 @@ class Simulator:
             ev, dt = self._step_pc(dt_limit, strain_goal)
         self.steps += 1
         self.shear_rate = ev.shear_rate
-        # shear jamming: the shear rate stays below jam_rate * free-suspension rate
+        # shear jamming: over a window of time long enough to shear by jam_strain at the
+        # threshold rate jam_rate * stress, the mean shear rate stayed below that threshold.
+        # A mean, not the instantaneous rate: contact chatter makes the latter fluctuate.
         if cfg.control == "stress":
-            if ev.shear_rate < cfg.jam_rate * self.target_stress:
-                self._low_time += dt
-            else:
-                self._low_time = 0.0
-            # jammed once the time spent below the threshold rate exceeds the time needed to
-            # shear by jam_strain at that rate: a dip of a flowing sample does not qualify
-            if self._low_time * cfg.jam_rate * self.target_stress >= cfg.jam_strain:
-                self.jammed = True
+            rate_c = cfg.jam_rate * self.target_stress
+            span = self.time - self._jam_t0
+            if span >= cfg.jam_strain / rate_c:
+                self.jammed = bool((self.strain - self._jam_g0) / span < rate_c)
+                self._jam_t0, self._jam_g0 = self.time, self.strain
             eta = self.target_stress / ev.shear_rate if ev.shear_rate != 0 else np.inf
         else:
             sig = ev.shear_rate * ev.sigma_H + ev.sigma_C
@@ -572,7 +572,7 @@ class Simulator:
             if self.solver.factor_data is not None:
                 f.create_dataset("factor_data", data=self.solver.factor_data)
             for name in ("Lx", "Ly", "strain", "time", "target_stress", "shear_rate",
-                         "_low_time", "_strain_at_build", "last_eta_r"):
+                         "_jam_t0", "_jam_g0", "_strain_at_build", "last_eta_r"):
                 f.attrs[name] = float(getattr(self, name))
             f.attrs["steps"] = int(self.steps)
             f.attrs["refactor_next"] = bool(self.solver._refactor_next)
@@ -597,7 +597,7 @@ class Simulator:
             cfg = SimConfig.from_dict(json.loads(f.attrs["config"]))
             sim = cls(cfg, _arrays=(f["pos"][...], f["radii"][...],
                                     (f.attrs["Lx"], f.attrs["Ly"]), f["angles"][...]))
-            for name in ("strain", "time", "target_stress", "shear_rate", "_low_time",
+            for name in ("strain", "time", "target_stress", "shear_rate", "_jam_t0", "_jam_g0",
                          "_strain_at_build", "last_eta_r"):
                 setattr(sim, name, float(f.attrs[name]))
             sim.pos[:] = f["pos"][...]
