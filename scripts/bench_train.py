@@ -28,6 +28,19 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
+NOTES = """## Notes
+
+* Threads: an earlier run of this benchmark with `--threads 2` on the same machine, while other
+  jobs kept it at a load of 4-6, took about 60 s per epoch (against 2.6-5.5 s with one thread):
+  torch's OpenMP threads spin when the cores are oversubscribed. The quickstart therefore sets
+  `trainer.num_threads: 1`; on an idle many-core machine or a GPU set it as you like.
+* Reproducibility: the run is seeded; running this script twice gave the same per-epoch losses,
+  the same early-stopping epoch (114, best 98) and the same accuracies.
+* The paper's raw feature set (`--features paper`) was not benchmarked at N = 400 here; at
+  N = 200 it plateaus near 0.80 accuracy (docs/training.md).
+"""
+
+
 def compose(overrides):
     from hydra import compose as hcompose
     from hydra import initialize_config_dir
@@ -40,13 +53,16 @@ def sim_cost(paths):
     """Simulator wall seconds per unit strain and per run, from the sampler's metadata."""
     from fcn_gnn.io import read_run
 
-    walls, strains = [], []
+    walls, cpus, strains = [], [], []
     for p in paths:
         meta = read_run(p, frames=False).attrs["meta"]
         s = meta["sampling"]
         walls.append(float(meta["wall_time"]))
+        cpus.append(float(meta["cpu_time"]))
         strains.append(meta["increments_done"] * float(s.get("rheology_interval", 0.01)))
-    return float(np.sum(walls) / np.sum(strains)), float(np.mean(walls)), float(np.mean(strains))
+    tot = np.sum(strains)
+    return (float(np.sum(walls) / tot), float(np.mean(walls)), float(np.mean(strains)),
+            float(np.sum(cpus) / tot))
 
 
 def main():
@@ -95,8 +111,9 @@ def main():
                                 tests[0].seeds, args.cache, progress=False,
                                 **tests[0].mode_kwargs)
     sample_wall = time.perf_counter() - t0
-    s_per_strain, s_per_run, strain_per_run = sim_cost(paths)
-    t_per_strain, _, _ = sim_cost(test_paths)
+    s_per_strain, s_per_run, strain_per_run, _ = sim_cost(paths)
+    t_per_strain, _, _, t_cpu_per_strain = sim_cost(test_paths)
+    load0 = os.getloadavg()
 
     # ---- training (early stopping), evaluation
     res = train(cfg)
@@ -142,11 +159,14 @@ def main():
     ms_gap = 1e3 * (time.perf_counter() - t) / len(graphs)
 
     frame_strain = 0.05
+    load1 = os.getloadavg()
     rows = [
-        ("simulator, next frame (strain 0.05 of a running simulation)",
+        ("simulator, next frame (strain 0.05 of a running simulation), CPU time",
+         1e3 * t_cpu_per_strain * frame_strain, 1.0, 1.0),
+        ("simulator, next frame, wall time as recorded by the sampler",
          1e3 * t_per_strain * frame_strain, 1.0, 1.0),
-        ("simulator, fresh start (strain 1.0 warm-up; packing time excluded)",
-         1e3 * (t_per_strain * 1.0), 1.0, 1.0),
+        ("simulator, fresh start (strain 1.0 warm-up; packing excluded), CPU time",
+         1e3 * (t_cpu_per_strain * 1.0), 1.0, 1.0),
         ("DeepGCN (graph building + one-graph forward)", ms_graph + ms_forward1,
          m[test_name]["models"]["deepgcn"]["accuracy"], m[test_name]["models"]["deepgcn"]["mcc"]),
         ("DeepGCN batched (graph building + forward at the batched rate)",
@@ -167,7 +187,10 @@ def main():
         f"({time.strftime('%Y-%m-%d')}).",
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPU cores, "
         f"torch {torch.__version__} with {args.threads} threads, device {tr['device']}; "
-        "no GPU.",
+        f"no GPU. The machine is shared: 1-minute load average {load0[0]:.1f} before "
+        f"training and {load1[0]:.1f} after (2 cores); the simulator times were recorded by the "
+        "sampler when the runs were made (possibly under another load; CPU time is the fairer "
+        "number).",
         "",
         f"Data: N = {args.n_particles}, phi = {cfg.data.sim.phi}, sigma/sigma0 = "
         f"{cfg.data.sim.stress}, mu_s = {cfg.data.sim.mu_s}, CLM (F0 = "
@@ -193,16 +216,20 @@ def main():
         "",
         "## Inference",
         "",
-        f"* batched (64 graphs per batch): {gps_batched:.0f} graphs/s",
+        f"* batched (64 graphs per batch, PyG DataLoader collation included): "
+        f"{gps_batched:.0f} graphs/s",
         f"* one graph at a time: {ms_forward1:.2f} ms per forward pass",
         f"* graph building (fcn_env.graph.build_graph): {ms_graph:.2f} ms per configuration",
         "",
         "## Cost per configuration against accuracy (test condition "
         f"{test_name})",
         "",
-        "The simulator defines the labels (accuracy 1 by construction). Its cost is the wall "
-        f"time it needs per configuration: {1e3 * t_per_strain:.0f} ms per unit strain at "
-        f"{test_name} (training condition: {1e3 * s_per_strain:.0f} ms per unit strain).",
+        "The simulator defines the labels (accuracy 1 by construction). Its cost is the time "
+        f"it needs per configuration: {1e3 * t_cpu_per_strain:.0f} CPU ms "
+        f"({1e3 * t_per_strain:.0f} wall ms) per unit strain at {test_name} (training "
+        f"condition: {1e3 * s_per_strain:.0f} wall ms per unit strain). Network and rules "
+        "need the positions of a configuration, i.e. they replace the simulator only where "
+        "positions come from elsewhere (experiment, or a cheaper simulation without labels).",
         "",
         "| method | ms per configuration | accuracy | MCC |",
         "|---|---|---|---|",
@@ -219,6 +246,7 @@ def main():
         "does not apply (unknown kn/F0, noisy positions): see the noise experiment.",
         "",
     ]
+    lines.append(NOTES)
     Path(args.out).write_text("\n".join(lines))
     summary = dict(train_time_s=tr["train_time_s"], epochs=tr["epochs_run"],
                    gps_batched=gps_batched, ms_forward1=ms_forward1, ms_graph=ms_graph,
