@@ -34,6 +34,9 @@ from fcn_env.packing import random_packing
 from fcn_env.solver import ResistanceSolver
 
 SIX_PI = 6.0 * np.pi
+#: phase timers (``Simulator.timings``) count CPU time of this thread, so a busy machine does not
+#: inflate them; ``advance()`` reports wall time separately
+_cpu = _time.thread_time
 CHECKPOINT_FORMAT = 1
 
 
@@ -226,7 +229,7 @@ class Simulator:
 
     # ------------------------------------------------------------------ neighbour list
     def _rebuild_list(self):
-        t0 = _time.perf_counter()
+        t0 = _cpu()
         cfg = self.config
         wrap_positions(self.pos, self.Lx, self.Ly, self.shift)
         pairs = find_pairs(self.pos, self.radii, self.box, self.shift, cfg.lub_max_gap,
@@ -237,7 +240,7 @@ class Simulator:
         contacts.transfer_springs(self.keys, self.xi, self.psi, keys, xi, psi)
         self.pairs, self.keys, self.xi, self.psi = pairs, keys, xi, psi
         self._rebuild_list_from(pairs)
-        self.timings["neighbors"] += _time.perf_counter() - t0
+        self.timings["neighbors"] += _cpu() - t0
 
     def _list_stale(self):
         d = np.sqrt((self._disp**2).sum(axis=1).max()) if self.n else 0.0
@@ -249,24 +252,24 @@ class Simulator:
         """Forces, velocities and stress control at (pos, strain, springs); caps springs."""
         cfg = self.config
         tm = self.timings
-        t0 = _time.perf_counter()
+        t0 = _cpu()
         dx, dy, r, _k = pair_separations(pos, self.pairs, self.Lx, self.Ly, self._shift_at(strain))
         S_c = np.zeros((2, 2))
         n_contact, max_ov = contacts.contact_forces(
             self.radii, self.pairs, dx, dy, r, xi, psi, self.kn, self.kt, self.kr,
             cfg.mu_s, cfg.mu_r, cfg.critical_load, self.use_slide, self.use_roll,
             self.F_C, self.fn, self.ft, self.fr, self.cstate, S_c)
-        t1 = _time.perf_counter()
+        t1 = _cpu()
         hydro.assemble(self.radii, self.pairs, dx, dy, r, cfg.lub_delta, cfg.lub_max_gap,
                        self.indptr, self.loc_ii, self.loc_ij, self.loc_ji, self.data,
                        self.F_E, self.coef)
-        t2 = _time.perf_counter()
+        t2 = _cpu()
         B = np.empty((2, 3 * self.n))
         B[0] = self.F_E
         B[1] = self.F_C
         B[1] += self.external_force.reshape(-1)
         X = solver.solve(self.data, B, X0)
-        t3 = _time.perf_counter()
+        t3 = _cpu()
         U_H, U_C = X[0], X[1]
         S_H = hydro.lubrication_forces(self.pairs, dx, dy, r, self.coef, U_H, 1.0, self.flub)
         S_C = hydro.lubrication_forces(self.pairs, dx, dy, r, self.coef, U_C, 0.0, self.flub)
@@ -282,7 +285,7 @@ class Simulator:
         tm["contacts"] += t1 - t0
         tm["assembly"] += t2 - t1
         tm["solve"] += t3 - t2
-        tm["stress"] += _time.perf_counter() - t3
+        tm["stress"] += _cpu() - t3
         if not (np.isfinite(gd) and np.all(np.isfinite(U))):
             raise SimulationError(self._diagnose("non-finite velocities", max_ov, gd))
         if max_ov > cfg.max_overlap_abort:
@@ -372,7 +375,7 @@ class Simulator:
     def _step_euler(self, dt_limit, strain_goal):
         ev, vslip = self._velocities_and_slip(self.pos, self.strain, self.xi, self.psi,
                                               self.solver, self._X0)
-        t0 = _time.perf_counter()
+        t0 = _cpu()
         self._X0[0] = ev.U_H
         self._X0[1] = ev.U_C
         dt = self._limit_dt(self._timestep(ev, vslip), ev.shear_rate, dt_limit, strain_goal)
@@ -384,7 +387,7 @@ class Simulator:
         self.strain += ev.shear_rate * dt
         self.time += dt
         wrap_positions(self.pos, self.Lx, self.Ly, self.shift)
-        self.timings["integrate"] += _time.perf_counter() - t0
+        self.timings["integrate"] += _cpu() - t0
         return ev, dt
 
     def _step_pc(self, dt_limit, strain_goal):
@@ -409,7 +412,7 @@ class Simulator:
         psi1 = psi0 + roll0 * dt * fr0[:, None]
         strain1 = self.strain + ev0.shear_rate * dt
         ev1, _v = self._velocities_and_slip(pos1, strain1, xi1, psi1, self.solver, self._X0)
-        t0 = _time.perf_counter()
+        t0 = _cpu()
         fr1 = (self.cstate >= 2)[:, None]
         # corrector: trapezoidal average of the two velocity evaluations
         self.pos[:] = pos0
@@ -429,7 +432,7 @@ class Simulator:
         # the shear rate reported for this step is the one used on average
         ev1.shear_rate = gd
         ev1.U = Ua
-        self.timings["integrate"] += _time.perf_counter() - t0
+        self.timings["integrate"] += _cpu() - t0
         return ev1, dt
 
     def advance(self, strain=None, time=None, progress=False, stop_on_jam=True):
@@ -440,7 +443,7 @@ class Simulator:
         """
         if (strain is None) == (time is None):
             raise ValueError("advance() needs exactly one of strain= or time=")
-        w0 = _time.perf_counter()
+        w0 = _time.perf_counter()  # wall clock for the summary
         steps0 = self.steps
         if strain is not None:
             strain = float(strain)

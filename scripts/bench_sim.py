@@ -166,6 +166,27 @@ def sec_reference(args):
     save("reference", out)
 
 
+def sec_terms(args):
+    """What an unused term costs: the same state with the machinery off and on-but-inert."""
+    state = OUT / "reference_state.h5"
+    if not state.exists():
+        warm(SimConfig(**REFERENCE), 1.0).save(state)
+    pairs = {
+        "rolling": ({"mu_r": 0.0}, {"mu_r": 1e-9}),
+        "critical load": ({"critical_load": 1.0}, {"critical_load": 1.0 + 1e-12}),
+    }
+    out = {}
+    for name, (off, on) in pairs.items():
+        for label, ch in (("off", off), ("on", on)):
+            sim = with_solver(Simulator.load(state), "auto", **ch)
+            sim.use_roll = sim.config.mu_r > 0
+            res = measure(sim, 0.1, n_blocks=2)
+            out[f"{name}: {label}"] = {"changes": ch, "ms_per_step": res["ms_per_step"],
+                                       "contacts_ms": res["phase_ms_per_step"]["contacts"],
+                                       "steps": res["steps"]}
+    save("terms", out)
+
+
 def sec_scaling(args):
     out = {}
     for n in (100, 400, 1600, 6400):
@@ -240,8 +261,10 @@ def sec_hard(args):
         "phi=0.70, mu_s=0.5, mu_r=0.5": dict(phi=0.70, mu_r=0.5),
         "phi=0.76, kn x10": dict(kn=10 * SimConfig(stress=10.0).kn_value),
     }
-    out = {}
+    out = (_load("hard") or {}) if args.only else {}
     for name, ch in cases.items():
+        if args.only and args.only not in name:
+            continue
         print(name, flush=True)
         cfg = SimConfig(**{"n_particles": 400, "stress": 10.0, "seed": 4, **ch})
         t = time.process_time()
@@ -269,8 +292,13 @@ def sec_hard(args):
 
 # ----------------------------------------------------------------------------- report
 def _load(name):
+    """The section's results without its ``_meta`` record (None if not run yet)."""
     p = OUT / f"{name}.json"
-    return json.loads(p.read_text()) if p.exists() else None
+    if not p.exists():
+        return None
+    d = json.loads(p.read_text())
+    d.pop("_meta", None)
+    return d
 
 
 def fmt(x, n=3):
@@ -333,11 +361,22 @@ def sec_report(args):
               "indicative; their ms/step is what shows what an unused term costs (μr = 0 skips "
               "the rolling arrays, F0 = 0 skips nothing measurable, μs = 0 skips all springs "
               "but the normal one).", ""]
+    tr = _load("terms")
+    if tr:
+        L += ["### What an unused term costs", "",
+              "The reference state sheared by Δγ = 0.1 with a term's machinery off (as the "
+              "scene needs) and switched on with an inert value (μr = 1e-9: rolling springs "
+              "tracked and capped at ~0; F0 = 1 + 1e-12: same branch, for scale).  "
+              "`python scripts/bench_sim.py terms`.", "",
+              "| term | ms/step | contact springs ms/step | steps |", "|---|---|---|---|"]
+        for name, v in tr.items():
+            L.append(f"| {name} | {v['ms_per_step']:.3f} | {v['contacts_ms']:.4f} | {v['steps']} |")
+        L.append("")
     sc = _load("scaling")
     if sc:
         L += ["## Cost against N", "", "| N | ms/step | steps/strain | CPU s/strain | ms/step/N ×10³ |",
               "|---|---|---|---|---|"]
-        ns = sorted(int(k) for k in sc if k.isdigit())
+        ns = sorted(int(k) for k in sc)
         for n in ns:
             v = sc[str(n)]
             L.append(f"| {n} | {v['ms_per_step']:.2f} | {v['steps_per_strain_median']:.0f} | {v['cpu_s_per_strain_median']:.1f} | {1e3 * v['ms_per_step'] / n:.2f} |")
@@ -442,7 +481,7 @@ def sec_report(args):
     print("wrote docs/benchmarks.md")
 
 
-SECTIONS = {"reference": sec_reference, "scaling": sec_scaling, "convergence": sec_convergence,
+SECTIONS = {"reference": sec_reference, "terms": sec_terms, "scaling": sec_scaling, "convergence": sec_convergence,
             "rheology": sec_rheology, "hard": sec_hard, "report": sec_report}
 
 
@@ -452,10 +491,12 @@ def main(argv=None):
     ap.add_argument("--strain", type=float, default=1.0, help="measured strain window")
     ap.add_argument("--warmup", type=float, default=1.0, help="warm-up strain for variants")
     ap.add_argument("--variant-strain", type=float, default=0.5)
+    ap.add_argument("--only", default="", help="hard: rerun only the cases containing this")
     args = ap.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     if args.section == "all":
-        for name in ("reference", "scaling", "convergence", "rheology", "hard", "report"):
+        for name in ("reference", "terms", "scaling", "convergence", "rheology", "hard",
+                     "report"):
             SECTIONS[name](args)
     else:
         SECTIONS[args.section](args)
