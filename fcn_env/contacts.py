@@ -30,6 +30,27 @@ import numpy as np
 from numba import njit
 
 
+@njit(cache=True, inline="always")
+def _spring_force(stretch, p, nx, ny, k, cap):
+    """Force ``k * stretch[p]`` of a tangential spring, Coulomb-capped.
+
+    The stretch is first re-projected on the current tangent line (n may have turned); if the
+    force exceeds ``cap`` the stretch is rescaled onto the cap.  Returns (fx, fy, sliding).
+    """
+    d = stretch[p, 0] * nx + stretch[p, 1] * ny
+    stretch[p, 0] -= d * nx
+    stretch[p, 1] -= d * ny
+    fx = k * stretch[p, 0]
+    fy = k * stretch[p, 1]
+    mag = np.sqrt(fx * fx + fy * fy)
+    if mag > cap:
+        s = cap / mag
+        stretch[p, 0] *= s
+        stretch[p, 1] *= s
+        return fx * s, fy * s, True
+    return fx, fy, False
+
+
 @njit(cache=True)
 def contact_forces(radii, pairs, dx, dy, r, xi, psi, kn, kt, kr, mu_s, mu_r, F0,
                    use_slide, use_roll, F, fn_out, ft_out, fr_out, state, S):
@@ -77,20 +98,8 @@ def contact_forces(radii, pairs, dx, dy, r, xi, psi, kn, kt, kr, mu_s, mu_r, F0,
         if (use_slide or use_roll) and flim > 0.0:
             st = 2
             if use_slide:
-                # re-project the stretch on the tangent line (n may have turned)
-                d = xi[p, 0] * nx + xi[p, 1] * ny
-                xi[p, 0] -= d * nx
-                xi[p, 1] -= d * ny
-                tx = -kt * xi[p, 0]
-                ty = -kt * xi[p, 1]
-                mag = np.sqrt(tx * tx + ty * ty)
-                cap = mu_s * flim
-                if mag > cap:
-                    s = cap / mag
-                    xi[p, 0] *= s
-                    xi[p, 1] *= s
-                    tx *= s
-                    ty *= s
+                tx, ty, slid = _spring_force(xi, p, nx, ny, -kt, mu_s * flim)
+                if slid:
                     st = 3
                 ft_out[p, 0] = tx
                 ft_out[p, 1] = ty
@@ -101,19 +110,8 @@ def contact_forces(radii, pairs, dx, dy, r, xi, psi, kn, kt, kr, mu_s, mu_r, F0,
                 F[3 * i + 2] -= ai * nxt
                 F[3 * j + 2] -= aj * nxt
             if use_roll:
-                d = psi[p, 0] * nx + psi[p, 1] * ny
-                psi[p, 0] -= d * nx
-                psi[p, 1] -= d * ny
-                rx = kr * psi[p, 0]
-                ry = kr * psi[p, 1]
-                mag = np.sqrt(rx * rx + ry * ry)
-                cap = mu_r * flim
-                if mag > cap:
-                    s = cap / mag
-                    psi[p, 0] *= s
-                    psi[p, 1] *= s
-                    rx *= s
-                    ry *= s
+                rx, ry, slid = _spring_force(psi, p, nx, ny, kr, mu_r * flim)
+                if slid:
                     st = 3
                 fr_out[p, 0] = rx
                 fr_out[p, 1] = ry

@@ -20,6 +20,22 @@ from numba import njit
 from fcn_env.geometry import min_image
 
 
+@njit(cache=True, inline="always")
+def _add_if_close(pos, radii, i, j, Lx, Ly, shift, factor, skin, out, count):
+    """Record (i, j) if r_ij < (a_i + a_j) * factor + skin; returns the new count.
+
+    Counting continues past ``capacity`` (= len(out)) so the caller knows how much room to give.
+    """
+    dx, dy, _k = min_image(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], Lx, Ly, shift)
+    cut = (radii[i] + radii[j]) * factor + skin
+    if dx * dx + dy * dy < cut * cut:
+        if count < out.shape[0]:
+            out[count, 0] = i
+            out[count, 1] = j
+        count += 1
+    return count
+
+
 @njit(cache=True)
 def _cell_pairs(pos, radii, Lx, Ly, shift, factor, skin, capacity):
     """Pairs i < j with r < (a_i + a_j) * factor + skin.  Returns (pairs, count).
@@ -36,13 +52,7 @@ def _cell_pairs(pos, radii, Lx, Ly, shift, factor, skin, capacity):
     if nx < 3 or ny < 3:
         for i in range(n):
             for j in range(i + 1, n):
-                dx, dy, _k = min_image(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], Lx, Ly, shift)
-                cut = (radii[i] + radii[j]) * factor + skin
-                if dx * dx + dy * dy < cut * cut:
-                    if count < capacity:
-                        out[count, 0] = i
-                        out[count, 1] = j
-                    count += 1
+                count = _add_if_close(pos, radii, i, j, Lx, Ly, shift, factor, skin, out, count)
         return out, count
     wx = Lx / nx
     wy = Ly / ny
@@ -74,14 +84,8 @@ def _cell_pairs(pos, radii, Lx, Ly, shift, factor, skin, capacity):
                 j = head[row * nx + col]
                 while j >= 0:
                     if j > i:
-                        dx, dy, _k = min_image(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1],
-                                               Lx, Ly, shift)
-                        cut = (radii[i] + radii[j]) * factor + skin
-                        if dx * dx + dy * dy < cut * cut:
-                            if count < capacity:
-                                out[count, 0] = i
-                                out[count, 1] = j
-                            count += 1
+                        count = _add_if_close(pos, radii, i, j, Lx, Ly, shift, factor, skin,
+                                              out, count)
                     j = nxt[j]
     return out, count
 
