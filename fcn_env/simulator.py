@@ -37,7 +37,7 @@ SIX_PI = 6.0 * np.pi
 #: phase timers (``Simulator.timings``) count CPU time of this thread, so a busy machine does not
 #: inflate them; ``advance()`` reports wall time separately
 _cpu = _time.thread_time
-CHECKPOINT_FORMAT = 1
+CHECKPOINT_FORMAT = 2  # 2: windowed jamming state (_jam_t0, _jam_g0)
 
 
 class SimulationError(RuntimeError):

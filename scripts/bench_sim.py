@@ -210,13 +210,18 @@ def sec_convergence(args):
     runs = {}
     grid = [(i, dm) for i in ("euler", "predictor_corrector") for dm in (4e-3, 2e-3, 1e-3, 5e-4)]
     short = 0.05
+    tiny = 0.005
     labels = {}
+    tiny_labels = {}
     for integ, dm in grid + [("predictor_corrector", 2.5e-4)]:
         name = f"{integ}:{dm:g}"
         print("run", name, flush=True)
         sim = with_solver(Simulator.load(path), "auto", disp_max=dm, integrator=integ)
         t = time.process_time()
-        sim.advance(strain=short)
+        sim.advance(strain=tiny)
+        o = sim.observe()
+        tiny_labels[name] = (o.node_labels.copy(), sim.pos.copy())
+        sim.advance(strain=short - tiny)
         obs = sim.observe()
         labels[name] = (obs.node_labels.copy(), sim.pos.copy())
         cpu_short = time.process_time() - t
@@ -224,13 +229,36 @@ def sec_convergence(args):
         if dm >= 5e-4:
             res.update(measure(sim, args.strain, n_blocks=5))
         runs[name] = res
-    ref_lab, ref_pos = labels["predictor_corrector:0.00025"]
-    for name, (lab, pos) in labels.items():
-        runs[name]["label_agreement_short"] = float(np.mean(lab == ref_lab))
-        d = pos - ref_pos
-        d -= np.round(d / start.Lx) * start.Lx
-        runs[name]["position_error_short"] = float(np.abs(d).max())
-    save("convergence", {"short_strain": short, "long_strain": args.strain, "runs": runs})
+    for suffix, table in (("short", labels), ("tiny", tiny_labels)):
+        ref_lab, ref_pos = table["predictor_corrector:0.00025"]
+        for name, (lab, pos) in table.items():
+            runs[name][f"label_agreement_{suffix}"] = float(np.mean(lab == ref_lab))
+            d = pos - ref_pos
+            d -= np.round(d / start.Lx) * start.Lx
+            runs[name][f"position_error_{suffix}"] = float(np.abs(d).max())
+    save("convergence", {"short_strain": short, "tiny_strain": tiny, "long_strain": args.strain,
+                         "runs": runs})
+
+
+def sec_seeds(args):
+    """eta_r against disp_max over independent starts: systematic bias against run-to-run spread."""
+    out = {}
+    for dm in (4e-3, 2e-3, 1e-3, 5e-4):
+        vals = []
+        for seed in (21, 22, 23):
+            print("disp_max", dm, "seed", seed, flush=True)
+            cfg = SimConfig(**{**REFERENCE, "disp_max": dm, "seed": seed})
+            sim = warm(cfg, 0.5)
+            res = measure(sim, 1.5, n_blocks=3)
+            vals.append({"seed": seed, "eta_r": res["eta_r"][0], "Z_mu": res["Z_mu"][0],
+                         "cpu_s_per_strain": res["cpu_s_per_strain_median"]})
+        eta = np.array([v["eta_r"] for v in vals])
+        out[f"{dm:g}"] = {"runs": vals, "eta_r_mean": float(eta.mean()),
+                          "eta_r_se": float(eta.std(ddof=1) / np.sqrt(len(eta))),
+                          "Z_mu_mean": float(np.mean([v["Z_mu"] for v in vals])),
+                          "cpu_s_per_strain": float(np.median([v["cpu_s_per_strain"]
+                                                               for v in vals]))}
+        save("seeds", out)
 
 
 def sec_rheology(args):
@@ -401,14 +429,14 @@ def sec_report(args):
               f"predictor–corrector run at disp_max = 2.5e-4; η_r and Z_μ over the following "
               f"Δγ = {cv['long_strain']} (block averages).  "
               "`python scripts/bench_sim.py convergence`.", "",
-              "| integrator | disp_max | CPU s/strain | η_r ± s.e. | Z_μ | label agreement | position error |",
-              "|---|---|---|---|---|---|---|"]
+              "| integrator | disp_max | CPU s/strain | η_r ± s.e. | Z_μ | label agreement Δγ=0.05 | position error Δγ=0.05 | position error Δγ=0.005 |",
+              "|---|---|---|---|---|---|---|---|"]
         pts = {}
         for name, v in cv["runs"].items():
             integ, dm = name.split(":")
             if "cpu_s_per_strain_median" not in v:
                 continue
-            L.append(f"| {integ} | {dm} | {v['cpu_s_per_strain_median']:.1f} | {v['eta_r'][0]:.1f} ± {v['eta_r'][1]:.1f} | {v['Z_mu'][0]:.3f} | {v['label_agreement_short']:.4f} | {v['position_error_short']:.2e} |")
+            L.append(f"| {integ} | {dm} | {v['cpu_s_per_strain_median']:.1f} | {v['eta_r'][0]:.1f} ± {v['eta_r'][1]:.1f} | {v['Z_mu'][0]:.3f} | {v['label_agreement_short']:.4f} | {v['position_error_short']:.2e} | {fmt(v.get('position_error_tiny'))} |")
             pts.setdefault(integ, []).append((v["cpu_s_per_strain_median"],
                                               v["position_error_short"],
                                               1 - v["label_agreement_short"]))
@@ -427,6 +455,17 @@ def sec_report(args):
         fig.savefig(FIG / "speed_vs_error.png", dpi=120)
         plt.close(fig)
         L += ["![speed against error](figures/speed_vs_error.png)", ""]
+    sd = _load("seeds")
+    if sd:
+        L += ["### η_r against disp_max over independent starts", "",
+              "Three packings (seeds 21–23) of the reference scene per disp_max, Euler, warm-up "
+              "0.5, measured over Δγ = 1.5; mean ± standard error over the three runs "
+              "(`python scripts/bench_sim.py seeds`).  This separates the bias of a coarse step "
+              "from run-to-run scatter, which the single-start table above cannot.", "",
+              "| disp_max | η_r (3 runs) | Z_μ | CPU s/strain |", "|---|---|---|---|"]
+        for dm, v in sd.items():
+            L.append(f"| {dm} | {v['eta_r_mean']:.1f} ± {v['eta_r_se']:.1f} | {v['Z_mu_mean']:.3f} | {v['cpu_s_per_strain']:.1f} |")
+        L.append("")
     rh = _load("rheology")
     if rh:
         L += ["## Rheology", "",
@@ -473,15 +512,20 @@ def sec_report(args):
             outcome = "shear-jammed" if v["jammed"] else "flows"
             L.append(f"| {name} | {v['kn']:g} | {outcome} | {v['strain']:.2f} | {v['mean_overlap_mean']:.1e} | {v['max_overlap_max']:.1e} | {fmt(v['eta_r_last'])} | {v['cpu_s']:.0f} |")
         L.append("")
+    # the sampler's and the trainer's benchmark pages (written by their own scripts) are
+    # embedded so that all measured numbers are on this page, one heading level down
     for extra in ("benchmarks_sampling.md", "benchmarks_training.md"):
         p = ROOT / "docs" / extra
         if p.exists():
-            L += [f"See also [{extra}]({extra}).", ""]
+            for line in p.read_text().splitlines():
+                L.append("#" + line if line.startswith("#") else line)
+            L += ["", f"(From [{extra}]({extra}).)", ""]
     (ROOT / "docs" / "benchmarks.md").write_text("\n".join(L))
     print("wrote docs/benchmarks.md")
 
 
-SECTIONS = {"reference": sec_reference, "terms": sec_terms, "scaling": sec_scaling, "convergence": sec_convergence,
+SECTIONS = {"reference": sec_reference, "terms": sec_terms, "scaling": sec_scaling,
+            "seeds": sec_seeds, "convergence": sec_convergence,
             "rheology": sec_rheology, "hard": sec_hard, "report": sec_report}
 
 
@@ -495,8 +539,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     if args.section == "all":
-        for name in ("reference", "terms", "scaling", "convergence", "rheology", "hard",
-                     "report"):
+        for name in ("reference", "terms", "scaling", "convergence", "seeds", "rheology",
+                     "hard", "report"):
             SECTIONS[name](args)
     else:
         SECTIONS[args.section](args)

@@ -278,7 +278,7 @@ def test_load_refuses_incomplete_file(tmp_path):
 
     p = tmp_path / "bad.h5"
     with h5py.File(p, "w") as f:
-        f.attrs["format"] = 1
+        f.attrs["format"] = 2
     with pytest.raises(SimulationError, match="not a complete"):
         Simulator.load(p)
     (tmp_path / "junk.h5").write_bytes(b"not hdf5")
