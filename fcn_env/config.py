@@ -80,7 +80,9 @@ class SimConfig:
     lub_delta: float = 1e-3
     #: lubrication range: pairs with reduced gap xi < lub_max_gap interact
     lub_max_gap: float = 0.5
-    #: maximum displacement per step (units of a) used by the adaptive time step
+    #: maximum displacement per step (units of a) used by the adaptive time step.
+    #: Measured (docs/benchmarks.md): 2e-3 biases eta_r ~20% low at phi = 0.76 while Z_mu
+    #: moves ~1%; use <= 1e-3 for viscosities
     disp_max: float = 2e-3
     #: "euler" or "predictor_corrector"
     integrator: str = "euler"

@@ -262,13 +262,19 @@ def sec_seeds(args):
 
 
 def sec_rheology(args):
+    sigmas = [float(x) for x in args.sigmas.split(",")]
+    # one file per (disp_max[, sigma]) so that runs of different sigma can go in parallel;
+    # the report merges the files of one disp_max
+    name_out = "rheology" if args.disp_max == 2e-3 else f"rheology_dm{args.disp_max:g}"
+    if len(sigmas) == 1:
+        name_out += f"_s{sigmas[0]:g}"
     out = {}
-    for sigma in (10.0, 100.0):
+    for sigma in sigmas:
         for phi in (0.70, 0.72, 0.74, 0.76, 0.78, 0.80):
             name = f"sigma={sigma:g},phi={phi:.2f}"
             print(name, flush=True)
             cfg = SimConfig(n_particles=400, phi=phi, stress=sigma, mu_s=0.5, mu_r=0.0,
-                            critical_load=1.0, disp_max=2e-3, seed=11)
+                            critical_load=1.0, disp_max=args.disp_max, seed=11)
             try:
                 sim = warm(cfg, args.warmup)
                 res = measure(sim, args.strain, n_blocks=4)
@@ -277,9 +283,10 @@ def sec_rheology(args):
                            max_overlap=obs.max_overlap)
             except SimulationError as e:
                 res = {"error": str(e)}
-            res.update(phi=phi, sigma=sigma)
+            res.update(phi=phi, sigma=sigma, disp_max=args.disp_max, warmup=args.warmup,
+                       strain=args.strain)
             out[name] = res
-            save("rheology", out)
+            save(name_out, out)
 
 
 def sec_hard(args):
@@ -466,14 +473,48 @@ def sec_report(args):
         for dm, v in sd.items():
             L.append(f"| {dm} | {v['eta_r_mean']:.1f} ± {v['eta_r_se']:.1f} | {v['Z_mu_mean']:.3f} | {v['cpu_s_per_strain']:.1f} |")
         L.append("")
-    rh = _load("rheology")
-    if rh:
-        L += ["## Rheology", "",
-              "N = 400, μs = 0.5, μr = 0, CLM, disp_max = 2e-3, automatic kn = 1000 σ/σ0; "
+        dms = sorted(sd, key=float)
+        fig, ax = plt.subplots(figsize=(4, 3))
+        ax.errorbar([float(d) for d in dms], [sd[d]["eta_r_mean"] for d in dms],
+                    [sd[d]["eta_r_se"] for d in dms], marker="o")
+        ax.set_xscale("log")
+        ax.set_xlabel("disp_max (a)")
+        ax.set_ylabel("η_r (mean of 3 starts)")
+        fig.tight_layout()
+        fig.savefig(FIG / "eta_vs_dispmax.png", dpi=120)
+        plt.close(fig)
+        L += ["![eta_r against disp_max](figures/eta_vs_dispmax.png)", ""]
+        fine = sd[dms[0]]
+        notes = []
+        for d in dms[1:]:
+            bias = sd[d]["eta_r_mean"] / fine["eta_r_mean"] - 1
+            zb = sd[d]["Z_mu_mean"] / fine["Z_mu_mean"] - 1
+            notes.append(f"disp_max = {d}: η_r {100 * bias:+.0f}%, Z_μ {100 * zb:+.1f}%")
+        L += [f"Against disp_max = {dms[0]}: " + "; ".join(notes) + ".  η_r is biased low by "
+              "coarse steps while Z_μ (and so the labels' statistics) hardly moves: a step of "
+              "2e-3 a (the default, DESIGN §2.5) lets gaps of order δ·ā = 1e-3 a close and "
+              "overlaps of order 4e-4 a form within one step, so squeeze and contact forces are "
+              "under-resolved.  Use disp_max ≤ 1e-3 for viscosities; 2e-3 is fine for contact "
+              "networks.  The predictor–corrector does not buy accuracy per CPU second here: "
+              "its error is dominated by non-smooth contact events (contacts opening and "
+              "closing, Coulomb and critical-load switching), where both schemes are first "
+              "order; it is second order on smooth problems (the two-sphere squeeze test: "
+              "relative error 2.2e-3 Euler against 4.5e-6 predictor–corrector at the same step).",
+              ""]
+    groups = {}
+    for p in sorted(OUT.glob("rheology*.json")):
+        for k, v in _load(p.stem).items():
+            groups.setdefault(v.get("disp_max", 2e-3), {})[k] = v
+    for dm, rh in sorted(groups.items(), reverse=True):
+        rname = f"rheology_dm{dm:g}"
+        any_v = next(iter(rh.values()))
+        L += [f"## Rheology (disp_max = {dm:g})", "",
+              f"N = 400, μs = 0.5, μr = 0, CLM, disp_max = {dm:g}, automatic kn = 1000 σ/σ0, "
+              f"warm-up {any_v.get('warmup', 1):g}, measured over Δγ = {any_v.get('strain', 2):g}; "
               "η_r and Z_μ are strain-weighted block averages (mean ± standard error of 4 "
               "blocks) after a warm-up.  Z_μ counts all particles (LF-DEM's convention); "
               "Z_nr and Z_μ,nr count non-rattlers only (particles with ≥ 2 frictional contacts), "
-              "taken from the final frame.  `python scripts/bench_sim.py rheology`.", "",
+              f"taken from the final frame.  `python scripts/bench_sim.py rheology --disp-max {dm:g}`.", "",
               "| σ/σ0 | φ | η_r | Z_μ | Z | Z_μ,nr | mean / max overlap (a) | CPU s/strain |",
               "|---|---|---|---|---|---|---|---|"]
         fig, axs = plt.subplots(1, 2, figsize=(8, 3))
@@ -497,9 +538,9 @@ def sec_report(args):
         axs[1].set_ylabel("Z_μ")
         axs[0].legend()
         fig.tight_layout()
-        fig.savefig(FIG / "rheology.png", dpi=120)
+        fig.savefig(FIG / f"{rname}.png", dpi=120)
         plt.close(fig)
-        L += ["", "![rheology](figures/rheology.png)", ""]
+        L += ["", f"![rheology](figures/{rname}.png)", ""]
     hd = _load("hard")
     if hd:
         L += ["## Hard cases", "", "N = 400, 2 strain units each (`python scripts/bench_sim.py hard`).",
@@ -536,6 +577,8 @@ def main(argv=None):
     ap.add_argument("--warmup", type=float, default=1.0, help="warm-up strain for variants")
     ap.add_argument("--variant-strain", type=float, default=0.5)
     ap.add_argument("--only", default="", help="hard: rerun only the cases containing this")
+    ap.add_argument("--disp-max", type=float, default=2e-3, help="rheology: disp_max")
+    ap.add_argument("--sigmas", default="10,100", help="rheology: comma-separated sigma/sigma0")
     args = ap.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     if args.section == "all":
