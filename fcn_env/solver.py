@@ -15,6 +15,8 @@ is enforced from the velocities actually used, so it holds to round-off either w
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import qdldl
 import scipy.sparse as sp
@@ -164,6 +166,7 @@ class ResistanceSolver:
         self.n_factor = 0
         self.n_solve = 0
         self.cg_iters = 0
+        self.factor_time = 0.0  # CPU seconds spent in factorisations (symbolic + numeric)
 
     def set_pattern(self, indptr, indices):
         self.indptr = np.ascontiguousarray(indptr, dtype=np.int64)
@@ -178,6 +181,7 @@ class ResistanceSolver:
         return sp.csc_matrix((data, self.indices, self.indptr), shape=(n, n))
 
     def factorize(self, data):
+        t0 = time.thread_time()
         A = self._csc(data)
         if self._qd is None:
             self._qd = qdldl.Solver(A)
@@ -192,6 +196,7 @@ class ResistanceSolver:
                         np.ascontiguousarray(perm, dtype=np.int64))
         self.factor_data = np.array(data, copy=True)
         self.n_factor += 1
+        self.factor_time += time.thread_time() - t0
 
     def _direct(self, B, X):
         Lp, Li, Lx, D, perm = self._factor

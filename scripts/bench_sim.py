@@ -70,6 +70,7 @@ def measure(sim, strain, n_blocks=5):
         sim.timings[k] = 0.0
     sim.rheology(clear=True)
     f0, s0, c0 = sim.solver.n_factor, sim.solver.n_solve, sim.solver.cg_iters
+    ft0 = sim.solver.factor_time
     steps0 = sim.steps
     cpu = []
     steps = []
@@ -96,6 +97,7 @@ def measure(sim, strain, n_blocks=5):
         "steps_per_strain_median": float(np.median(np.array(steps) / d_strain)),
         "ms_per_step": float(1e3 * sum(cpu) / max(n, 1)),
         "phase_ms_per_step": {k: 1e3 * v / max(n, 1) for k, v in sim.timings.items()},
+        "factorization_ms_per_step": 1e3 * (sim.solver.factor_time - ft0) / max(n, 1),
         "factorizations_per_step": (sim.solver.n_factor - f0) / max(n, 1),
         "cg_iterations_per_solve": (sim.solver.cg_iters - c0) / max(sim.solver.n_solve - s0, 1),
         "eta_r": eta[:2], "Z_mu": zmu[:2], "Z": z[:2], "steps": n, "jammed": jammed,
@@ -145,6 +147,10 @@ def sec_reference(args):
     out["factorization_ms_median"] = 1e3 * float(np.median(ts))
     out["matrix"] = {"n": int(A.shape[0]), "nnz": int(A.nnz),
                      "nnz_L": int(qd.factors()[0].nnz)}
+    if args.no_variants and _load("reference"):
+        out["variants"] = _load("reference")["variants"]
+        save("reference", out)
+        return
     variants = {
         "phi=0.70": dict(phi=0.70),
         "phi=0.80": dict(phi=0.80),
@@ -378,10 +384,16 @@ def sec_report(args):
                   f"A step costs {r['ms_per_step'] / ref['factorization_ms_median']:.2f}× one "
                   "factorisation: the factorisation floor is beaten by reusing the factor as a "
                   "CG preconditioner.", ""]
-        L += ["Per-step breakdown (ms):", "", "| phase | ms/step |", "|---|---|"]
+        L += ["Per-step breakdown (CPU ms; the solve includes the occasional factorisation, "
+              "shown separately below it):", "", "| phase | ms/step |", "|---|---|"]
         for k, v in r["phase_ms_per_step"].items():
             L.append(f"| {k} | {v:.4f} |")
+            if k == "solve" and "factorization_ms_per_step" in r:
+                f = r["factorization_ms_per_step"]
+                L.append(f"| … of which factorisation | {f:.4f} |")
+                L.append(f"| … of which CG solves (2 right-hand sides) | {v - f:.4f} |")
         other = r["ms_per_step"] - sum(r["phase_ms_per_step"].values())
+        # (phases are thread CPU time, the total is process CPU time of the same thread)
         L += [f"| Python overhead and bookkeeping | {other:.4f} |", ""]
         L += ["### Scenes", "", "| scene | CPU s/strain | steps/strain | ms/step | η_r | Z_μ |",
               "|---|---|---|---|---|---|",
@@ -577,6 +589,8 @@ def main(argv=None):
     ap.add_argument("--warmup", type=float, default=1.0, help="warm-up strain for variants")
     ap.add_argument("--variant-strain", type=float, default=0.5)
     ap.add_argument("--only", default="", help="hard: rerun only the cases containing this")
+    ap.add_argument("--no-variants", action="store_true",
+                    help="reference: keep the variants of the last run")
     ap.add_argument("--disp-max", type=float, default=2e-3, help="rheology: disp_max")
     ap.add_argument("--sigmas", default="10,100", help="rheology: comma-separated sigma/sigma0")
     args = ap.parse_args(argv)
