@@ -517,7 +517,7 @@ def sec_report(args):
     for p in sorted(OUT.glob("rheology*.json")):
         for k, v in _load(p.stem).items():
             groups.setdefault(v.get("disp_max", 2e-3), {})[k] = v
-    for dm, rh in sorted(groups.items(), reverse=True):
+    for dm, rh in sorted(groups.items()):
         rname = f"rheology_dm{dm:g}"
         any_v = next(iter(rh.values()))
         L += [f"## Rheology (disp_max = {dm:g})", "",
@@ -526,7 +526,9 @@ def sec_report(args):
               "η_r and Z_μ are strain-weighted block averages (mean ± standard error of 4 "
               "blocks) after a warm-up.  Z_μ counts all particles (LF-DEM's convention); "
               "Z_nr and Z_μ,nr count non-rattlers only (particles with ≥ 2 frictional contacts), "
-              f"taken from the final frame.  `python scripts/bench_sim.py rheology --disp-max {dm:g}`.", "",
+              f"taken from the final frame.  `python scripts/bench_sim.py rheology --disp-max {dm:g}`."
+              + ("  **This step size biases η_r low** (see Speed against error): the table is "
+                 "kept to show by how much near jamming." if dm > 1e-3 else ""), "",
               "| σ/σ0 | φ | η_r | Z_μ | Z | Z_μ,nr | mean / max overlap (a) | CPU s/strain |",
               "|---|---|---|---|---|---|---|---|"]
         fig, axs = plt.subplots(1, 2, figsize=(8, 3))
