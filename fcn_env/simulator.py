@@ -104,9 +104,6 @@ class _Eval:
     r: np.ndarray
     n_contact: int
     max_overlap: float
-    S_contact: np.ndarray
-    S_lub_H: np.ndarray
-    S_lub_C: np.ndarray
     sigma_H: float
     sigma_C: float
 
@@ -292,7 +289,7 @@ class Simulator:
             raise SimulationError(self._diagnose(
                 f"overlap {max_ov:.3g} a exceeds max_overlap_abort={cfg.max_overlap_abort}",
                 max_ov, gd))
-        return _Eval(gd, U, U_H, U_C, dx, dy, r, n_contact, max_ov, S_c, S_H, S_C, sig_H, sig_C)
+        return _Eval(gd, U, U_H, U_C, dx, dy, r, n_contact, max_ov, sig_H, sig_C)
 
     def _diagnose(self, what, max_ov, gd):
         cfg = self.config
