@@ -68,3 +68,24 @@ def bidisperse_radii(n: int, size_ratio: float) -> np.ndarray:
     radii = np.ones(n)
     radii[n_small:] = size_ratio
     return radii
+
+
+def check_disks(positions, radii, box, error=ValueError):
+    """Validated float64 copies of (positions (N, 2), radii (N,), box (Lx, Ly)).
+
+    Raises ``error`` naming the argument and what is allowed.
+    """
+    pos = np.ascontiguousarray(positions, dtype=np.float64)
+    rad = np.ascontiguousarray(radii, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 2:
+        raise error(f"positions must have shape (N, 2), got {pos.shape}")
+    if rad.shape != (pos.shape[0],):
+        raise error(f"radii must have shape ({pos.shape[0]},), got {rad.shape}")
+    if not np.all(np.isfinite(pos)):
+        raise error("positions contain NaN or inf")
+    if not np.all(np.isfinite(rad)) or np.any(rad <= 0):
+        raise error("radii must be finite and > 0")
+    b = np.asarray(box, dtype=np.float64)
+    if b.shape != (2,) or not np.all(np.isfinite(b)) or np.any(b <= 0):
+        raise error(f"box must be (Lx, Ly) with positive finite entries, got {box!r}")
+    return pos, rad, (float(b[0]), float(b[1]))

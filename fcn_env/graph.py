@@ -37,6 +37,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from fcn_env.geometry import check_disks
+
 __all__ = [
     "EDGE_FEATURES",
     "NODE_FEATURES",
@@ -83,18 +85,10 @@ def feature_names(node_features: str = "radius", edge_features: str = "paper"):
 
 
 def _check_inputs(positions, radii, box, shift, max_gap):
-    positions = np.ascontiguousarray(positions, dtype=np.float64)
-    radii = np.ascontiguousarray(radii, dtype=np.float64)
-    if positions.ndim != 2 or positions.shape[1] != 2:
-        raise ValueError(f"positions must have shape (N, 2), got {positions.shape}")
-    if radii.shape != (positions.shape[0],):
-        raise ValueError(f"radii must have shape ({positions.shape[0]},), got {radii.shape}")
-    box = np.asarray(box, dtype=np.float64)
-    if box.shape != (2,) or not np.all(box > 0):
-        raise ValueError(f"box must be (Lx, Ly) with Lx, Ly > 0, got {box!r}")
+    positions, radii, box = check_disks(positions, radii, box)
     if not (np.isfinite(max_gap) and max_gap > 0):
         raise ValueError(f"max_gap={max_gap!r} is invalid: must be a finite number > 0")
-    return positions, radii, (float(box[0]), float(box[1])), float(shift)
+    return positions, radii, box, float(shift)
 
 
 def build_graph(positions, radii, box, shift, max_gap: float = 0.5,

@@ -28,7 +28,7 @@ import numpy as np
 
 from fcn_env import contacts, hydro
 from fcn_env.config import ConfigError, SimConfig
-from fcn_env.geometry import bidisperse_radii, box_for, wrap_positions
+from fcn_env.geometry import bidisperse_radii, box_for, check_disks, wrap_positions
 from fcn_env.neighbors import find_pairs, list_is_stale, pair_separations
 from fcn_env.packing import random_packing
 from fcn_env.solver import ResistanceSolver
@@ -178,21 +178,9 @@ class Simulator:
         ``strain`` sets the initial accumulated strain, hence the Lees–Edwards offset
         ``strain * Ly mod Lx`` of the periodic images.
         """
-        pos = np.asarray(positions, dtype=np.float64)
-        rad = np.asarray(radii, dtype=np.float64)
-        if pos.ndim != 2 or pos.shape[1] != 2:
-            raise ConfigError(f"positions must have shape (N, 2), got {pos.shape}")
-        if rad.shape != (pos.shape[0],):
-            raise ConfigError(f"radii must have shape ({pos.shape[0]},), got {rad.shape}")
+        pos, rad, box = check_disks(positions, radii, box, error=ConfigError)
         if pos.shape[0] < 2:
             raise ConfigError(f"need at least 2 particles, got {pos.shape[0]}")
-        if not np.all(np.isfinite(pos)):
-            raise ConfigError("positions contain NaN or inf")
-        if not np.all(np.isfinite(rad)) or np.any(rad <= 0):
-            raise ConfigError("radii must be finite and > 0")
-        box = tuple(float(b) for b in box)
-        if len(box) != 2 or not all(np.isfinite(box)) or min(box) <= 0:
-            raise ConfigError(f"box must be (Lx, Ly) with positive finite entries, got {box}")
         if angles is None:
             angles = np.zeros(len(rad))
         if not np.isfinite(strain):
