@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 
+from fcn_env.analysis import block_average, steady_state
 from fcn_env.config import ConfigError, SimConfig
 from fcn_env.simulator import SimulationError, Simulator
 
@@ -69,14 +70,15 @@ def main(argv=None) -> int:
     bar = tqdm(total=args.strain, unit="strain", bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} "
                "strain [{elapsed}<{remaining}]", leave=False)
     cpu = time.process_time()
+    history = {k: [] for k in ("strain", "time", "shear_rate", "eta_r", "Z", "Z_mu")}
     try:
         for _ in range(n_int):
             sim.rheology(clear=True)
             r = sim.advance(strain=args.strain / n_int)
             rh = sim.rheology()
-            ds = np.diff(rh["strain"], prepend=rh["strain"][0] if len(rh["strain"]) else 0)
-            w = ds.sum()
-            eta = float(np.sum(rh["eta_r"] * ds) / w) if w > 0 else float("nan")
+            for k, v in rh.items():
+                history[k].append(v)
+            eta = block_average(rh["strain"], rh["eta_r"], n_blocks=1)[0]
             obs = sim.observe()
             bar.update(args.strain / n_int)
             tqdm.write(f"{sim.strain:8.3f} {eta:10.2f} {obs.Z:6.2f} {obs.Z_mu:6.2f} {r['steps']:7d}")
@@ -90,6 +92,13 @@ def main(argv=None) -> int:
         return 3
     bar.close()
     print(f"{sim.steps} steps, {time.process_time() - cpu:.1f} CPU s")
+    series = {k: np.concatenate(v) for k, v in history.items() if v}
+    if series and len(series["strain"]) > 1:
+        start = series["strain"][0] + 0.5 * (series["strain"][-1] - series["strain"][0])
+        st = steady_state(series, start_strain=start, n_blocks=5)
+        print(f"second half (strain > {start:.2f}), mean ± s.e. of 5 blocks: "
+              f"eta_r = {st['eta_r'][0]:.2f} ± {st['eta_r'][1]:.2f}, "
+              f"Z_mu = {st['Z_mu'][0]:.3f} ± {st['Z_mu'][1]:.3f}")
     if args.checkpoint:
         sim.save(args.checkpoint)
         print(f"checkpoint: {args.checkpoint}")

@@ -27,6 +27,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from fcn_env import SimConfig, SimulationError, Simulator  # noqa: E402
+from fcn_env.analysis import block_average  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "bench"
@@ -45,23 +46,6 @@ def save(name, data):
     tmp.write_text(json.dumps(data, indent=1, default=float))
     os.replace(tmp, OUT / f"{name}.json")
     print(f"wrote {OUT / name}.json", flush=True)
-
-
-def block_stats(strain, values, n_blocks=10):
-    """Strain-weighted block averages: (mean, standard error, block means)."""
-    strain = np.asarray(strain)
-    values = np.asarray(values)
-    ds = np.diff(strain, prepend=strain[0])
-    edges = np.linspace(strain[0], strain[-1], n_blocks + 1)
-    means = []
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
-        m = (strain > a) & (strain <= b) & np.isfinite(values)
-        if ds[m].sum() > 0:
-            means.append(np.sum(values[m] * ds[m]) / ds[m].sum())
-    means = np.array(means)
-    if len(means) < 2:
-        return (float(means.mean()) if len(means) else float("nan")), float("nan"), means
-    return float(means.mean()), float(means.std(ddof=1) / np.sqrt(len(means))), means
 
 
 def measure(sim, strain, n_blocks=5):
@@ -87,9 +71,9 @@ def measure(sim, strain, n_blocks=5):
     d_strain = strain / n_blocks
     n = sim.steps - steps0
     rh = sim.rheology()
-    eta = block_stats(rh["strain"], rh["eta_r"])
-    zmu = block_stats(rh["strain"], rh["Z_mu"])
-    z = block_stats(rh["strain"], rh["Z"])
+    eta = block_average(rh["strain"], rh["eta_r"])
+    zmu = block_average(rh["strain"], rh["Z_mu"])
+    z = block_average(rh["strain"], rh["Z"])
     cpu_per_strain = np.array(cpu) / d_strain
     return {
         "cpu_s_per_strain_median": float(np.median(cpu_per_strain)),
