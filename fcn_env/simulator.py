@@ -597,7 +597,7 @@ class Simulator:
             sim.xi = f["xi"][...]
             sim.psi = f["psi"][...]
             strain_at_build = sim._strain_at_build
-            sim._install_pattern()
+            sim._rebuild_list_from(pairs)  # per-pair arrays and matrix pattern of that list
             sim._strain_at_build = strain_at_build
             sim._disp = f["_disp"][...]
             sim._X0 = f["_X0"][...]
@@ -607,15 +607,8 @@ class Simulator:
             sim.solver._refactor_next = bool(f.attrs["refactor_next"])
         return sim
 
-    def _install_pattern(self):
-        """Re-create per-pair arrays and the matrix pattern for the current pair list."""
-        xi, psi, keys = self.xi, self.psi, self.keys
-        saved_pos = self.pos.copy()
-        self._rebuild_list_from(self.pairs)
-        self.xi, self.psi, self.keys = xi, psi, keys
-        self.pos[:] = saved_pos
-
     def _rebuild_list_from(self, pairs):
+        """Per-pair work arrays and the sparse pattern for the pair list ``pairs``."""
         m = len(pairs)
         (self.indptr, self.indices, self.loc_ii, self.loc_ij,
          self.loc_ji) = hydro.build_pattern(self.n, pairs)
