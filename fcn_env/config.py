@@ -36,6 +36,9 @@ class ConfigError(ValueError):
 #: disks (size ratio 1.4) jam near phi_J ~ 0.84, the largest value the generator is asked for.
 PHI_MAX = 0.84
 
+#: contact laws of :mod:`fcn_env.contacts`
+CONTACT_LAWS = ("lfdem", "unscaled")
+
 
 def _bad(name, value, allowed):
     return ConfigError(f"SimConfig.{name}={value!r} is invalid: {allowed}")
@@ -67,7 +70,12 @@ class SimConfig:
     mu_r: float = 0.0
     #: Critical Load Model force F0 in force units (1 = the CLM; 0 = rate-independent)
     critical_load: float = 1.0
-    #: normal spring constant (force/length); None = kn_per_stress * stress scale
+    #: contact law: "lfdem" (springs scale with the pair's mean radius abar = (a_i + a_j)/2,
+    #: F_N = kn abar overlap, as in LF-DEM, whose data the paper uses) or "unscaled"
+    #: (F_N = kn overlap); see :mod:`fcn_env.contacts`
+    contact_law: str = "lfdem"
+    #: normal spring constant; None = kn_per_stress * stress scale.  Units force/length**2
+    #: under "lfdem" (F_N = kn abar overlap), force/length under "unscaled"
     kn: float | None = None
     #: automatic kn = kn_per_stress * max(stress, 1) (LF-DEM scales kn with the stress).
     #: With the default 1000 the mean overlap stays ~1e-3 a at phi <= 0.80.
@@ -133,6 +141,8 @@ class SimConfig:
         num("mu_s", 0.0, allowed="sliding friction must be >= 0")
         num("mu_r", 0.0, allowed="rolling friction must be >= 0")
         num("critical_load", 0.0, allowed="critical load F0 must be >= 0 (0 = rate-independent)")
+        if self.contact_law not in CONTACT_LAWS:
+            raise _bad("contact_law", self.contact_law, f"must be one of {list(CONTACT_LAWS)}")
         if self.kn is not None:
             num("kn", 0.0, lo_open=True, allowed="spring constant must be > 0 (or None for automatic)")
         num("kn_per_stress", 0.0, lo_open=True, allowed="must be > 0")
@@ -160,11 +170,18 @@ class SimConfig:
     # ------------------------------------------------------------------ derived values
     @property
     def kn_value(self) -> float:
-        """The normal spring constant actually used (force per length, F = kn * overlap)."""
+        """The normal spring constant actually used (``F_N = kn * abar * overlap`` under the
+        "lfdem" law, ``kn * overlap`` under "unscaled")."""
         if self.kn is not None:
             return float(self.kn)
         scale = self.stress if self.control == "stress" else self.shear_rate
         return float(self.kn_per_stress * max(scale, 1.0))
+
+    def pair_stiffness(self, a_i, a_j):
+        """Normal stiffness ``dF_N/d overlap`` of a pair of radii (arrays broadcast)."""
+        if self.contact_law == "lfdem":
+            return self.kn_value * 0.5 * (a_i + a_j)
+        return self.kn_value + 0.0 * (a_i + a_j)
 
     @property
     def kt_value(self) -> float:

@@ -4,19 +4,25 @@ Conventions (code units: force F0 = 1, length a = 1):
 
 * A listed pair (i, j) is in contact when ``overlap = a_i + a_j - r_ij > 0``;
   ``n = (r_i - r_j)/r`` points from j to i and ``t = z x n``.
-* Normal force on i: ``F_N = kn * overlap * n`` (no radius scaling of kn; LF-DEM instead uses
-  ``kn * (a_i + a_j)/2 * overlap``).
+* Contact law (``SimConfig.contact_law``).  ``"lfdem"`` (default, the law of the LF-DEM code the
+  paper's data come from): every spring scales with the pair's mean radius
+  ``abar = (a_i + a_j)/2``, i.e. ``F_N = kn abar overlap n``, ``F_T = -kt abar xi``,
+  ``F_R = kr abar psi``, and the rolling quasi-force acts with the lever ``a_i`` on i and ``a_j``
+  on j.  ``"unscaled"``: ``F_N = kn overlap n``, ``F_T = -kt xi``, ``F_R = kr psi`` with the reduced
+  radius ``a_ij`` as lever on both particles (equal and opposite rolling torques).  The CLM
+  threshold is therefore the overlap ``F0 / (kn abar)`` (lfdem) or ``F0 / kn`` (unscaled).
 * Sliding: the stretch ``xi`` (a 2-vector) accumulates the tangential slip velocity of the contact
   points, ``slip = U_i - U_j - (a_i Omega_i + a_j Omega_j) t`` (full velocities, Lees–Edwards image
   velocity included), and is re-projected on the current tangent line before use.  Force on i
   ``F_T = -kt xi``; torques ``-a_i (n x F_T)`` on i and ``-a_j (n x F_T)`` on j.
 * Rolling: ``psi`` accumulates ``a_ij (Omega_j - Omega_i) t`` with ``a_ij = 2 a_i a_j/(a_i + a_j)``;
-  quasi-force ``F_R = kr psi`` gives the torque ``a_ij (n x F_R)`` on i and the opposite on j and no
-  force.  (LF-DEM applies a_i and a_j on the two particles; we use the reduced radius on both, so
-  rolling torques are equal and opposite.)
+  the quasi-force ``F_R`` gives the torque ``l_i (n x F_R)`` on i and ``-l_j (n x F_R)`` on j and no
+  force, with levers ``l_i = a_i, l_j = a_j`` (lfdem) or ``l_i = l_j = a_ij`` (unscaled).  Only the
+  unscaled form makes the rolling torque power the exact conjugate of ``d psi/dt``; LF-DEM's
+  levers differ from it by O(a_i - a_j) on unequal pairs.
 * Coulomb: ``|F_T| <= mu_s F_lim``, ``|F_R| <= mu_r F_lim``; beyond, the stretch is rescaled onto the
   cone and the contact is sliding.  Critical Load Model: friction acts only when
-  ``kn * overlap > F0``, with ``F_lim = kn * overlap - F0`` (as LF-DEM); below it the contact is
+  ``F_N > F0``, with ``F_lim = F_N - F0`` (as LF-DEM); below it the contact is
   frictionless and its stretches are reset.  With F0 = 0, ``F_lim = F_N``.
 * States: 0 no contact, 1 frictionless contact, 2 frictional sticking, 3 frictional sliding.
 
@@ -53,8 +59,11 @@ def _spring_force(stretch, p, nx, ny, k, cap):
 
 @njit(cache=True)
 def contact_forces(radii, pairs, dx, dy, r, xi, psi, kn, kt, kr, mu_s, mu_r, F0,
-                   use_slide, use_roll, F, fn_out, ft_out, fr_out, state, S):
+                   use_slide, use_roll, lfdem, F, fn_out, ft_out, fr_out, state, S):
     """Spring forces for the current geometry; caps and resets the stretches in place.
+
+    ``lfdem`` selects the contact law (module docstring): springs ``k * abar`` and rolling
+    levers a_i, a_j when True; unscaled springs and the reduced-radius lever when False.
 
     Writes the generalized force ``F`` (3N: Fx, Fy, Tz), per-pair normal force magnitude,
     tangential force on i (m, 2), rolling quasi-force (m, 2), state, and the virial
@@ -91,7 +100,8 @@ def contact_forces(radii, pairs, dx, dy, r, xi, psi, kn, kt, kr, mu_s, mu_r, F0,
             max_ov = ov
         nx = dx[p] / r[p]
         ny = dy[p] / r[p]
-        fn = kn * ov
+        ks = 0.5 * (ai + aj) if lfdem else 1.0
+        fn = kn * ks * ov
         fn_out[p] = fn
         fx = fn * nx
         fy = fn * ny
@@ -100,7 +110,7 @@ def contact_forces(radii, pairs, dx, dy, r, xi, psi, kn, kt, kr, mu_s, mu_r, F0,
         if (use_slide or use_roll) and flim > 0.0:
             st = 2
             if use_slide:
-                tx, ty, slid = _spring_force(xi, p, nx, ny, -kt, mu_s * flim)
+                tx, ty, slid = _spring_force(xi, p, nx, ny, -kt * ks, mu_s * flim)
                 if slid:
                     st = 3
                 ft_out[p, 0] = tx
@@ -112,15 +122,19 @@ def contact_forces(radii, pairs, dx, dy, r, xi, psi, kn, kt, kr, mu_s, mu_r, F0,
                 F[3 * i + 2] -= ai * nxt
                 F[3 * j + 2] -= aj * nxt
             if use_roll:
-                rx, ry, slid = _spring_force(psi, p, nx, ny, kr, mu_r * flim)
+                rx, ry, slid = _spring_force(psi, p, nx, ny, kr * ks, mu_r * flim)
                 if slid:
                     st = 3
                 fr_out[p, 0] = rx
                 fr_out[p, 1] = ry
-                aij = 2.0 * ai * aj / (ai + aj)
-                tq = aij * (nx * ry - ny * rx)
-                F[3 * i + 2] += tq
-                F[3 * j + 2] -= tq
+                nxr = nx * ry - ny * rx
+                if lfdem:
+                    F[3 * i + 2] += ai * nxr
+                    F[3 * j + 2] -= aj * nxr
+                else:
+                    aij = 2.0 * ai * aj / (ai + aj)
+                    F[3 * i + 2] += aij * nxr
+                    F[3 * j + 2] -= aij * nxr
         else:
             if use_slide:
                 xi[p, 0] = 0.0

@@ -37,7 +37,7 @@ SIX_PI = 6.0 * np.pi
 #: phase timers (``Simulator.timings``) count CPU time of this thread, so a busy machine does not
 #: inflate them; ``advance()`` reports wall time separately
 _cpu = _time.thread_time
-CHECKPOINT_FORMAT = 2  # 2: windowed jamming state (_jam_t0, _jam_g0)
+CHECKPOINT_FORMAT = 3  # 2: windowed jamming state (_jam_t0, _jam_g0); 3: contact_law in config
 
 
 class SimulationError(RuntimeError):
@@ -146,6 +146,7 @@ class Simulator:
         self.kr = config.kr_value
         self.use_slide = config.mu_s > 0.0
         self.use_roll = config.mu_r > 0.0
+        self.lfdem = config.contact_law == "lfdem"
         self.jammed = False
         self._jam_t0 = 0.0  # start (time, strain) of the current jamming window
         self._jam_g0 = 0.0
@@ -165,9 +166,15 @@ class Simulator:
         # Explicit springs: when the flow is slow, disp_max alone would let dt grow past the
         # stability limit of a contact's normal mode, dt < 2 tau with tau = (dashpot + drag)/kn
         # for the least damped (smallest) pair.  Half of tau keeps Euler monotone there.
-        amin = float(self.radii.min())
-        aeff = amin / 2.0
-        self._dt_stable = 0.5 * (aeff**2 / (config.lub_delta * amin) + aeff) / self.kn
+        # The frozen dashpot of a pair is aeff**2 / (lub_delta * abar) with aeff = a_i a_j/(a_i+a_j);
+        # the extreme radii bound the pair types (small-small, small-large, large-large).
+        amin, amax = float(self.radii.min()), float(self.radii.max())
+        taus = []
+        for ai, aj in ((amin, amin), (amin, amax), (amax, amax)):
+            aeff, abar = ai * aj / (ai + aj), 0.5 * (ai + aj)
+            taus.append((aeff**2 / (config.lub_delta * abar) + aeff)
+                        / config.pair_stiffness(ai, aj))
+        self._dt_stable = 0.5 * min(taus)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -242,7 +249,7 @@ class Simulator:
         S_c = np.zeros((2, 2))
         n_contact, max_ov = contacts.contact_forces(
             self.radii, self.pairs, dx, dy, r, xi, psi, self.kn, self.kt, self.kr,
-            cfg.mu_s, cfg.mu_r, cfg.critical_load, self.use_slide, self.use_roll,
+            cfg.mu_s, cfg.mu_r, cfg.critical_load, self.use_slide, self.use_roll, self.lfdem,
             self.F_C, self.fn, self.ft, self.fr, self.cstate, S_c)
         t1 = _cpu()
         hydro.assemble(self.radii, self.pairs, dx, dy, r, cfg.lub_delta, cfg.lub_max_gap,

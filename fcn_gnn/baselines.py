@@ -6,15 +6,18 @@ that :mod:`fcn_gnn.dataset` puts on every graph:
 * ``edge_index`` (2, 2m): directed edges (both directions of every pair);
 * ``overlap`` (2m,) float64: ``a_i + a_j - r_ij`` of each edge (positive = overlap);
 * ``radius`` (N,): particle radii;
-* graph attributes ``kn`` (spring constant used), ``F0`` (critical load), ``frictional``
+* graph attributes ``kn`` (spring constant used), ``lfdem`` (1 when the data were made with the
+  "lfdem" contact law, whose springs scale with ``abar = (a_i + a_j)/2``), ``F0`` (critical
+  load), ``frictional``
   (1 if the condition has sliding or rolling friction) and ``noise_sigma``;
 * ``y`` (N,): node labels (only used for fitting).
 
 Models:
 
 ``gap_exact``
-    The Critical Load Model's rule with the code's spring convention: a contact is
-    frictional iff ``kn * overlap > F0`` (with ``F0 = 0``: any overlap) and the condition
+    The Critical Load Model's rule with the contact law the data were made with: a contact is
+    frictional iff ``F_N > F0`` with ``F_N = kn * abar * overlap`` ("lfdem") or
+    ``kn * overlap`` ("unscaled") (with ``F0 = 0``: any overlap) and the condition
     has friction; a particle is frictional iff it has at least one frictional contact.
     On clean positions this reproduces the labels of the simulator.
 ``gap_fitted``
@@ -64,7 +67,7 @@ class Baseline:
 
 
 class GapExact(Baseline):
-    """``kn * overlap > F0`` per contact, using each graph's own ``kn`` and ``F0``."""
+    """``F_N > F0`` per contact, using each graph's own ``kn``, contact law and ``F0``."""
 
     name = "gap_exact"
 
@@ -74,8 +77,12 @@ class GapExact(Baseline):
             return np.zeros(n, dtype=bool)
         kn, f0 = _scalar(data, "kn"), _scalar(data, "F0")
         ov = _np(data.overlap).astype(np.float64)
-        src = _np(data.edge_index)[0]
-        return _node_any(n, src, (ov > 0.0) & (kn * ov > f0))
+        src, dst = _np(data.edge_index)
+        k = np.full(ov.shape, kn)
+        if _scalar(data, "lfdem"):
+            rad = _np(data.radius).astype(np.float64)
+            k *= 0.5 * (rad[src] + rad[dst])
+        return _node_any(n, src, (ov > 0.0) & (k * ov > f0))
 
 
 class Majority(Baseline):

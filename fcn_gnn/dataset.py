@@ -9,7 +9,7 @@ need (``edge_attr`` may append the ``extra_edge_features`` of :data:`EXTRA_EDGE_
 ``pos`` (N, 2) float64 (the positions the graph was built from, noise included),
 ``radius`` (N,), ``overlap`` (2m,) float64 ``a_i + a_j - r_ij`` of the input positions,
 ``fcn_pairs`` (M, 2) / ``fcn_states`` (M,) (the simulator's contacts, for snapshots) and
-graph attributes of the condition: ``phi``, ``stress``, ``mu_s``, ``mu_r``, ``F0``, ``kn``,
+graph attributes of the condition: ``phi``, ``stress``, ``mu_s``, ``mu_r``, ``F0``, ``kn``, ``lfdem``,
 ``strain``, ``frictional``, ``noise_sigma``, ``eta_r`` (the frame's relative viscosity),
 ``z_mu`` (frictional contacts per particle, 2 M_mu / N), ``box``, ``shift``, ``seed`` (run seed),
 ``packing_seed`` (the independent start a frame was sheared from, -1 if unknown), ``frame``.
@@ -126,6 +126,7 @@ def frame_to_data(frame, config, *, noise_sigma: float = 0.0, rng=None,
         fcn_states=torch.as_tensor(states),
         phi=scal(config.phi), stress=scal(config.stress), mu_s=scal(config.mu_s),
         mu_r=scal(config.mu_r), F0=scal(config.critical_load), kn=scal(config.kn_value),
+        lfdem=scal(config.contact_law == "lfdem"),
         strain=scal(frame.strain), frictional=scal(friction), noise_sigma=scal(sigma),
         eta_r=scal(getattr(frame, "eta_r", float("nan"))),
         z_mu=scal(2.0 * np.count_nonzero(states >= 2) / max(len(radii), 1)),

@@ -1,6 +1,6 @@
 """HDF5 run files: one file per (condition, seed) run, written by :mod:`fcn_gnn.sample`.
 
-File layout (``FORMAT_VERSION = 1``)
+File layout (``FORMAT_VERSION = 2``)
 ------------------------------------
 Root attributes:
   ``format`` = ``"fcn-run"``, ``format_version``, ``fcn_env_version`` (``fcn_env.__version__``
@@ -46,7 +46,7 @@ from fcn_env.config import ConfigError, SimConfig
 __all__ = ["FORMAT_VERSION", "DatasetError", "IncompleteRunError", "Frame", "RunData", "read_run", "write_run",
            "frame_from_sim"]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: contact_law in the config (LF-DEM's abar-scaled springs by default)
 _FORMAT = "fcn-run"
 
 

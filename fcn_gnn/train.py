@@ -235,11 +235,21 @@ def evaluate_model(predict, graphs) -> dict:
 
 
 def rheology_summary(graphs) -> dict:
-    """Mean and standard deviation over graphs of eta_r, Z_mu and the strain."""
+    """Mean and standard deviation over graphs of Z_mu and the strain; eta_r as
+    sigma / <shear rate> over the frames (the harmonic mean of the frames' eta_r: a frame
+    caught with a momentarily negative shear rate has a negative eta_r, whose plain mean would
+    mean nothing), with the standard deviation of the frames' 1/eta_r propagated to it."""
     out = {}
     for key in ("eta_r", "z_mu", "strain"):
         v = np.array([float(getattr(g, key).item()) for g in graphs if hasattr(g, key)])
         v = v[np.isfinite(v)]
+        if key == "eta_r" and v.size:
+            out["frames_eta_r"] = [float(x) for x in v]
+            fluidity = 1.0 / v
+            m = fluidity.mean()
+            out[key] = float(1.0 / m) if m > 0 else None
+            out[f"{key}_std"] = float(fluidity.std() / m**2) if m > 0 else None
+            continue
         out[key] = float(v.mean()) if v.size else None
         out[f"{key}_std"] = float(v.std()) if v.size else None
     return out

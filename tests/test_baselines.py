@@ -47,11 +47,17 @@ def synthetic_frame(rng, n=60, phi=0.5, threshold=None, shift=0.37, size_ratio=1
 
 
 def synthetic_graphs(n_graphs, seed=0, kn=1000.0, f0=400.0, n=60, threshold=None,
-                     noise_sigma=0.0, mu_s=0.5, **kw):
-    """Graphs labelled by the CLM rule kn*overlap > f0 (unless ``threshold`` is given)."""
-    cfg = SimConfig(n_particles=n, kn=kn, critical_load=f0, mu_s=mu_s)
+                     noise_sigma=0.0, mu_s=0.5, contact_law="lfdem", **kw):
+    """Graphs labelled by the CLM rule F_N > f0 (unless ``threshold`` is given), with
+    F_N = kn * (a_i + a_j)/2 * overlap ("lfdem") or kn * overlap ("unscaled")."""
+    cfg = SimConfig(n_particles=n, kn=kn, critical_load=f0, mu_s=mu_s, contact_law=contact_law)
     rng = np.random.default_rng(seed)
-    thr = f0 / kn if threshold is None else threshold
+    if threshold is not None:
+        thr = threshold
+    elif contact_law == "lfdem":
+        thr = lambda ai, aj: f0 / (kn * 0.5 * (ai + aj))  # noqa: E731
+    else:
+        thr = f0 / kn
     out = []
     for k in range(n_graphs):
         fr = synthetic_frame(rng, n=n, threshold=thr, **kw)
@@ -64,12 +70,22 @@ def score(model, graphs):
     return binary_metrics([g.y.numpy() > 0.5 for g in graphs], [model.predict(g) for g in graphs])
 
 
-def test_gap_exact_reproduces_clm_labels():
-    graphs = synthetic_graphs(5, seed=1)
+@pytest.mark.parametrize("law", ["lfdem", "unscaled"])
+def test_gap_exact_reproduces_clm_labels(law):
+    graphs = synthetic_graphs(5, seed=1, contact_law=law)
     prev = np.mean(np.concatenate([g.y.numpy() for g in graphs]))
     assert 0.1 < prev < 0.95  # the test is not trivial
     m = score(GapExact(), graphs)
     assert m["accuracy"] == 1.0 and m["mcc"] == 1.0
+
+
+def test_gap_exact_follows_the_contact_law_of_the_data():
+    """Labels made with the abar-scaled law are not reproduced by the unscaled rule: the
+    baseline must read the law from the graph, not assume one."""
+    graphs = synthetic_graphs(5, seed=1, contact_law="lfdem")
+    for g in graphs:
+        g.lfdem = torch.zeros_like(g.lfdem)
+    assert score(GapExact(), graphs)["accuracy"] < 0.99
 
 
 def test_gap_exact_uses_the_graph_kn_and_f0():
@@ -89,8 +105,8 @@ def test_gap_exact_frictionless_and_zero_f0():
 
 
 def test_gap_fitted_recovers_unknown_threshold():
-    train = synthetic_graphs(6, seed=4)
-    test = synthetic_graphs(4, seed=5)
+    train = synthetic_graphs(6, seed=4, contact_law="unscaled")
+    test = synthetic_graphs(4, seed=5, contact_law="unscaled")
     b = GapFitted().fit(train)
     for thr in b.thresholds[0.0]:
         assert thr == pytest.approx(0.4, abs=0.05)
@@ -114,10 +130,10 @@ def test_gap_fitted_per_size_class_beats_single_threshold():
 
 
 def test_gap_fitted_only_sees_training_graphs():
-    train = synthetic_graphs(4, seed=8, f0=300.0)  # threshold 0.3
-    test = synthetic_graphs(4, seed=9, f0=900.0)   # threshold 0.9
+    train = synthetic_graphs(4, seed=8, f0=300.0)  # thresholds 0.3/abar
+    test = synthetic_graphs(4, seed=9, f0=900.0)   # thresholds 0.9/abar
     b = GapFitted().fit(train)
-    assert np.all(np.abs(b.thresholds[0.0] - 0.3) < 0.06)
+    np.testing.assert_allclose(b.thresholds[0.0], 0.3 / np.array([1.0, 1.2, 1.4]), atol=0.06)
     assert score(b, test)["precision"] < 0.95  # it cannot know the test condition's F0
     assert score(GapExact(), test)["accuracy"] == 1.0
 

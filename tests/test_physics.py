@@ -156,9 +156,31 @@ def test_critical_load_threshold_two_particles():
         assert obs.normal_forces[0] == pytest.approx(F, rel=1e-6)
 
 
-def test_rolling_cap_and_no_net_rolling_force():
+@pytest.mark.parametrize("law", ["lfdem", "unscaled"])
+def test_contact_law_static_overlap_and_clm_threshold(law):
+    """A small and a large disk pressed by F: the static overlap is F/(kn abar) under LF-DEM's
+    law (abar = 1.2 here) and F/kn unscaled (1e-6); friction switches on above F0 = 1 either way."""
+    abar = 1.2 if law == "lfdem" else 1.0
+    for F, expect in ((0.5, 1), (2.0, 2)):
+        cfg = quiescent(mu_s=0.5, kn=100.0, disp_max=1e-3, contact_law=law)
+        pos = np.array([[10.0, 20.0], [12.401, 20.0]])
+        sim = Simulator.from_arrays(cfg, pos, np.array([1.0, 1.4]), BOX)
+        sim.external_force[0, 0] = F
+        sim.external_force[1, 0] = -F
+        sim.advance(time=80.0)
+        obs = sim.observe()
+        assert obs.contact_states.tolist() == [expect]
+        dist = np.linalg.norm(sim.pos[1] - sim.pos[0])
+        assert 2.4 - dist == pytest.approx(F / (100.0 * abar), rel=1e-6)
+        assert obs.normal_forces[0] == pytest.approx(F, rel=1e-6)
+
+
+@pytest.mark.parametrize("law", ["lfdem", "unscaled"])
+def test_rolling_cap_and_no_net_rolling_force(law):
+    """|F_R| <= mu_r F_N; the rolling term gives no force; its torques are equal and opposite
+    with the reduced-radius lever (unscaled) and a_i, a_j times the quasi-force (lfdem)."""
     mu_r = 0.05
-    sim = sheared(mu_s=0.5, mu_r=mu_r, critical_load=0.0)
+    sim = sheared(mu_s=0.5, mu_r=mu_r, critical_load=0.0, contact_law=law)
     obs = sim.observe()
     fr = np.linalg.norm(obs.rolling_forces, axis=1)
     fric = obs.contact_states >= 2
@@ -175,12 +197,24 @@ def test_rolling_cap_and_no_net_rolling_force():
         args = (np.zeros(m), np.zeros((m, 2)), np.zeros((m, 2)), np.zeros(m, np.int8),
                 np.zeros((2, 2)))
         contacts.contact_forces(sim.radii, sim.pairs, dx, dy, r, sim.xi.copy(), sim.psi.copy(),
-                                sim.kn, sim.kt, sim.kr, 0.5, mu_r, 0.0, False, roll, F, *args)
-        out.append(F)
-    d = (out[0] - out[1]).reshape(-1, 3)
+                                sim.kn, sim.kt, sim.kr, 0.5, mu_r, 0.0, False, roll,
+                                law == "lfdem", F, *args)
+        out.append((F, args[2].copy()))
+    d = (out[0][0] - out[1][0]).reshape(-1, 3)
     np.testing.assert_allclose(d[:, :2], 0, atol=1e-14)
     assert abs(d[:, 2]).max() > 0
-    assert abs(d[:, 2].sum()) < 1e-10 * abs(d[:, 2]).max()
+    # expected torques from the quasi-forces, lever by lever
+    fr = out[0][1]
+    n = np.stack([dx, dy], 1) / r[:, None]
+    nxr = n[:, 0] * fr[:, 1] - n[:, 1] * fr[:, 0]
+    ai, aj = sim.radii[sim.pairs[:, 0]], sim.radii[sim.pairs[:, 1]]
+    li, lj = (ai, aj) if law == "lfdem" else (2 * ai * aj / (ai + aj),) * 2
+    want = np.zeros(sim.n)
+    np.add.at(want, sim.pairs[:, 0], li * nxr)
+    np.add.at(want, sim.pairs[:, 1], -lj * nxr)
+    np.testing.assert_allclose(d[:, 2], want, rtol=1e-12, atol=1e-14 * abs(want).max())
+    if law == "unscaled":
+        assert abs(d[:, 2].sum()) < 1e-10 * abs(d[:, 2]).max()
 
 
 # --------------------------------------------------------------------------- stress

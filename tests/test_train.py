@@ -108,7 +108,12 @@ def test_every_exp_runs_one_epoch_on_tiny_data(exp, tmp_path, cache):
     if exp != "noise":
         assert any(p.startswith("rheology_vs_") for p in plots)
     for entry in m["conditions"].values():
-        assert entry["rheology"]["z_mu"] >= 0 and entry["rheology"]["eta_r"] > 0
+        rh = entry["rheology"]
+        assert rh["z_mu"] >= 0
+        # eta_r = sigma/<shear rate>: None only where the frames' mean shear rate is not
+        # positive (a tiny system caught recoiling), never a negative viscosity
+        fluid = [1 / e for e in rh["frames_eta_r"]]
+        assert (rh["eta_r"] > 0) if np.mean(fluid) > 0 else rh["eta_r"] is None
     assert any(p.startswith("snapshot_") and p != "snapshot_val.png" for p in plots)
     # the sampler wrote the runs the experiment needed into the cache
     assert list(Path(cache).glob("*/seed_*.h5"))

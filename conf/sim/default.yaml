@@ -11,6 +11,7 @@ shear_rate: 0.0
 mu_s: 0.5
 mu_r: 0.0
 critical_load: 1.0
+contact_law: lfdem
 kn: null
 kn_per_stress: 1000.0
 kt_ratio: 0.5
