@@ -24,7 +24,10 @@ Conventions (code units: force F0 = 1, length a = 1):
   cone and the contact is sliding.  Critical Load Model: friction acts only when
   ``F_N > F0``, with ``F_lim = F_N - F0`` (as LF-DEM); below it the contact is
   frictionless and its stretches are reset.  With F0 = 0, ``F_lim = F_N``.
-* States: 0 no contact, 1 frictionless contact, 2 frictional sticking, 3 frictional sliding.
+* States: 0 no contact, 1 frictionless contact, 2 frictional sticking, 3 frictional sliding: the
+  *tangential* spring is at its Coulomb cap.  Whether the *rolling* spring is at its cap is a
+  separate flag (``roll_cap``), so a frictional contact can stick tangentially while it rolls;
+  only tangential sliding enters the time step (the slip speed of state-3 contacts).
 
 Unused terms cost nothing: the kernels are specialised on the flags ``use_slide`` / ``use_roll``
 (both False when mu_s = mu_r = 0) so a frictionless scene never touches the stretch arrays.
@@ -59,14 +62,15 @@ def _spring_force(stretch, p, nx, ny, k, cap):
 
 @njit(cache=True)
 def contact_forces(radii, pairs, dx, dy, r, xi, psi, kn, kt, kr, mu_s, mu_r, F0,
-                   use_slide, use_roll, lfdem, F, fn_out, ft_out, fr_out, state, S):
+                   use_slide, use_roll, lfdem, F, fn_out, ft_out, fr_out, state, roll_cap, S):
     """Spring forces for the current geometry; caps and resets the stretches in place.
 
     ``lfdem`` selects the contact law (module docstring): springs ``k * abar`` and rolling
     levers a_i, a_j when True; unscaled springs and the reduced-radius lever when False.
 
     Writes the generalized force ``F`` (3N: Fx, Fy, Tz), per-pair normal force magnitude,
-    tangential force on i (m, 2), rolling quasi-force (m, 2), state, and the virial
+    tangential force on i (m, 2), rolling quasi-force (m, 2), state, the rolling-cap flag
+    ``roll_cap`` (1 where the rolling spring is at mu_r F_lim), and the virial
     ``S = sum r_ij (x) f_i`` (2x2; stress is -sym(S)/V).  Returns (n_contacts, max_overlap).
     """
     F[:] = 0.0
@@ -84,6 +88,7 @@ def contact_forces(radii, pairs, dx, dy, r, xi, psi, kn, kt, kr, mu_s, mu_r, F0,
         ft_out[p, 1] = 0.0
         fr_out[p, 0] = 0.0
         fr_out[p, 1] = 0.0
+        roll_cap[p] = 0
         if ov <= 0.0:
             state[p] = 0
             # written out (not a helper): passing the stretch arrays to a function for every
@@ -122,9 +127,9 @@ def contact_forces(radii, pairs, dx, dy, r, xi, psi, kn, kt, kr, mu_s, mu_r, F0,
                 F[3 * i + 2] -= ai * nxt
                 F[3 * j + 2] -= aj * nxt
             if use_roll:
-                rx, ry, slid = _spring_force(psi, p, nx, ny, kr * ks, mu_r * flim)
-                if slid:
-                    st = 3
+                rx, ry, rolled = _spring_force(psi, p, nx, ny, kr * ks, mu_r * flim)
+                if rolled:
+                    roll_cap[p] = 1
                 fr_out[p, 0] = rx
                 fr_out[p, 1] = ry
                 nxr = nx * ry - ny * rx

@@ -66,6 +66,9 @@ class Observation:
     normal_forces: np.ndarray
     tangential_forces: np.ndarray
     rolling_forces: np.ndarray
+    #: per contact: the rolling spring is at its cap mu_r (F_N - F0) (independent of the state,
+    #: whose 3 means tangential sliding)
+    rolling_at_cap: np.ndarray
     stress: np.ndarray
     stress_parts: dict
     shear_rate: float
@@ -250,7 +253,7 @@ class Simulator:
         n_contact, max_ov = contacts.contact_forces(
             self.radii, self.pairs, dx, dy, r, xi, psi, self.kn, self.kt, self.kr,
             cfg.mu_s, cfg.mu_r, cfg.critical_load, self.use_slide, self.use_roll, self.lfdem,
-            self.F_C, self.fn, self.ft, self.fr, self.cstate, S_c)
+            self.F_C, self.fn, self.ft, self.fr, self.cstate, self.rcap, S_c)
         t1 = _cpu()
         hydro.assemble(self.radii, self.pairs, dx, dy, r, cfg.lub_delta, cfg.lub_max_gap,
                        self.indptr, self.loc_ii, self.loc_ij, self.loc_ji, self.data,
@@ -539,7 +542,8 @@ class Simulator:
         return Observation(
             contact_pairs=pairs.copy(), contact_states=states,
             normal_forces=fn.copy(), tangential_forces=ft.copy(),
-            rolling_forces=self.fr[idx].copy(), stress=stress, stress_parts=parts,
+            rolling_forces=self.fr[idx].copy(), rolling_at_cap=self.rcap[idx].astype(bool),
+            stress=stress, stress_parts=parts,
             shear_rate=float(gd), eta_r=float(eta), Z=2.0 * len(idx) / n,
             Z_mu=2.0 * int(fric.sum()) / n, Z_nr=Z_nr, Z_mu_nr=Z_mu_nr,
             frictional_fraction=float(fric.mean()) if len(idx) else 0.0,
@@ -627,6 +631,7 @@ class Simulator:
         self.ft = np.zeros((m, 2))
         self.fr = np.zeros((m, 2))
         self.cstate = np.zeros(m, dtype=np.int8)
+        self.rcap = np.zeros(m, dtype=np.int8)
         self.slip = np.zeros((m, 2))
         self.roll = np.zeros((m, 2))
         self.flub = np.zeros((m, 2))

@@ -195,7 +195,7 @@ def test_rolling_cap_and_no_net_rolling_force(law):
     for roll in (True, False):
         F = np.zeros(3 * sim.n)
         args = (np.zeros(m), np.zeros((m, 2)), np.zeros((m, 2)), np.zeros(m, np.int8),
-                np.zeros((2, 2)))
+                np.zeros(m, np.int8), np.zeros((2, 2)))
         contacts.contact_forces(sim.radii, sim.pairs, dx, dy, r, sim.xi.copy(), sim.psi.copy(),
                                 sim.kn, sim.kt, sim.kr, 0.5, mu_r, 0.0, False, roll,
                                 law == "lfdem", F, *args)
@@ -342,3 +342,20 @@ def test_time_step_convergence():
     order = np.log2(e[("euler", 2e-3)] / e[("euler", 1e-3)])
     assert 0.6 < order < 1.6
     assert e[("predictor_corrector", 1e-3)] < 0.5 * e[("euler", 1e-3)]
+
+
+def test_inert_rolling_friction_leaves_the_dynamics_alone():
+    """mu_r = 1e-9 puts every rolling spring at its cap; that is a rolling flag, not tangential
+    sliding, so neither the states nor the time step may change: the same steps to the same
+    strain and positions within 1e-6 a of the mu_r = 0 run (the 1e-9 torques move them ~1e-9)."""
+    runs = {}
+    for mu_r in (0.0, 1e-9):
+        sim = sheared(n=100, phi=0.76, strain=0.05, mu_s=0.5, mu_r=mu_r)
+        runs[mu_r] = (sim, sim.observe())
+    (a, oa), (b, ob) = runs[0.0], runs[1e-9]
+    assert ob.rolling_at_cap.any() and not oa.rolling_at_cap.any()
+    assert a.steps == b.steps
+    np.testing.assert_array_equal(oa.contact_states, ob.contact_states)
+    d = a.pos - b.pos
+    d -= np.round(d / a.Lx) * a.Lx
+    assert np.abs(d).max() < 1e-6
