@@ -1,0 +1,201 @@
+"""The paper's learning studies as data: which conditions to sample, train on and test on.
+
+A study is a grid of *conditions*; each condition is one simulated state point (a full
+:class:`fcn_env.SimConfig` but for its packing seed), a sampling protocol and the packing seeds
+of its independent starts.  Training conditions use seeds ``TRAIN_SEEDS`` (400 graphs: 20
+starts x 20 frames, split 320 / 80 by start); test conditions use ``TEST_SEEDS`` (80 graphs:
+4 starts x 20 frames), disjoint from every training start, so no test graph shares a packing
+with a training graph (:func:`check_disjoint` enforces it).
+
+The sampling of a condition is fixed here, and the cache key of its data (``fcn_gnn.sample``)
+follows from it: changing a value below orphans the data sampled so far.
+
+Protocol (paper scale, DESIGN.md section 6 and the paper-studies issue):
+
+* N = 400, bidisperse 1 : 1.4, LF-DEM contact law, ``disp_max = 2e-3`` (the labels' statistics
+  do not move at finer steps: measured in docs/studies.md; eta_r is biased low there, see
+  docs/benchmarks.md), steady state after a warm-up strain of 1, a frame every 0.05 of strain.
+* ``phi_sigma``: CLM (F0 = 1), mu_s = 0.5, mu_r = 0; train at phi = 0.70 and 0.80, each at
+  sigma/sigma0 = 5, 10, 50, 100; test at phi = 0.70 ... 0.80 at the training stress.
+* ``mu_s``: rate-independent (F0 = 0), sigma/sigma0 = 10; train at mu_s = 0.01 at phi = 0.70,
+  0.76, 0.80 and at mu_s = 10 at phi = 0.70, 0.76 (0.5 at phi = 0.80); test at mu_s = 0.01,
+  0.1, 0.5, 1, 10 at the training phi.
+* ``mu_r``: F0 = 0, phi = 0.70, mu_s = 0.5; train at mu_r = 0 and 0.01; test at mu_r = 0, 0.01,
+  0.05, 0.1, 0.5.
+* ``strain``: F0 = 0, phi = 0.76, mu_s = 0.5; training frames from independent starts sheared
+  from rest to gamma = 0.04 and, separately, to gamma = 1 (transient mode: one frame per start).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+__all__ = ["BASE_SIM", "STEADY", "TRAIN_SEEDS", "TEST_SEEDS", "Condition", "Study", "STUDIES",
+           "check_disjoint"]
+
+#: SimConfig fields shared by every study condition (a condition overrides some of them)
+BASE_SIM = dict(n_particles=400, size_ratio=1.4, stress=10.0, mu_s=0.5, mu_r=0.0,
+                critical_load=1.0, contact_law="lfdem", disp_max=2e-3)
+#: steady-state sampling: n_frames per start after warmup_strain, one every frame_interval
+STEADY = dict(mode="steady", n_frames=20, warmup_strain=1.0, frame_interval=0.05,
+              rheology_interval=0.01)
+TRAIN_SEEDS = tuple(range(20))
+TEST_SEEDS = tuple(range(1000, 1004))
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One state point of a study: ``sim`` (SimConfig fields), ``sampling`` (the arguments of
+    :func:`fcn_gnn.sample.ensure_dataset`: mode, n_frames and the mode's parameters), ``seeds``."""
+
+    study: str
+    role: str  # "train" | "test"
+    name: str
+    sim: dict
+    sampling: dict
+    seeds: tuple
+
+    @property
+    def n_graphs(self) -> int:
+        """Frames of the condition (steady: frames per start; transient: starts per run)."""
+        return self.sampling["n_frames"] * len(self.seeds)
+
+    def sim_config(self, seed: int = 0):
+        from fcn_env import SimConfig
+
+        return SimConfig(**{**self.sim, "seed": int(seed)})
+
+
+@dataclass(frozen=True)
+class Study:
+    name: str
+    #: the swept parameter(s) of the test axis (a SimConfig field, or "strain")
+    param: str
+    #: (group fixed fields, train overrides, test overrides): a group's training conditions are
+    #: each tested on every test condition of the same group
+    groups: tuple = field(default_factory=tuple)
+    base: dict = field(default_factory=dict)
+    train_sampling: dict = field(default_factory=lambda: dict(STEADY))
+    test_sampling: dict = field(default_factory=lambda: dict(STEADY))
+
+    def conditions(self, role: str | None = None) -> list[Condition]:
+        """Every distinct condition of the study (train before test), each listed once."""
+        out, seen = [], set()
+        for fixed, trains, tests in self.groups:
+            for r, lst, sampling, seeds in (("train", trains, self.train_sampling, TRAIN_SEEDS),
+                                            ("test", tests, self.test_sampling, TEST_SEEDS)):
+                if role is not None and r != role:
+                    continue
+                for over in lst:
+                    sim = {k: v for k, v in {**BASE_SIM, **self.base, **fixed, **over}.items()
+                           if not k.startswith("_")}
+                    samp = {**sampling, **over.get("_sampling", {})}
+                    name = _name(r, {**fixed, **over})
+                    if name in seen:
+                        continue
+                    seen.add(name)
+                    out.append(Condition(self.name, r, name, sim, samp, tuple(seeds)))
+        return out
+
+
+def _name(role, over) -> str:
+    if "_label" in over:
+        return f"{role}_{over['_label']}"
+    parts = [f"{k}{v:g}" if isinstance(v, (int, float)) else f"{k}{v}"
+             for k, v in sorted(over.items()) if not k.startswith("_")]
+    return f"{role}_" + "_".join(parts)
+
+
+def check_disjoint(conditions) -> None:
+    """Raise ValueError if a test condition shares a packing (same seed and packing inputs)
+    with a training condition."""
+    def packing(c, s):
+        return (s, c.sim["n_particles"], c.sim["phi"], c.sim["size_ratio"])
+
+    train = {packing(c, s): c.name for c in conditions if c.role == "train" for s in c.seeds}
+    for c in conditions:
+        if c.role != "test":
+            continue
+        for s in c.seeds:
+            if packing(c, s) in train:
+                raise ValueError(f"test condition {c.name} seed {s} shares its packing with "
+                                 f"training condition {train[packing(c, s)]}: test starts must "
+                                 f"be disjoint from every training start")
+
+
+_PHI_TEST = [{"phi": p} for p in (0.70, 0.72, 0.74, 0.76, 0.78, 0.80)]
+_MU_S_TEST = [{"mu_s": m} for m in (0.01, 0.1, 0.5, 1.0, 10.0)]
+
+STUDIES = {
+    "phi_sigma": Study(
+        "phi_sigma", "phi", base=dict(critical_load=1.0, mu_s=0.5, mu_r=0.0),
+        groups=tuple(({"stress": s}, [{"phi": 0.70}, {"phi": 0.80}], _PHI_TEST)
+                     for s in (10.0, 5.0, 50.0, 100.0))),
+    "mu_s": Study(
+        "mu_s", "mu_s", base=dict(critical_load=0.0, mu_r=0.0),
+        groups=(({"phi": 0.70}, [{"mu_s": 0.01}, {"mu_s": 10.0}], _MU_S_TEST),
+                ({"phi": 0.76}, [{"mu_s": 0.01}, {"mu_s": 10.0}], _MU_S_TEST),
+                ({"phi": 0.80}, [{"mu_s": 0.01}, {"mu_s": 0.5}], _MU_S_TEST))),
+    "mu_r": Study(
+        "mu_r", "mu_r", base=dict(critical_load=0.0, phi=0.70, mu_s=0.5),
+        groups=(({}, [{"mu_r": 0.0}, {"mu_r": 0.01}],
+                 [{"mu_r": m} for m in (0.0, 0.01, 0.05, 0.1, 0.5)]),)),
+    "strain": Study(
+        "strain", "strain", base=dict(critical_load=0.0, phi=0.76, mu_s=0.5, mu_r=0.0),
+        train_sampling=dict(mode="transient", n_frames=20, target_strain=0.04,
+                            rheology_interval=0.01),
+        groups=(({}, [{"_sampling": {"target_strain": 0.04}, "_label": "strain0.04"},
+                      {"_sampling": {"target_strain": 1.0}, "_label": "strain1"}], []),)),
+}
+
+
+def _sample_one(cond: Condition, seed: int, cache_dir: str) -> tuple:
+    import time
+
+    from fcn_gnn.sample import ensure_dataset
+
+    t0 = time.process_time()
+    samp = dict(cond.sampling)
+    mode, n_frames = samp.pop("mode"), samp.pop("n_frames")
+    path = ensure_dataset(cond.sim_config(), mode, n_frames, [seed], cache_dir, progress=False,
+                          **samp)[0]
+    return cond.name, seed, str(path), time.process_time() - t0
+
+
+def sample_conditions(conditions, cache_dir, workers: int = 2, log=print) -> list:
+    """Sample every (condition, seed) not yet in the cache, ``workers`` processes at a time,
+    in the order given (so the first conditions finish first).  Returns
+    ``[(condition name, seed, path, CPU seconds)]``; cached runs cost ~0 CPU seconds."""
+    from joblib import Parallel, delayed
+
+    jobs = [(c, s) for c in conditions for s in c.seeds]
+    out = []
+    gen = Parallel(n_jobs=workers, return_as="generator")(
+        delayed(_sample_one)(c, s, str(cache_dir)) for c, s in jobs)
+    for k, res in enumerate(gen, 1):
+        out.append(res)
+        log(f"[{k}/{len(jobs)}] {res[0]} seed {res[1]}: {res[3]:.0f} CPU-s -> {res[2]}")
+    return out
+
+
+if __name__ == "__main__":  # python -m fcn_gnn.studies sample NAME [NAME ...] [--role train]
+    import argparse
+    import os
+
+    ap = argparse.ArgumentParser(description="Sample the data of paper studies into the cache")
+    ap.add_argument("command", choices=["sample", "list"])
+    ap.add_argument("studies", nargs="+", choices=sorted(STUDIES))
+    ap.add_argument("--role", choices=["train", "test"], default=None)
+    ap.add_argument("--only", default=None, help="substring a condition name must contain")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--cache-dir", default=os.environ.get("FCN_CACHE", "data/cache"))
+    a = ap.parse_args()
+    conds = [c for name in a.studies for c in STUDIES[name].conditions(a.role)
+             if a.only is None or a.only in c.name]
+    for name in a.studies:
+        check_disjoint(STUDIES[name].conditions())
+    if a.command == "list":
+        for c in conds:
+            print(c.study, c.name, c.n_graphs, c.sim, c.sampling)
+    else:
+        sample_conditions(conds, a.cache_dir, a.workers)
