@@ -1,0 +1,254 @@
+"""Converged rheology near jamming: eta_r, Z, Z_mu against the time step (issue 7, section 3).
+
+For each scene (phi, sigma/sigma0), integrator, ``disp_max`` and independent start (packing
+seed), a run is sheared from its random packing by ``--warmup`` strain, then measured over
+``--window`` strain.  Every run is one JSON file in ``docs/bench/convergence/`` written when it
+finishes, so the study resumes: finished runs are skipped.  ``report`` aggregates them into
+``docs/bench/convergence_summary.json``, ``docs/convergence.md`` and
+``docs/figures/convergence_eta.png``.
+
+Averages over the measuring window (per-step series of the simulator):
+
+* ``eta_t``: the time average of eta_r(t) = sigma / gamma_dot(t);
+* ``eta_g``: sigma / <gamma_dot>_t = sigma * T / Delta gamma, which is also the strain average
+  of eta_r(gamma) under stress control (the two are the same integral);
+* ``Z``, ``Z_mu``: strain-weighted averages of the per-step contact numbers (2 contacts / N);
+* blocks of ``--block`` strain give a within-run standard error; the error quoted across starts
+  is the standard error of the per-start window means (independent starts).
+
+The binding step limit is read off the steps taken: a step whose dt equals the contacts'
+stability cap (``Simulator._dt_stable``) was set by the spring limit, any other by ``disp_max``
+(or by landing on a requested strain, at most one step per block).
+
+Usage::
+
+    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 nohup python scripts/bench_convergence.py run \
+        --workers 1 > convergence.log &
+    python scripts/bench_convergence.py report
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "docs" / "bench" / "convergence"
+SCENES = {  # name: SimConfig overrides (N = 400, mu_s = 0.5, CLM F0 = 1, automatic kn)
+    "phi0.76_s10": dict(phi=0.76, stress=10.0),
+    "phi0.76_s100": dict(phi=0.76, stress=100.0),
+    "phi0.80_s10": dict(phi=0.80, stress=10.0),
+    "phi0.80_s100": dict(phi=0.80, stress=100.0),
+}
+BASE = dict(n_particles=400, mu_s=0.5, mu_r=0.0, critical_load=1.0)
+DISP_MAX = (4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4)
+SEEDS = (11, 12, 13)
+
+
+def run_path(scene, integrator, dm, seed) -> Path:
+    return OUT / f"{scene}_{integrator}_dm{dm:g}_seed{seed}.json"
+
+
+def one_run(scene, integrator, dm, seed, warmup, window, block) -> dict:
+    from fcn_env import SimConfig, Simulator
+
+    cfg = SimConfig(**BASE, **SCENES[scene], integrator=integrator, disp_max=dm, seed=seed)
+    sim = Simulator(cfg)
+    c0 = time.process_time()
+    sim.advance(strain=warmup)
+    c1 = time.process_time()
+    sim.rheology(clear=True)
+    t_start, g_start, steps0 = sim.time, sim.strain, sim.steps
+    n_blocks = int(round(window / block))
+    blocks = []
+    series = {k: [] for k in ("strain", "time", "Z", "Z_mu")}
+    jammed = False
+    for _ in range(n_blocks):
+        tb, gb = sim.time, sim.strain
+        res = sim.advance(strain=block)
+        rh = sim.rheology(clear=True)
+        for k in series:
+            series[k].append(rh[k])
+        blocks.append(dict(eta_g=float(sim.target_stress * (sim.time - tb) / (sim.strain - gb))
+                           if sim.strain > gb else float("inf")))
+        if res["jammed"]:
+            jammed = True
+            break
+    c2 = time.process_time()
+    g = np.concatenate([[g_start]] + series["strain"])
+    t = np.concatenate([[t_start]] + series["time"])
+    dg, dt = np.diff(g), np.diff(t)
+    Z = np.concatenate(series["Z"])
+    Zm = np.concatenate(series["Z_mu"])
+    rate = dg / np.where(dt > 0, dt, np.nan)
+    eta_step = sim.target_stress / rate
+    ok = np.isfinite(eta_step) & (dt > 0)
+    stable = float(getattr(sim, "_dt_stable", np.nan))
+    spring_bound = np.isclose(dt, stable, rtol=1e-9, atol=0.0)
+    strain_done = float(g[-1] - g[0])
+    return dict(
+        scene=scene, integrator=integrator, disp_max=dm, seed=seed, warmup=warmup,
+        window=window, block=block, jammed=jammed, strain_measured=strain_done,
+        eta_t=float(np.sum(eta_step[ok] * dt[ok]) / np.sum(dt[ok])) if ok.any() else None,
+        eta_g=float(sim.target_stress * (t[-1] - t[0]) / strain_done) if strain_done > 0
+        else None,
+        blocks=blocks,
+        Z=float(np.sum(Z * dg) / np.sum(dg)) if dg.sum() > 0 else None,
+        Z_mu=float(np.sum(Zm * dg) / np.sum(dg)) if dg.sum() > 0 else None,
+        steps=int(sim.steps - steps0), spring_bound_fraction=float(spring_bound.mean()),
+        dt_stable=stable, cpu_warmup=c1 - c0, cpu_window=c2 - c1,
+        cpu_per_strain=(c2 - c1) / strain_done if strain_done > 0 else None,
+        kn=cfg.kn_value, date=time.strftime("%Y-%m-%d %H:%M"))
+
+
+def _job(scene, integrator, dm, seed, warmup, window, block):
+    p = run_path(scene, integrator, dm, seed)
+    if p.exists():
+        return json.loads(p.read_text())
+    res = one_run(scene, integrator, dm, seed, warmup, window, block)
+    OUT.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(p.name + f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(res, indent=1))
+    os.replace(tmp, p)
+    return res
+
+
+def cmd_run(a):
+    from joblib import Parallel, delayed
+
+    jobs = [(sc, integ, dm, seed) for sc in a.scenes for integ in a.integrators
+            for dm in a.disp_max for seed in a.seeds]
+    todo = [j for j in jobs if not run_path(*j).exists()]
+    print(f"{len(jobs)} runs, {len(jobs) - len(todo)} done, {len(todo)} to go", flush=True)
+    gen = Parallel(n_jobs=a.workers, return_as="generator")(
+        delayed(_job)(*j, a.warmup, a.window, a.block) for j in todo)
+    for k, r in enumerate(gen, 1):
+        print(f"[{k}/{len(todo)}] {r['scene']} {r['integrator']} dm={r['disp_max']:g} "
+              f"seed={r['seed']}: eta_g={r['eta_g']} Z_mu={r['Z_mu']} jammed={r['jammed']} "
+              f"{r['cpu_per_strain']:.1f} CPU-s/strain, spring-bound {r['spring_bound_fraction']:.2f}",
+              flush=True)
+
+
+def _mean_se(v):
+    v = np.asarray([x for x in v if x is not None and np.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return None, None, 0
+    se = float(v.std(ddof=1) / np.sqrt(v.size)) if v.size > 1 else None
+    return float(v.mean()), se, int(v.size)
+
+
+def cmd_report(a):
+    runs = [json.loads(p.read_text()) for p in sorted(OUT.glob("*.json"))]
+    groups = {}
+    for r in runs:
+        groups.setdefault((r["scene"], r["integrator"], r["disp_max"]), []).append(r)
+    rows = []
+    for (scene, integ, dm), rs in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1],
+                                                                          -kv[0][2])):
+        row = dict(scene=scene, integrator=integ, disp_max=dm, n_starts=len(rs),
+                   jammed=sum(bool(r["jammed"]) for r in rs))
+        flowing = [r for r in rs if not r["jammed"]]
+        for key in ("eta_g", "eta_t", "Z", "Z_mu", "cpu_per_strain", "spring_bound_fraction"):
+            m, se, n = _mean_se([r[key] for r in flowing])
+            row[key], row[key + "_se"] = m, se
+        rows.append(row)
+    # converged value: the finest disp_max with data; within-5% disp_max against it
+    for scene in sorted({r["scene"] for r in rows}):
+        sub = [r for r in rows if r["scene"] == scene and r["integrator"] == "euler"
+               and r["eta_g"] is not None]
+        if not sub:
+            continue
+        finest = min(sub, key=lambda r: r["disp_max"])
+        for r in sub:
+            r["eta_g_rel_to_finest"] = r["eta_g"] / finest["eta_g"]
+    summary = dict(rows=rows, warmup=runs[0]["warmup"] if runs else None,
+                   window=runs[0]["window"] if runs else None,
+                   command=" ".join(sys.argv), date=time.strftime("%Y-%m-%d %H:%M"))
+    (OUT.parent / "convergence_summary.json").write_text(json.dumps(summary, indent=1))
+    lines = ["# Converged rheology near jamming", "",
+             "Generated by `python scripts/bench_convergence.py report` from the runs of "
+             "`python scripts/bench_convergence.py run` (N = 400, μs = 0.5, CLM F0 = 1, automatic "
+             "kn = 1000·σ/σ0, LF-DEM contact law, Euler unless stated).  Each start: warm-up "
+             f"{summary['warmup']} strain from its random packing, then a window of "
+             f"{summary['window']} strain.  η_g = σ/⟨γ̇⟩_t over the window (= strain-averaged "
+             "η_r), η_t = time average of η_r(t); Z, Z_μ strain-weighted.  ± = standard error over "
+             "independent starts (flowing starts only; jammed starts counted apart).  'spring' = "
+             "fraction of steps whose dt was set by the contact stability cap rather than "
+             "disp_max.", "",
+             "| scene | integrator | disp_max | starts (jammed) | η_g | η_t | Z | Z_μ | "
+             "η_g / finest | spring | CPU-s/strain |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+
+    def f(m, se, fmt="{:.3g}"):
+        if m is None:
+            return "–"
+        return fmt.format(m) + (f" ± {fmt.format(se)}" if se is not None else "")
+
+    for r in rows:
+        lines.append(
+            f"| {r['scene']} | {r['integrator']} | {r['disp_max']:g} | {r['n_starts']} "
+            f"({r['jammed']}) | {f(r['eta_g'], r['eta_g_se'])} | {f(r['eta_t'], r['eta_t_se'])} "
+            f"| {f(r['Z'], r['Z_se'])} | {f(r['Z_mu'], r['Z_mu_se'])} | "
+            f"{r.get('eta_g_rel_to_finest', float('nan')):.3f} | "
+            f"{r['spring_bound_fraction'] or 0:.2f} | {f(r['cpu_per_strain'], None, '{:.1f}')} |")
+    (ROOT / "docs" / "convergence.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(5.5, 4))
+        for scene in sorted({r["scene"] for r in rows}):
+            for integ in sorted({r["integrator"] for r in rows}):
+                sub = [r for r in rows if r["scene"] == scene and r["integrator"] == integ
+                       and r["eta_g"] is not None]
+                if sub:
+                    ax.errorbar([r["disp_max"] for r in sub], [r["eta_g"] for r in sub],
+                                yerr=[r["eta_g_se"] or 0 for r in sub], marker="o", capsize=3,
+                                label=f"{scene} {integ}")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("disp_max (a)")
+        ax.set_ylabel(r"$\eta_r = \sigma/\langle\dot\gamma\rangle$")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(ROOT / "docs" / "figures" / "convergence_eta.png", dpi=120)
+    except ImportError:  # pragma: no cover
+        pass
+
+
+def main(argv=None):
+    global OUT
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("command", choices=["run", "report"])
+    ap.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
+    ap.add_argument("--integrators", nargs="+", default=["euler"],
+                    choices=["euler", "predictor_corrector"])
+    ap.add_argument("--disp-max", nargs="+", type=float, default=list(DISP_MAX))
+    ap.add_argument("--seeds", nargs="+", type=int, default=list(SEEDS))
+    ap.add_argument("--warmup", type=float, default=1.0)
+    ap.add_argument("--window", type=float, default=2.0)
+    ap.add_argument("--block", type=float, default=0.5)
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--n-particles", type=int, default=400)
+    ap.add_argument("--out", default=str(OUT), help="folder of the per-run JSON files")
+    a = ap.parse_args(argv)
+    OUT = Path(a.out)
+    BASE["n_particles"] = a.n_particles
+    (cmd_run if a.command == "run" else cmd_report)(a)
+
+
+if __name__ == "__main__":
+    main()
