@@ -1,27 +1,159 @@
 """DeepGCN node classifier (Li et al., "DeeperGCN"), as used by the paper.
 
-Architecture: linear node and edge encoders to ``hidden`` channels; ``num_layers``
-GENConv convolutions (softmax aggregation with a learnable temperature by default) inside
+Architecture: node and edge encoders to ``hidden`` channels; ``num_layers`` GENConv
+convolutions (softmax aggregation with a learnable temperature by default) inside
 ``DeepGCNLayer`` blocks of type ``res+`` (norm -> act -> dropout -> conv -> residual) with
 LayerNorm and ReLU; a final norm/act and a linear head giving one logit per node.
 
 The first layer's convolution is applied without the pre-activation (as in the reference
 ``res+`` implementation: the residual stream starts with a plain convolution).
 
+Edge encoders (``edge_encoder``):
+
+``"linear"`` (the paper's model)
+    one ``nn.Linear`` of the edge features.
+``"gap_rbf"``
+    :class:`GapRBFEncoder`: computes the surface gap ``h = r - a_src - a_dst`` of every edge
+    *inside the model* from the edge's ``r`` (column ``r_index`` of the edge features) and the
+    two endpoints' radii (column ``radius_index`` of the node features), in float64, maps it to
+    ``u = asinh(h / gap_scale)`` (``gap_transform="asinh"``, linear within ``gap_scale`` of
+    contact, logarithmic beyond) or ``u = h / gap_scale`` (``"linear"``), expands ``u`` in
+    ``num_rbf`` Gaussian radial basis functions on ``[rbf_min, rbf_max]`` and feeds
+    ``[u, rbf(u), a_src + a_dst, |a_src - a_dst|, edge features]`` to an MLP of
+    ``edge_mlp_layers`` layers (``edge_hidden`` channels).  It uses no input beyond the paper's:
+    the gap is a function of ``r`` and the radii.
+
+Why ``gap_rbf`` (docs/training.md, "Why the paper's inputs give 0.80"): under the Critical Load
+Model the label is a threshold of about 1e-4 a on the overlap, i.e. on ``r - a_i - a_j``; raw
+``r`` varies by O(1) over the edges, so a linear encoder needs weights of order 1e4 to resolve
+it, which Adam at lr 5e-3 does not reach in a training run.  Float32 resolution is not the limit
+(eps(2.5) = 2.4e-7 a).
+
 Optional input standardisation: :meth:`DeepGCN.fit_scaler` stores the per-feature mean and
-standard deviation of the training graphs as buffers, so a checkpoint carries them.
+standard deviation of the training graphs as buffers, so a checkpoint carries them (the gap of
+``gap_rbf`` is always computed from the raw inputs).
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 from torch import nn
 from torch_geometric.nn import DeepGCNLayer, GENConv
 
-__all__ = ["DeepGCN", "AGGREGATIONS"]
+__all__ = ["DeepGCN", "GapRBFEncoder", "AGGREGATIONS", "EDGE_ENCODERS", "GAP_TRANSFORMS"]
 
 #: aggregations accepted by :class:`DeepGCN` (those of GENConv)
 AGGREGATIONS = ("softmax", "powermean", "mean", "max", "add", "sum")
+#: edge encoders accepted by :class:`DeepGCN`
+EDGE_ENCODERS = ("linear", "gap_rbf")
+#: maps of the surface gap accepted by :class:`GapRBFEncoder`
+GAP_TRANSFORMS = ("asinh", "linear")
+
+
+def _check_int(owner, name, v, lo):
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+        raise ValueError(f"{owner} {name}={v!r} is invalid: must be an integer >= {lo}")
+
+
+def _check_pos(owner, name, v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+        raise ValueError(f"{owner} {name}={v!r} is invalid: must be a finite number > 0")
+
+
+class GapRBFEncoder(nn.Module):
+    """Edge encoder on the surface gap computed from the edge's ``r`` and the endpoint radii.
+
+    Args:
+        edge_dim: number of edge input features.
+        node_dim: number of node input features.
+        out_dim: output channels (the DeepGCN's ``hidden``).
+        gap_scale: length (units of the small radius) the gap is divided by; choose it near the
+            label's overlap threshold (F0 / (kn abar) = 1e-4 at sigma/sigma0 = 10).
+        gap_transform: ``"asinh"`` (``u = asinh(h / gap_scale)``) or ``"linear"`` (``h / gap_scale``).
+        num_rbf: Gaussian basis functions of ``u`` (0: ``u`` alone).
+        rbf_min, rbf_max: centres of the first and last basis function (in ``u``).
+        rbf_width: their standard deviation (``None``: the centre spacing).
+        edge_hidden: channels of the MLP's hidden layers (``None``: ``out_dim``).
+        edge_mlp_layers: layers of the MLP (1: a linear map).
+        raw_features: also feed the edge features themselves (standardised if the model is).
+        r_index: column of the centre distance ``r`` in the edge features.
+        radius_index: column of the radius in the node features.
+    """
+
+    def __init__(self, edge_dim: int, node_dim: int, out_dim: int, *, gap_scale: float = 1e-4,
+                 gap_transform: str = "asinh", num_rbf: int = 32, rbf_min: float = -8.0,
+                 rbf_max: float = 10.0, rbf_width: float | None = None,
+                 edge_hidden: int | None = None, edge_mlp_layers: int = 2,
+                 raw_features: bool = True, r_index: int = 0, radius_index: int = 0):
+        super().__init__()
+        owner = "DeepGCN(edge_encoder='gap_rbf')"
+        _check_pos(owner, "gap_scale", gap_scale)
+        if gap_transform not in GAP_TRANSFORMS:
+            raise ValueError(f"{owner} gap_transform={gap_transform!r} is invalid: "
+                             f"allowed {list(GAP_TRANSFORMS)}")
+        _check_int(owner, "num_rbf", num_rbf, 0)
+        _check_int(owner, "edge_mlp_layers", edge_mlp_layers, 1)
+        if edge_hidden is not None:
+            _check_int(owner, "edge_hidden", edge_hidden, 1)
+        if not (math.isfinite(rbf_min) and math.isfinite(rbf_max) and rbf_min < rbf_max):
+            raise ValueError(f"{owner} rbf_min={rbf_min!r}, rbf_max={rbf_max!r} are invalid: "
+                             "must be finite with rbf_min < rbf_max")
+        if rbf_width is not None:
+            _check_pos(owner, "rbf_width", rbf_width)
+        if isinstance(r_index, bool) or not isinstance(r_index, int) \
+                or not 0 <= r_index < edge_dim:
+            raise ValueError(f"{owner} r_index={r_index!r} is invalid: must be an edge feature "
+                             f"column in [0, {edge_dim})")
+        if isinstance(radius_index, bool) or not isinstance(radius_index, int) \
+                or not 0 <= radius_index < node_dim:
+            raise ValueError(f"{owner} radius_index={radius_index!r} is invalid: must be a "
+                             f"node feature column in [0, {node_dim})")
+        self.gap_scale = float(gap_scale)
+        self.gap_transform = gap_transform
+        self.raw_features = bool(raw_features)
+        self.r_index, self.radius_index = int(r_index), int(radius_index)
+        centres = torch.linspace(float(rbf_min), float(rbf_max), num_rbf) if num_rbf else \
+            torch.zeros(0)
+        spacing = (rbf_max - rbf_min) / max(num_rbf - 1, 1)
+        self.register_buffer("centres", centres, persistent=False)
+        self.inv_width = 1.0 / float(rbf_width if rbf_width is not None else spacing)
+        in_dim = 1 + num_rbf + 2 + (edge_dim if self.raw_features else 0)
+        width = out_dim if edge_hidden is None else int(edge_hidden)
+        dims = [in_dim] + [width] * (edge_mlp_layers - 1) + [out_dim]
+        layers: list[nn.Module] = []
+        for k in range(edge_mlp_layers):
+            layers.append(nn.Linear(dims[k], dims[k + 1]))
+            if k < edge_mlp_layers - 1:
+                layers.append(nn.ReLU())
+        self.mlp = nn.Sequential(*layers)
+
+    def reset_parameters(self) -> None:
+        for m in self.mlp:
+            if isinstance(m, nn.Linear):
+                m.reset_parameters()
+
+    def gap(self, x_raw, edge_index, edge_attr_raw):
+        """``(h, a_src, a_dst)`` in float64: surface gap of every edge and its radii."""
+        a = x_raw[:, self.radius_index].double()
+        a_src, a_dst = a[edge_index[0]], a[edge_index[1]]
+        h = edge_attr_raw[:, self.r_index].double() - a_src - a_dst
+        return h, a_src, a_dst
+
+    def forward(self, x_raw, edge_index, edge_attr_raw, edge_attr=None):
+        h, a_src, a_dst = self.gap(x_raw, edge_index, edge_attr_raw)
+        u = h / self.gap_scale
+        if self.gap_transform == "asinh":
+            u = torch.asinh(u)
+        u = u.to(edge_attr_raw.dtype)[:, None]
+        cols = [u]
+        if self.centres.numel():
+            cols.append(torch.exp(-0.5 * ((u - self.centres) * self.inv_width) ** 2))
+        cols.append(torch.stack([a_src + a_dst, (a_src - a_dst).abs()], 1).to(u.dtype))
+        if self.raw_features:
+            cols.append(edge_attr_raw if edge_attr is None else edge_attr)
+        return self.mlp(torch.cat(cols, 1))
 
 
 class DeepGCN(nn.Module):
@@ -41,6 +173,11 @@ class DeepGCN(nn.Module):
         conv_bias: bias of GENConv's output (PyG's default is ``False``).
         standardize: apply the fitted input scaler (see :meth:`fit_scaler`).
         out_dim: logits per node (1 for binary classification).
+        edge_encoder: ``"linear"`` (the paper's) or ``"gap_rbf"`` (:class:`GapRBFEncoder`).
+        gap_scale, gap_transform, num_rbf, rbf_min, rbf_max, rbf_width, edge_hidden,
+        edge_mlp_layers, raw_edge_features, r_index, radius_index: the ``gap_rbf`` encoder's
+            arguments (see :class:`GapRBFEncoder`; ``raw_edge_features`` is its
+            ``raw_features``); ignored by ``"linear"``.
     """
 
     def __init__(
@@ -59,25 +196,51 @@ class DeepGCN(nn.Module):
         conv_bias: bool = False,
         standardize: bool = False,
         out_dim: int = 1,
+        edge_encoder: str = "linear",
+        gap_scale: float = 1e-4,
+        gap_transform: str = "asinh",
+        num_rbf: int = 32,
+        rbf_min: float = -8.0,
+        rbf_max: float = 10.0,
+        rbf_width: float | None = None,
+        edge_hidden: int | None = None,
+        edge_mlp_layers: int = 2,
+        raw_edge_features: bool = True,
+        r_index: int = 0,
+        radius_index: int = 0,
     ):
         super().__init__()
         for name, v, lo in (("node_dim", node_dim, 1), ("edge_dim", edge_dim, 1),
                             ("hidden", hidden, 1), ("num_layers", num_layers, 1),
                             ("mlp_layers", mlp_layers, 1), ("out_dim", out_dim, 1)):
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ValueError(f"DeepGCN {name}={v!r} is invalid: must be an integer >= {lo}")
+            _check_int("DeepGCN", name, v, lo)
         if not 0.0 <= float(dropout) < 1.0:
             raise ValueError(f"DeepGCN dropout={dropout!r} is invalid: must lie in [0, 1)")
         if aggr not in AGGREGATIONS:
             raise ValueError(f"DeepGCN aggr={aggr!r} is invalid: allowed {list(AGGREGATIONS)}")
+        if edge_encoder not in EDGE_ENCODERS:
+            raise ValueError(f"DeepGCN edge_encoder={edge_encoder!r} is invalid: "
+                             f"allowed {list(EDGE_ENCODERS)}")
         self.hparams = dict(node_dim=node_dim, edge_dim=edge_dim, hidden=hidden,
                             num_layers=num_layers, dropout=float(dropout), aggr=aggr, t=t,
                             learn_t=learn_t, p=p, learn_p=learn_p, mlp_layers=mlp_layers,
-                            conv_bias=conv_bias, standardize=standardize, out_dim=out_dim)
+                            conv_bias=conv_bias, standardize=standardize, out_dim=out_dim,
+                            edge_encoder=edge_encoder)
         self.dropout = float(dropout)
         self.standardize = bool(standardize)
+        self.edge_encoder_kind = edge_encoder
         self.node_encoder = nn.Linear(node_dim, hidden)
-        self.edge_encoder = nn.Linear(edge_dim, hidden)
+        if edge_encoder == "linear":
+            self.edge_encoder = nn.Linear(edge_dim, hidden)
+        else:
+            gap_kw = dict(gap_scale=gap_scale, gap_transform=gap_transform, num_rbf=num_rbf,
+                          rbf_min=rbf_min, rbf_max=rbf_max, rbf_width=rbf_width,
+                          edge_hidden=edge_hidden, edge_mlp_layers=edge_mlp_layers,
+                          r_index=r_index, radius_index=radius_index)
+            self.edge_encoder = GapRBFEncoder(edge_dim, node_dim, hidden,
+                                              raw_features=raw_edge_features, **gap_kw)
+            self.hparams.update(gap_kw, raw_edge_features=bool(raw_edge_features))
+        self.node_dim, self.edge_dim = node_dim, edge_dim
         self.layers = nn.ModuleList()
         for _ in range(num_layers):
             conv = GENConv(
@@ -121,17 +284,20 @@ class DeepGCN(nn.Module):
 
     # ------------------------------------------------------------------ forward
     def forward(self, x, edge_index, edge_attr):
-        if x.shape[1] != self.node_encoder.in_features:
-            raise ValueError(f"DeepGCN expects {self.node_encoder.in_features} node features, "
-                             f"got {x.shape[1]}")
-        if edge_attr.shape[1] != self.edge_encoder.in_features:
-            raise ValueError(f"DeepGCN expects {self.edge_encoder.in_features} edge features, "
+        if x.shape[1] != self.node_dim:
+            raise ValueError(f"DeepGCN expects {self.node_dim} node features, got {x.shape[1]}")
+        if edge_attr.shape[1] != self.edge_dim:
+            raise ValueError(f"DeepGCN expects {self.edge_dim} edge features, "
                              f"got {edge_attr.shape[1]}")
+        x_raw, e_raw = x, edge_attr
         if self.standardize:
             x = (x - self.node_mean) / self.node_std
             edge_attr = (edge_attr - self.edge_mean) / self.edge_std
         h = self.node_encoder(x)
-        e = self.edge_encoder(edge_attr)
+        if self.edge_encoder_kind == "linear":
+            e = self.edge_encoder(edge_attr)
+        else:
+            e = self.edge_encoder(x_raw, edge_index, e_raw, edge_attr)
         h = self.layers[0].conv(h, edge_index, e)
         for layer in self.layers[1:]:
             h = layer(h, edge_index, e)

@@ -1,0 +1,470 @@
+"""Trained FCN models as folders users can apply: :func:`save_model`, :class:`FCNPredictor`
+and ``python -m fcn_gnn.predict``.
+
+Model folder contract (format version 1)
+----------------------------------------
+A model folder holds two files:
+
+``model.json``
+    ``{"format": "fcn_gnn.model", "format_version": 1, "model_class": "fcn_gnn.model.DeepGCN",
+    "model_kwargs": {...}, "graph_kwargs": {...}, "meta": {...},
+    "weights": {"file": "weights.pt", "sha256": "<hex>", "bytes": <int>},
+    "fcn_version": ..., "torch_version": ..., "created_utc": ...}``.
+    ``model_kwargs`` are the :class:`fcn_gnn.model.DeepGCN` constructor arguments (its
+    ``hparams``); ``graph_kwargs`` how the graph is built from positions, with every key of
+    :data:`GRAPH_DEFAULTS` (``node_features``, ``edge_features``, ``max_gap``,
+    ``extra_edge_features``, ``overlap_scale``), exactly as :func:`fcn_gnn.dataset.frame_to_data`
+    used them in training; ``meta`` is free JSON (training condition, metrics, ...).
+``weights.pt``
+    the model's ``state_dict`` written with ``torch.save`` (atomically: temporary name, then
+    rename).  It includes the input-standardisation buffers (``node_mean``, ``node_std``,
+    ``edge_mean``, ``edge_std``) fitted on the training graphs.
+
+:meth:`FCNPredictor.load` checks the format and version, the SHA-256 of ``weights.pt``
+against ``model.json`` and reads the weights with ``torch.load(..., weights_only=True)`` (no
+unpickling of arbitrary objects); every problem raises :class:`ModelFolderError` naming the
+file.
+
+Positions file of the command line
+----------------------------------
+``python -m fcn_gnn.predict MODEL_DIR POSITIONS_FILE [--out FILE]`` reads a ``.npz`` or
+``.h5``/``.hdf5`` file with arrays ``positions`` (N, 2), ``radii`` (N,), ``box`` (2,) =
+(Lx, Ly) and optionally ``shift`` (scalar, the Lees-Edwards offset of the image above the box;
+default 0).  Several configurations of the same N may be stacked: ``positions`` (F, N, 2),
+``radii`` (N,) or (F, N), ``box`` (2,) or (F, 2), ``shift`` scalar or (F,).  It writes
+``labels`` (bool, (N,) or (F, N): particle has at least one frictional contact) and
+``probabilities`` (float32, same shape) to ``--out`` (``.npz`` or ``.h5``; default: the input
+name with ``.fcn.npz``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import hashlib
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["FORMAT", "FORMAT_VERSION", "GRAPH_DEFAULTS", "FCNPredictor", "ModelFolderError",
+           "build_inputs", "load_positions", "main", "save_model"]
+
+FORMAT = "fcn_gnn.model"
+FORMAT_VERSION = 1
+MODEL_JSON = "model.json"
+WEIGHTS = "weights.pt"
+MODEL_CLASS = "fcn_gnn.model.DeepGCN"
+#: graph-building keys of a model folder and their defaults (those of ``frame_to_data``)
+GRAPH_DEFAULTS = {"node_features": "radius", "edge_features": "paper", "max_gap": 0.5,
+                  "extra_edge_features": [], "overlap_scale": 1e-3}
+#: training-time keys of ``fcn_gnn.train.graph_kwargs`` that do not change how the graph of
+#: clean positions is built; ``save_model`` drops them
+_TRAINING_ONLY_KEYS = ("noise_seed", "progress")
+
+
+class ModelFolderError(ValueError):
+    """A model folder (or one of its files) is missing, corrupt or of an unknown format."""
+
+
+# ---------------------------------------------------------------------------- graph building
+def _graph_kwargs(graph_kwargs: dict, where: str) -> dict:
+    from fcn_env.graph import EDGE_FEATURES, NODE_FEATURES
+    from fcn_gnn.dataset import EXTRA_EDGE_FEATURES
+
+    if not isinstance(graph_kwargs, dict):
+        raise ModelFolderError(f"{where}: graph_kwargs must be a dict, got "
+                               f"{type(graph_kwargs).__name__}")
+    unknown = sorted(set(graph_kwargs) - set(GRAPH_DEFAULTS) - set(_TRAINING_ONLY_KEYS))
+    if unknown:
+        raise ModelFolderError(f"{where}: unknown graph_kwargs key(s) {unknown}; allowed: "
+                               f"{sorted(GRAPH_DEFAULTS)}")
+    g = {**GRAPH_DEFAULTS, **{k: v for k, v in graph_kwargs.items()
+                              if k not in _TRAINING_ONLY_KEYS}}
+    g["extra_edge_features"] = [str(s) for s in g["extra_edge_features"]]
+    g["max_gap"] = float(g["max_gap"])
+    g["overlap_scale"] = float(g["overlap_scale"])
+    if g["node_features"] not in NODE_FEATURES:
+        raise ModelFolderError(f"{where}: graph_kwargs.node_features={g['node_features']!r} is "
+                               f"invalid: allowed {sorted(NODE_FEATURES)}")
+    if g["edge_features"] not in EDGE_FEATURES:
+        raise ModelFolderError(f"{where}: graph_kwargs.edge_features={g['edge_features']!r} is "
+                               f"invalid: allowed {sorted(EDGE_FEATURES)}")
+    for name in g["extra_edge_features"]:
+        if name not in EXTRA_EDGE_FEATURES:
+            raise ModelFolderError(f"{where}: graph_kwargs.extra_edge_features entry {name!r} "
+                                   f"is invalid: allowed {list(EXTRA_EDGE_FEATURES)}")
+    if not (np.isfinite(g["max_gap"]) and g["max_gap"] > 0):
+        raise ModelFolderError(f"{where}: graph_kwargs.max_gap={g['max_gap']!r} is invalid: "
+                               "must be a finite number > 0")
+    if not (np.isfinite(g["overlap_scale"]) and g["overlap_scale"] > 0):
+        raise ModelFolderError(f"{where}: graph_kwargs.overlap_scale={g['overlap_scale']!r} "
+                               "is invalid: must be a finite number > 0")
+    return g
+
+
+def _feature_dims(g: dict) -> tuple[int, int]:
+    from fcn_env.graph import EDGE_FEATURES, NODE_FEATURES
+
+    return (len(NODE_FEATURES[g["node_features"]]),
+            len(EDGE_FEATURES[g["edge_features"]]) + len(g["extra_edge_features"]))
+
+
+def build_inputs(positions, radii, box, shift=0.0, *, node_features="radius",
+                 edge_features="paper", max_gap=0.5, extra_edge_features=(),
+                 overlap_scale=1e-3):
+    """``(x, edge_index, edge_attr)`` tensors of one configuration, built exactly as
+    :func:`fcn_gnn.dataset.frame_to_data` builds the training graphs (without noise)."""
+    import torch
+
+    from fcn_env.graph import build_graph
+    from fcn_gnn.dataset import _edge_distance
+
+    pos = np.asarray(positions, dtype=np.float64)
+    rad = np.asarray(radii, dtype=np.float64)
+    box = np.asarray(box, dtype=np.float64)
+    g = build_graph(pos, rad, box, float(shift), max_gap=float(max_gap),
+                    node_features=node_features, edge_features=edge_features)
+    links = np.asarray(g.edge_links, dtype=np.int64).reshape(-1, 2)
+    edge_attr = np.asarray(g.edges, dtype=np.float32)
+    extra = []
+    for name in extra_edge_features:
+        if name == "overlap":
+            ov = rad[links[:, 0]] + rad[links[:, 1]] - _edge_distance(pos, links, box,
+                                                                       float(shift))
+            extra.append(np.maximum(ov, 0.0) / float(overlap_scale))
+        else:
+            raise ModelFolderError(f"extra_edge_features entry {name!r} is not supported")
+    if extra:
+        edge_attr = np.concatenate([edge_attr, np.stack(extra, 1).astype(np.float32)], 1)
+    return (torch.as_tensor(np.asarray(g.nodes, dtype=np.float32)),
+            torch.as_tensor(links.T.copy()), torch.as_tensor(edge_attr))
+
+
+# ---------------------------------------------------------------------------- saving
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _atomic_write_bytes(path: Path, write) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def save_model(model_dir, model, *, graph_kwargs: dict, meta: dict) -> Path:
+    """Write ``model_dir/weights.pt`` and ``model_dir/model.json`` (module docstring).
+
+    ``model`` is a :class:`fcn_gnn.model.DeepGCN`; ``graph_kwargs`` the graph-building keys
+    of :data:`GRAPH_DEFAULTS` used in training (``noise_seed``/``progress``, as in
+    ``fcn_gnn.train.graph_kwargs``, are accepted and dropped; missing keys take their
+    defaults); ``meta`` a JSON-serialisable dict.  Returns the folder.
+    """
+    import torch
+
+    from fcn_gnn.model import DeepGCN
+
+    model_dir = Path(model_dir)
+    if not isinstance(model, DeepGCN):
+        raise TypeError(f"save_model: model must be a fcn_gnn.model.DeepGCN, got "
+                        f"{type(model).__name__}")
+    g = _graph_kwargs(dict(graph_kwargs), "save_model")
+    nd, ed = _feature_dims(g)
+    hp = dict(model.hparams)
+    if (hp["node_dim"], hp["edge_dim"]) != (nd, ed):
+        raise ModelFolderError(
+            f"save_model: the model takes {hp['node_dim']} node / {hp['edge_dim']} edge "
+            f"features but graph_kwargs {g} build {nd} / {ed}")
+    if not isinstance(meta, dict):
+        raise TypeError(f"save_model: meta must be a dict, got {type(meta).__name__}")
+    try:
+        meta_json = json.loads(json.dumps(meta))
+        json.dumps(hp)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"save_model: meta and the model's hparams must be JSON-serialisable "
+                        f"({e})") from e
+    model_dir.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+    wpath = model_dir / WEIGHTS
+    _atomic_write_bytes(wpath, lambda f: torch.save(state, f))
+    try:
+        from importlib.metadata import version
+        fcn_version = version("fcn")
+    except Exception:  # noqa: BLE001 - not installed as a distribution
+        fcn_version = None
+    doc = {"format": FORMAT, "format_version": FORMAT_VERSION, "model_class": MODEL_CLASS,
+           "model_kwargs": hp, "graph_kwargs": g, "meta": meta_json,
+           "weights": {"file": WEIGHTS, "sha256": _sha256(wpath),
+                       "bytes": wpath.stat().st_size},
+           "fcn_version": fcn_version, "torch_version": torch.__version__,
+           "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(
+               timespec="seconds")}
+    text = json.dumps(doc, indent=2) + "\n"
+    _atomic_write_bytes(model_dir / MODEL_JSON, lambda f: f.write(text.encode()))
+    return model_dir
+
+
+# ---------------------------------------------------------------------------- loading
+def _read_model_json(model_dir: Path) -> dict:
+    if not model_dir.is_dir():
+        raise ModelFolderError(f"{model_dir}: no such model folder")
+    path = model_dir / MODEL_JSON
+    if not path.is_file():
+        raise ModelFolderError(f"{path}: missing (a model folder holds {MODEL_JSON} and "
+                               f"{WEIGHTS}, written by fcn_gnn.predict.save_model)")
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ModelFolderError(f"{path}: not valid JSON ({e})") from e
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+        raise ModelFolderError(f"{path}: format={got!r}, expected {FORMAT!r}")
+    if doc.get("format_version") != FORMAT_VERSION:
+        raise ModelFolderError(f"{path}: format_version={doc.get('format_version')!r} is not "
+                               f"supported; this fcn_gnn reads format_version {FORMAT_VERSION}")
+    if doc.get("model_class") != MODEL_CLASS:
+        raise ModelFolderError(f"{path}: model_class={doc.get('model_class')!r} is not "
+                               f"supported; allowed: [{MODEL_CLASS!r}]")
+    for key, typ in (("model_kwargs", dict), ("graph_kwargs", dict), ("meta", dict),
+                     ("weights", dict)):
+        if not isinstance(doc.get(key), typ):
+            raise ModelFolderError(f"{path}: key {key!r} is missing or not a {typ.__name__}")
+    w = doc["weights"]
+    if not isinstance(w.get("file"), str) or not isinstance(w.get("sha256"), str):
+        raise ModelFolderError(f"{path}: 'weights' must hold 'file' and 'sha256' strings")
+    if Path(w["file"]).name != w["file"]:
+        raise ModelFolderError(f"{path}: weights.file={w['file']!r} must be a file name in "
+                               "the model folder")
+    return doc
+
+
+class FCNPredictor:
+    """A trained DeepGCN with the graph settings it was trained with.
+
+    ``FCNPredictor.load(model_dir)`` reads a model folder (module docstring);
+    :meth:`predict` / :meth:`predict_proba` label one configuration (positions, radii, box,
+    Lees-Edwards shift) per particle: ``True`` = the particle has at least one frictional
+    contact.  The model predicts node labels only (no per-edge probabilities).
+    """
+
+    def __init__(self, model, graph_kwargs: dict, meta: dict | None = None,
+                 model_dir=None, device="cpu"):
+        import torch
+
+        self.graph_kwargs = _graph_kwargs(dict(graph_kwargs), "FCNPredictor")
+        self.meta = dict(meta or {})
+        self.model_dir = None if model_dir is None else Path(model_dir)
+        self.device = torch.device(device)
+        self.model = model.to(self.device).eval()
+
+    # -------------------------------------------------------------------- loading
+    @classmethod
+    def load(cls, model_dir, device="cpu") -> FCNPredictor:
+        """Load a model folder written by :func:`save_model` (checksum verified)."""
+        import torch
+
+        from fcn_gnn.model import DeepGCN
+
+        model_dir = Path(model_dir)
+        doc = _read_model_json(model_dir)
+        jpath = model_dir / MODEL_JSON
+        wpath = model_dir / doc["weights"]["file"]
+        if not wpath.is_file():
+            raise ModelFolderError(f"{wpath}: missing (named by {jpath})")
+        digest = _sha256(wpath)
+        if digest != doc["weights"]["sha256"]:
+            raise ModelFolderError(
+                f"{wpath}: corrupt or replaced: its SHA-256 {digest[:16]}... differs from the "
+                f"{doc['weights']['sha256'][:16]}... recorded in {jpath}")
+        g = _graph_kwargs(doc["graph_kwargs"], str(jpath))
+        try:
+            model = DeepGCN(**doc["model_kwargs"])
+        except (TypeError, ValueError) as e:
+            raise ModelFolderError(f"{jpath}: model_kwargs do not build a DeepGCN ({e})") from e
+        nd, ed = _feature_dims(g)
+        if (model.node_dim, model.edge_dim) != (nd, ed):
+            raise ModelFolderError(
+                f"{jpath}: model_kwargs take {model.node_dim} node / {model.edge_dim} edge "
+                f"features but graph_kwargs build {nd} / {ed}")
+        try:
+            state = torch.load(wpath, map_location="cpu", weights_only=True)
+        except Exception as e:  # noqa: BLE001 - any unreadable file is the same error
+            raise ModelFolderError(f"{wpath}: not a readable weights file ({e})") from e
+        if not isinstance(state, dict):
+            raise ModelFolderError(f"{wpath}: holds a {type(state).__name__}, not a state_dict")
+        try:
+            model.load_state_dict(state, strict=True)
+        except RuntimeError as e:
+            raise ModelFolderError(f"{wpath}: does not fit the model of {jpath} ({e})") from e
+        return cls(model, g, meta=doc["meta"], model_dir=model_dir, device=device)
+
+    # -------------------------------------------------------------------- inference
+    def inputs(self, positions, radii, box, shift=0.0):
+        """``(x, edge_index, edge_attr)`` of a configuration, as in training."""
+        return build_inputs(positions, radii, box, shift, **self.graph_kwargs)
+
+    def logits(self, positions, radii, box, shift=0.0) -> np.ndarray:
+        """(N,) float logits of one configuration."""
+        import torch
+
+        x, ei, ea = self.inputs(positions, radii, box, shift)
+        with torch.inference_mode():
+            out = self.model(x.to(self.device), ei.to(self.device), ea.to(self.device))
+        return out.double().cpu().numpy()
+
+    def predict_proba(self, positions, radii, box, shift=0.0) -> np.ndarray:
+        """(N,) float64 probability that each particle has a frictional contact."""
+        return 1.0 / (1.0 + np.exp(-self.logits(positions, radii, box, shift)))
+
+    def predict(self, positions, radii, box, shift=0.0) -> np.ndarray:
+        """(N,) bool node labels (probability > 0.5)."""
+        return self.logits(positions, radii, box, shift) > 0.0
+
+    def logits_graphs(self, graphs, batch_size: int = 256) -> list[np.ndarray]:
+        """Logits of many graphs (``Data`` with ``x``, ``edge_index``, ``edge_attr``), batched
+        by concatenation (no PyG collation of other attributes): one (N_g,) array each."""
+        import torch
+
+        out = []
+        graphs = list(graphs)
+        with torch.inference_mode():
+            for s in range(0, len(graphs), int(batch_size)):
+                chunk = graphs[s:s + int(batch_size)]
+                sizes = [int(g.x.shape[0]) for g in chunk]
+                offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+                x = torch.cat([g.x for g in chunk])
+                ei = torch.cat([g.edge_index + int(o) for g, o in zip(chunk, offsets,
+                                                                      strict=True)], 1)
+                ea = torch.cat([g.edge_attr for g in chunk])
+                lg = self.model(x.to(self.device), ei.to(self.device), ea.to(self.device))
+                out.extend(np.split(lg.double().cpu().numpy(), np.cumsum(sizes)[:-1]))
+        return out
+
+    def predict_graphs(self, graphs, batch_size: int = 256) -> list[np.ndarray]:
+        """(N_g,) bool labels of many prebuilt graphs (see :meth:`logits_graphs`)."""
+        return [lg > 0.0 for lg in self.logits_graphs(graphs, batch_size)]
+
+
+# ---------------------------------------------------------------------------- files
+def load_positions(path) -> dict:
+    """Read a positions file (module docstring): dict of float64 arrays ``positions``
+    (F, N, 2), ``radii`` (F, N), ``box`` (F, 2), ``shift`` (F,) and ``stacked`` (whether the
+    file held several configurations)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such positions file")
+    suffix = path.suffix.lower()
+    arrays = {}
+    try:
+        if suffix == ".npz":
+            with np.load(path, allow_pickle=False) as z:
+                arrays = {k: np.asarray(z[k]) for k in ("positions", "radii", "box", "shift")
+                          if k in z.files}
+        elif suffix in (".h5", ".hdf5"):
+            import h5py
+
+            with h5py.File(path, "r") as f:
+                arrays = {k: np.asarray(f[k][()]) for k in ("positions", "radii", "box",
+                                                            "shift") if k in f}
+        else:
+            raise ValueError(f"{path}: unsupported suffix {suffix!r}; allowed: .npz, .h5, .hdf5")
+    except (OSError, ValueError) as e:
+        if isinstance(e, ValueError) and "unsupported suffix" in str(e):
+            raise
+        raise ValueError(f"{path}: cannot read it as {suffix} ({e})") from e
+    for k in ("positions", "radii", "box"):
+        if k not in arrays:
+            raise ValueError(f"{path}: missing array {k!r} (needs positions (N, 2), radii (N,), "
+                             "box (2,), optional shift)")
+    pos = arrays["positions"].astype(np.float64)
+    stacked = pos.ndim == 3
+    if pos.ndim == 2:
+        pos = pos[None]
+    if pos.ndim != 3 or pos.shape[2] != 2:
+        raise ValueError(f"{path}: positions must have shape (N, 2) or (F, N, 2), got "
+                         f"{arrays['positions'].shape}")
+    nf, n = pos.shape[:2]
+
+    def per_frame(name, arr, shape):
+        arr = np.asarray(arr, dtype=np.float64)
+        if arr.shape == shape:
+            return np.broadcast_to(arr, (nf, *shape)).copy()
+        if arr.shape == (nf, *shape):
+            return arr
+        raise ValueError(f"{path}: {name} must have shape {shape} or {(nf, *shape)}, got "
+                         f"{arr.shape}")
+
+    return {"positions": pos, "radii": per_frame("radii", arrays["radii"], (n,)),
+            "box": per_frame("box", arrays["box"], (2,)),
+            "shift": per_frame("shift", arrays.get("shift", 0.0), ()), "stacked": stacked}
+
+
+def _write_output(path: Path, labels, probs, model_dir) -> None:
+    suffix = path.suffix.lower()
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}{suffix}")
+    if suffix == ".npz":
+        np.savez(tmp, labels=labels, probabilities=probs, model_dir=np.str_(str(model_dir)))
+    elif suffix in (".h5", ".hdf5"):
+        import h5py
+
+        with h5py.File(tmp, "w") as f:
+            f["labels"] = labels
+            f["probabilities"] = probs
+            f.attrs["model_dir"] = str(model_dir)
+    else:
+        raise ValueError(f"--out {path}: unsupported suffix {suffix!r}; allowed: .npz, .h5, "
+                         ".hdf5")
+    os.replace(tmp, path)
+
+
+def main(argv=None) -> int:
+    """``python -m fcn_gnn.predict MODEL_DIR POSITIONS_FILE [--out FILE]``."""
+    ap = argparse.ArgumentParser(
+        prog="python -m fcn_gnn.predict",
+        description="Label the frictional contact network of configurations with a trained "
+                    "model folder (labels: particle has >= 1 frictional contact).")
+    ap.add_argument("model_dir", help="model folder (model.json + weights.pt)")
+    ap.add_argument("positions_file", help=".npz or .h5 with positions (N,2) or (F,N,2), "
+                                           "radii, box (Lx, Ly), optional shift")
+    ap.add_argument("--out", default=None,
+                    help="output .npz or .h5 (default: <positions_file stem>.fcn.npz)")
+    ap.add_argument("--device", default="cpu")
+    args = ap.parse_args(argv)
+    inp = Path(args.positions_file)
+    out = Path(args.out) if args.out else inp.with_name(inp.stem + ".fcn.npz")
+    try:
+        pred = FCNPredictor.load(args.model_dir, device=args.device)
+        data = load_positions(inp)
+        probs, labels = [], []
+        for k in range(len(data["positions"])):
+            lg = pred.logits(data["positions"][k], data["radii"][k], data["box"][k],
+                             float(data["shift"][k]))
+            probs.append((1.0 / (1.0 + np.exp(-lg))).astype(np.float32))
+            labels.append(lg > 0.0)
+        probs_a, labels_a = np.stack(probs), np.stack(labels)
+        if not data["stacked"]:
+            probs_a, labels_a = probs_a[0], labels_a[0]
+        _write_output(out, labels_a, probs_a, args.model_dir)
+    except (ModelFolderError, ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"{out}: {labels_a.size} particles in {len(data['positions'])} configuration(s), "
+          f"{int(labels_a.sum())} in the FCN ({labels_a.mean():.3f})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
