@@ -21,9 +21,14 @@ The 2D monolayer counts as a slab of thickness ``a``: stresses are forces per ``
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, fields
+
+import numpy as np
 
 __all__ = ["SimConfig", "ConfigError"]
 
@@ -40,8 +45,43 @@ PHI_MAX = 0.84
 CONTACT_LAWS = ("lfdem", "unscaled")
 
 
+#: set while a config is made for disks in a given box (``Simulator.from_arrays``), whose box
+#: the simulator checks itself: the config's box check is about the packing it would generate
+_GIVEN_BOX = contextvars.ContextVar("fcn_env_given_box", default=False)
+
+
+@contextlib.contextmanager
+def given_box():
+    """Within this block SimConfig skips its box-size check (the caller checks a real box)."""
+    token = _GIVEN_BOX.set(True)
+    try:
+        yield
+    finally:
+        _GIVEN_BOX.reset(token)
+
+
 def _bad(name, value, allowed):
     return ConfigError(f"SimConfig.{name}={value!r} is invalid: {allowed}")
+
+
+def _as_real(value):
+    """A Python float for any real number (numpy scalars included); None for non-numbers.
+
+    Booleans are not numbers here.  A single-precision numpy value becomes the float its decimal
+    form names (``np.float32(0.7)`` -> ``0.7``, not ``0.699999988``), as the user wrote it.
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        return None
+    if isinstance(value, np.floating) and np.dtype(type(value)).itemsize < 8:
+        return float(str(value))
+    return float(value)
+
+
+def _as_int(value):
+    """A Python int for any integer (numpy integers included); None for non-integers or bools."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        return None
+    return int(value)
 
 
 @dataclass(frozen=True)
@@ -116,6 +156,17 @@ class SimConfig:
 
     # ------------------------------------------------------------------ validation
     def __post_init__(self):
+        # numpy scalars are numbers: store them as the Python int / float they stand for, so
+        # to_dict() stays JSON-serialisable and hashes like the same value typed in Python
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, np.generic) and not isinstance(v, np.bool_):
+                x = _as_int(v)
+                if x is None:
+                    x = _as_real(v)
+                if x is not None:
+                    object.__setattr__(self, f.name, x)
+
         def num(name, lo=None, hi=None, lo_open=False, hi_open=False, allowed=None):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -166,6 +217,34 @@ class SimConfig:
                 or self.refactor_iters < 1:
             raise _bad("refactor_iters", self.refactor_iters, "must be an integer >= 1")
         num("solver_rtol", 0.0, 1e-3, lo_open=True, allowed="must lie in (0, 1e-3]")
+        if not _GIVEN_BOX.get():
+            self._check_box()
+
+    def _check_box(self):
+        """The box must be at least twice the pair-list range in x and y.
+
+        The minimum image is only unique for pairs closer than half the box, and the neighbour
+        list holds pairs up to ``r_list = 2 a_max (1 + lub_max_gap/2) + skin``.
+        """
+        from fcn_env.geometry import bidisperse_radii, box_for
+
+        radii = bidisperse_radii(self.n_particles, self.size_ratio)
+        Lx, Ly = box_for(radii, self.phi, self.aspect)
+        need = 2.0 * self.list_range
+        if min(Lx, Ly) < need:
+            raise ConfigError(
+                f"SimConfig(n_particles={self.n_particles}, phi={self.phi}, "
+                f"aspect={self.aspect}) gives a box {Lx:.4g} x {Ly:.4g} a, smaller than twice "
+                f"the pair-list range 2 * {self.list_range:.4g} = {need:.4g} a (range = "
+                f"2 * {self.size_ratio:g} * (1 + lub_max_gap/2) + skin with lub_max_gap="
+                f"{self.lub_max_gap}, skin={self.skin}); use more particles, a lower phi, an "
+                f"aspect nearer 1, or a smaller lub_max_gap / skin")
+
+    @property
+    def list_range(self) -> float:
+        """Largest centre distance the neighbour list holds, in units of a (the range of every
+        pair interaction plus the skin): ``2 a_max (1 + lub_max_gap/2) + skin``."""
+        return 2.0 * self.size_ratio * (1.0 + 0.5 * self.lub_max_gap) + self.skin
 
     # ------------------------------------------------------------------ derived values
     @property

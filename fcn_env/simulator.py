@@ -27,7 +27,8 @@ import h5py
 import numpy as np
 
 from fcn_env import contacts, hydro
-from fcn_env.config import ConfigError, SimConfig
+from fcn_env.config import ConfigError, SimConfig, given_box
+from fcn_env.fileio import array_checksum, atomic_write
 from fcn_env.geometry import bidisperse_radii, box_for, check_disks, wrap_positions
 from fcn_env.neighbors import find_pairs, list_is_stale, pair_separations
 from fcn_env.packing import random_packing
@@ -37,7 +38,9 @@ SIX_PI = 6.0 * np.pi
 #: phase timers (``Simulator.timings``) count CPU time of this thread, so a busy machine does not
 #: inflate them; ``advance()`` reports wall time separately
 _cpu = _time.thread_time
-CHECKPOINT_FORMAT = 3  # 2: windowed jamming state (_jam_t0, _jam_g0); 3: contact_law in config
+#: 2: windowed jamming state; 3: contact_law in config; 4: one group per stateful piece
+#: (simulator, pairlist, solver: their state_dict()) and a SHA-256 checksum of the whole state
+CHECKPOINT_FORMAT = 4
 
 
 class SimulationError(RuntimeError):
@@ -160,6 +163,13 @@ class Simulator:
         self._X0 = np.zeros((2, 3 * self.n))
         self._rheo = {k: [] for k in ("strain", "time", "shear_rate", "eta_r", "Z", "Z_mu")}
         self.r_list = 2.0 * self.radii.max() * (1.0 + 0.5 * config.lub_max_gap) + config.skin
+        if min(self.Lx, self.Ly) < 2.0 * self.r_list:
+            raise ConfigError(
+                f"box {self.Lx:.4g} x {self.Ly:.4g} a is smaller than twice the pair-list range "
+                f"2 * {self.r_list:.4g} = {2.0 * self.r_list:.4g} a (2 a_max (1 + lub_max_gap/2) "
+                f"+ skin, a_max={self.radii.max():g}, lub_max_gap={config.lub_max_gap}, "
+                f"skin={config.skin}): the minimum image would not be unique; use a larger box "
+                f"(more particles or lower phi) or a smaller lub_max_gap / skin")
         self.pairs = np.zeros((0, 2), dtype=np.int64)
         self.keys = np.zeros(0, dtype=np.int64)
         self.xi = np.zeros((0, 2))
@@ -197,7 +207,10 @@ class Simulator:
             raise ConfigError(f"strain={strain!r} must be finite")
         cfg = config
         if config.n_particles != len(rad):
-            cfg = config.replace(n_particles=len(rad))
+            # the constructor checks the given box against the list range of the real radii;
+            # the config's own box check (about a generated packing) does not apply here
+            with given_box():
+                cfg = config.replace(n_particles=len(rad))
         sim = cls(cfg, _arrays=(pos, rad, box, np.asarray(angles, dtype=np.float64)))
         if strain:
             sim.strain = float(strain)
@@ -555,67 +568,134 @@ class Simulator:
                    "sigma_C": ev.sigma_C})
 
     # ------------------------------------------------------------------ checkpoints
-    def save(self, path):
-        """Write an HDF5 checkpoint atomically (temporary file, then rename)."""
-        path = os.fspath(path)
-        tmp = path + ".tmp"
-        with h5py.File(tmp, "w") as f:
-            f.attrs["format"] = CHECKPOINT_FORMAT
-            from fcn_env import __version__
+    def state_dict(self) -> dict:
+        """The state of every piece, ``{piece: {name: array or Python scalar}}`` (copies).
 
+        A checkpoint is the union of these (plus a checksum); :meth:`load_state_dict` restores
+        them so that continuing is bit-identical.
+        """
+        return {
+            "simulator": {
+                "config": json.dumps(self.config.to_dict()),
+                "positions": self.pos.copy(), "angles": self.angles.copy(),
+                "radii": self.radii.copy(), "box": np.array([self.Lx, self.Ly]),
+                "strain": float(self.strain), "time": float(self.time),
+                "target_stress": float(self.target_stress),
+                "shear_rate": float(self.shear_rate), "steps": int(self.steps),
+                "jammed": bool(self.jammed), "jam_t0": float(self._jam_t0),
+                "jam_g0": float(self._jam_g0), "last_eta_r": float(self.last_eta_r),
+                "external_force": np.array(self.external_force, dtype=np.float64),
+                "warm_start": self._X0.copy(),
+            },
+            "pairlist": {
+                "pairs": self.pairs.copy(), "xi": self.xi.copy(), "psi": self.psi.copy(),
+                "displacement": self._disp.copy(),
+                "strain_at_build": float(self._strain_at_build),
+            },
+            "solver": self.solver.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict` output of a simulator of the same config and radii.
+
+        Raises :class:`SimulationError` naming the piece and value when an array has the wrong
+        shape, non-finite values or pair indices outside ``0 <= i < j < N``.
+        """
+        st, pl, so = state["simulator"], state["pairlist"], state["solver"]
+        n = self.n
+        pairs = np.asarray(pl["pairs"])
+        _check_array("pairlist.pairs", pairs, (None, 2), kind="i")
+        pairs = pairs.astype(np.int64)
+        m = len(pairs)
+        if m and (pairs.min() < 0 or pairs.max() >= n or np.any(pairs[:, 0] >= pairs[:, 1])):
+            bad = np.nonzero((pairs[:, 0] < 0) | (pairs[:, 1] >= n)
+                             | (pairs[:, 0] >= pairs[:, 1]))[0][0]
+            raise SimulationError(f"pairlist.pairs[{bad}] = {pairs[bad].tolist()}: pair "
+                                  f"indices must satisfy 0 <= i < j < N = {n}")
+        keys = pairs[:, 0] * n + pairs[:, 1]
+        if m > 1 and np.any(np.diff(keys) <= 0):
+            raise SimulationError("pairlist.pairs are not sorted and unique")
+        for name, shape, arr in (("simulator.positions", (n, 2), st["positions"]),
+                                 ("simulator.angles", (n,), st["angles"]),
+                                 ("simulator.external_force", (n, 3), st["external_force"]),
+                                 ("simulator.warm_start", (2, 3 * n), st["warm_start"]),
+                                 ("pairlist.xi", (m, 2), pl["xi"]),
+                                 ("pairlist.psi", (m, 2), pl["psi"]),
+                                 ("pairlist.displacement", (n, 2), pl["displacement"])):
+            _check_array(name, arr, shape)
+        self.pos[:] = st["positions"]
+        self.angles[:] = st["angles"]
+        for name, attr in (("strain", "strain"), ("time", "time"),
+                           ("target_stress", "target_stress"), ("shear_rate", "shear_rate"),
+                           ("jam_t0", "_jam_t0"), ("jam_g0", "_jam_g0"),
+                           ("last_eta_r", "last_eta_r")):
+            setattr(self, attr, float(st[name]))
+        self.steps = int(st["steps"])
+        self.jammed = bool(st["jammed"])
+        self.external_force = np.array(st["external_force"], dtype=np.float64)
+        self.pairs, self.keys = pairs, keys
+        self.xi = np.array(pl["xi"], dtype=np.float64)
+        self.psi = np.array(pl["psi"], dtype=np.float64)
+        self._rebuild_list_from(pairs)  # per-pair arrays and matrix pattern of that list
+        self._strain_at_build = float(pl["strain_at_build"])
+        self._disp = np.array(pl["displacement"], dtype=np.float64)
+        self._X0 = np.array(st["warm_start"], dtype=np.float64)
+        try:
+            self.solver.load_state_dict(so)
+        except ValueError as e:
+            raise SimulationError(f"solver: {e}") from e
+
+    def save(self, path):
+        """Write an HDF5 checkpoint atomically: one group per piece of :meth:`state_dict`
+        (arrays as datasets, scalars as attributes) and a SHA-256 checksum of all of it."""
+        state = self.state_dict()
+        from fcn_env import __version__
+
+        with atomic_write(path) as tmp, h5py.File(tmp, "w") as f:
+            f.attrs["format"] = CHECKPOINT_FORMAT
             f.attrs["version"] = __version__
-            f.attrs["config"] = json.dumps(self.config.to_dict())
-            for name in ("pos", "angles", "radii", "pairs", "xi", "psi", "_disp", "_X0",
-                         "external_force"):
-                f.create_dataset(name, data=getattr(self, name))
-            if self.solver.factor_data is not None:
-                f.create_dataset("factor_data", data=self.solver.factor_data)
-            for name in ("Lx", "Ly", "strain", "time", "target_stress", "shear_rate",
-                         "_jam_t0", "_jam_g0", "_strain_at_build", "last_eta_r"):
-                f.attrs[name] = float(getattr(self, name))
-            f.attrs["steps"] = int(self.steps)
-            f.attrs["refactor_next"] = bool(self.solver._refactor_next)
-            f.attrs["jammed"] = bool(self.jammed)
+            for piece, items in state.items():
+                g = f.create_group(piece)
+                for name, v in items.items():
+                    if isinstance(v, np.ndarray):
+                        g.create_dataset(name, data=v)
+                    else:
+                        g.attrs[name] = v
+            f.attrs["checksum"] = _state_checksum(state)
             f.attrs["complete"] = True
-        os.replace(tmp, path)
 
     @classmethod
     def load(cls, path) -> Simulator:
-        """Restore a checkpoint written by :meth:`save`; continuing is bit-identical."""
+        """Restore a checkpoint written by :meth:`save`; continuing is bit-identical.
+
+        Any problem (not HDF5, incomplete, another format, a missing dataset, a checksum
+        mismatch, inconsistent arrays) raises :class:`SimulationError` naming the file.
+        """
         path = os.fspath(path)
         try:
             f = h5py.File(path, "r")
         except OSError as e:
             raise SimulationError(f"cannot open checkpoint {path!r}: {e}") from e
-        with f:
-            if not f.attrs.get("complete", False) or "format" not in f.attrs:
-                raise SimulationError(f"{path!r} is not a complete fcn_env checkpoint")
-            if int(f.attrs["format"]) != CHECKPOINT_FORMAT:
-                raise SimulationError(f"{path!r}: checkpoint format {f.attrs['format']} "
-                                      f"(this version reads {CHECKPOINT_FORMAT})")
-            cfg = SimConfig.from_dict(json.loads(f.attrs["config"]))
-            sim = cls(cfg, _arrays=(f["pos"][...], f["radii"][...],
-                                    (f.attrs["Lx"], f.attrs["Ly"]), f["angles"][...]))
-            for name in ("strain", "time", "target_stress", "shear_rate", "_jam_t0", "_jam_g0",
-                         "_strain_at_build", "last_eta_r"):
-                setattr(sim, name, float(f.attrs[name]))
-            sim.pos[:] = f["pos"][...]
-            sim.steps = int(f.attrs["steps"])
-            sim.jammed = bool(f.attrs["jammed"])
-            pairs = f["pairs"][...].astype(np.int64)
-            sim.keys = pairs[:, 0] * sim.n + pairs[:, 1]
-            sim.pairs = pairs
-            sim.xi = f["xi"][...]
-            sim.psi = f["psi"][...]
-            strain_at_build = sim._strain_at_build
-            sim._rebuild_list_from(pairs)  # per-pair arrays and matrix pattern of that list
-            sim._strain_at_build = strain_at_build
-            sim._disp = f["_disp"][...]
-            sim._X0 = f["_X0"][...]
-            sim.external_force = f["external_force"][...]
-            if "factor_data" in f:
-                sim.solver.factorize(f["factor_data"][...])
-            sim.solver._refactor_next = bool(f.attrs["refactor_next"])
+        try:
+            with f:
+                state = _read_checkpoint(f, path)
+            cfg = SimConfig.from_dict(json.loads(state["simulator"]["config"]))
+            st = state["simulator"]
+            radii = np.asarray(st["radii"])
+            box = np.asarray(st["box"])
+            _check_array("simulator.radii", radii, (cfg.n_particles,))
+            _check_array("simulator.box", box, (2,))
+            _check_array("simulator.positions", st["positions"], (cfg.n_particles, 2))
+            _check_array("simulator.angles", st["angles"], (cfg.n_particles,))
+            sim = cls(cfg, _arrays=(st["positions"], radii, (box[0], box[1]), st["angles"]))
+            sim.load_state_dict(state)
+        except SimulationError as e:
+            if path in str(e):
+                raise
+            raise SimulationError(f"checkpoint {path!r}: {e}") from e
+        except Exception as e:
+            raise SimulationError(f"checkpoint {path!r} is corrupt or unreadable "
+                                  f"({type(e).__name__}: {e})") from e
         return sim
 
     def _rebuild_list_from(self, pairs):
@@ -638,6 +718,73 @@ class Simulator:
         self.solver.set_pattern(self.indptr, self.indices)
         self._disp = np.zeros((self.n, 2))
         self._strain_at_build = self.strain
+
+
+#: what each checkpoint piece must hold (datasets and attributes alike)
+_CHECKPOINT_NAMES = {
+    "simulator": ("config", "positions", "angles", "radii", "box", "strain", "time",
+                  "target_stress", "shear_rate", "steps", "jammed", "jam_t0", "jam_g0",
+                  "last_eta_r", "external_force", "warm_start"),
+    "pairlist": ("pairs", "xi", "psi", "displacement", "strain_at_build"),
+    "solver": ("factor_data", "refactor_next"),
+}
+
+
+def _plain(v):
+    """HDF5 attribute values as the Python scalars state_dict() holds."""
+    if isinstance(v, bytes):
+        return v.decode()
+    if isinstance(v, np.bool_):
+        return bool(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.floating):
+        return float(v)
+    return v
+
+
+def _state_checksum(state):
+    return array_checksum((f"{piece}/{k}", v) for piece, items in state.items()
+                          for k, v in items.items())
+
+
+def _read_checkpoint(f, path):
+    if not f.attrs.get("complete", False) or "format" not in f.attrs:
+        raise SimulationError(f"{path!r} is not a complete fcn_env checkpoint")
+    if int(f.attrs["format"]) != CHECKPOINT_FORMAT:
+        raise SimulationError(f"{path!r}: checkpoint format {f.attrs['format']} "
+                              f"(this version reads {CHECKPOINT_FORMAT})")
+    state = {}
+    missing = []
+    for piece, names in _CHECKPOINT_NAMES.items():
+        g = f.get(piece)
+        items = {}
+        for name in names:
+            if g is not None and name in g:
+                items[name] = g[name][...]
+            elif g is not None and name in g.attrs:
+                items[name] = _plain(g.attrs[name])
+            else:
+                missing.append(f"{piece}/{name}")
+        state[piece] = items
+    if missing:
+        raise SimulationError(f"checkpoint {path!r} lacks {missing}")
+    stored = _plain(f.attrs.get("checksum", ""))
+    if stored != _state_checksum(state):
+        raise SimulationError(f"checkpoint {path!r}: checksum mismatch (the file is damaged)")
+    return state
+
+
+def _check_array(name, arr, shape, kind="f"):
+    """Raise SimulationError unless ``arr`` is a finite numeric array of ``shape`` (None = any)."""
+    a = np.asarray(arr)
+    if a.ndim != len(shape) or any(s is not None and s != t for s, t in zip(shape, a.shape, strict=True)):
+        raise SimulationError(f"{name} has shape {a.shape}, expected "
+                              f"{tuple('m' if s is None else s for s in shape)}")
+    if kind == "i" and a.dtype.kind not in "iu":
+        raise SimulationError(f"{name} has dtype {a.dtype}, expected integers")
+    if kind == "f" and (a.dtype.kind not in "fiu" or not np.all(np.isfinite(a))):
+        raise SimulationError(f"{name} must hold finite numbers")
 
 
 def _bar(progress, total, unit):

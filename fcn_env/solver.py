@@ -176,6 +176,24 @@ class ResistanceSolver:
         self.factor_data = None
         self._refactor_next = False
 
+    def state_dict(self) -> dict:
+        """``factor_data`` (matrix values of the current factor, empty if none) and
+        ``refactor_next``; with the pattern this restores the solver bit for bit."""
+        fd = np.zeros(0) if self.factor_data is None else self.factor_data.copy()
+        return {"factor_data": fd, "refactor_next": bool(self._refactor_next)}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict` on the current pattern (call :meth:`set_pattern` first).
+
+        Raises ValueError when the factor's values do not fit the pattern."""
+        fd = np.asarray(state["factor_data"], dtype=np.float64)
+        if fd.size:
+            if fd.shape != self.indices.shape or not np.all(np.isfinite(fd)):
+                raise ValueError(f"factor_data has shape {fd.shape} (pattern holds "
+                                 f"{self.indices.shape[0]} entries) or non-finite values")
+            self.factorize(fd)
+        self._refactor_next = bool(state["refactor_next"])
+
     def _csc(self, data):
         n = len(self.indptr) - 1
         return sp.csc_matrix((data, self.indices, self.indptr), shape=(n, n))

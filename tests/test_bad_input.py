@@ -1,0 +1,139 @@
+"""Bad input (issue 7 §5): numpy scalars, boxes too small for the pair range, damaged
+checkpoints.  Every refusal must name the parameter or file and say what is allowed."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from fcn_env import ConfigError, SimConfig, SimulationError, Simulator
+
+
+# --------------------------------------------------------------------------- numpy scalars
+def test_numpy_scalars_are_numbers():
+    cfg = SimConfig(phi=np.float32(0.7), seed=np.int64(3), n_particles=np.int64(400),
+                    stress=np.float64(10.0), refactor_iters=np.int32(5))
+    assert cfg.phi == 0.7 and type(cfg.phi) is float  # the decimal the user wrote
+    assert cfg.seed == 3 and type(cfg.seed) is int
+    assert cfg.n_particles == 400 and type(cfg.n_particles) is int
+    assert type(cfg.refactor_iters) is int
+    json.dumps(cfg.to_dict())  # still serialisable (the sampler's cache key hashes it)
+    assert cfg == SimConfig(phi=0.7, seed=3, n_particles=400, stress=10.0, refactor_iters=5)
+
+
+@pytest.mark.parametrize("name,value", [("seed", True), ("seed", np.bool_(True)),
+                                        ("n_particles", np.True_), ("phi", np.bool_(True)),
+                                        ("seed", np.float64(3.0))])
+def test_bools_and_non_integers_stay_refused(name, value):
+    with pytest.raises(ConfigError, match=name):
+        SimConfig(**{name: value})
+
+
+def test_numpy_scalar_out_of_range_names_the_value():
+    with pytest.raises(ConfigError, match=r"phi=0\.9 .*\(0, 0\.84\]"):
+        SimConfig(phi=np.float32(0.9))
+
+
+# --------------------------------------------------------------------------- box size
+def test_box_smaller_than_twice_the_pair_range_is_refused():
+    with pytest.raises(ConfigError) as e:
+        SimConfig(n_particles=2, phi=0.84)
+    msg = str(e.value)
+    assert "3.327 x 3.327" in msg and "7.8" in msg  # the box and the required size
+    assert "more particles" in msg and "lower phi" in msg  # what to change
+    # the same scene with more particles is fine
+    SimConfig(n_particles=16, phi=0.84)
+
+
+def test_given_box_too_small_is_refused():
+    with pytest.raises(ConfigError, match=r"box 5 x 5 a is smaller than .* 5\.8"):
+        Simulator.from_arrays(SimConfig(), [[1.0, 1.0], [3.0, 3.0]], [1.0, 1.0], (5.0, 5.0))
+    # a large given box is fine even when the config's own packing would be too small
+    sim = Simulator.from_arrays(SimConfig(), [[1.0, 1.0], [5.0, 5.0]], [1.0, 1.0], (20.0, 20.0))
+    assert sim.config.n_particles == 2
+
+
+# --------------------------------------------------------------------------- checkpoints
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    sim = Simulator(SimConfig(n_particles=40, phi=0.74, stress=10.0, seed=1, mu_r=0.05))
+    sim.advance(strain=0.01)
+    path = tmp_path_factory.mktemp("ck") / "ck.h5"
+    sim.save(path)
+    return path
+
+
+def _copy(src, dst):
+    dst.write_bytes(src.read_bytes())
+    return dst
+
+
+def test_checkpoint_roundtrip(checkpoint):
+    assert Simulator.load(checkpoint).steps > 0
+
+
+def test_checkpoint_missing_dataset(checkpoint, tmp_path):
+    p = _copy(checkpoint, tmp_path / "missing.h5")
+    with h5py.File(p, "r+") as f:
+        del f["pairlist/xi"]
+    with pytest.raises(SimulationError, match=r"missing\.h5.*lacks \['pairlist/xi'\]"):
+        Simulator.load(p)
+
+
+def test_checkpoint_corrupt_byte(checkpoint, tmp_path):
+    """Flip one byte inside the stored positions: the checksum catches it."""
+    p = _copy(checkpoint, tmp_path / "flipped.h5")
+    with h5py.File(p, "r") as f:
+        offset = f["simulator/positions"].id.get_offset()
+    raw = bytearray(p.read_bytes())
+    raw[offset + 5] ^= 0xFF
+    p.write_bytes(bytes(raw))
+    with pytest.raises(SimulationError, match=r"flipped\.h5.*checksum mismatch"):
+        Simulator.load(p)
+
+
+def test_checkpoint_garbage_anywhere_gives_simulation_error(checkpoint, tmp_path):
+    """Overwriting a block of the file (metadata included) never escapes as another error."""
+    raw = checkpoint.read_bytes()
+    for k, start in enumerate(range(0, len(raw), max(len(raw) // 12, 1))):
+        bad = bytearray(raw)
+        bad[start:start + 64] = bytes(64)
+        p = tmp_path / f"garbage{k}.h5"
+        p.write_bytes(bytes(bad))
+        try:
+            Simulator.load(p)
+        except SimulationError as e:
+            assert str(p) in str(e)
+
+
+def _rewrite(p, group, name, value):
+    """Replace one dataset and make the checksum match, as a buggy writer would."""
+    from fcn_env.simulator import _CHECKPOINT_NAMES, _plain, _state_checksum
+
+    with h5py.File(p, "r+") as f:
+        del f[group][name]
+        f[group].create_dataset(name, data=value)
+        state = {g: {k: f[g][k][...] if k in f[g] else _plain(f[g].attrs[k]) for k in names}
+                 for g, names in _CHECKPOINT_NAMES.items()}
+        f.attrs["checksum"] = _state_checksum(state)
+
+
+@pytest.mark.parametrize("bad", [[0, 40], [-1, 3], [5, 5], [7, 2]])
+def test_checkpoint_out_of_range_pairs(checkpoint, tmp_path, bad):
+    p = _copy(checkpoint, tmp_path / "pairs.h5")
+    with h5py.File(p, "r") as f:
+        pairs = f["pairlist/pairs"][...]
+    pairs[len(pairs) // 2] = bad
+    _rewrite(p, "pairlist", "pairs", pairs)
+    with pytest.raises(SimulationError, match=r"pairs\.h5.*0 <= i < j < N = 40"):
+        Simulator.load(p)
+
+
+def test_checkpoint_wrong_shape(checkpoint, tmp_path):
+    p = _copy(checkpoint, tmp_path / "shape.h5")
+    _rewrite(p, "pairlist", "xi", np.zeros((3, 2)))
+    with pytest.raises(SimulationError, match=r"shape\.h5.*pairlist\.xi has shape \(3, 2\)"):
+        Simulator.load(p)
