@@ -1,6 +1,9 @@
 # Primary config of `python -m fcn_gnn.train`.  Experiments are overlays: `+exp=NAME`
 # (conf/exp/*.yaml, `# @package _global_`); `exp` is deliberately not in this defaults list.
+# `train_schema` is the structured config of fcn_gnn/schema.py (dataclasses registered with
+# Hydra's ConfigStore): it fixes every key and type, so a misspelt key fails at composition.
 defaults:
+  - train_schema
   - data: default
   - model: deepgcn
   - trainer: default
@@ -16,6 +19,8 @@ output_dir: null
 # baselines evaluated beside the network on every test set (fcn_gnn.baselines.BASELINES)
 baselines: [gap_exact, gap_fitted, majority]
 plots: true
+# write the trained model as a predictor folder <run dir>/model (FCNPredictor.load)
+save_model: true
 
 hydra:
   run:

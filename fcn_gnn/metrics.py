@@ -1,7 +1,9 @@
 """Binary node-classification metrics for frictional-contact-network predictions.
 
 ``accuracy`` follows the paper: for every graph, the fraction of correctly classified
-particles, averaged over graphs (not over all particles pooled).  The other metrics are
+particles, averaged over graphs (not over all particles pooled); ``accuracy_ci_low`` /
+``accuracy_ci_high`` are its 95 % percentile-bootstrap interval over graphs (2000 resamples of
+the graphs with replacement, seeded: the same predictions give the same interval).  The other metrics are
 pooled over all particles of the test set: precision, recall, F1, balanced accuracy,
 Matthews correlation coefficient (MCC) and the prevalence of the positive (frictional)
 class.  Degenerate ratios (0/0) are reported as ``0.0`` except MCC, which is ``0.0`` by
@@ -15,11 +17,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["METRIC_NAMES", "binary_metrics", "confusion", "mcc_from_counts"]
+__all__ = ["METRIC_NAMES", "binary_metrics", "bootstrap_ci", "confusion", "mcc_from_counts",
+           "per_graph_accuracy"]
 
 #: keys of the dict returned by :func:`binary_metrics`, in table order
 METRIC_NAMES = (
     "accuracy",
+    "accuracy_ci_low",
+    "accuracy_ci_high",
     "accuracy_pooled",
     "precision",
     "recall",
@@ -66,6 +71,25 @@ def _ratio(a, b):
     return float(a / b) if b else 0.0
 
 
+def per_graph_accuracy(y_true: Sequence, y_pred: Sequence) -> np.ndarray:
+    """(G,) fraction of correctly classified particles of every graph."""
+    return np.array([np.mean(_as_bool(t, "y_true").ravel() == _as_bool(p, "y_pred").ravel())
+                     for t, p in zip(y_true, y_pred, strict=True)])
+
+
+def bootstrap_ci(values, n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> tuple:
+    """Percentile-bootstrap interval of the mean of ``values`` (resampled with replacement)."""
+    v = np.asarray(values, dtype=np.float64).ravel()
+    if v.size == 0:
+        raise ValueError("bootstrap_ci needs at least one value")
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"bootstrap_ci level={level!r} is invalid: must lie in (0, 1)")
+    rng = np.random.default_rng(seed)
+    means = v[rng.integers(0, v.size, size=(int(n_boot), v.size))].mean(1)
+    a = (1.0 - level) / 2.0
+    return float(np.quantile(means, a)), float(np.quantile(means, 1.0 - a))
+
+
 def binary_metrics(y_true: Sequence, y_pred: Sequence) -> dict:
     """Metrics of per-graph predictions.
 
@@ -95,8 +119,11 @@ def binary_metrics(y_true: Sequence, y_pred: Sequence) -> dict:
     f1 = _ratio(2 * precision * recall, precision + recall)
     # balanced accuracy over the classes that are present
     present = [r for r, d in ((recall, tp + fn), (specificity, tn + fp)) if d > 0]
+    lo, hi = bootstrap_ci(per_graph)
     return {
         "accuracy": float(np.mean(per_graph)),
+        "accuracy_ci_low": lo,
+        "accuracy_ci_high": hi,
         "accuracy_pooled": _ratio(tp + tn, n),
         "precision": precision,
         "recall": recall,

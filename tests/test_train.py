@@ -33,9 +33,12 @@ def cache(tmp_path_factory):
 
 
 def compose_cfg(overrides=(), hydra_cfg=False):
+    """The composed config (typed by the schema ``train_schema``); with ``hydra_cfg=False`` as a
+    plain ``DictConfig`` the tests may edit freely (``train`` validates it against the schema)."""
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return compose("train", overrides=list(overrides), return_hydra_config=hydra_cfg)
+        cfg = compose("train", overrides=list(overrides), return_hydra_config=hydra_cfg)
+    return cfg if hydra_cfg else OmegaConf.create(OmegaConf.to_container(cfg))
 
 
 def shrink(cfg, out, cache, n=24, epochs=1):
@@ -54,14 +57,14 @@ def shrink(cfg, out, cache, n=24, epochs=1):
     if s.mode == "steady":
         s.mode_kwargs = dict(TINY_STEADY)
     for t in list(cfg.data.tests) + [cfg.data.train]:
-        mode = t.get("mode", s.mode)
+        mode = t.get("mode") or s.mode
         if t is not cfg.data.train:
             t.n_frames = 1
             t.seeds = [1000]
         if mode == "steady":
             t.mode_kwargs = dict(TINY_STEADY)
         else:
-            tgt = t.get("mode_kwargs", s.mode_kwargs).get("target_strain", 0.04)
+            tgt = (t.get("mode_kwargs") or s.mode_kwargs).get("target_strain", 0.04)
             t.mode_kwargs = {"target_strain": min(float(tgt), 0.06)}
     return cfg
 
@@ -165,8 +168,8 @@ def test_resume_continues_bit_identically(tmp_path, cache):
     resumed.trainer.resume = "auto"
     resumed.plots = False
     r_res = train(resumed)
-    a = torch.load(tmp_path / "full/checkpoints/last.pt", weights_only=False)
-    b = torch.load(tmp_path / "part/checkpoints/last.pt", weights_only=False)
+    a = torch.load(tmp_path / "full/checkpoints/last.pt", weights_only=True)
+    b = torch.load(tmp_path / "part/checkpoints/last.pt", weights_only=True)
     assert a["epoch"] == b["epoch"] == 3
     for k in a["model"]:
         assert torch.equal(a["model"][k], b["model"][k]), k
@@ -215,6 +218,38 @@ def test_config_errors_name_key_value_allowed(override, match, tmp_path, cache):
     cfg = shrink(compose_cfg(["+exp=quickstart", override]), tmp_path, cache)
     with pytest.raises(TrainConfigError, match=match):
         train(cfg)
+
+
+def test_schema_rejects_unknown_keys_at_composition():
+    """conf/train.yaml starts from the registered schema: a misspelt key without '+' fails
+    while Hydra composes, naming the key."""
+    from hydra.errors import ConfigCompositionException
+
+    with pytest.raises(ConfigCompositionException, match=r"bogus"):
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+            compose("train", overrides=["+exp=quickstart", "data.bogus=1"])
+    with pytest.raises(ConfigCompositionException, match=r"max_epochs"):
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+            compose("train", overrides=["trainer.max_epochs=many"])
+
+
+def test_checkpoints_load_weights_only_and_are_checksummed(tmp_path, cache):
+    from fcn_gnn.fit import load_checkpoint
+
+    cfg = _tiny_quickstart(tmp_path, cache)
+    cfg.plots = False
+    train(cfg)
+    last = tmp_path / "checkpoints/last.pt"
+    ck = torch.load(last, weights_only=True)  # tensors, numbers, strings only
+    assert ck["format"] == 2 and json.loads(ck["config_json"])["exp_name"] == "quickstart"
+    assert (tmp_path / "checkpoints/last.pt.sha256").is_file()
+    data = bytearray(last.read_bytes())
+    data[-10] ^= 0xFF
+    last.write_bytes(bytes(data))
+    with pytest.raises(TrainConfigError, match=r"last\.pt.*checksum"):
+        load_checkpoint(last)
 
 
 def test_condition_errors(tmp_path, cache):
@@ -289,7 +324,7 @@ def test_inference_predictions_match_checkpoint(tmp_path, cache):
     cfg.trainer.max_epochs = 2
     cfg.plots = False
     res = train(cfg)
-    ck = torch.load(tmp_path / "checkpoints/best.pt", weights_only=False)
+    ck = torch.load(tmp_path / "checkpoints/best.pt", weights_only=True)
     spec, _ = build_conditions(cfg)
     ds = FCNDataset.from_spec(spec, cache, **graph_kwargs(cfg))
     _, val = split_train_val(ds, cfg.data.val_fraction, cfg.data.split_seed, cfg.data.split_by)

@@ -1,0 +1,299 @@
+"""The training loop: Adam + BCEWithLogits, early stopping on validation loss, checkpoints, resume.
+
+:func:`fit` trains a model in place and leaves the best weights in it.  Per run directory it
+writes ``history.csv``, TensorBoard events (optional) and ``checkpoints/{last,best}.pt``.
+
+Checkpoints hold only tensors, numbers, strings, lists and dicts, so they load with
+``torch.load(weights_only=True)`` (no pickled code runs when a checkpoint is read): the
+random-number states are stored as tensors and plain numbers, the config as a JSON string.
+A checkpoint is written atomically (temporary file, then rename) with its SHA-256 beside it;
+resuming verifies it.  Resuming continues bit-identically (same weights, history and RNG).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import logging
+import math
+import os
+import random
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from fcn_gnn.schema import TrainConfigError
+
+log = logging.getLogger(__name__)
+
+__all__ = ["EarlyStopping", "fit", "run_epoch", "predict_graphs", "seed_everything",
+           "pick_device", "atomic_save", "load_checkpoint", "HISTORY_FIELDS",
+           "CHECKPOINT_FORMAT"]
+
+#: 2: weights_only-loadable (RNG states as tensors, config as JSON), SHA-256 side file
+CHECKPOINT_FORMAT = 2
+HISTORY_FIELDS = ["epoch", "train_loss", "train_accuracy", "val_loss", "val_accuracy", "lr",
+                  "epoch_time_s", "best"]
+
+
+# ---------------------------------------------------------------------------- helpers
+def seed_everything(seed: int, deterministic: bool = True) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+    if deterministic:
+        torch.use_deterministic_algorithms(True, warn_only=True)
+        if torch.backends.cudnn.is_available():
+            torch.backends.cudnn.deterministic = True
+            torch.backends.cudnn.benchmark = False
+
+
+def pick_device(name: str) -> torch.device:
+    """``"auto"``: the GPU when there is one, else the CPU."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise TrainConfigError(f"trainer.device={name!r} but CUDA is not available")
+    return torch.device(name)
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def atomic_save(obj, path: Path) -> None:
+    """``torch.save`` to a temporary name, then rename; writes ``<path>.sha256``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    torch.save(obj, tmp)
+    digest = _sha256(tmp)
+    side = path.with_name(path.name + ".sha256")
+    stmp = side.with_name(f".{side.name}.tmp{os.getpid()}")
+    stmp.write_text(digest + "\n")
+    os.replace(tmp, path)
+    os.replace(stmp, side)
+
+
+def load_checkpoint(path: Path, map_location="cpu") -> dict:
+    """``torch.load(weights_only=True)`` after checking the SHA-256 side file (if present)."""
+    path = Path(path)
+    side = path.with_name(path.name + ".sha256")
+    if side.exists() and side.read_text().strip() != _sha256(path):
+        raise TrainConfigError(f"checkpoint {str(path)!r} does not match its checksum {side}: "
+                               "damaged or half-written; delete it to start afresh")
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as e:  # noqa: BLE001 - name the file
+        raise TrainConfigError(f"checkpoint {str(path)!r} cannot be loaded with "
+                               f"weights_only=True: {e}") from e
+
+
+def _rng_state() -> dict:
+    name, keys, pos, has_gauss, cached = np.random.get_state()
+    version, pstate, gauss = random.getstate()
+    st = {"torch": torch.get_rng_state(),
+          "numpy": {"name": str(name), "keys": torch.from_numpy(keys.astype(np.int64)),
+                    "pos": int(pos), "has_gauss": int(has_gauss), "cached": float(cached)},
+          "python": {"version": int(version), "state": list(pstate), "gauss": gauss}}
+    if torch.cuda.is_available():
+        st["cuda"] = torch.cuda.get_rng_state_all()
+    return st
+
+
+def _set_rng_state(st: dict) -> None:
+    torch.set_rng_state(st["torch"])
+    n = st["numpy"]
+    np.random.set_state((n["name"], n["keys"].numpy().astype(np.uint32), n["pos"],
+                         n["has_gauss"], n["cached"]))
+    p = st["python"]
+    random.setstate((p["version"], tuple(p["state"]), p["gauss"]))
+    if "cuda" in st and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(st["cuda"])
+
+
+def _loader(graphs, batch_size, shuffle, seed=0):
+    from torch_geometric.loader import DataLoader
+
+    gen = torch.Generator()
+    gen.manual_seed(int(seed))
+    return DataLoader(list(graphs), batch_size=batch_size, shuffle=shuffle, generator=gen)
+
+
+def run_epoch(model, graphs, device, loss_fn, optimizer=None, batch_size=16, seed=0):
+    """One pass; trains when ``optimizer`` is given.  Returns (mean loss per node, accuracy)."""
+    train = optimizer is not None
+    model.train(train)
+    tot_loss, tot_nodes, accs = 0.0, 0, []
+    for batch in _loader(graphs, batch_size, shuffle=train, seed=seed):
+        batch = batch.to(device)
+        with torch.set_grad_enabled(train):
+            logits = model(batch.x, batch.edge_index, batch.edge_attr)
+            loss = loss_fn(logits, batch.y)
+            if train:
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+        n = batch.y.numel()
+        tot_loss += float(loss.detach()) * n
+        tot_nodes += n
+        correct = ((logits.detach() > 0).float() == batch.y).float()
+        per_graph = torch.zeros(batch.num_graphs, device=device).index_add_(
+            0, batch.batch, correct)
+        counts = torch.bincount(batch.batch, minlength=batch.num_graphs).clamp_min(1)
+        accs.append((per_graph / counts).cpu())
+    return tot_loss / max(tot_nodes, 1), float(torch.cat(accs).mean()) if accs else math.nan
+
+
+@torch.no_grad()
+def predict_graphs(model, graphs, device, batch_size=32):
+    """List of (N_g,) bool numpy predictions, one per graph, in order."""
+    model.eval()
+    out = []
+    for batch in _loader(graphs, batch_size, shuffle=False):
+        batch = batch.to(device)
+        p = (model(batch.x, batch.edge_index, batch.edge_attr) > 0).cpu().numpy()
+        ptr = batch.ptr.cpu().numpy()
+        out.extend(p[ptr[i]:ptr[i + 1]] for i in range(batch.num_graphs))
+    return out
+
+
+class EarlyStopping:
+    def __init__(self, patience=15, min_delta=0.0):
+        self.patience, self.min_delta = int(patience), float(min_delta)
+        self.best, self.best_epoch, self.bad = math.inf, -1, 0
+
+    def step(self, value, epoch) -> bool:
+        """Record ``value``; True if it is a new best."""
+        if value < self.best - self.min_delta:
+            self.best, self.best_epoch, self.bad = float(value), epoch, 0
+            return True
+        self.bad += 1
+        return False
+
+    @property
+    def stop(self):
+        return self.bad >= self.patience
+
+    def state_dict(self):
+        return {"best": self.best, "best_epoch": self.best_epoch, "bad": self.bad}
+
+    def load_state_dict(self, d):
+        self.best, self.best_epoch, self.bad = d["best"], d["best_epoch"], d["bad"]
+
+
+def _tensorboard(logdir, enabled):
+    if not enabled:
+        return None
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError as e:  # listed in pyproject; say so loudly rather than skip silently
+        raise TrainConfigError(
+            "trainer.tensorboard=true but tensorboard is not importable "
+            f"({e}); install it (pip install tensorboard) or set trainer.tensorboard=false"
+        ) from e
+    return SummaryWriter(log_dir=str(logdir))
+
+
+# ---------------------------------------------------------------------------- fit
+def fit(model, train_graphs, val_graphs, tcfg, out_dir: Path, seed: int, device,
+        config_json: str | None = None) -> dict:
+    """Adam + BCEWithLogits with early stopping on validation loss; keeps the best weights.
+
+    ``tcfg`` is the ``trainer`` node (:class:`fcn_gnn.schema.TrainerConfig`); resumes from
+    ``tcfg.resume`` (a checkpoint path, or ``"auto"`` = ``out_dir/checkpoints/last.pt`` if it
+    exists).  ``config_json`` (the run's config) is stored in the checkpoints.  Returns the
+    history and timings.
+    """
+    from hydra.utils import instantiate
+    from tqdm.auto import tqdm
+
+    out_dir = Path(out_dir)
+    ckpt_dir = out_dir / "checkpoints"
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+    optimizer = instantiate(tcfg.optimizer, _partial_=True)(model.parameters())
+    pos_weight = None if tcfg.pos_weight is None else torch.tensor(float(tcfg.pos_weight),
+                                                                   device=device)
+    loss_fn = torch.nn.BCEWithLogitsLoss(pos_weight=pos_weight)
+    stopper = EarlyStopping(tcfg.patience, tcfg.min_delta)
+    history, start_epoch = [], 0
+    best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    resume = tcfg.resume
+    if resume == "auto":
+        resume = ckpt_dir / "last.pt" if (ckpt_dir / "last.pt").exists() else None
+    if resume:
+        resume = Path(resume)
+        if not resume.is_file():
+            raise TrainConfigError(f"trainer.resume={str(resume)!r}: no such checkpoint file")
+        ck = load_checkpoint(resume, map_location=device)
+        model.load_state_dict(ck["model"])
+        optimizer.load_state_dict(ck["optimizer"])
+        stopper.load_state_dict(ck["stopper"])
+        best_state = ck["best_model"]
+        history = ck["history"]
+        start_epoch = ck["epoch"] + 1
+        _set_rng_state(ck["rng"])
+        log.info("resumed from %s at epoch %d", resume, start_epoch)
+    writer = _tensorboard(out_dir / "tensorboard", tcfg.tensorboard)
+    hist_path = out_dir / "history.csv"
+    with open(hist_path, "w", newline="") as f:
+        w = csv.DictWriter(f, HISTORY_FIELDS)
+        w.writeheader()
+        w.writerows(history)
+    hparams = json.loads(json.dumps(getattr(model, "hparams", {})))
+    t0, c0 = time.perf_counter(), time.process_time()
+    bar = tqdm(range(start_epoch, tcfg.max_epochs), desc="train", disable=not tcfg.progress,
+               initial=start_epoch, total=tcfg.max_epochs, dynamic_ncols=True)
+    epoch = start_epoch - 1
+    for epoch in bar:
+        if stopper.stop:
+            break
+        te = time.perf_counter()
+        tr_loss, tr_acc = run_epoch(model, train_graphs, device, loss_fn, optimizer,
+                                    tcfg.batch_size, seed=seed * 100003 + epoch)
+        va_loss, va_acc = run_epoch(model, val_graphs, device, loss_fn, None,
+                                    tcfg.eval_batch_size)
+        improved = stopper.step(va_loss, epoch)
+        if improved:
+            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        row = {"epoch": epoch, "train_loss": tr_loss, "train_accuracy": tr_acc,
+               "val_loss": va_loss, "val_accuracy": va_acc,
+               "lr": optimizer.param_groups[0]["lr"], "epoch_time_s": time.perf_counter() - te,
+               "best": int(improved)}
+        history.append(row)
+        with open(hist_path, "a", newline="") as f:
+            csv.DictWriter(f, HISTORY_FIELDS).writerow(row)
+        if writer is not None:
+            for k in ("train_loss", "val_loss"):
+                writer.add_scalar(f"loss/{k[:-5]}", row[k], epoch)
+            for k in ("train_accuracy", "val_accuracy"):
+                writer.add_scalar(f"accuracy/{k[:-9]}", row[k], epoch)
+        bar.set_postfix(loss=f"{tr_loss:.4f}", val_loss=f"{va_loss:.4f}", val_acc=f"{va_acc:.4f}")
+        if tcfg.checkpoint_every and (epoch + 1) % int(tcfg.checkpoint_every) == 0:
+            atomic_save({"format": CHECKPOINT_FORMAT, "model": model.state_dict(),
+                         "optimizer": optimizer.state_dict(), "stopper": stopper.state_dict(),
+                         "best_model": best_state, "history": history, "epoch": epoch,
+                         "rng": _rng_state(), "hparams": hparams, "config_json": config_json},
+                        ckpt_dir / "last.pt")
+        if improved:
+            atomic_save({"format": CHECKPOINT_FORMAT, "model": best_state, "epoch": epoch,
+                         "hparams": hparams, "config_json": config_json}, ckpt_dir / "best.pt")
+        if tcfg.max_time_s and time.perf_counter() - t0 > float(tcfg.max_time_s):
+            log.warning("trainer.max_time_s=%s reached at epoch %d", tcfg.max_time_s, epoch)
+            break
+    bar.close()
+    if writer is not None:
+        writer.close()
+    model.load_state_dict(best_state)
+    return {"history": history, "best_epoch": stopper.best_epoch, "best_val_loss": stopper.best,
+            "epochs_run": len(history), "stopped_early": bool(stopper.stop),
+            "train_time_s": time.perf_counter() - t0,
+            "train_cpu_s": time.process_time() - c0, "last_epoch": epoch,
+            "resumed_from_epoch": start_epoch}

@@ -1,0 +1,252 @@
+"""Reports: JSON, CSV, Markdown and figures of a training run and of a study.
+
+Run level (:mod:`fcn_gnn.train`): :func:`write_metrics` writes ``metrics.json`` /
+``metrics.csv`` / ``metrics.md``; :func:`write_plots` the figures of :mod:`fcn_gnn.plots`.
+
+Study level (:mod:`fcn_gnn.study`): :func:`write_summary` turns the rows of a study (one per
+training condition x test condition x input set x model, keys :data:`SUMMARY_KEYS`) into
+``summary.json`` / ``summary.csv`` / ``summary.md``; :func:`study_figures` draws accuracy
+against the test parameter (one line per training condition, baselines dashed) and the
+rheology; ``python -m fcn_gnn.report docs`` regenerates ``docs/studies.md`` from every
+``results/<study>/`` (tables from ``summary.json``, never typed by hand).
+
+Every file is written atomically (temporary name, then rename).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from pathlib import Path
+
+from fcn_gnn.metrics import METRIC_NAMES
+
+__all__ = ["atomic_text", "write_metrics", "metrics_markdown", "write_plots", "SUMMARY_KEYS",
+           "write_summary", "summary_markdown", "study_figures", "write_studies_doc"]
+
+CSV_FIELDS = ["condition", "param", "value", "model"] + list(METRIC_NAMES)
+#: keys of every row of ``results/<study>/summary.json`` (``model_dir`` only on deepgcn rows)
+SUMMARY_KEYS = ("train", "test", "inputs", "model", "accuracy", "accuracy_ci", "mcc",
+                "prevalence", "n_graphs", "n_particles", "n_train_graphs", "jammed",
+                "model_dir")
+
+
+def atomic_text(path: Path, text: str) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+# ---------------------------------------------------------------------------- run level
+def write_metrics(metrics: dict, out_dir: Path) -> None:
+    out_dir = Path(out_dir)
+    atomic_text(out_dir / "metrics.json", json.dumps(metrics, indent=2, sort_keys=False))
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, CSV_FIELDS)
+    w.writeheader()
+    for cond, entry in metrics["conditions"].items():
+        for model, m in entry["models"].items():
+            w.writerow({"condition": cond, "param": entry["param"], "value": entry["value"],
+                        "model": model, **{k: m[k] for k in METRIC_NAMES}})
+    atomic_text(out_dir / "metrics.csv", buf.getvalue())
+    atomic_text(out_dir / "metrics.md", metrics_markdown(metrics))
+
+
+def metrics_markdown(metrics: dict, keys=("accuracy", "mcc", "f1", "balanced_accuracy",
+                                          "prevalence")) -> str:
+    lines = ["| condition | param | value | model | " + " | ".join(keys) + " | graphs |",
+             "|---|---|---|---|" + "---|" * len(keys) + "---|"]
+    for cond, entry in metrics["conditions"].items():
+        for model, m in entry["models"].items():
+            vals = " | ".join(f"{m[k]:.4f}" for k in keys)
+            lines.append(f"| {cond} | {entry['param']} | {entry['value']} | {model} | {vals} | "
+                         f"{m['n_graphs']} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_plots(plot_dir, history, metrics, graphs_by_cond, predictions) -> list:
+    from fcn_gnn import plots
+
+    return plots.make_all(plot_dir, history, metrics, graphs_by_cond, predictions)
+
+
+# ---------------------------------------------------------------------------- study level
+def _fmt(v, nd=4):
+    if v is None:
+        return "–"
+    if isinstance(v, float):
+        return f"{v:.{nd}f}" if math.isfinite(v) else str(v)
+    return str(v)
+
+
+def _cond_label(d: dict, param: str) -> str:
+    return f"{param}={d.get(param):g}" if isinstance(d.get(param), (int, float)) else str(d)
+
+
+def _check_rows(rows) -> None:
+    for i, r in enumerate(rows):
+        want = set(SUMMARY_KEYS) - ({"model_dir"} if r.get("model") != "deepgcn" else set())
+        if set(r) != want:
+            raise ValueError(f"summary row {i} has keys {sorted(r)}; expected {sorted(want)}")
+
+
+def summary_markdown(rows, param: str, fixed_keys=("phi", "stress", "mu_s", "mu_r")) -> str:
+    """One table per input set: rows = training condition x test condition, columns = models
+    (accuracy [95 % CI] / MCC); jammed test conditions say so."""
+    models = ["deepgcn", "gap_exact", "gap_fitted", "majority"]
+    out = []
+    for inputs in sorted({r["inputs"] for r in rows}, key=lambda s: (s != "paper", s)):
+        sub = [r for r in rows if r["inputs"] == inputs]
+        out.append(f"**inputs = {inputs}** (accuracy = mean over graphs [95 % bootstrap "
+                   "interval] / MCC)\n")
+        out.append("| train | test | prevalence | " + " | ".join(models) + " | graphs |")
+        out.append("|---|---|---|" + "---|" * len(models) + "---|")
+        keyf = lambda r: (json.dumps(r["train"], sort_keys=True), r["test"].get(param, 0))  # noqa: E731
+        seen = {}
+        for r in sorted(sub, key=keyf):
+            seen.setdefault((json.dumps(r["train"], sort_keys=True),
+                             json.dumps(r["test"], sort_keys=True)), {})[r["model"]] = r
+        for (tr, te), by_model in seen.items():
+            tr, te = json.loads(tr), json.loads(te)
+            train_l = ", ".join(f"{k}={tr[k]:g}" for k in tr
+                                if k == param or k not in fixed_keys or k == "stress")
+            test_l = ", ".join(f"{k}={te[k]:g}" for k in te if te[k] != tr.get(k))
+            test_l = test_l or "(training condition)"
+            any_r = next(iter(by_model.values()))
+            if any_r["jammed"]:
+                cells = ["shear-jammed"] * len(models)
+                prev = "–"
+            else:
+                cells = []
+                for m in models:
+                    r = by_model.get(m)
+                    if r is None:
+                        cells.append("–")
+                        continue
+                    lo, hi = r["accuracy_ci"]
+                    cells.append(f"{r['accuracy']:.4f} [{lo:.3f}, {hi:.3f}] / {r['mcc']:.3f}")
+                prev = _fmt(any_r["prevalence"], 3)
+            out.append(f"| {train_l} | {test_l} | {prev} | " + " | ".join(cells) +
+                       f" | {any_r['n_graphs']} |")
+        out.append("")
+    return "\n".join(out) + "\n"
+
+
+def write_summary(rows, out_dir: Path, param: str) -> None:
+    """``summary.json`` (the rows), ``summary.csv`` (train/test flattened as ``train.phi`` ...)
+    and ``summary.md`` in ``out_dir``."""
+    rows = list(rows)
+    _check_rows(rows)
+    out_dir = Path(out_dir)
+    atomic_text(out_dir / "summary.json", json.dumps(rows, indent=1) + "\n")
+    tkeys = sorted({k for r in rows for k in r["train"]})
+    skeys = sorted({k for r in rows for k in r["test"]})
+    fields = ([f"train.{k}" for k in tkeys] + [f"test.{k}" for k in skeys] +
+              ["inputs", "model", "accuracy", "accuracy_ci_low", "accuracy_ci_high", "mcc",
+               "prevalence", "n_graphs", "n_particles", "n_train_graphs", "jammed", "model_dir"])
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fields)
+    w.writeheader()
+    for r in rows:
+        ci = r["accuracy_ci"] or [None, None]
+        w.writerow({**{f"train.{k}": r["train"].get(k) for k in tkeys},
+                    **{f"test.{k}": r["test"].get(k) for k in skeys},
+                    **{k: r.get(k) for k in ("inputs", "model", "accuracy", "mcc", "prevalence",
+                                             "n_graphs", "n_particles", "n_train_graphs",
+                                             "jammed", "model_dir")},
+                    "accuracy_ci_low": ci[0], "accuracy_ci_high": ci[1]})
+    atomic_text(out_dir / "summary.csv", buf.getvalue())
+    atomic_text(out_dir / "summary.md", summary_markdown(rows, param))
+
+
+def study_figures(rows, rheology: dict, out_dir: Path, param: str, groups) -> list:
+    """``accuracy_vs_<param>.png`` (one panel per group x input set; DeepGCN solid, one line per
+    training condition; gap_fitted and majority dashed in the same colour; gap_exact dashed
+    black) and ``rheology_vs_<param>.png`` (eta_r, Z, Z_mu of every condition with standard
+    errors over starts, one line per group).  ``groups``: list of (label, fixed dict)."""
+    from fcn_gnn.plots import study_accuracy, study_rheology
+
+    out_dir = Path(out_dir)
+    paths = []
+    if rows:
+        paths.append(study_accuracy(rows, param, groups, out_dir / f"accuracy_vs_{param}.png"))
+    if rheology:
+        paths.append(study_rheology(rheology, param, groups, out_dir / f"rheology_vs_{param}.png"))
+    return paths
+
+
+# ---------------------------------------------------------------------------- docs
+_DOC_HEAD = """# Paper studies (`python -m fcn_gnn.study NAME`)
+
+Generated by `python -m fcn_gnn.report docs` from `results/<study>/summary.json` and
+`cost.json`; do not edit by hand (rerun the command after a study run).
+
+A study samples what is missing into the cache, trains a DeepGCN for every training
+condition and input set (`paper`: node radius, edges [r, dx, dy, sin θ, cos θ];
+`engineered`: the same plus the overlap feature, standardised), evaluates it with the
+baselines on every test condition of its group and writes `results/<study>/`:
+`summary.json` (one row per training condition × test condition × input set × model),
+`summary.csv`, `summary.md`, `accuracy_vs_<param>.png`, `rheology_vs_<param>.png`,
+`rheology.json`, `cost.json`, `study.log`, the models (`models/<train>__<inputs>/`, loadable
+by `FCNPredictor.load`) and, not to be committed, `runs/` (checkpoints, histories).
+Finished conditions are skipped when the command is run again; an interrupted training
+resumes from its last checkpoint.
+"""
+
+
+def write_studies_doc(results_dir: Path, doc_path: Path, studies) -> Path:
+    """Regenerate ``docs/studies.md``: per study its command, table, figures and cost."""
+    results_dir, doc_path = Path(results_dir), Path(doc_path)
+    parts = [_DOC_HEAD]
+    for name, study in studies.items():
+        if name == "smoke":
+            continue
+        d = results_dir / name
+        parts.append(f"\n## {name}\n")
+        parts.append(f"```\npython -m fcn_gnn.study {name}\n```\n")
+        summ = d / "summary.json"
+        if not summ.is_file():
+            parts.append(f"Not run yet at this commit: no `results/{name}/summary.json`.\n")
+            continue
+        rows = json.loads(summ.read_text())
+        n_train = len({(json.dumps(r["train"], sort_keys=True), r["inputs"]) for r in rows})
+        parts.append(f"{n_train} trained models (training condition × input set) in this "
+                     "summary.\n")
+        parts.append(summary_markdown(rows, study.param))
+        for fig in (f"accuracy_vs_{study.param}.png", f"rheology_vs_{study.param}.png"):
+            if (d / fig).is_file():
+                rel = os.path.relpath(d / fig, doc_path.parent)
+                parts.append(f"![{fig}]({rel})\n")
+        cost = d / "cost.json"
+        if cost.is_file():
+            c = json.loads(cost.read_text())
+            parts.append("Measured cost on this machine (CPU seconds / wall seconds):\n")
+            parts.append("| phase | CPU s | wall s |\n|---|---|---|")
+            for phase in ("sampling", "training", "evaluation"):
+                p = c.get(phase, {})
+                parts.append(f"| {phase} | {_fmt(p.get('cpu_s'), 0)} | "
+                             f"{_fmt(p.get('wall_s'), 0)} |")
+            if c.get("data_cpu_s") is not None:
+                parts.append(f"| simulation CPU of the study's data (run files' metadata) | "
+                             f"{c['data_cpu_s']:.0f} | – |")
+            parts.append("")
+    atomic_text(doc_path, "\n".join(parts))
+    return doc_path
+
+
+if __name__ == "__main__":  # python -m fcn_gnn.report docs [--results results] [--out FILE]
+    import argparse
+
+    from fcn_gnn.studies import STUDIES
+
+    ap = argparse.ArgumentParser(description="Regenerate docs/studies.md from results/")
+    ap.add_argument("command", choices=["docs"])
+    ap.add_argument("--results", default="results")
+    ap.add_argument("--out", default="docs/studies.md")
+    a = ap.parse_args()
+    print(write_studies_doc(Path(a.results), Path(a.out), STUDIES))

@@ -1,0 +1,240 @@
+"""The one schema of the trainer's config: dataclasses registered with Hydra's ConfigStore.
+
+``conf/train.yaml`` starts from the schema node ``train_schema`` (its defaults list), so Hydra
+checks keys and types while it composes; :func:`validate` checks a config built any other way
+(a hand-made ``DictConfig``, a test that edits a composed one) against the same dataclasses and
+turns OmegaConf's errors into :class:`TrainConfigError` / :class:`DatasetConfigError` naming
+the key, the value and what is allowed.  The key sets are the dataclasses' fields: nothing
+else lists them.
+
+``model`` and ``trainer.optimizer`` are ``_target_`` nodes checked by the class they
+instantiate (``DeepGCN`` and ``torch.optim.*`` reject unknown arguments themselves).
+
+This module also turns the ``data`` node into :class:`fcn_gnn.dataset.ConditionSpec` objects
+(:func:`build_conditions`) and graph-builder arguments (:func:`graph_kwargs`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from fcn_gnn.dataset import ConditionSpec, DatasetConfigError
+
+__all__ = ["TrainConfig", "DataConfig", "TrainerConfig", "SamplingConfig", "ConditionConfig",
+           "TrainConfigError", "register", "validate", "build_conditions", "graph_kwargs"]
+
+
+class TrainConfigError(ValueError):
+    """A training config value is invalid (names the key, the value and what is allowed)."""
+
+
+# ---------------------------------------------------------------------------- schema
+@dataclass
+class SamplingConfig:
+    """How conditions are sampled (``fcn_gnn.sample.ensure_dataset``); a condition may
+    override any of these."""
+
+    mode: str = "steady"
+    n_frames: int = 20
+    seeds: list[int] = field(default_factory=lambda: list(range(20)))
+    mode_kwargs: dict[str, Any] = field(default_factory=dict)
+    noise_sigma: Any = 0.0  # a number, or a list the graphs cycle through
+
+
+@dataclass
+class ConditionConfig:
+    """One training or test condition: ``sim`` overrides ``data.sim``; a null field takes the
+    value of ``data.sampling`` (test seeds: the training seeds + ``data.test_seed_offset``)."""
+
+    name: str | None = None
+    param: str | None = None
+    value: Any = None
+    sim: dict[str, Any] = field(default_factory=dict)
+    mode: str | None = None
+    n_frames: int | None = None
+    seeds: list[int] | None = None
+    mode_kwargs: dict[str, Any] | None = None
+    noise_sigma: Any = None
+
+
+@dataclass
+class DataConfig:
+    cache_dir: str = "data/cache"
+    node_features: str = "radius"
+    edge_features: str = "paper"
+    extra_edge_features: list[str] = field(default_factory=list)
+    overlap_scale: float = 1.0e-3
+    max_gap: float = 0.5
+    val_fraction: float = 0.2
+    split_by: str = "run"
+    split_seed: int = 0
+    noise_seed: int = 0
+    test_seed_offset: int = 1000
+    sim: dict[str, Any] = field(default_factory=dict)
+    sampling: SamplingConfig = field(default_factory=SamplingConfig)
+    train: ConditionConfig = field(default_factory=lambda: ConditionConfig(name="train"))
+    tests: list[ConditionConfig] = field(default_factory=list)
+
+
+@dataclass
+class TrainerConfig:
+    max_epochs: int = 300
+    patience: int = 15
+    min_delta: float = 0.0
+    optimizer: dict[str, Any] = field(
+        default_factory=lambda: {"_target_": "torch.optim.Adam", "lr": 0.005})
+    batch_size: int = 16
+    eval_batch_size: int = 64
+    device: str = "auto"
+    deterministic: bool = True
+    num_threads: int | None = None
+    progress: bool = True
+    checkpoint_every: int = 1
+    resume: str | None = None
+    tensorboard: bool = True
+    pos_weight: float | None = None
+    max_time_s: float | None = None
+
+
+@dataclass
+class TrainConfig:
+    data: DataConfig = field(default_factory=DataConfig)
+    model: dict[str, Any] = field(default_factory=dict)
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    task_name: str = "train"
+    exp_name: str = "default"
+    notes: str | None = None
+    seed: int = 0
+    output_dir: str | None = None
+    baselines: list[str] = field(default_factory=lambda: ["gap_exact", "gap_fitted",
+                                                          "majority"])
+    plots: bool = True
+    #: also write the trained model as a predictor folder (fcn_gnn.predict.save_model)
+    save_model: bool = True
+
+
+def register() -> None:
+    """Register the schema with Hydra's ConfigStore (``train_schema``, and one node per
+    group: ``data/schema``, ``trainer/schema``)."""
+    from hydra.core.config_store import ConfigStore
+
+    cs = ConfigStore.instance()
+    cs.store(name="train_schema", node=TrainConfig)
+    cs.store(group="data", name="schema", node=DataConfig)
+    cs.store(group="trainer", name="schema", node=TrainerConfig)
+
+
+# ---------------------------------------------------------------------------- validation
+_SECTIONS = {TrainConfig: "<root>", DataConfig: "data", TrainerConfig: "trainer",
+             SamplingConfig: "data.sampling"}
+
+
+def _fields(cls) -> list[str]:
+    return sorted(f.name for f in dataclasses.fields(cls))
+
+
+def _condition_key_error(raw: dict) -> DatasetConfigError | None:
+    allowed = _fields(ConditionConfig)
+    data = raw.get("data") or {}
+    entries = [("data.train", data.get("train"))]
+    entries += [(f"data.tests[{i}]", t) for i, t in enumerate(data.get("tests") or [])]
+    for where, entry in entries:
+        if isinstance(entry, dict):
+            unknown = sorted(set(entry) - set(allowed))
+            if unknown:
+                return DatasetConfigError(f"{where}: unknown key(s) {unknown}; allowed: {allowed}")
+    return None
+
+
+def validate(cfg) -> DictConfig:
+    """``cfg`` merged onto the schema (a typed ``DictConfig``), with every value checked;
+    raises :class:`TrainConfigError` (or :class:`DatasetConfigError` for a condition)."""
+    raw = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, (DictConfig, ListConfig)) \
+        else dict(cfg)
+    raw.pop("hydra", None)
+    try:
+        out = OmegaConf.merge(OmegaConf.structured(TrainConfig), raw)
+    except OmegaConfBaseException as e:
+        obj = getattr(e, "object_type", None)
+        if obj is ConditionConfig:
+            err = _condition_key_error(raw)
+            if err is not None:
+                raise err from e
+        key = getattr(e, "full_key", None) or getattr(e, "key", None) or "?"
+        where = _SECTIONS.get(obj, str(key).rsplit(".", 1)[0] if "." in str(key) else "<root>")
+        allowed = f"; allowed in {where}: {_fields(obj)}" if obj in _SECTIONS else ""
+        first = str(e).splitlines()[0]
+        raise TrainConfigError(f"config key {key!r}: {first}{allowed}") from e
+    _check_values(out)
+    return out
+
+
+def _check_values(cfg: DictConfig) -> None:
+    t = cfg.trainer
+    for key, lo in (("max_epochs", 1), ("patience", 1), ("batch_size", 1),
+                    ("eval_batch_size", 1)):
+        if t[key] < lo:
+            raise TrainConfigError(f"trainer.{key}={t[key]!r} is invalid: must be an integer "
+                                   f">= {lo}")
+    if t.device not in ("auto", "cpu", "cuda") and not str(t.device).startswith("cuda:"):
+        raise TrainConfigError(
+            f"trainer.device={t.device!r} is invalid: allowed 'auto', 'cpu', 'cuda', 'cuda:N'")
+    if t.num_threads is not None and t.num_threads < 1:
+        raise TrainConfigError(f"trainer.num_threads={t.num_threads!r} is invalid: null or >= 1")
+    if "_target_" not in cfg.model:
+        raise TrainConfigError("model._target_ is missing (e.g. fcn_gnn.model.DeepGCN)")
+    if "_target_" not in t.optimizer:
+        raise TrainConfigError("trainer.optimizer._target_ is missing (e.g. torch.optim.Adam)")
+    from fcn_gnn.baselines import BASELINES
+
+    for b in cfg.baselines:
+        if b not in BASELINES:
+            raise TrainConfigError(f"baselines entry {b!r} is invalid: allowed {sorted(BASELINES)}")
+
+
+# ---------------------------------------------------------------------------- conditions
+def _plain(node):
+    return OmegaConf.to_container(node, resolve=True) if isinstance(
+        node, (DictConfig, ListConfig)) else node
+
+
+def build_conditions(cfg: DictConfig):
+    """``(train_spec, [test_specs])`` from ``cfg.data`` (base sim + sampling defaults)."""
+    d = cfg.data
+    base_sim = dict(_plain(d.sim) or {})
+    sampling = dict(_plain(d.sampling))
+
+    def make(entry, where, is_test):
+        entry = {k: v for k, v in dict(_plain(entry) or {}).items() if v is not None}
+        spec = dict(sampling)
+        spec.update({k: v for k, v in entry.items() if k != "sim"})
+        spec["sim"] = {**base_sim, **(entry.get("sim") or {})}
+        spec.setdefault("name", where)
+        if is_test and "seeds" not in entry:
+            spec["seeds"] = [int(s) + int(d.test_seed_offset) for s in sampling["seeds"]]
+        try:
+            return ConditionSpec.from_mapping(spec, where)
+        except TypeError as e:
+            raise TrainConfigError(f"{where}: {e}") from e
+
+    train_spec = make(d.train, "data.train", False)
+    tests = [make(t, f"data.tests[{i}]", True) for i, t in enumerate(d.tests or [])]
+    names = [t.name for t in tests]
+    if len(set(names)) != len(names) or "val" in names:
+        raise TrainConfigError(f"data.tests names must be unique and not 'val': {names}")
+    return train_spec, tests
+
+
+def graph_kwargs(cfg: DictConfig) -> dict:
+    """Graph-builder arguments of ``cfg.data`` (as :meth:`FCNDataset.from_spec` takes them,
+    without ``progress``); a saved model carries them so a predictor builds the same graphs."""
+    d = cfg.data
+    return dict(node_features=str(d.node_features), edge_features=str(d.edge_features),
+                max_gap=float(d.max_gap), extra_edge_features=[str(x) for x in
+                                                               d.extra_edge_features],
+                overlap_scale=float(d.overlap_scale))
