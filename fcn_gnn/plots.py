@@ -160,3 +160,114 @@ def make_all(plot_dir, history, metrics, graphs_by_cond, predictions) -> list[Pa
             out.append(plot_snapshot(g, predictions[name]["deepgcn"][0],
                                      plot_dir / f"snapshot_{_safe(name)}.png", title))
     return out
+
+
+# ---------------------------------------------------------------------------- studies
+_DASH = {"gap_exact": (0, (5, 2)), "gap_fitted": (0, (2, 2)), "majority": (0, (1, 2))}
+
+
+def _matches(params: dict, fixed: dict) -> bool:
+    return all(abs(float(params.get(k, math.nan)) - float(v)) < 1e-12 for k, v in fixed.items())
+
+
+def study_accuracy(rows, param: str, groups, path) -> Path:
+    """Accuracy against the test parameter in the paper's form: one panel per group (columns)
+    and input set (rows); the DeepGCN solid, one colour per training condition; gap_fitted and
+    majority (fitted on that training condition) dashed/dotted in its colour; gap_exact dashed
+    black; jammed test conditions marked 'J' at the bottom."""
+    inputs = sorted({r["inputs"] for r in rows}, key=lambda s: (s != "paper", s))
+    groups = [(lab, f) for lab, f in groups
+              if any(_matches(r["test"], f) for r in rows)] or [("all", {})]
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4.2 * len(groups), 3.4 * len(inputs)))
+    FigureCanvasAgg(fig)
+    axes = np.atleast_2d(fig.subplots(len(inputs), len(groups), squeeze=False))
+    colours = ["C0", "C1", "C2", "C3", "C4", "C5"]
+    for ii, inp in enumerate(inputs):
+        for gi, (lab, fixed) in enumerate(groups):
+            ax = axes[ii, gi]
+            sub = [r for r in rows if r["inputs"] == inp and _matches(r["test"], fixed)]
+            trains = []
+            for r in sub:
+                if r["train"] not in trains:
+                    trains.append(r["train"])
+            xs_all = sorted({float(r["test"][param]) for r in sub})
+            exact_done = False
+            for ti, tr in enumerate(trains):
+                col = colours[ti % len(colours)]
+                label = f"{param}={tr[param]:g}"
+                for model in ("deepgcn", "gap_fitted", "majority", "gap_exact"):
+                    if model == "gap_exact" and exact_done:
+                        continue
+                    pts = sorted((float(r["test"][param]), r["accuracy"]) for r in sub
+                                 if r["train"] == tr and r["model"] == model
+                                 and not r["jammed"])
+                    if not pts:
+                        continue
+                    kw = dict(marker="o" if model == "deepgcn" else None, ms=4)
+                    if model == "deepgcn":
+                        ax.plot(*zip(*pts, strict=True), color=col, label=f"DeepGCN, train {label}",
+                                **kw)
+                    elif model == "gap_exact":
+                        exact_done = True
+                        ax.plot(*zip(*pts, strict=True), color="k", ls=_DASH[model], lw=1,
+                                label="gap_exact")
+                    else:
+                        ax.plot(*zip(*pts, strict=True), color=col, ls=_DASH[model], lw=1,
+                                label=f"{model}, train {label}")
+                ax.axvline(float(tr[param]), color=col, lw=0.6, alpha=0.4)
+            for x in sorted({float(r["test"][param]) for r in sub if r["jammed"]}):
+                ax.annotate("J", (x, 0.0), xycoords=("data", "axes fraction"), ha="center",
+                            va="bottom", color="r")
+            _xscale(ax, xs_all)
+            ax.set_xlabel(f"test {param}")
+            ax.set_ylabel("accuracy")
+            ax.set_title(f"inputs={inp}, {lab}", fontsize=9)
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=6)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def study_rheology(rheology: dict, param: str, groups, path) -> Path:
+    """eta_r = sigma/<shear rate>, Z and Z_mu of every condition of a study against ``param``,
+    standard errors over independent starts as error bars, one line per group (paper's
+    Figs. 3, 5, 7, 9); jammed conditions as open markers."""
+    fig, axes = _figure(12.0, 3.5, 3)
+    groups = list(groups) or [("all", {})]
+    for gi, (lab, fixed) in enumerate(groups):
+        pts = {}
+        for e in rheology.values():
+            if _matches(e["params"], fixed) and param in e["params"]:
+                x = float(e["params"][param])
+                if x not in pts or (e.get("n_starts") or 0) > (pts[x].get("n_starts") or 0):
+                    pts[x] = e  # train and test condition at one x: the one with more starts
+        xs = sorted(pts)
+        if not xs:
+            continue
+        for ax, key, label in ((axes[0], "eta_r", r"$\eta_r = \sigma/\langle\dot\gamma\rangle$"),
+                               (axes[1], "Z", "Z"), (axes[2], "Z_mu", r"$Z_\mu$")):
+            sel = [(x, pts[x]) for x in xs if pts[x].get(key) is not None]
+            if not sel:
+                continue
+            ax.errorbar([x for x, _ in sel], [e[key] for _, e in sel],
+                        yerr=[e.get(f"{key}_err") or 0.0 for _, e in sel], marker="o",
+                        capsize=3, color=f"C{gi}", label=lab)
+            jam = [(x, e[key]) for x, e in sel if e.get("jammed")]
+            if jam:
+                ax.scatter(*zip(*jam, strict=True), s=80, facecolors="none", edgecolors="r",
+                           zorder=3)
+            _xscale(ax, xs)
+            ax.set_xlabel(param)
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3)
+    axes[0].set_yscale("log")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    return path

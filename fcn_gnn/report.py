@@ -95,7 +95,7 @@ def _check_rows(rows) -> None:
             raise ValueError(f"summary row {i} has keys {sorted(r)}; expected {sorted(want)}")
 
 
-def summary_markdown(rows, param: str, fixed_keys=("phi", "stress", "mu_s", "mu_r")) -> str:
+def summary_markdown(rows, param: str) -> str:
     """One table per input set: rows = training condition x test condition, columns = models
     (accuracy [95 % CI] / MCC); jammed test conditions say so."""
     models = ["deepgcn", "gap_exact", "gap_fitted", "majority"]
@@ -107,14 +107,16 @@ def summary_markdown(rows, param: str, fixed_keys=("phi", "stress", "mu_s", "mu_
         out.append("| train | test | prevalence | " + " | ".join(models) + " | graphs |")
         out.append("|---|---|---|" + "---|" * len(models) + "---|")
         keyf = lambda r: (json.dumps(r["train"], sort_keys=True), r["test"].get(param, 0))  # noqa: E731
+        # a training condition is named by what varies between the study's training conditions
+        varying = [k for k in sub[0]["train"] if len({r["train"][k] for r in rows}) > 1] \
+            or [param]
         seen = {}
         for r in sorted(sub, key=keyf):
             seen.setdefault((json.dumps(r["train"], sort_keys=True),
                              json.dumps(r["test"], sort_keys=True)), {})[r["model"]] = r
         for (tr, te), by_model in seen.items():
             tr, te = json.loads(tr), json.loads(te)
-            train_l = ", ".join(f"{k}={tr[k]:g}" for k in tr
-                                if k == param or k not in fixed_keys or k == "stress")
+            train_l = ", ".join(f"{k}={tr[k]:g}" for k in tr if k in varying)
             test_l = ", ".join(f"{k}={te[k]:g}" for k in te if te[k] != tr.get(k))
             test_l = test_l or "(training condition)"
             any_r = next(iter(by_model.values()))

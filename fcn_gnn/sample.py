@@ -10,6 +10,14 @@ Modes
     ``n_frames`` independent starts: start ``k`` builds a fresh packing with seed
     ``start_seed(config.seed, k)``, shears it from rest to ``target_strain`` and contributes
     one frame (the paper's training set at strain 0.04 is of this kind).
+``strains``
+    ``n_frames`` independent starts (seeds as in ``transient``), each sheared from rest
+    through the sorted list ``strains`` (whole multiples of ``rheology_interval``), with a
+    frame at every listed strain; at every listed strain >= ``steady_from`` also
+    ``frames_after`` further frames spaced by ``frame_interval`` (the steady state changes
+    slowly, so a few frames per start there are nearly independent samples and 80 test graphs
+    need fewer starts).  A start that shear-jams stops there (``meta["jammed_starts"]``).
+    Frames carry their strain, so a consumer selects the frames of one listed strain.
 
 Both record a rheology series every ``rheology_interval`` of strain: ``strain`` and ``time``
 at the end of the interval, ``shear_rate`` (the interval mean, strain/time) and ``eta_r``
@@ -70,13 +78,15 @@ __all__ = ["MODES", "SamplingSpec", "ensure_dataset", "run_path", "sample_run", 
 
 log = logging.getLogger(__name__)
 
-MODES = ("steady", "transient")
+MODES = ("steady", "transient", "strains")
 _MODE_KWARGS = {
     "steady": ("warmup_strain", "frame_interval", "rheology_interval"),
     "transient": ("target_strain", "rheology_interval"),
+    "strains": ("strains", "frames_after", "steady_from", "frame_interval",
+                "rheology_interval"),
 }
 _DEFAULTS = dict(warmup_strain=1.0, frame_interval=0.05, target_strain=0.04,
-                 rheology_interval=0.01)
+                 rheology_interval=0.01, strains=(), frames_after=0, steady_from=1.0)
 _RHEO_KEYS = ("strain", "time", "shear_rate", "eta_r", "Z", "Z_mu", "substeps")
 
 
@@ -90,6 +100,9 @@ class SamplingSpec:
     frame_interval: float = 0.05
     target_strain: float = 0.04
     rheology_interval: float = 0.01
+    strains: tuple = ()
+    frames_after: int = 0
+    steady_from: float = 1.0
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -107,6 +120,49 @@ class SamplingSpec:
         if self.mode == "steady":
             self.increments("frame_interval")
             self.increments("warmup_strain")
+        if self.mode == "strains":
+            self._check_strains()
+
+    def _check_strains(self):
+        try:
+            st = tuple(float(x) for x in self.strains)
+        except (TypeError, ValueError):
+            raise ValueError(f"strains={self.strains!r} is invalid: a list of numbers") from None
+        object.__setattr__(self, "strains", st)
+        if not st or any(not math.isfinite(x) or x <= 0 for x in st) or list(st) != sorted(
+                set(st)):
+            raise ValueError(f"strains={list(self.strains)!r} is invalid: a non-empty, "
+                             "increasing list of distinct finite strains > 0")
+        fa = self.frames_after
+        if isinstance(fa, bool) or not isinstance(fa, (int, np.integer)) or fa < 0:
+            raise ValueError(f"frames_after={fa!r} is invalid: must be an integer >= 0")
+        v = self.steady_from
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ValueError(f"steady_from={v!r} is invalid: must be a finite number")
+        self.strain_increments()
+        if fa:
+            self.increments("frame_interval")
+
+    def strain_increments(self) -> list[int]:
+        """strains mode: each listed strain as a whole number of rheology intervals."""
+        out = []
+        for x in self.strains:
+            k = round(x / self.rheology_interval)
+            if k < 1 or abs(k * self.rheology_interval - x) > 1e-9 * max(1.0, x):
+                raise ValueError(f"strains entry {x!r} must be a whole multiple (>= 1) of "
+                                 f"rheology_interval={self.rheology_interval!r}")
+            out.append(int(k))
+        return out
+
+    def record_increments(self) -> list[tuple[int, float]]:
+        """strains mode: (increment, listed strain it belongs to) of every frame of a start."""
+        out = []
+        per = self.increments("frame_interval") if self.frames_after else 0
+        for k, x in zip(self.strain_increments(), self.strains, strict=True):
+            out.append((k, x))
+            if x >= self.steady_from:
+                out.extend((k + j * per, x) for j in range(1, int(self.frames_after) + 1))
+        return sorted(out)
 
     def increments(self, name) -> int:
         """``name`` (a strain) as a whole number of rheology intervals; error otherwise."""
@@ -123,7 +179,9 @@ class SamplingSpec:
         """The parameters that determine the data of this mode (hashed into the cache key)."""
         d = {"mode": self.mode, "n_frames": int(self.n_frames)}
         for k in _MODE_KWARGS[self.mode]:
-            d[k] = float(getattr(self, k))
+            v = getattr(self, k)
+            d[k] = ([float(x) for x in v] if k == "strains" else int(v) if k == "frames_after"
+                    else float(v))
         return d
 
 
@@ -269,16 +327,20 @@ def _advance_and_record(rheo, sim, d, start=None):
 def sample_run(sim_config: SimConfig, mode: str, n_frames: int, warmup_strain: float = 1.0,
                frame_interval: float = 0.05, target_strain: float = 0.04,
                rheology_interval: float = 0.01, progress: bool = True,
-               _checkpoint: _Checkpointer | None = None) -> RunData:
+               _checkpoint: _Checkpointer | None = None, strains=(), frames_after: int = 0,
+               steady_from: float = 1.0) -> RunData:
     """Sample one run in memory (see the module docstring); returns a :class:`RunData`
     whose ``attrs["meta"]`` describes the sampling (``write_run`` stores it)."""
     if not isinstance(sim_config, SimConfig):
         raise TypeError(f"sim_config must be a fcn_env.SimConfig, got {type(sim_config).__name__}")
     spec = SamplingSpec(mode=mode, n_frames=int(n_frames), warmup_strain=warmup_strain,
                         frame_interval=frame_interval, target_strain=target_strain,
-                        rheology_interval=rheology_interval)
+                        rheology_interval=rheology_interval, strains=tuple(strains),
+                        frames_after=frames_after, steady_from=steady_from)
     if spec.mode == "steady":
         frames, rheo, meta = _sample_steady(sim_config, spec, progress, _checkpoint)
+    elif spec.mode == "strains":
+        frames, rheo, meta = _sample_strains(sim_config, spec, progress, _checkpoint)
     else:
         frames, rheo, meta = _sample_transient(sim_config, spec, progress, _checkpoint)
     attrs = {"meta": meta, "complete": True, "fcn_env_version": fcn_env.__version__}
@@ -378,6 +440,54 @@ def _sample_transient(cfg, spec, progress, ckpt):
             frames.append(frame_from_sim(sim))
             bar.update(1)
             if ckpt is not None and ckpt.due() and len(frames) < spec.n_frames:
+                meta.update(cpu_time=cpu_before + time.process_time() - cpu0,
+                            wall_time=wall_before + time.perf_counter() - wall0)
+                ckpt.save(cfg, frames, rheo, meta)
+    finally:
+        bar.close()
+    meta["jammed"] = bool(meta["jammed_starts"])
+    meta.update(cpu_time=cpu_before + time.process_time() - cpu0,
+                wall_time=wall_before + time.perf_counter() - wall0, n_frames_written=len(frames))
+    return frames, rheo, meta
+
+
+def _sample_strains(cfg, spec, progress, ckpt):
+    from fcn_env.simulator import Simulator
+
+    record = spec.record_increments()
+    last = record[-1][0]
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    resumed = ckpt.load(cfg, spec) if ckpt is not None else None
+    if resumed is not None:
+        frames, rheo, meta, _ = resumed
+        first = int(meta["starts_done"])
+        log.info("resuming %s with %d of %d starts done", ckpt.partial, first, spec.n_frames)
+    else:
+        frames, rheo, meta, first = [], {}, _base_meta(cfg, spec), 0
+        meta.update(jammed_starts=[], frame_strains=[], frame_starts=[])
+    cpu_before, wall_before = meta["cpu_time"], meta["wall_time"]
+    bar = _bar(spec.n_frames, f"strains seed={cfg.seed}", progress, initial=first)
+    try:
+        for k in range(first, spec.n_frames):
+            sim = Simulator(cfg.replace(seed=start_seed(cfg.seed, k)))
+            todo = list(record)
+            done = 0
+            while done < last:
+                res = _advance_and_record(rheo, sim, spec.rheology_interval, start=k)
+                done += 1
+                meta["substeps"] += int(res["steps"])
+                if res["jammed"]:
+                    meta["jammed_starts"].append(k)
+                    log.warning("start %d (seed %d) shear-jammed at strain %.4g; its frames "
+                                "stop there", k, sim.config.seed, sim.state.strain)
+                    break
+                while todo and todo[0][0] == done:
+                    frames.append(frame_from_sim(sim))
+                    meta["frame_strains"].append(todo.pop(0)[1])
+                    meta["frame_starts"].append(k)
+            meta["starts_done"] = k + 1
+            bar.update(1)
+            if ckpt is not None and ckpt.due() and k + 1 < spec.n_frames:
                 meta.update(cpu_time=cpu_before + time.process_time() - cpu0,
                             wall_time=wall_before + time.perf_counter() - wall0)
                 ckpt.save(cfg, frames, rheo, meta)

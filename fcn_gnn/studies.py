@@ -23,7 +23,14 @@ Protocol (paper scale, DESIGN.md section 6 and the paper-studies issue):
 * ``mu_r``: F0 = 0, phi = 0.70, mu_s = 0.5; train at mu_r = 0 and 0.01; test at mu_r = 0, 0.01,
   0.05, 0.1, 0.5.
 * ``strain``: F0 = 0, phi = 0.76, mu_s = 0.5; training frames from independent starts sheared
-  from rest to gamma = 0.04 and, separately, to gamma = 1 (transient mode: one frame per start).
+  from rest to gamma = 0.04 and, separately, to gamma = 1 (transient mode: one frame per start);
+  test frames at gamma = 0.04, 0.1, 0.2, 0.35, 0.5 from 80 other starts sheared from rest
+  (sampler mode ``strains``: one frame per start at each strain) and at gamma = 1, 2, 5 from 20
+  starts with 4 frames each (at gamma and 0.05, 0.10, 0.15 after it), 80 graphs per strain.
+* ``smoke``: a tiny grid (N = 40, a few frames) for tests of the study runner.
+
+A test condition of the strain study selects its frames from runs that hold several strains
+(``Condition.select``: the listed strain and the window of frames after it).
 """
 
 from __future__ import annotations
@@ -54,11 +61,31 @@ class Condition:
     sim: dict
     sampling: dict
     seeds: tuple
+    #: frames of the runs that belong to this condition: {} = all; strains mode:
+    #: {"strain": x, "window": w} = frames with x - 1e-6 <= strain <= x + w + 1e-6
+    select: dict = field(default_factory=dict)
 
     @property
     def n_graphs(self) -> int:
-        """Frames of the condition (steady: frames per start; transient: starts per run)."""
-        return self.sampling["n_frames"] * len(self.seeds)
+        """Frames of the condition (steady: frames per start; transient: starts per run;
+        strains: starts x frames per start at the selected strain)."""
+        per = 1
+        if self.sampling.get("mode") == "strains" and self.select:
+            if self.select["strain"] >= self.sampling.get("steady_from", 1.0):
+                per += int(self.sampling.get("frames_after", 0))
+        return self.sampling["n_frames"] * len(self.seeds) * per
+
+    def params(self, study_param: str) -> dict:
+        """Every parameter of the condition as the study tables report it: ``phi``,
+        ``stress``, ``mu_s``, ``mu_r`` always, ``strain`` in the strain study (the training
+        frames' strain, or the test frames' selected strain), ``noise_sigma`` where set."""
+        out = {k: float(self.sim[k]) for k in ("phi", "stress", "mu_s", "mu_r")}
+        if study_param == "strain":
+            out["strain"] = float(self.select["strain"] if self.select
+                                  else self.sampling.get("target_strain"))
+        if self.sampling.get("noise_sigma"):
+            out["noise_sigma"] = float(self.sampling["noise_sigma"])
+        return out
 
     def sim_config(self, seed: int = 0):
         from fcn_env import SimConfig
@@ -77,13 +104,27 @@ class Study:
     base: dict = field(default_factory=dict)
     train_sampling: dict = field(default_factory=lambda: dict(STEADY))
     test_sampling: dict = field(default_factory=lambda: dict(STEADY))
+    train_seeds: tuple = TRAIN_SEEDS
+    test_seeds: tuple = TEST_SEEDS
+
+    def group_conditions(self) -> list[tuple[dict, list, list]]:
+        """Per group: ``(fixed fields, [training Conditions], [test Conditions])``; each
+        training condition of a group is tested on every test condition of the group."""
+        by_name = {c.name: c for c in self.conditions()}
+        out = []
+        for fixed, trains, tests in self.groups:
+            tr = [by_name[_name("train", {**fixed, **o})] for o in trains]
+            te = [by_name[_name("test", {**fixed, **o})] for o in tests]
+            out.append((dict(fixed), tr, te))
+        return out
 
     def conditions(self, role: str | None = None) -> list[Condition]:
         """Every distinct condition of the study (train before test), each listed once."""
         out, seen = [], set()
         for fixed, trains, tests in self.groups:
-            for r, lst, sampling, seeds in (("train", trains, self.train_sampling, TRAIN_SEEDS),
-                                            ("test", tests, self.test_sampling, TEST_SEEDS)):
+            for r, lst, sampling, seeds in (("train", trains, self.train_sampling,
+                                             self.train_seeds),
+                                            ("test", tests, self.test_sampling, self.test_seeds)):
                 if role is not None and r != role:
                     continue
                 for over in lst:
@@ -94,7 +135,8 @@ class Study:
                     if name in seen:
                         continue
                     seen.add(name)
-                    out.append(Condition(self.name, r, name, sim, samp, tuple(seeds)))
+                    out.append(Condition(self.name, r, name, sim, samp, tuple(seeds),
+                                         dict(over.get("_select", {}))))
         return out
 
 
@@ -123,6 +165,13 @@ def check_disjoint(conditions) -> None:
                                  f"be disjoint from every training start")
 
 
+#: strain study, test frames: 80 starts (4 seeds x 20) sheared from rest, one frame per start
+#: at each transient strain; 20 starts (4 x 5) with 4 frames per start at each steady strain
+_STRAINS_TRANSIENT = dict(mode="strains", n_frames=20, strains=[0.04, 0.1, 0.2, 0.35, 0.5],
+                          frames_after=0, steady_from=1.0, frame_interval=0.05,
+                          rheology_interval=0.01)
+_STRAINS_STEADY = dict(mode="strains", n_frames=5, strains=[1.0, 2.0, 5.0], frames_after=3,
+                       steady_from=1.0, frame_interval=0.05, rheology_interval=0.01)
 _PHI_TEST = [{"phi": p} for p in (0.70, 0.72, 0.74, 0.76, 0.78, 0.80)]
 _MU_S_TEST = [{"mu_s": m} for m in (0.01, 0.1, 0.5, 1.0, 10.0)]
 
@@ -144,8 +193,22 @@ STUDIES = {
         "strain", "strain", base=dict(critical_load=0.0, phi=0.76, mu_s=0.5, mu_r=0.0),
         train_sampling=dict(mode="transient", n_frames=20, target_strain=0.04,
                             rheology_interval=0.01),
+        test_sampling=dict(_STRAINS_TRANSIENT),
         groups=(({}, [{"_sampling": {"target_strain": 0.04}, "_label": "strain0.04"},
-                      {"_sampling": {"target_strain": 1.0}, "_label": "strain1"}], []),)),
+                      {"_sampling": {"target_strain": 1.0}, "_label": "strain1"}],
+                 [{"_select": {"strain": g, "window": 0.0}, "_label": f"strain{g:g}"}
+                  for g in _STRAINS_TRANSIENT["strains"]]
+                 + [{"_sampling": dict(_STRAINS_STEADY),
+                     "_select": {"strain": g, "window": 0.05 * _STRAINS_STEADY["frames_after"]},
+                     "_label": f"strain{g:g}"} for g in _STRAINS_STEADY["strains"]]),)),
+    "smoke": Study(
+        "smoke", "phi", base=dict(n_particles=40, critical_load=1.0, mu_s=0.5, mu_r=0.0),
+        train_sampling=dict(mode="steady", n_frames=3, warmup_strain=0.05, frame_interval=0.01,
+                            rheology_interval=0.01),
+        test_sampling=dict(mode="steady", n_frames=2, warmup_strain=0.05, frame_interval=0.01,
+                           rheology_interval=0.01),
+        train_seeds=(0, 1, 2, 3), test_seeds=(1000,),
+        groups=(({}, [{"phi": 0.70}, {"phi": 0.74}], [{"phi": 0.70}, {"phi": 0.74}]),)),
 }
 
 
@@ -168,7 +231,16 @@ def sample_conditions(conditions, cache_dir, workers: int = 2, log=print) -> lis
     ``[(condition name, seed, path, CPU seconds)]``; cached runs cost ~0 CPU seconds."""
     from joblib import Parallel, delayed
 
-    jobs = [(c, s) for c in conditions for s in c.seeds]
+    from fcn_gnn.sample import sampling_key
+
+    jobs, seen = [], set()
+    for c in conditions:  # conditions that share their data (same cache key) share the jobs
+        samp = dict(c.sampling)
+        key = sampling_key(c.sim_config(), samp.pop("mode"), samp.pop("n_frames"), **samp)
+        for s in c.seeds:
+            if (key, s) not in seen:
+                seen.add((key, s))
+                jobs.append((c, s))
     out = []
     gen = Parallel(n_jobs=workers, return_as="generator")(
         delayed(_sample_one)(c, s, str(cache_dir)) for c, s in jobs)

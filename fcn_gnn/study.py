@@ -1,0 +1,527 @@
+"""Run a paper study end to end: ``python -m fcn_gnn.study NAME [options] [train overrides]``.
+
+``NAME`` is a study of :data:`fcn_gnn.studies.STUDIES` (``phi_sigma``, ``mu_s``, ``mu_r``,
+``strain``; ``smoke`` is a tiny grid for tests).  The runner
+
+1. checks that no test start shares a packing with a training start
+   (:func:`fcn_gnn.studies.check_disjoint`; an overlap is an error before anything runs);
+2. samples what is missing into the cache (``--cache-dir``, ``$FCN_CACHE`` or ``data/cache``)
+   with :func:`fcn_gnn.studies.sample_conditions` (``--sample-workers`` processes);
+3. for every training condition x input set (``paper``, ``engineered``: ``conf/inputs/``)
+   trains a DeepGCN (the trainer config ``conf/train.yaml`` + ``+inputs=NAME`` + the given
+   overrides; 320 / 80 split by independent start, early stopping; :func:`fcn_gnn.fit.fit`),
+   saves it as ``results/<study>/models/<train>__<inputs>/`` (``fcn_gnn.predict.save_model``),
+   fits the baselines on the training split and evaluates all of them on every test
+   condition of the group (:func:`fcn_gnn.evaluate.evaluate`);
+4. writes ``results/<study>/``: ``summary.json`` / ``.csv`` / ``.md``
+   (:func:`fcn_gnn.report.write_summary`), ``accuracy_vs_<param>.png``,
+   ``rheology_vs_<param>.png``, ``rheology.json``, ``cost.json``, ``study.log``;
+   ``rows/<train>__<inputs>.json`` (a finished job: its rows, costs and the checksum of its
+   model folder) and ``runs/<train>__<inputs>/`` (checkpoints and history; not for git).
+
+Resume: a job whose model folder verifies (weights SHA-256 as recorded in ``model.json``,
+``model.json`` as recorded in its rows file) and whose rows cover every test condition of
+its group is skipped; an interrupted training continues from ``runs/.../checkpoints/last.pt``;
+a complete model folder without rows is evaluated without retraining.  So a study can be
+completed over several sittings, and ``--group`` runs one group at a time.
+
+A test condition is reported ``jammed`` (metrics null) when at least half of its starts
+shear-jammed (``meta["jammed"]`` of steady runs, ``meta["jammed_starts"]`` otherwise).
+
+Parallelism: ``--jobs`` training jobs at once (joblib processes) with ``--threads`` torch
+threads each; on this 2-core machine ``--jobs 2 --threads 1`` (the default) is the faster of
+the two ways to use both cores (docs/studies.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fcn_gnn.studies import STUDIES, Condition, check_disjoint
+
+log = logging.getLogger("fcn_gnn.study")
+
+__all__ = ["StudyError", "run_study", "main", "INPUT_SETS", "job_done"]
+
+ROOT = Path(__file__).resolve().parents[1]
+INPUT_SETS = ("paper", "engineered")
+
+
+class StudyError(ValueError):
+    """A study cannot run as asked (names the study, the option or file, and what is allowed)."""
+
+
+# ---------------------------------------------------------------------------- helpers
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _atomic_json(path: Path, obj) -> None:
+    from fcn_gnn.report import atomic_text
+
+    atomic_text(path, json.dumps(obj, indent=1) + "\n")
+
+
+def _rel(path: Path) -> str:
+    path = Path(path).resolve()
+    try:
+        return str(path.relative_to(ROOT))
+    except ValueError:
+        return str(path)
+
+
+def _group_label(fixed: dict) -> str:
+    return "_".join(f"{k}{v:g}" for k, v in sorted(fixed.items())) or "all"
+
+
+def compose_train_cfg(inputs: str, overrides=()):
+    """The trainer config of one input set: ``conf/train.yaml`` + ``+inputs=NAME`` +
+    ``overrides``, validated by the schema."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from fcn_gnn import schema
+
+    if inputs not in INPUT_SETS:
+        raise StudyError(f"inputs={inputs!r} is invalid: allowed {list(INPUT_SETS)}")
+    schema.register()
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train", overrides=[f"+inputs={inputs}", *overrides])
+    return schema.validate(cfg)
+
+
+def _paths(cond: Condition, cache_dir, sample: bool):
+    """Run files of a condition (sampling what is missing when ``sample``), or None when
+    ``sample`` is false and some file is not in the cache."""
+    from fcn_gnn.sample import ensure_dataset, run_path
+
+    samp = dict(cond.sampling)
+    mode, n_frames = samp.pop("mode"), samp.pop("n_frames")
+    cfg = cond.sim_config()
+    if not sample and not all(run_path(cache_dir, cfg, mode, n_frames, s, **samp).is_file()
+                              for s in cond.seeds):
+        return None
+    return ensure_dataset(cfg, mode, n_frames, list(cond.seeds), cache_dir, progress=False,
+                          verify="header", **samp)
+
+
+def _jammed(paths) -> tuple[bool, int, int]:
+    """(jammed, jammed starts, starts) of a condition's runs (module docstring)."""
+    from fcn_gnn.io import read_run
+
+    n_j = n = 0
+    for p in paths:
+        meta = read_run(p, frames=False).attrs.get("meta", {})
+        mode = meta.get("sampling", {}).get("mode")
+        if mode == "steady":
+            n += 1
+            n_j += int(bool(meta.get("jammed")))
+        else:
+            n += int(meta.get("sampling", {}).get("n_frames", 1))
+            n_j += len(meta.get("jammed_starts", []))
+    return (n > 0 and 2 * n_j >= n), n_j, n
+
+
+def _graphs(cond: Condition, paths, gkw: dict) -> list:
+    from fcn_gnn.dataset import FCNDataset
+
+    ds = FCNDataset.from_runs(paths, name=cond.name, allow_empty=True, **gkw)
+    graphs = ds.graphs
+    if cond.select:
+        lo = float(cond.select["strain"]) - 1e-6
+        hi = float(cond.select["strain"]) + float(cond.select.get("window", 0.0)) + 1e-6
+        graphs = [g for g in graphs if lo <= float(g.strain.item()) <= hi]
+    return graphs
+
+
+def job_done(rows_path: Path, model_dir: Path, test_names) -> bool:
+    """A finished job: rows file readable, covering ``test_names``, and a model folder whose
+    ``model.json`` and weights match the recorded checksums."""
+    try:
+        rec = json.loads(Path(rows_path).read_text())
+        doc_path = Path(model_dir) / "model.json"
+        if rec.get("model_json_sha256") != _sha256(doc_path):
+            return False
+        doc = json.loads(doc_path.read_text())
+        if _sha256(Path(model_dir) / doc["weights"]["file"]) != doc["weights"]["sha256"]:
+            return False
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    return set(test_names) <= set(rec.get("tests", []))
+
+
+def _model_complete(model_dir: Path) -> bool:
+    try:
+        doc = json.loads((Path(model_dir) / "model.json").read_text())
+        return _sha256(Path(model_dir) / doc["weights"]["file"]) == doc["weights"]["sha256"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+
+
+# ---------------------------------------------------------------------------- one job
+def _row(train_p, test_p, inputs, model, m, n_particles, n_train, jammed, model_dir):
+    row = {"train": train_p, "test": test_p, "inputs": inputs, "model": model,
+           "accuracy": None if m is None else float(m["accuracy"]),
+           "accuracy_ci": None if m is None else [float(m["accuracy_ci_low"]),
+                                                  float(m["accuracy_ci_high"])],
+           "mcc": None if m is None else float(m["mcc"]),
+           "prevalence": None if m is None else float(m["prevalence"]),
+           "n_graphs": 0 if m is None else int(m["n_graphs"]),
+           "n_particles": int(n_particles), "n_train_graphs": int(n_train),
+           "jammed": bool(jammed)}
+    if model == "deepgcn":
+        row["model_dir"] = model_dir
+    return row
+
+
+def _train_job(job: dict) -> dict:
+    """Train (or resume, or reload) one model and evaluate it; writes the rows file."""
+    import torch
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    from fcn_gnn.baselines import make_baselines
+    from fcn_gnn.dataset import split_train_val
+    from fcn_gnn.evaluate import evaluate, rheology_by_start
+    from fcn_gnn.fit import fit, pick_device, predict_graphs, seed_everything
+    from fcn_gnn.schema import graph_kwargs, validate
+
+    _setup_logging(job["log_file"], console=False)
+    torch.set_num_threads(int(job["threads"]))
+    cfg = validate(OmegaConf.create(job["cfg"]))
+    tcfg = cfg.trainer
+    study, inputs = job["study"], job["inputs"]
+    train_c: Condition = job["train"]
+    tests: list = job["tests"]
+    key = f"{train_c.name}__{inputs}"
+    model_dir, run_dir, rows_path = Path(job["model_dir"]), Path(job["run_dir"]), Path(
+        job["rows_path"])
+    gkw = graph_kwargs(cfg)
+    load_kw = dict(gkw, noise_seed=int(cfg.data.noise_seed))
+    c0, w0 = time.process_time(), time.perf_counter()
+    train_paths = _paths(train_c, job["cache_dir"], True)
+    graphs = _graphs(train_c, train_paths, load_kw)
+    if len(graphs) < 2:
+        raise StudyError(f"{study}: training condition {train_c.name} has {len(graphs)} frames "
+                         f"(its runs shear-jammed?): cannot train")
+    tr, va = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,
+                             cfg.data.split_by)
+    test_data = []
+    for c in tests:
+        paths = _paths(c, job["cache_dir"], True)
+        jammed, n_j, n = _jammed(paths)
+        test_data.append((c, _graphs(c, paths, load_kw), jammed, n_j, n))
+    data_cpu, data_wall = time.process_time() - c0, time.perf_counter() - w0
+
+    device = pick_device(str(tcfg.device))
+    seed = int(cfg.seed)
+    c1, w1 = time.process_time(), time.perf_counter()
+    if _model_complete(model_dir):  # trained in an earlier sitting: evaluate only
+        from fcn_gnn.predict import FCNPredictor
+
+        model = FCNPredictor.load(model_dir).model.to(device)
+        fit_info = {"reloaded": True}
+        log.info("%s/%s: model folder complete, evaluating without retraining", study, key)
+    else:
+        seed_everything(seed, bool(tcfg.deterministic))
+        g0 = tr[0]
+        model = instantiate(cfg.model, node_dim=int(g0.x.shape[1]),
+                            edge_dim=int(g0.edge_attr.shape[1])).to(device)
+        if getattr(model, "standardize", False):
+            model.fit_scaler(tr)
+            model.to(device)
+        OmegaConf.set_struct(cfg, False)
+        cfg.trainer.resume = "auto"
+        fit_info = fit(model, tr, va, cfg.trainer, run_dir, seed, device,
+                       json.dumps(OmegaConf.to_container(cfg, resolve=True)))
+        fit_info = {k: v for k, v in fit_info.items() if k != "history"}
+        if fit_info["resumed_from_epoch"]:
+            log.info("%s/%s: resumed training at epoch %d", study, key,
+                     fit_info["resumed_from_epoch"])
+        from fcn_gnn.predict import save_model
+
+        val_acc = float(np.mean([np.mean(p == (g.y.numpy() > 0.5)) for p, g in zip(
+            predict_graphs(model, va, device), va, strict=True)]))
+        save_model(model_dir, model.cpu(), graph_kwargs=gkw, meta={
+            "study": study, "train_condition": train_c.name,
+            "train": train_c.params(STUDIES[study].param), "sim": train_c.sim,
+            "sampling": train_c.sampling, "inputs": inputs, "n_train_graphs": len(tr),
+            "n_val_graphs": len(va), "val_accuracy": val_acc,
+            "best_epoch": fit_info["best_epoch"], "epochs_run": fit_info["epochs_run"]})
+        model.to(device)
+    train_cpu, train_wall = time.process_time() - c1, time.perf_counter() - w1
+
+    c2, w2 = time.process_time(), time.perf_counter()
+    baselines = make_baselines(list(cfg.baselines), tr)
+    scored = [(c.name, None, None, g) for c, g, jammed, _, _ in test_data if g and not jammed]
+    ev = evaluate(model, scored, baselines, device, int(tcfg.eval_batch_size))
+    param = STUDIES[study].param
+    tp = train_c.params(param)
+    n_part = int(train_c.sim["n_particles"])
+    rows, rheo = [], {}
+    rel_model = _rel(model_dir)
+    for c, g, jammed, n_j, n in test_data:
+        for m in ["deepgcn", *cfg.baselines]:
+            met = None if (jammed or not g) else ev["conditions"][c.name]["models"][m]
+            r = _row(tp, c.params(param), inputs, m, met, c.sim["n_particles"], len(tr),
+                     jammed or not g, rel_model)
+            if met is None:
+                r["n_graphs"] = len(g)
+            rows.append(r)
+        rheo[c.name] = {"role": "test", "params": c.params(param), "jammed": bool(jammed),
+                        "jammed_starts": n_j, "starts": n, **rheology_by_start(g)}
+    rheo[train_c.name] = {"role": "train", "params": tp, "jammed": False,
+                          **rheology_by_start(graphs)}
+    eval_cpu, eval_wall = time.process_time() - c2, time.perf_counter() - w2
+    rec = {"study": study, "train": train_c.name, "inputs": inputs,
+           "tests": [c.name for c in tests], "rows": rows, "rheology": rheo,
+           "n_particles": n_part, "fit": fit_info,
+           "cost": {"graphs": {"cpu_s": data_cpu, "wall_s": data_wall},
+                    "training": {"cpu_s": train_cpu, "wall_s": train_wall},
+                    "evaluation": {"cpu_s": eval_cpu, "wall_s": eval_wall},
+                    "threads": int(job["threads"])},
+           "model_json_sha256": _sha256(model_dir / "model.json")}
+    _atomic_json(rows_path, rec)  # written last: marks the job finished
+    log.info("%s/%s done: training %.0f CPU-s / %.0f s, evaluation %.0f CPU-s", study, key,
+             train_cpu, train_wall, eval_cpu)
+    return rec["cost"]
+
+
+# ---------------------------------------------------------------------------- the study
+def _setup_logging(log_file, console=True):
+    root = logging.getLogger("fcn_gnn")
+    root.setLevel(logging.INFO)
+    if log_file is not None and not any(getattr(h, "_fcn_study", None) == str(log_file)
+                                        for h in root.handlers):
+        Path(log_file).parent.mkdir(parents=True, exist_ok=True)
+        fh = logging.FileHandler(log_file)
+        fh.setFormatter(logging.Formatter("%(asctime)s %(process)d %(name)s %(levelname)s "
+                                          "%(message)s"))
+        fh._fcn_study = str(log_file)
+        root.addHandler(fh)
+    if console and not any(getattr(h, "_fcn_console", False) for h in root.handlers):
+        sh = logging.StreamHandler(sys.stderr)
+        sh.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%H:%M:%S"))
+        sh._fcn_console = True
+        root.addHandler(sh)
+
+
+def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
+              threads: int = 1, sample_workers: int = 2, inputs=INPUT_SETS, groups=None,
+              sample: bool = True, overrides=(), console: bool = True) -> dict:
+    """Run (or complete) study ``name``; returns ``{"rows": [...], "cost": {...},
+    "skipped_jobs": [...], "ran_jobs": [...], "missing_data": [...]}`` (module docstring)."""
+    if name not in STUDIES:
+        raise StudyError(f"study {name!r} is unknown: allowed {sorted(STUDIES)}")
+    for opt, v in (("jobs", jobs), ("threads", threads), ("sample_workers", sample_workers)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise StudyError(f"{opt}={v!r} is invalid: must be an integer >= 1")
+    study = STUDIES[name]
+    conds = study.conditions()
+    check_disjoint(conds)  # before anything runs: a test sharing a packing is an error
+    cache_dir = Path(cache_dir or os.environ.get("FCN_CACHE", "data/cache"))
+    out = Path(results_dir) / name
+    out.mkdir(parents=True, exist_ok=True)
+    log_file = out / "study.log"
+    _setup_logging(log_file, console=console)
+    t_start, c_start = time.perf_counter(), time.process_time()
+    grouped = study.group_conditions()
+    labels = [_group_label(f) for f, _, _ in grouped]
+    if groups is not None:
+        bad = [g for g in groups if g not in labels]
+        if bad:
+            raise StudyError(f"groups {bad} are not groups of study {name!r}: allowed {labels}")
+        grouped = [g for g, lab in zip(grouped, labels, strict=True) if lab in groups]
+    inputs = list(inputs)
+    for i in inputs:
+        if i not in INPUT_SETS:
+            raise StudyError(f"inputs entry {i!r} is invalid: allowed {list(INPUT_SETS)}")
+    cfgs = {i: compose_train_cfg(i, ["trainer.tensorboard=false",
+                                     f"trainer.progress={str(sys.stderr.isatty()).lower()}",
+                                     *overrides]) for i in inputs}
+    log.info("study %s: %d groups, inputs %s, cache %s", name, len(grouped), inputs, cache_dir)
+
+    # ---- sampling
+    needed = {c.name: c for _, tr, te in grouped for c in [*tr, *te]}
+    samp = {"cpu_s": 0.0, "wall_s": 0.0, "runs": 0}
+    missing = []
+    if sample:
+        from fcn_gnn.studies import sample_conditions
+
+        t0 = time.perf_counter()
+        res = sample_conditions(list(needed.values()), cache_dir, sample_workers, log=log.info)
+        samp = {"cpu_s": float(sum(r[3] for r in res)), "wall_s": time.perf_counter() - t0,
+                "runs": len(res)}
+    else:
+        missing = [c.name for c in needed.values() if _paths(c, cache_dir, False) is None]
+        if missing:
+            log.warning("no sampling (--no-sample): conditions not (fully) in the cache are "
+                        "skipped: %s", missing)
+
+    # ---- jobs
+    from omegaconf import OmegaConf
+
+    todo, skipped = [], []
+    for _, trains, tests in grouped:
+        tests_ok = [c for c in tests if c.name not in missing]
+        for tc in trains:
+            if tc.name in missing or not tests_ok:
+                continue
+            for i in inputs:
+                key = f"{tc.name}__{i}"
+                mdir, rpath = out / "models" / key, out / "rows" / f"{key}.json"
+                if job_done(rpath, mdir, [c.name for c in tests_ok]):
+                    skipped.append(key)
+                    log.info("%s/%s finished in an earlier sitting: skipped", name, key)
+                    continue
+                todo.append({"study": name, "inputs": i, "train": tc, "tests": tests_ok,
+                             "cfg": OmegaConf.to_container(cfgs[i], resolve=True),
+                             "model_dir": str(mdir), "run_dir": str(out / "runs" / key),
+                             "rows_path": str(rpath), "cache_dir": str(cache_dir),
+                             "threads": threads, "log_file": str(log_file), "key": key})
+    t0 = time.perf_counter()
+    if todo:
+        log.info("%d training jobs (%d at a time, %d torch threads each)", len(todo),
+                 min(jobs, len(todo)), threads)
+        if jobs == 1 or len(todo) == 1:
+            for j in todo:
+                _train_job(j)
+        else:
+            from joblib import Parallel, delayed
+
+            Parallel(n_jobs=min(jobs, len(todo)))(delayed(_train_job)(j) for j in todo)
+    jobs_wall = time.perf_counter() - t0
+
+    # ---- report (every finished job of the study, this sitting's and earlier ones)
+    summary = write_outputs(name, out)
+    sitting = {"finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+               "wall_s": time.perf_counter() - t_start,
+               "runner_cpu_s": time.process_time() - c_start, "sampling": samp,
+               "jobs_run": [j["key"] for j in todo], "jobs_skipped": skipped,
+               "jobs_wall_s": jobs_wall, "jobs": jobs, "threads": threads}
+    cost = _write_cost(name, out, sitting, cache_dir)
+    log.info("study %s: %d rows in %s (%.0f s this sitting)", name, len(summary),
+             out / "summary.json", sitting["wall_s"])
+    return {"rows": summary, "cost": cost, "skipped_jobs": skipped,
+            "ran_jobs": [j["key"] for j in todo], "missing_data": missing}
+
+
+def _records(name: str, out: Path) -> list:
+    """Rows files of the jobs the study defines now, in the study's order."""
+    study = STUDIES[name]
+    recs = []
+    for _, trains, _ in study.group_conditions():
+        for tc in trains:
+            for i in INPUT_SETS:
+                p = out / "rows" / f"{tc.name}__{i}.json"
+                if p.is_file():
+                    recs.append(json.loads(p.read_text()))
+    return recs
+
+
+def write_outputs(name: str, out: Path) -> list:
+    """summary.{json,csv,md}, rheology.json and the figures from the finished jobs."""
+    from fcn_gnn import report
+
+    study = STUDIES[name]
+    recs = _records(name, out)
+    rows = [r for rec in recs for r in rec["rows"]]
+    rheo = {}
+    for rec in recs:
+        rheo.update(rec["rheology"])
+    report.write_summary(rows, out, study.param)
+    _atomic_json(out / "rheology.json", rheo)
+    groups = [(_group_label(f), f) for f, _, _ in study.group_conditions()]
+    if rows:
+        report.study_figures(rows, rheo, out, study.param, groups)
+    return rows
+
+
+def _write_cost(name: str, out: Path, sitting: dict, cache_dir: Path) -> dict:
+    from fcn_gnn.io import read_run
+    from fcn_gnn.sample import run_path
+
+    path = out / "cost.json"
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError):
+        old = {}
+    sittings = [*old.get("sittings", []), sitting]
+    recs = _records(name, out)
+    tot = {}
+    for phase in ("graphs", "training", "evaluation"):
+        tot[phase] = {k: float(sum(r["cost"][phase][k] for r in recs))
+                      for k in ("cpu_s", "wall_s")}
+    tot["sampling"] = {k: float(sum(s["sampling"][k] for s in sittings))
+                       for k in ("cpu_s", "wall_s")}
+    # simulation CPU of every run file of the study in the cache (whoever sampled it)
+    data_cpu, n_files = 0.0, 0
+    seen = set()
+    for c in STUDIES[name].conditions():
+        samp = dict(c.sampling)
+        mode, n_frames = samp.pop("mode"), samp.pop("n_frames")
+        for s in c.seeds:
+            p = run_path(cache_dir, c.sim_config(), mode, n_frames, s, **samp)
+            if p in seen or not p.is_file():
+                continue
+            seen.add(p)
+            try:
+                data_cpu += float(read_run(p, frames=False).attrs["meta"].get("cpu_time", 0.0))
+                n_files += 1
+            except Exception:  # noqa: BLE001 - an unreadable file is reported by sampling
+                pass
+    cost = {"study": name, **tot, "data_cpu_s": data_cpu, "data_files": n_files,
+            "jobs_finished": len(recs), "sittings": sittings,
+            "note": "training/evaluation/graphs: sums over finished jobs (CPU of the job's "
+                    "process, wall of the job); sampling: sums over sittings (CPU of the "
+                    "sampler processes); data_cpu_s: simulation CPU recorded in the study's "
+                    "run files"}
+    _atomic_json(path, cost)
+    return cost
+
+
+# ---------------------------------------------------------------------------- CLI
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m fcn_gnn.study",
+        description="Sample, train, evaluate and report a paper study (fcn_gnn/study.py).")
+    ap.add_argument("name", choices=sorted(STUDIES))
+    ap.add_argument("overrides", nargs="*",
+                    help="trainer config overrides (Hydra syntax), e.g. trainer.max_epochs=100")
+    ap.add_argument("--results", default="results", help="results folder (default: results)")
+    ap.add_argument("--cache-dir", default=None, help="sample cache ($FCN_CACHE or data/cache)")
+    ap.add_argument("--jobs", type=int, default=2, help="training jobs at once (default 2)")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads per job (default 1)")
+    ap.add_argument("--sample-workers", type=int, default=2)
+    ap.add_argument("--inputs", nargs="+", default=list(INPUT_SETS), choices=INPUT_SETS)
+    ap.add_argument("--group", action="append", default=None,
+                    help="run only this group (repeatable), e.g. stress10; default: all")
+    ap.add_argument("--no-sample", action="store_true",
+                    help="do not sample; skip conditions whose data are not in the cache")
+    a = ap.parse_intermixed_args(argv)
+    try:
+        res = run_study(a.name, a.results, a.cache_dir, a.jobs, a.threads, a.sample_workers,
+                        a.inputs, a.group, not a.no_sample, a.overrides)
+    except (StudyError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"{len(res['rows'])} rows -> {Path(a.results) / a.name / 'summary.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

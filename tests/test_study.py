@@ -1,0 +1,232 @@
+"""The study runner (fcn_gnn.study) on the tiny `smoke` grid: outputs and their exact keys,
+models loadable by the predictor, resume (finished jobs skipped, an interrupted training
+continued from its checkpoint, bit-identical to an uninterrupted one), the seed-overlap
+guard, jammed test conditions, the strain study's grid, and the submitit launcher path."""
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import fcn_gnn.fit as fit_mod
+import fcn_gnn.study as study_mod
+from fcn_gnn.report import SUMMARY_KEYS
+from fcn_gnn.studies import STUDIES, check_disjoint
+from fcn_gnn.study import StudyError, run_study
+
+torch.set_num_threads(1)
+ROOT = Path(__file__).resolve().parents[1]
+FAST = ["trainer.max_epochs=3", "trainer.patience=100", "model.hidden=8"]
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("study_cache")
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory, cache):
+    """One full smoke study (2 training conditions x 2 input sets, 2 jobs in parallel)."""
+    results = tmp_path_factory.mktemp("results")
+    res = run_study("smoke", results, cache, jobs=2, overrides=FAST, console=False)
+    return results, res
+
+
+def _load_rows(results):
+    return json.loads((results / "smoke" / "summary.json").read_text())
+
+
+def test_smoke_study_writes_every_output_with_the_issue_keys(smoke):
+    results, res = smoke
+    out = results / "smoke"
+    rows = _load_rows(results)
+    # 2 training conditions x 2 test conditions x 2 input sets x 4 models
+    assert len(rows) == 2 * 2 * 2 * 4 == len(res["rows"])
+    for r in rows:
+        want = set(SUMMARY_KEYS) - ({"model_dir"} if r["model"] != "deepgcn" else set())
+        assert set(r) == want, r
+        for side in ("train", "test"):
+            assert set(r[side]) == {"phi", "stress", "mu_s", "mu_r"}
+        assert r["inputs"] in ("paper", "engineered")
+        assert r["jammed"] is False and r["n_particles"] == 40
+        lo, hi = r["accuracy_ci"]
+        assert 0.0 <= lo <= r["accuracy"] <= hi <= 1.0
+        assert r["n_graphs"] == 2 and r["n_train_graphs"] == 9  # 3 of 4 starts x 3 frames
+    assert {r["model"] for r in rows} == {"deepgcn", "gap_exact", "gap_fitted", "majority"}
+    # on clean positions the exact CLM rule reproduces the simulator's labels
+    assert all(r["accuracy"] == 1.0 for r in rows if r["model"] == "gap_exact")
+    for f in ("summary.csv", "summary.md", "accuracy_vs_phi.png", "rheology_vs_phi.png",
+              "rheology.json", "cost.json", "study.log"):
+        assert (out / f).is_file(), f
+    md = (out / "summary.md").read_text()
+    assert "inputs = paper" in md and "inputs = engineered" in md
+    cost = json.loads((out / "cost.json").read_text())
+    for phase in ("sampling", "training", "evaluation"):
+        assert cost[phase]["cpu_s"] > 0 and cost[phase]["wall_s"] > 0, phase
+    assert cost["data_files"] == 10 and cost["jobs_finished"] == 4
+    rheo = json.loads((out / "rheology.json").read_text())
+    assert rheo["train_phi0.7"]["n_starts"] == 4 and rheo["train_phi0.7"]["eta_r"] > 0
+
+
+def test_study_models_load_into_the_predictor_and_reproduce_the_rows(smoke, cache):
+    from fcn_gnn.predict import FCNPredictor
+    from fcn_gnn.schema import graph_kwargs
+
+    results, _ = smoke
+    rows = [r for r in _load_rows(results) if r["model"] == "deepgcn"]
+    row = next(r for r in rows if r["inputs"] == "engineered" and r["test"]["phi"] == 0.74
+               and r["train"]["phi"] == 0.7)
+    pred = FCNPredictor.load(ROOT / row["model_dir"])
+    assert pred.meta["train_condition"] == "train_phi0.7" and pred.meta["inputs"] == "engineered"
+    cond = next(c for c in STUDIES["smoke"].conditions() if c.name == "test_phi0.74")
+    cfg = study_mod.compose_train_cfg("engineered", FAST)
+    graphs = study_mod._graphs(cond, study_mod._paths(cond, cache, False), graph_kwargs(cfg))
+    acc = np.mean([np.mean(pred.predict(g.pos.numpy(), g.radius.numpy(), g.box.numpy()[0],
+                                        float(g.shift.item())) == (g.y.numpy() > 0.5))
+                   for g in graphs])
+    assert acc == pytest.approx(row["accuracy"])
+
+
+def test_rerun_skips_finished_jobs_and_keeps_the_summary(smoke, cache):
+    results, _ = smoke
+    out = results / "smoke"
+    before = (out / "summary.json").read_bytes()
+    mtimes = {p: p.stat().st_mtime_ns for p in (out / "models").rglob("*") if p.is_file()}
+    res = run_study("smoke", results, cache, jobs=2, overrides=FAST, console=False)
+    assert res["ran_jobs"] == [] and len(res["skipped_jobs"]) == 4
+    assert (out / "summary.json").read_bytes() == before
+    assert {p: p.stat().st_mtime_ns for p in mtimes} == mtimes
+    assert len(json.loads((out / "cost.json").read_text())["sittings"]) == 2
+    # a damaged model folder is not 'finished': that job runs again (evaluated or retrained)
+    w = out / "models" / "train_phi0.7__paper" / "weights.pt"
+    data = bytearray(w.read_bytes())
+    data[-5] ^= 0xFF
+    w.write_bytes(bytes(data))
+    res = run_study("smoke", results, cache, jobs=1, overrides=FAST, console=False)
+    assert res["ran_jobs"] == ["train_phi0.7__paper"]
+    assert (out / "summary.json").read_bytes() == before
+
+
+def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, cache, monkeypatch):
+    kw = dict(cache_dir=cache, jobs=1, inputs=["paper"], console=False,
+              overrides=["trainer.max_epochs=4", "trainer.patience=100", "model.hidden=8"])
+    ref = run_study("smoke", tmp_path / "ref", **kw)
+    real = fit_mod.run_epoch
+    calls = {"n": 0}
+
+    def flaky(*a, **k):  # dies in the third epoch of the first job (2 calls per epoch)
+        calls["n"] += 1
+        if calls["n"] == 5:
+            raise KeyboardInterrupt("simulated interruption")
+        return real(*a, **k)
+
+    monkeypatch.setattr(fit_mod, "run_epoch", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        run_study("smoke", tmp_path / "cut", **kw)
+    monkeypatch.setattr(fit_mod, "run_epoch", real)
+    cut = tmp_path / "cut" / "smoke"
+    assert not (cut / "rows").exists() or not list((cut / "rows").glob("*.json"))
+    ck = torch.load(cut / "runs/train_phi0.7__paper/checkpoints/last.pt", weights_only=True)
+    assert ck["epoch"] == 1
+    res = run_study("smoke", tmp_path / "cut", **kw)
+    assert sorted(res["ran_jobs"]) == ["train_phi0.74__paper", "train_phi0.7__paper"]
+    rec = json.loads((cut / "rows/train_phi0.7__paper.json").read_text())
+    assert rec["fit"]["resumed_from_epoch"] == 2 and rec["fit"]["epochs_run"] == 4
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "model_dir"} for r in rows]  # noqa: E731
+    assert strip(res["rows"]) == strip(ref["rows"])  # bit-identical to the uninterrupted run
+    assert "resumed training at epoch 2" in (cut / "study.log").read_text()
+
+
+def test_seed_overlap_guard_stops_before_anything_runs(tmp_path, monkeypatch):
+    smoke = STUDIES["smoke"]
+    bad = dataclasses.replace(smoke, name="bad", test_seeds=(3, 1000))  # seed 3 trains too
+    with pytest.raises(ValueError, match=r"test_phi0.7 seed 3 shares its packing with "
+                                         r"training condition train_phi0.7"):
+        check_disjoint(bad.conditions())
+    monkeypatch.setitem(STUDIES, "bad", bad)
+    with pytest.raises(ValueError, match="disjoint from every training start"):
+        run_study("bad", tmp_path / "results", tmp_path / "cache", console=False)
+    assert not (tmp_path / "cache").exists() and not (tmp_path / "results").exists()
+    # another phi is another packing: no overlap
+    check_disjoint(dataclasses.replace(smoke, test_seeds=(3,), groups=(
+        ({}, [{"phi": 0.70}], [{"phi": 0.74}]),)).conditions())
+
+
+def test_jammed_test_condition_is_reported_not_dropped(tmp_path, cache, monkeypatch):
+    real = study_mod._jammed
+    # the cache key of test_phi0.74 (its runs' folder), as the sampler computes it
+    from fcn_gnn.sample import run_path
+
+    c = next(c for c in STUDIES["smoke"].conditions() if c.name == "test_phi0.74")
+    samp = dict(c.sampling)
+    key = run_path(cache, c.sim_config(), samp.pop("mode"), samp.pop("n_frames"), 1000,
+                   **samp).parent.name
+    monkeypatch.setattr(study_mod, "_jammed", lambda p: (True, 1, 1) if key in str(p[0])
+                        else real(p))
+    res = run_study("smoke", tmp_path, cache, jobs=1, inputs=["paper"], overrides=FAST,
+                    console=False)
+    jam = [r for r in res["rows"] if r["test"]["phi"] == 0.74]
+    assert len(jam) == 2 * 4
+    for r in jam:
+        assert r["jammed"] is True and r["accuracy"] is None and r["mcc"] is None
+        assert r["accuracy_ci"] is None and r["prevalence"] is None
+    assert all(not r["jammed"] and r["accuracy"] is not None for r in res["rows"]
+               if r["test"]["phi"] == 0.7)
+    assert "shear-jammed" in (tmp_path / "smoke" / "summary.md").read_text()
+
+
+def test_study_option_errors(tmp_path):
+    with pytest.raises(StudyError, match=r"study 'nope' is unknown: allowed \["):
+        run_study("nope", tmp_path, console=False)
+    with pytest.raises(StudyError, match=r"jobs=0 is invalid"):
+        run_study("smoke", tmp_path, jobs=0, console=False)
+    with pytest.raises(StudyError, match=r"groups \['stress7'\] are not groups.*allowed"):
+        run_study("smoke", tmp_path, tmp_path / "c", groups=["stress7"], console=False)
+
+
+def test_strain_study_grid():
+    st = STUDIES["strain"]
+    check_disjoint(st.conditions())
+    (fixed, trains, tests), = st.group_conditions()
+    assert [c.name for c in trains] == ["train_strain0.04", "train_strain1"]
+    strains = [c.params("strain")["strain"] for c in tests]
+    assert strains == [0.04, 0.1, 0.2, 0.35, 0.5, 1.0, 2.0, 5.0]
+    assert all(c.n_graphs == 80 for c in tests)
+    assert all(set(c.params("strain")) == {"phi", "stress", "mu_s", "mu_r", "strain"}
+               for c in [*trains, *tests])
+    # 80 graphs per strain from 80 starts (transient strains) and 20 starts (steady ones)
+    starts = {c.sampling["n_frames"] * len(c.seeds) for c in tests}
+    assert starts == {80, 20}
+    assert [c.params("strain")["strain"] for c in trains] == [0.04, 1.0]
+
+
+def test_submitit_local_launcher_trains_and_the_predictor_runs(tmp_path, cache):
+    """The cluster path: Hydra's submitit launcher (submitit_local runs the Slurm code path on
+    this machine) on the tiny +exp=smoke; then the saved model labels a configuration."""
+    sweep = tmp_path / "sweep"
+    cmd = [sys.executable, "-m", "fcn_gnn.train", "-m", "+exp=smoke",
+           "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=5",
+           "hydra.launcher.cpus_per_task=1", "trainer.max_epochs=2", "trainer.progress=false",
+           "plots=false", f"data.cache_dir={cache}", f"hydra.sweep.dir={sweep}", "seed=0,1"]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert list((sweep / ".submitit").rglob("*_result.pkl"))  # submitit ran the jobs
+    from fcn_gnn.io import read_run
+    from fcn_gnn.predict import FCNPredictor
+
+    runs = sorted(sweep.glob("*/metrics.json"))
+    assert len(runs) == 2
+    pred = FCNPredictor.load(runs[0].parent / "model")
+    run = read_run(next(Path(cache).glob("*/seed_1000.h5")))
+    f = run.frames[0]
+    labels = pred.predict(f.positions, f.radii, f.box, f.shift)
+    assert labels.shape == (len(f.radii),) and labels.dtype == bool
+    proba = pred.predict_proba(f.positions, f.radii, f.box, f.shift)
+    assert np.array_equal(proba > 0.5, labels)
