@@ -14,7 +14,8 @@ Averages over the measuring window (per-step series of the simulator):
   of eta_r(gamma) under stress control (the two are the same integral);
 * ``Z``, ``Z_mu``: strain-weighted averages of the per-step contact numbers (2 contacts / N);
 * ``prevalence``: the node-label statistic, the fraction of particles with a frictional contact,
-  averaged over observations every 0.05 strain (``observe`` does not change the trajectory);
+  averaged over observations every 0.05 strain (``observe`` does not change the trajectory),
+  and ``sliding_fraction``, the fraction of frictional contacts at their Coulomb cap;
 * blocks of ``--block`` strain give a within-run standard error; the error quoted across starts
   is the standard error of the per-start window means (independent starts).
 
@@ -75,12 +76,16 @@ def one_run(scene, integrator, dm, seed, warmup, window, block, label_interval=0
     series = {k: [] for k in ("strain", "time", "Z", "Z_mu")}
     jammed = False
     prevalence = []  # label statistic: fraction of particles with a frictional contact
+    sliding = []  # fraction of frictional contacts at their Coulomb cap (state 3)
     n_sub = max(1, int(round(block / label_interval)))
     for _ in range(n_blocks):
         tb, gb = sim.time, sim.strain
         for _sub in range(n_sub):
             res = sim.advance(strain=block / n_sub)
-            prevalence.append(float(np.mean(sim.observe().node_labels)))
+            obs = sim.observe()
+            prevalence.append(float(np.mean(obs.node_labels)))
+            st = np.asarray(obs.contact_states)
+            sliding.append(float(np.mean(st[st >= 2] == 3)) if np.any(st >= 2) else 0.0)
             if res["jammed"]:
                 break
         rh = sim.rheology(clear=True)
@@ -113,6 +118,7 @@ def one_run(scene, integrator, dm, seed, warmup, window, block, label_interval=0
         Z=float(np.sum(Z * dg) / np.sum(dg)) if dg.sum() > 0 else None,
         Z_mu=float(np.sum(Zm * dg) / np.sum(dg)) if dg.sum() > 0 else None,
         prevalence=float(np.mean(prevalence)) if prevalence else None,
+        sliding_fraction=float(np.mean(sliding)) if sliding else None,
         steps=int(sim.steps - steps0), spring_bound_fraction=float(spring_bound.mean()),
         dt_stable=stable, cpu_warmup=c1 - c0, cpu_window=c2 - c1,
         cpu_per_strain=(c2 - c1) / strain_done if strain_done > 0 else None,
@@ -166,7 +172,8 @@ def cmd_report(a):
         row = dict(scene=scene, integrator=integ, disp_max=dm, n_starts=len(rs),
                    jammed=sum(bool(r["jammed"]) for r in rs))
         flowing = [r for r in rs if not r["jammed"]]
-        for key in ("eta_g", "eta_t", "Z", "Z_mu", "prevalence", "cpu_per_strain",
+        for key in ("eta_g", "eta_t", "Z", "Z_mu", "prevalence", "sliding_fraction",
+                    "cpu_per_strain",
                     "spring_bound_fraction"):
             m, se, n = _mean_se([r[key] for r in flowing])
             row[key], row[key + "_se"] = m, se
@@ -195,8 +202,8 @@ def cmd_report(a):
              "fraction of steps whose dt was set by the contact stability cap rather than "
              "disp_max.", "",
              "| scene | integrator | disp_max | starts (jammed) | η_g | η_t | Z | Z_μ | "
-             "FCN fraction | η_g / finest | spring | CPU-s/strain |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "FCN fraction | sliding | η_g / finest | spring | CPU-s/strain |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
 
     def f(m, se, fmt="{:.3g}"):
         if m is None:
@@ -209,6 +216,7 @@ def cmd_report(a):
             f"({r['jammed']}) | {f(r['eta_g'], r['eta_g_se'])} | {f(r['eta_t'], r['eta_t_se'])} "
             f"| {f(r['Z'], r['Z_se'])} | {f(r['Z_mu'], r['Z_mu_se'])} | "
             f"{f(r['prevalence'], r['prevalence_se'])} | "
+            f"{f(r['sliding_fraction'], r['sliding_fraction_se'])} | "
             f"{r.get('eta_g_rel_to_finest', float('nan')):.3f} | "
             f"{r['spring_bound_fraction'] or 0:.2f} | {f(r['cpu_per_strain'], None, '{:.1f}')} |")
     (ROOT / "docs" / "convergence.md").write_text("\n".join(lines) + "\n")
