@@ -117,8 +117,11 @@ class SimConfig:
     #: normal spring constant; None = kn_per_stress * stress scale.  Units force/length**2
     #: under "lfdem" (F_N = kn abar overlap), force/length under "unscaled"
     kn: float | None = None
-    #: automatic kn = kn_per_stress * max(stress, 1) (LF-DEM scales kn with the stress).
-    #: With the default 1000 the mean overlap stays ~1e-3 a at phi <= 0.80.
+    #: automatic kn = kn_per_stress * max(stress, 1) under stress control (LF-DEM scales kn with
+    #: the stress; with the default 1000 the mean overlap stays ~1e-3 a at phi <= 0.80), and
+    #: kn_per_stress * max(shear_rate, 1) under rate control.  The latter is about eta_r-fold
+    #: softer than the stress-control kn of the same flow (sigma/sigma0 = eta_r * shear_rate):
+    #: set ``kn`` explicitly to compare the two controls at equal stiffness.
     kn_per_stress: float = 1000.0
     #: tangential (sliding) spring constant over kn
     kt_ratio: float = 0.5
