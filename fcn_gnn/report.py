@@ -197,8 +197,35 @@ baselines on every test condition of its group and writes `results/<study>/`:
 `rheology.json`, `cost.json`, `study.log`, the models (`models/<train>__<inputs>/`, loadable
 by `FCNPredictor.load`) and, not to be committed, `runs/` (checkpoints, histories).
 Finished conditions are skipped when the command is run again; an interrupted training
-resumes from its last checkpoint.
+resumes from its last checkpoint.  Options: `--group LABEL` (one group at a time, e.g.
+`stress10`), `--no-sample` (use only what the cache holds), `--jobs`/`--threads`, trailing
+trainer overrides (`trainer.max_epochs=100`); `python -m fcn_gnn.study --help`.
+
+Protocol (fcn_gnn/studies.py): N = 400, bidisperse 1 : 1.4, LF-DEM contact law,
+disp_max = 2e-3; 400 training graphs per condition (20 starts x 20 frames; steady state after
+a strain of 1, a frame every 0.05), split 320 / 80 by start; 80 test graphs per condition from
+4 other starts (seeds 1000-1003; `check_disjoint` refuses a test start that shares a packing
+with a training start).  Strain study: training frames from independent starts sheared from
+rest to γ = 0.04 or γ = 1 (one frame per start); test frames from other starts sheared from
+rest (sampler mode `strains`): one frame per start at γ = 0.04 ... 0.5 (80 starts), four frames
+per start at γ = 1, 2, 5 and 0.05, 0.10, 0.15 after (20 starts).  A test condition is reported
+`jammed` (metrics null) when at least half of its starts shear-jammed.  η_r in the rheology
+figures is σ/⟨γ̇⟩ over a start's frames, with standard errors over starts.
 """
+
+
+def _grid_markdown(study) -> str:
+    """The study's grid from fcn_gnn.studies (groups, training and test conditions)."""
+    lines = ["| group | train | test | graphs per test condition |", "|---|---|---|---|"]
+    for fixed, trains, tests in study.group_conditions():
+        lab = ", ".join(f"{k}={v:g}" for k, v in fixed.items()) or "–"
+        ps = [c.params(study.param) for c in trains]
+        vary = [k for k in ps[0] if len({p[k] for p in ps}) > 1] or [study.param]
+        tr = "; ".join(", ".join(f"{k}={p[k]:g}" for k in vary) for p in ps)
+        te = ", ".join(f"{c.params(study.param)[study.param]:g}" for c in tests)
+        lines.append(f"| {lab} | {tr} | {study.param} = {te} | "
+                     f"{sorted({c.n_graphs for c in tests})} |")
+    return "\n".join(lines) + "\n"
 
 
 def write_studies_doc(results_dir: Path, doc_path: Path, studies) -> Path:
@@ -211,6 +238,7 @@ def write_studies_doc(results_dir: Path, doc_path: Path, studies) -> Path:
         d = results_dir / name
         parts.append(f"\n## {name}\n")
         parts.append(f"```\npython -m fcn_gnn.study {name}\n```\n")
+        parts.append(_grid_markdown(study))
         summ = d / "summary.json"
         if not summ.is_file():
             parts.append(f"Not run yet at this commit: no `results/{name}/summary.json`.\n")
@@ -237,6 +265,19 @@ def write_studies_doc(results_dir: Path, doc_path: Path, studies) -> Path:
                 parts.append(f"| simulation CPU of the study's data (run files' metadata) | "
                              f"{c['data_cpu_s']:.0f} | – |")
             parts.append("")
+    bench = results_dir / "bench_parallel.json"
+    if bench.is_file():
+        b = json.loads(bench.read_text())
+        parts.append("\n## Using both cores\n")
+        parts.append(f"`{b['command']}` trains the two input sets' models of "
+                     f"`{b['condition']}` ({b['graphs']} graphs) for {b['epochs']} epochs "
+                     "both ways (load average "
+                     f"{', '.join(f'{x:.1f}' for x in b['load_average'])} from other jobs):\n")
+        parts.append("| layout | wall s |\n|---|---|")
+        parts.append(f"| 2 joblib jobs x 1 torch thread (`--jobs 2 --threads 1`, default) | "
+                     f"{b['jobs2_threads1_wall_s']:.1f} |")
+        parts.append(f"| 1 job x 2 torch threads, one after the other (`--jobs 1 --threads 2`) | "
+                     f"{b['jobs1_threads2_wall_s']:.1f} |\n")
     atomic_text(doc_path, "\n".join(parts))
     return doc_path
 

@@ -494,6 +494,68 @@ def _write_cost(name: str, out: Path, sitting: dict, cache_dir: Path) -> dict:
     return cost
 
 
+# ---------------------------------------------------------------------------- parallel bench
+def _bench_fit(graphs, inputs_cfg: dict, threads: int, epochs: int) -> float:
+    import torch
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    from fcn_gnn.dataset import split_train_val
+    from fcn_gnn.fit import fit, seed_everything
+    from fcn_gnn.schema import validate
+
+    torch.set_num_threads(int(threads))
+    cfg = validate(OmegaConf.create(inputs_cfg))
+    cfg.trainer.max_epochs, cfg.trainer.patience = int(epochs), 10**6
+    cfg.trainer.checkpoint_every = 0
+    tr, va = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,
+                             cfg.data.split_by)
+    seed_everything(0)
+    model = instantiate(cfg.model, node_dim=int(tr[0].x.shape[1]),
+                        edge_dim=int(tr[0].edge_attr.shape[1]))
+    if getattr(model, "standardize", False):
+        model.fit_scaler(tr)
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        t = time.perf_counter()
+        fit(model, tr, va, cfg.trainer, Path(d), 0, torch.device("cpu"))
+        return time.perf_counter() - t
+
+
+def bench_parallel(name: str, train_name: str, cache_dir, epochs: int = 5) -> dict:
+    """Wall seconds to train the two input sets' models of one training condition for
+    ``epochs`` epochs: two joblib jobs of one torch thread each against one after the other
+    with two threads (the two ways ``run_study`` can use two cores)."""
+    from joblib import Parallel, delayed
+
+    from fcn_gnn.schema import graph_kwargs
+
+    cond = next((c for c in STUDIES[name].conditions() if c.name == train_name), None)
+    if cond is None:
+        raise StudyError(f"{name}: no condition {train_name!r}")
+    paths = _paths(cond, cache_dir, False)
+    if paths is None:
+        raise StudyError(f"{name}/{train_name}: data not in the cache {cache_dir}")
+    cfgs = {i: compose_train_cfg(i, ["trainer.tensorboard=false", "trainer.progress=false"])
+            for i in INPUT_SETS}
+    from omegaconf import OmegaConf
+
+    data = {i: _graphs(cond, paths, dict(graph_kwargs(c), noise_seed=0))
+            for i, c in cfgs.items()}
+    plain = {i: OmegaConf.to_container(c, resolve=True) for i, c in cfgs.items()}
+    t = time.perf_counter()
+    Parallel(n_jobs=2)(delayed(_bench_fit)(data[i], plain[i], 1, epochs) for i in INPUT_SETS)
+    par = time.perf_counter() - t
+    t = time.perf_counter()
+    for i in INPUT_SETS:
+        _bench_fit(data[i], plain[i], 2, epochs)
+    ser = time.perf_counter() - t
+    return {"condition": train_name, "graphs": len(data["paper"]), "epochs": epochs,
+            "jobs2_threads1_wall_s": par, "jobs1_threads2_wall_s": ser,
+            "load_average": os.getloadavg()}
+
+
 # ---------------------------------------------------------------------------- CLI
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
@@ -512,7 +574,15 @@ def main(argv=None) -> int:
                     help="run only this group (repeatable), e.g. stress10; default: all")
     ap.add_argument("--no-sample", action="store_true",
                     help="do not sample; skip conditions whose data are not in the cache")
+    ap.add_argument("--bench-parallel", metavar="TRAIN_CONDITION", default=None,
+                    help="only measure 2 jobs x 1 thread against 1 job x 2 threads on this "
+                         "cached training condition (prints JSON)")
+    ap.add_argument("--bench-epochs", type=int, default=5)
     a = ap.parse_intermixed_args(argv)
+    if a.bench_parallel:
+        cache = a.cache_dir or os.environ.get("FCN_CACHE", "data/cache")
+        print(json.dumps(bench_parallel(a.name, a.bench_parallel, cache, a.bench_epochs)))
+        return 0
     try:
         res = run_study(a.name, a.results, a.cache_dir, a.jobs, a.threads, a.sample_workers,
                         a.inputs, a.group, not a.no_sample, a.overrides)

@@ -26,6 +26,8 @@ ROOT = Path(__file__).resolve().parent.parent
 CFG = SimConfig(n_particles=16, phi=0.6, stress=10.0)
 STEADY = dict(warmup_strain=0.02, frame_interval=0.01, rheology_interval=0.01)
 TRANSIENT = dict(target_strain=0.015, rheology_interval=0.01)
+STRAINS = dict(strains=[0.01, 0.03], frames_after=1, steady_from=0.03, frame_interval=0.01,
+               rheology_interval=0.01)
 
 
 def _frames_equal(fa, fb):
@@ -149,6 +151,75 @@ def test_sample_transient_independent_starts():
     assert seeds == [start_seed(CFG.seed, k) for k in range(3)] and len(set(seeds)) == 3
     assert not np.array_equal(run.frames[0].positions, run.frames[1].positions)
     np.testing.assert_array_equal(np.unique(run.rheology["start"]), [0, 1, 2])
+
+
+def test_sample_strains_records_the_listed_strains_of_each_start():
+    run = sample_run(CFG, "strains", 2, progress=False, **STRAINS)
+    # per start: a frame at 0.01, one at 0.03 (>= steady_from) and frames_after=1 more
+    np.testing.assert_allclose([f.strain for f in run.frames], [0.01, 0.03, 0.04] * 2,
+                               atol=1e-9)
+    meta = run.attrs["meta"]
+    assert meta["frame_strains"] == [0.01, 0.03, 0.03] * 2
+    assert meta["frame_starts"] == [0, 0, 0, 1, 1, 1] and meta["jammed_starts"] == []
+    assert [f.packing_seed for f in run.frames] == [start_seed(CFG.seed, k)
+                                                    for k in (0, 0, 0, 1, 1, 1)]
+    np.testing.assert_array_equal(np.unique(run.rheology["start"]), [0, 1])
+    # a start sheared from rest through the listed strains is the transient start to each one
+    for target, i in ((0.01, 0), (0.03, 1), (0.03, 4)):
+        tr = sample_run(CFG, "transient", 2, progress=False, target_strain=target,
+                        rheology_interval=0.01)
+        _frames_equal(tr.frames[i // 3], run.frames[i])
+    assert meta["sampling"] == {"mode": "strains", "n_frames": 2, "strains": [0.01, 0.03],
+                                "frames_after": 1, "steady_from": 0.03, "frame_interval": 0.01,
+                                "rheology_interval": 0.01}
+
+
+def test_strains_mode_leaves_the_other_modes_keys_alone(tmp_path):
+    from fcn_gnn.sample import SamplingSpec
+
+    for mode, kw in (("steady", STEADY), ("transient", TRANSIENT)):
+        rel = SamplingSpec(mode=mode, n_frames=2, **kw).relevant()
+        assert not {"strains", "frames_after", "steady_from"} & set(rel)
+    k1 = sampling_key(CFG, "strains", 2, **STRAINS)
+    assert k1 != sampling_key(CFG, "strains", 2, **{**STRAINS, "frames_after": 2})
+    assert k1 != sampling_key(CFG, "strains", 2, **{**STRAINS, "strains": [0.01, 0.02]})
+    with pytest.raises(ValueError, match=r"strains=\[0.03, 0.01\] is invalid: a non-empty, "
+                                         r"increasing list"):
+        sample_run(CFG, "strains", 1, strains=[0.03, 0.01])
+    with pytest.raises(ValueError, match="strains entry 0.015 must be a whole multiple"):
+        sample_run(CFG, "strains", 1, strains=[0.015])
+    with pytest.raises(ValueError, match="frames_after=-1 is invalid"):
+        sample_run(CFG, "strains", 1, strains=[0.01], frames_after=-1)
+
+
+def test_strains_run_resumes_identically(tmp_path, monkeypatch):
+    ref = ensure_dataset(CFG, "strains", 3, [0], tmp_path / "ref", progress=False, **STRAINS)[0]
+    calls = {"n": 0}
+    real = sample_mod.frame_from_sim
+
+    def interrupting(sim):
+        calls["n"] += 1
+        if calls["n"] == 5:  # in the second start (3 frames per start)
+            raise KeyboardInterrupt
+        return real(sim)
+
+    monkeypatch.setattr(sample_mod, "frame_from_sim", interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        ensure_dataset(CFG, "strains", 3, [0], tmp_path / "c", progress=False,
+                       checkpoint_seconds=0, **STRAINS)
+    key_dir = tmp_path / "c" / sampling_key(CFG, "strains", 3, **STRAINS)
+    assert len(read_run(key_dir / "seed_0.h5.partial", allow_incomplete=True).frames) == 3
+    calls["n"] = -100
+    (p,) = ensure_dataset(CFG, "strains", 3, [0], tmp_path / "c", progress=False,
+                          checkpoint_seconds=0, **STRAINS)
+    assert calls["n"] == -100 + 6  # only starts 1 and 2 were sampled again
+    a, b = read_run(ref), read_run(p)
+    assert len(b.frames) == 9 and b.attrs["meta"]["frame_starts"] == a.attrs["meta"][
+        "frame_starts"]
+    for fa, fb in zip(a.frames, b.frames, strict=True):
+        _frames_equal(fa, fb)
+    for k in a.rheology:
+        np.testing.assert_array_equal(a.rheology[k], b.rheology[k])
 
 
 def test_sampling_arguments_are_validated():

@@ -230,3 +230,23 @@ def test_submitit_local_launcher_trains_and_the_predictor_runs(tmp_path, cache):
     assert labels.shape == (len(f.radii),) and labels.dtype == bool
     proba = pred.predict_proba(f.positions, f.radii, f.box, f.shift)
     assert np.array_equal(proba > 0.5, labels)
+
+
+def test_studies_doc_is_generated_from_the_summaries(smoke, tmp_path):
+    import shutil
+
+    from fcn_gnn.report import write_studies_doc
+
+    results, _ = smoke
+    shutil.copytree(results / "smoke", tmp_path / "demo")
+    doc = write_studies_doc(tmp_path, tmp_path / "docs" / "studies.md",
+                            {"demo": STUDIES["smoke"], "phi_sigma": STUDIES["phi_sigma"]})
+    text = doc.read_text()
+    assert "python -m fcn_gnn.study demo" in text and "python -m fcn_gnn.study phi_sigma" in text
+    assert "no `results/phi_sigma/summary.json`" in text
+    rows = _load_rows(results)
+    r = next(r for r in rows if r["model"] == "gap_fitted" and r["inputs"] == "paper"
+             and r["test"]["phi"] == 0.74 and r["train"]["phi"] == 0.7)
+    lo, hi = r["accuracy_ci"]
+    assert f"{r['accuracy']:.4f} [{lo:.3f}, {hi:.3f}] / {r['mcc']:.3f}" in text
+    assert "](../demo/accuracy_vs_phi.png)" in text and "| training |" in text
