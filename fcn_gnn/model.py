@@ -149,7 +149,10 @@ class GapRBFEncoder(nn.Module):
         u = u.to(edge_attr_raw.dtype)[:, None]
         cols = [u]
         if self.centres.numel():
-            cols.append(torch.exp(-0.5 * ((u - self.centres) * self.inv_width) ** 2))
+            # exp of an argument clamped at -50 (e^-50 ~ 2e-22, i.e. 0 to the MLP): arguments
+            # that underflow to subnormal floats make exp ~10x slower on x86 CPUs
+            q = (0.5 * ((u - self.centres) * self.inv_width).square()).clamp_max_(50.0)
+            cols.append(torch.exp(q.neg_()))
         cols.append(torch.stack([a_src + a_dst, (a_src - a_dst).abs()], 1).to(u.dtype))
         if self.raw_features:
             cols.append(edge_attr_raw if edge_attr is None else edge_attr)

@@ -333,9 +333,11 @@ class FCNPredictor:
         """(N,) bool node labels (probability > 0.5)."""
         return self.logits(positions, radii, box, shift) > 0.0
 
-    def logits_graphs(self, graphs, batch_size: int = 256) -> list[np.ndarray]:
+    def logits_graphs(self, graphs, batch_size: int = 8) -> list[np.ndarray]:
         """Logits of many graphs (``Data`` with ``x``, ``edge_index``, ``edge_attr``), batched
-        by concatenation (no PyG collation of other attributes): one (N_g,) array each."""
+        by concatenation (no PyG collation of other attributes): one (N_g,) array each.
+        Small batches are fastest on a CPU (the tensors of a few N = 400 graphs stay in cache:
+        docs/benchmarks_training.md)."""
         import torch
 
         out = []
@@ -353,7 +355,7 @@ class FCNPredictor:
                 out.extend(np.split(lg.double().cpu().numpy(), np.cumsum(sizes)[:-1]))
         return out
 
-    def predict_graphs(self, graphs, batch_size: int = 256) -> list[np.ndarray]:
+    def predict_graphs(self, graphs, batch_size: int = 8) -> list[np.ndarray]:
         """(N_g,) bool labels of many prebuilt graphs (see :meth:`logits_graphs`)."""
         return [lg > 0.0 for lg in self.logits_graphs(graphs, batch_size)]
 

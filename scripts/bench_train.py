@@ -1,14 +1,25 @@
-"""Benchmark the DeepGCN trainer against the simulator (writes docs/benchmarks_training.md).
+"""Benchmark the trainer's loop and inference (writes docs/benchmarks_training.md and
+docs/bench/bench_train.json).
 
-    python scripts/bench_train.py                       # paper scale: N = 400, 400 graphs
-    python scripts/bench_train.py --n-particles 200 --seeds 10 --frames 16   # smaller
+    python scripts/bench_train.py                                  # every configuration
+    python scripts/bench_train.py --configs engineered_linear,paper_gap --threads 1
 
-Measures, on this machine:
-* training time to early stop (patience 15) on 80 % of seeds x frames graphs;
-* inference graphs per second (batched, and one graph at a time);
-* the cost of one configuration's FCN from the network (graph building + forward), from the
-  geometric rules, and from the simulator (the strain between saved frames, and a fresh
-  start: packing + warm-up strain), with the accuracy of each on the test condition.
+Data: the ``phi_sigma`` study's runs in the cache (N = 400, phi = 0.70, sigma/sigma0 = 10,
+CLM, mu_s = 0.5; 20 starts x 20 frames split 320 / 80 by start as the trainer does), tested on
+the study's test condition at phi = 0.70 when its files exist, else on ``--test``.  The script
+never samples: it reads the files that exist (fcn_gnn.studies / fcn_gnn.sample.run_path).
+
+Every configuration is trained in this call by the trainer's own loop
+(:func:`fcn_gnn.fit.fit`: Adam lr 5e-3, BCEWithLogits, early stopping with patience 15 on the
+validation loss, checkpoints every epoch) on the same graphs, so their times compare within
+the run.  Inference is measured three ways on the test graphs:
+
+* ``fcn_gnn.fit.predict_graphs``: the trainer's evaluation (PyG ``DataLoader`` collation of
+  every graph attribute, batch 64, ``torch.no_grad``);
+* :meth:`fcn_gnn.FCNPredictor.predict_graphs`: concatenation of the three tensors the model
+  reads, batch 8, ``torch.inference_mode``, with 1 and 2 torch threads;
+* :meth:`fcn_gnn.FCNPredictor.predict` from positions (graph building included), one
+  configuration at a time.
 """
 
 from __future__ import annotations
@@ -26,31 +37,36 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
 
-
-NOTES = """## Notes
-
-* Threads: an earlier run of this benchmark with `--threads 2` on the same machine, while other
-  jobs kept it at a load of 4-6, took about 60 s per epoch (against 2.6-5.5 s with one thread):
-  torch's OpenMP threads spin when the cores are oversubscribed. The quickstart therefore sets
-  `trainer.num_threads: 1`; on an idle many-core machine or a GPU set it as you like.
-* Reproducibility: the run is seeded; running this script twice gave the same per-epoch losses,
-  the same early-stopping epoch (114, best 98) and the same accuracies.
-* The paper's raw feature set (`--features paper`) was not benchmarked at N = 400 here; at
-  N = 200 it plateaus near 0.80 accuracy (docs/training.md).
-"""
+#: name -> (description, Hydra overrides of conf/train.yaml)
+CONFIGS = {
+    "engineered_linear": (
+        "engineered inputs (paper + overlap/1e-3 a, standardised), paper model (linear "
+        "encoders): the setup of the earlier 299 s measurement",
+        ["+inputs=engineered", "model=deepgcn"]),
+    "paper_linear": ("the paper's inputs and model (linear encoders, raw inputs)",
+                     ["+inputs=paper", "model=deepgcn"]),
+    "paper_gap": ("the paper's inputs, model=deepgcn_gap (recommended)",
+                  ["+inputs=paper", "model=deepgcn_gap"]),
+    "paper_gap_h32": ("the paper's inputs, model=deepgcn_gap with model.hidden=32",
+                      ["+inputs=paper", "model=deepgcn_gap", "model.hidden=32"]),
+}
 
 
 def compose(overrides):
     from hydra import compose as hcompose
     from hydra import initialize_config_dir
 
+    from fcn_gnn import schema
+
+    schema.register()
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         return hcompose("train", overrides=overrides)
 
 
 def sim_cost(paths):
-    """Simulator wall seconds per unit strain and per run, from the sampler's metadata."""
+    """Simulator (wall s, CPU s) per unit strain, from the sampler's metadata of the runs."""
     from fcn_gnn.io import read_run
 
     walls, cpus, strains = [], [], []
@@ -60,199 +76,232 @@ def sim_cost(paths):
         walls.append(float(meta["wall_time"]))
         cpus.append(float(meta["cpu_time"]))
         strains.append(meta["increments_done"] * float(s.get("rheology_interval", 0.01)))
-    tot = np.sum(strains)
-    return (float(np.sum(walls) / tot), float(np.mean(walls)), float(np.mean(strains)),
-            float(np.sum(cpus) / tot))
+    tot = float(np.sum(strains))
+    return float(np.sum(walls) / tot), float(np.sum(cpus) / tot)
+
+
+def _rate(fn, n, min_s=2.0):
+    """Items per wall second and per CPU second (of this process, all threads) of ``fn``
+    (processing ``n`` items), repeated for >= min_s.  On a shared machine the CPU rate is
+    the steadier number; on an idle one the two agree for one thread."""
+    fn()  # warm-up
+    reps, t0, c0 = 0, time.perf_counter(), time.process_time()
+    while True:
+        fn()
+        reps += 1
+        dt = time.perf_counter() - t0
+        if dt >= min_s:
+            return {"wall": reps * n / dt, "cpu": reps * n / (time.process_time() - c0)}
+
+
+def bench_config(name, overrides, graphs_by_inputs, test_name, args):
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    from fcn_gnn.dataset import FCNDataset, split_train_val
+    from fcn_gnn.fit import fit, predict_graphs, seed_everything
+    from fcn_gnn.metrics import binary_metrics
+    from fcn_gnn.predict import FCNPredictor
+    from fcn_gnn.schema import graph_kwargs
+
+    cfg = compose([*overrides, "trainer.progress=false", "trainer.tensorboard=false",
+                   f"trainer.num_threads={args.threads}", f"trainer.max_epochs={args.max_epochs}",
+                   "trainer.max_time_s=null"])
+    gkw = graph_kwargs(cfg)
+    key = "engineered" if gkw["extra_edge_features"] else "paper"
+    data = graphs_by_inputs[key]
+    train, val = split_train_val(FCNDataset(data["train"]), float(cfg.data.val_fraction),
+                                 seed=0, by="run")
+    test = data["test"]
+    torch.set_num_threads(args.threads)
+    seed_everything(0, True)
+    g0 = train[0]
+    model = instantiate(cfg.model, node_dim=int(g0.x.shape[1]),
+                        edge_dim=int(g0.edge_attr.shape[1]))
+    if model.standardize:
+        model.fit_scaler(train)
+    out_dir = Path(args.run_dir) / name
+    c0 = time.process_time()
+    info = fit(model, train, val, cfg.trainer, out_dir, 0, torch.device("cpu"),
+               json.dumps(OmegaConf.to_container(cfg, resolve=True)))
+    train_cpu = time.process_time() - c0
+    model.eval()
+    pred = FCNPredictor(model, gkw)
+    labels = [g.y.numpy() > 0.5 for g in test]
+    p_trainer = predict_graphs(model, test, torch.device("cpu"), batch_size=64)
+    p_pred = pred.predict_graphs(test, batch_size=8)
+    same = all(np.array_equal(a, b) for a, b in zip(p_trainer, p_pred, strict=True))
+    met = binary_metrics(labels, p_pred)
+    vmet = binary_metrics([g.y.numpy() > 0.5 for g in val],
+                          pred.predict_graphs(val, batch_size=8))
+    n = len(test)
+    rates = {"trainer_predict_graphs": _rate(
+        lambda: predict_graphs(model, test, torch.device("cpu"), batch_size=64), n)}
+    for th in (1, 2):
+        torch.set_num_threads(th)
+        rates[f"predictor_graphs_{th}thread"] = _rate(
+            lambda: pred.predict_graphs(test, batch_size=8), n)
+    torch.set_num_threads(args.threads)
+    frames = data["frames"]
+
+    def from_positions():
+        for fr in frames:
+            pred.predict(fr.positions, fr.radii, fr.box, fr.shift)
+
+    rates["predictor_from_positions"] = _rate(from_positions, len(frames))
+    return {"description": CONFIGS[name][0], "overrides": overrides,
+            "model": OmegaConf.to_container(cfg.model, resolve=True), "graph_kwargs": gkw,
+            "batch_size": int(cfg.trainer.batch_size), "threads": args.threads,
+            "n_parameters": int(sum(p.numel() for p in model.parameters())),
+            "train_time_s": info["train_time_s"], "train_cpu_s": train_cpu,
+            "epochs_run": info["epochs_run"],
+            "best_epoch": info["best_epoch"], "stopped_early": info["stopped_early"],
+            "s_per_epoch": info["train_time_s"] / max(info["epochs_run"], 1),
+            "val": {k: vmet[k] for k in ("accuracy", "mcc")},
+            "test": {k: met[k] for k in ("accuracy", "mcc", "prevalence", "n_graphs")},
+            "test_name": test_name, "trainer_and_predictor_agree": bool(same),
+            "inference_graphs_per_s": rates}
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--n-particles", type=int, default=400)
-    ap.add_argument("--seeds", type=int, default=20)
-    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--configs", default=",".join(CONFIGS))
     ap.add_argument("--max-epochs", type=int, default=300)
     ap.add_argument("--threads", type=int, default=1,
-                    help="torch threads (1 is fastest for these small graphs on a busy machine)")
+                    help="torch threads for training (1 is fastest on this busy machine)")
     ap.add_argument("--cache", default=os.environ.get("FCN_CACHE", str(ROOT / "data/cache")))
+    ap.add_argument("--extra-cache", default="",
+                    help="comma-separated caches searched after --cache")
+    ap.add_argument("--test", default="test_phi0.7_stress10",
+                    help="test condition (falls back to 4 starts of train_phi0.8_stress10)")
     ap.add_argument("--out", default=str(ROOT / "docs/benchmarks_training.md"))
+    ap.add_argument("--json", default=str(ROOT / "docs/bench/bench_train.json"))
     ap.add_argument("--run-dir", default=str(ROOT / "outputs/bench_train"))
-    ap.add_argument("--features", default="gap+overlap", choices=["paper", "gap+overlap"])
     args = ap.parse_args()
+    names = [c for c in args.configs.split(",") if c]
+    for c in names:
+        if c not in CONFIGS:
+            raise SystemExit(f"--configs entry {c!r} is unknown; allowed: {list(CONFIGS)}")
     torch.set_num_threads(args.threads)
+    from ablate_model import condition_graphs
 
-    from omegaconf import OmegaConf
-
-    from fcn_env.graph import build_graph
-    from fcn_gnn.baselines import GapExact
-    from fcn_gnn.sample import ensure_dataset
-    from fcn_gnn.train import build_conditions, train
-
-    feats = (["data.edge_features=paper", "data.extra_edge_features=[]",
-              "model.standardize=false"] if args.features == "paper" else [])
-    seeds = ",".join(str(s) for s in range(args.seeds))
-    cfg = compose(["+exp=quickstart", f"data.sim.n_particles={args.n_particles}",
-                   f"data.sampling.seeds=[{seeds}]", f"data.sampling.n_frames={args.frames}",
-                   "data.sampling.mode_kwargs={warmup_strain:1.0,frame_interval:0.05}",
-                   f"trainer.max_epochs={args.max_epochs}", "trainer.progress=false",
-                   "trainer.max_time_s=null", f"trainer.num_threads={args.threads}",
-                   f"data.cache_dir={args.cache}", *feats])
-    OmegaConf.set_struct(cfg, False)
-    cfg.output_dir = str(Path(args.run_dir) / f"N{args.n_particles}_{args.features}")
-    cfg.data.tests[0].mode_kwargs = {"warmup_strain": 1.0, "frame_interval": 0.05}
-    cfg.exp_name = "bench_train"
-
-    # ---- sampling (cached runs are reused; their recorded wall time is what counts)
-    train_spec, tests = build_conditions(cfg)
-    t0 = time.perf_counter()
-    paths = ensure_dataset(train_spec.sim_config(), train_spec.mode, train_spec.n_frames,
-                           train_spec.seeds, args.cache, progress=False,
-                           **train_spec.mode_kwargs)
-    test_paths = ensure_dataset(tests[0].sim_config(), tests[0].mode, tests[0].n_frames,
-                                tests[0].seeds, args.cache, progress=False,
-                                **tests[0].mode_kwargs)
-    sample_wall = time.perf_counter() - t0
-    s_per_strain, s_per_run, strain_per_run, _ = sim_cost(paths)
-    t_per_strain, _, _, t_cpu_per_strain = sim_cost(test_paths)
-    load0 = os.getloadavg()
-
-    # ---- training (early stopping), evaluation
-    res = train(cfg)
-    m = res["metrics"]["conditions"]
-    test_name = tests[0].name
-
-    # ---- inference speed and per-configuration costs on the test graphs
-    from hydra.utils import instantiate
-
-    from fcn_gnn.dataset import FCNDataset
-    from fcn_gnn.train import graph_kwargs, predict_graphs
-
-    ds = FCNDataset.from_spec(tests[0], args.cache, **graph_kwargs(cfg))
-    graphs = ds.graphs
-    model = instantiate(cfg.model, node_dim=graphs[0].x.shape[1],
-                        edge_dim=graphs[0].edge_attr.shape[1])
-    ck = torch.load(Path(cfg.output_dir) / "checkpoints/best.pt", weights_only=False)
-    model.load_state_dict(ck["model"])
-    model.eval()
-    dev = torch.device("cpu")
-    predict_graphs(model, graphs[:4], dev)  # warm-up
-    reps = max(1, 200 // len(graphs))
-    t = time.perf_counter()
-    for _ in range(reps):
-        predict_graphs(model, graphs, dev, batch_size=64)
-    gps_batched = reps * len(graphs) / (time.perf_counter() - t)
-    t = time.perf_counter()
-    with torch.no_grad():
-        for g in graphs:
-            model(g.x, g.edge_index, g.edge_attr)
-    ms_forward1 = 1e3 * (time.perf_counter() - t) / len(graphs)
     from fcn_gnn.io import read_run
+    from fcn_gnn.sample import run_path
+    from fcn_gnn.studies import STUDIES
 
-    frames = read_run(test_paths[0]).frames
-    t = time.perf_counter()
-    for fr in frames:
-        build_graph(fr.positions, fr.radii, fr.box, fr.shift, max_gap=0.5,
-                    edge_features=cfg.data.edge_features)
-    ms_graph = 1e3 * (time.perf_counter() - t) / len(frames)
-    t = time.perf_counter()
-    for g in graphs:
-        GapExact().predict(g)
-    ms_gap = 1e3 * (time.perf_counter() - t) / len(graphs)
-
-    frame_strain = 0.05
+    conds = {c.name: c for c in STUDIES["phi_sigma"].conditions()}
+    args.cache = [args.cache, *[c for c in args.extra_cache.split(",") if c]]
+    train_c = conds["train_phi0.7_stress10"]
+    test_spec = args.test
+    test_c = conds[test_spec]
+    if not condition_graphs(test_c, args.cache, max_seeds=1)[1]:
+        test_spec = "train_phi0.8_stress10"
+        test_c = conds[test_spec]
+    t0 = time.perf_counter()
+    graphs_by_inputs = {}
+    for key, gkw in (("paper", {}), ("engineered", {"extra_edge_features": ("overlap",)})):
+        if not any((key == "engineered") == ("+inputs=engineered" in CONFIGS[c][1])
+                   for c in names):
+            continue
+        tr, tr_seeds = condition_graphs(train_c, args.cache, **gkw)
+        te, te_seeds = condition_graphs(test_c, args.cache, max_seeds=4, **gkw)
+        graphs_by_inputs[key] = {"train": tr, "test": te, "seeds": (tr_seeds, te_seeds)}
+    t_graphs = time.perf_counter() - t0
+    s = dict(test_c.sampling)
+    mode, nf = s.pop("mode"), s.pop("n_frames")
+    seeds_used = next(iter(graphs_by_inputs.values()))["seeds"]
+    test_paths = [next(q for q in (run_path(c, test_c.sim_config(sd), mode, nf, sd, **s)
+                                   for c in args.cache) if q.exists())
+                  for sd in seeds_used[1]]
+    frames = [fr for p in test_paths[:1] for fr in read_run(p).frames]
+    for d in graphs_by_inputs.values():
+        d["frames"] = frames
+    wall_strain, cpu_strain = sim_cost(test_paths)
+    load0 = os.getloadavg()
+    results = {}
+    for c in names:
+        results[c] = bench_config(c, CONFIGS[c][1], graphs_by_inputs, test_spec, args)
+        r = results[c]
+        print(f"{c}: {r['train_time_s']:.0f} s, {r['epochs_run']} epochs, test acc "
+              f"{r['test']['accuracy']:.4f}, inference {r['inference_graphs_per_s']}", flush=True)
     load1 = os.getloadavg()
-    rows = [
-        ("simulator, next frame (strain 0.05 of a running simulation), CPU time",
-         1e3 * t_cpu_per_strain * frame_strain, 1.0, 1.0),
-        ("simulator, next frame, wall time as recorded by the sampler",
-         1e3 * t_per_strain * frame_strain, 1.0, 1.0),
-        ("simulator, fresh start (strain 1.0 warm-up; packing excluded), CPU time",
-         1e3 * (t_cpu_per_strain * 1.0), 1.0, 1.0),
-        ("DeepGCN (graph building + one-graph forward)", ms_graph + ms_forward1,
-         m[test_name]["models"]["deepgcn"]["accuracy"], m[test_name]["models"]["deepgcn"]["mcc"]),
-        ("DeepGCN batched (graph building + forward at the batched rate)",
-         ms_graph + 1e3 / gps_batched, m[test_name]["models"]["deepgcn"]["accuracy"],
-         m[test_name]["models"]["deepgcn"]["mcc"]),
-        ("gap_exact rule (graph building + rule)", ms_graph + ms_gap,
-         m[test_name]["models"]["gap_exact"]["accuracy"], m[test_name]["models"]["gap_exact"]["mcc"]),
-        ("gap_fitted rule (graph building + rule)", ms_graph + ms_gap,
-         m[test_name]["models"]["gap_fitted"]["accuracy"],
-         m[test_name]["models"]["gap_fitted"]["mcc"]),
-    ]
-    tr = res
+    meta = {"command": "python scripts/bench_train.py " + " ".join(sys.argv[1:]),
+            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+            "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, torch "
+                       f"{torch.__version__}, no GPU",
+            "load_before": load0[0], "load_after": load1[0],
+            "train_seeds": seeds_used[0], "test": test_spec, "test_seeds": seeds_used[1],
+            "graph_building_s": t_graphs, "sim_wall_s_per_strain": wall_strain,
+            "sim_cpu_s_per_strain": cpu_strain}
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps({"meta": meta, "configs": results}, indent=1) + "\n")
+    Path(args.out).write_text(markdown(meta, results))
+    print(markdown(meta, results))
+
+
+def markdown(meta, results) -> str:
     lines = [
         "# Training and inference benchmarks",
         "",
-        f"Command: `python scripts/bench_train.py --n-particles {args.n_particles} --seeds "
-        f"{args.seeds} --frames {args.frames} --features {args.features}` "
-        f"({time.strftime('%Y-%m-%d')}).",
-        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPU cores, "
-        f"torch {torch.__version__} with {args.threads} threads, device {tr['device']}; "
-        f"no GPU. The machine is shared: 1-minute load average {load0[0]:.1f} before "
-        f"training and {load1[0]:.1f} after (2 cores); the simulator times were recorded by the "
-        "sampler when the runs were made (possibly under another load; CPU time is the fairer "
-        "number).",
+        f"Command: `{meta['command']}` ({meta['date']}). Machine: {meta['machine']}; shared "
+        f"with other jobs (1-minute load {meta['load_before']:.1f} before, "
+        f"{meta['load_after']:.1f} after, on 2 cores), so compare rows of this run with each "
+        "other rather than with other runs. All JSON: `docs/bench/bench_train.json`.",
         "",
-        f"Data: N = {args.n_particles}, phi = {cfg.data.sim.phi}, sigma/sigma0 = "
-        f"{cfg.data.sim.stress}, mu_s = {cfg.data.sim.mu_s}, CLM (F0 = "
-        f"{cfg.data.sim.critical_load}); {args.seeds} seeds x {args.frames} frames (warm-up "
-        "strain 1, a frame every 0.05 strain), split by seed 80/20; test at "
-        f"{test_name} ({len(graphs)} graphs). Edge features: {cfg.data.edge_features} + "
-        f"{list(cfg.data.extra_edge_features)}, standardised: {cfg.model.standardize}.",
+        "Data: the `phi_sigma` study's runs (N = 400, phi = 0.70, sigma/sigma0 = 10, CLM, "
+        f"mu_s = 0.5), starts {meta['train_seeds'][0]}-{meta['train_seeds'][-1]} x 20 frames "
+        f"split 320 / 80 by start; test `{meta['test']}` (starts {meta['test_seeds']}). "
+        "Training: the trainer's loop `fcn_gnn.fit.fit` (Adam lr 5e-3, batch as listed, "
+        "early stopping patience 15 on validation loss, a checkpoint every epoch), CPU.",
         "",
         "## Training",
         "",
-        "| quantity | value |",
-        "|---|---|",
-        f"| training graphs / validation graphs | {tr['n_train']} / {tr['n_val']} |",
-        f"| epochs run (best epoch) | {tr['epochs_run']} ({tr['best_epoch']}) |",
-        f"| stopped early (patience {cfg.trainer.patience}) | {tr['stopped_early']} |",
-        f"| training wall time | {tr['train_time_s']:.1f} s "
-        f"({tr['train_time_s'] / max(tr['epochs_run'], 1):.2f} s/epoch) |",
-        f"| dataset sampling + graph building (this call; cached runs are not re-simulated) | "
-        f"{sample_wall:.1f} s + {tr['data_time_s']:.1f} s |",
-        f"| simulator wall time per run (recorded by the sampler) | {s_per_run:.1f} s for "
-        f"strain {strain_per_run:.2f} |",
-        f"| model parameters | {tr['n_parameters']} |",
+        "Train s: wall time (in brackets: CPU time of the process).",
         "",
-        "## Inference",
-        "",
-        f"* batched (64 graphs per batch, PyG DataLoader collation included): "
-        f"{gps_batched:.0f} graphs/s",
-        f"* one graph at a time: {ms_forward1:.2f} ms per forward pass",
-        f"* graph building (fcn_env.graph.build_graph): {ms_graph:.2f} ms per configuration",
-        "",
-        "## Cost per configuration against accuracy (test condition "
-        f"{test_name})",
-        "",
-        "The simulator defines the labels (accuracy 1 by construction). Its cost is the time "
-        f"it needs per configuration: {1e3 * t_cpu_per_strain:.0f} CPU ms "
-        f"({1e3 * t_per_strain:.0f} wall ms) per unit strain at {test_name} (training "
-        f"condition: {1e3 * s_per_strain:.0f} wall ms per unit strain). Network and rules "
-        "need the positions of a configuration, i.e. they replace the simulator only where "
-        "positions come from elsewhere (experiment, or a cheaper simulation without labels).",
-        "",
-        "| method | ms per configuration | accuracy | MCC |",
-        "|---|---|---|---|",
+        "| config | what | params | batch | epochs (best) | s/epoch | train s | val acc | "
+        "test acc | test MCC |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    lines += [f"| {name} | {ms:.2f} | {acc:.4f} | {mcc:.4f} |" for name, ms, acc, mcc in rows]
+    for c, r in results.items():
+        lines.append(
+            f"| `{c}` | {r['description']} | {r['n_parameters']} | {r['batch_size']} | "
+            f"{r['epochs_run']} ({r['best_epoch']}) | {r['s_per_epoch']:.2f} | "
+            f"{r['train_time_s']:.0f} ({r['train_cpu_s']:.0f}) | {r['val']['accuracy']:.4f} | "
+            f"{r['test']['accuracy']:.4f} | {r['test']['mcc']:.4f} |")
     lines += [
         "",
-        "## All metrics of this run",
+        "## Inference (graphs per second, test graphs of N = 400)",
         "",
-        (Path(cfg.output_dir) / "metrics.md").read_text(),
-        "Reading: on clean simulator positions the exact geometric rule reproduces the labels "
-        "at the cost of building the graph; the network is cheaper than the simulator but is "
-        "neither cheaper nor more accurate than the geometric rule. Its use is where the rule "
-        "does not apply (unknown kn/F0, noisy positions): see the noise experiment.",
+        "Per wall second, and in brackets per CPU second of the process (all its threads): "
+        "the bracket is the steadier number on this shared machine.",
+        "",
+        "| config | trainer `predict_graphs` (PyG collation, batch 64) | `FCNPredictor."
+        "predict_graphs` 1 thread | 2 threads | `FCNPredictor.predict` from positions "
+        "(graph building included) |",
+        "|---|---|---|---|---|",
+    ]
+    for c, r in results.items():
+        q = {k: f"{v['wall']:.0f} ({v['cpu']:.0f})" for k, v in
+             r["inference_graphs_per_s"].items()}
+        lines.append(f"| `{c}` | {q['trainer_predict_graphs']} | "
+                     f"{q['predictor_graphs_1thread']} | {q['predictor_graphs_2thread']} "
+                     f"| {q['predictor_from_positions']} |")
+    lines += [
+        "",
+        "The predictor and the trainer's evaluation gave identical labels on every test graph: "
+        + str(all(r["trainer_and_predictor_agree"] for r in results.values())) + ".",
+        "",
+        "## Cost per configuration",
+        "",
+        f"Simulator (recorded by the sampler for the test runs): {meta['sim_cpu_s_per_strain']:.1f}"
+        f" CPU s ({meta['sim_wall_s_per_strain']:.1f} wall s) per unit strain, i.e. "
+        f"{50 * meta['sim_cpu_s_per_strain']:.0f} CPU ms for the strain 0.05 between two "
+        "frames. The network needs positions from elsewhere (experiment, or a simulation "
+        "without labels); on clean simulator positions the exact geometric rule `gap_exact` "
+        "reproduces the labels at the cost of building the graph.",
         "",
     ]
-    lines.append(NOTES)
-    Path(args.out).write_text("\n".join(lines))
-    summary = dict(train_time_s=tr["train_time_s"], epochs=tr["epochs_run"],
-                   gps_batched=gps_batched, ms_forward1=ms_forward1, ms_graph=ms_graph,
-                   sim_ms_per_strain=1e3 * t_per_strain,
-                   acc={k: v["accuracy"] for k, v in m[test_name]["models"].items()})
-    print(json.dumps(summary, indent=1))
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,6 @@
-# DeepGCN (GENConv in res+ blocks); node_dim/edge_dim are filled in from the data.
+# DeepGCN (GENConv in res+ blocks) as in the paper: linear node and edge encoders.
+# node_dim/edge_dim are filled in from the data.  For the paper's inputs use
+# `model=deepgcn_gap` (the surface gap computed inside the model; docs/training.md).
 _target_: fcn_gnn.model.DeepGCN
 hidden: 64
 num_layers: 2
@@ -12,3 +14,5 @@ mlp_layers: 2
 conv_bias: false
 # standardise node/edge inputs with the training set's mean and std (stored in the model)
 standardize: false
+# "linear" (the paper's) | "gap_rbf" (see conf/model/deepgcn_gap.yaml)
+edge_encoder: linear
