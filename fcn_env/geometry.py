@@ -1,10 +1,13 @@
-"""Lees–Edwards periodic box.
+"""Lees–Edwards periodic box: the one place that defines minimum image, wrapping and the offset.
 
 Convention: the box is ``[0, Lx) x [0, Ly)``; the periodic image of the box at ``y + Ly`` is
-displaced by ``+shift`` in x, where ``shift = strain * Ly`` (mod Lx) and it moves with velocity
-``+shear_rate * Ly`` relative to the box.  Simple shear: ``u_inf = shear_rate * y * x_hat``.
+displaced by ``+shift`` in x, where ``shift = strain * Ly`` (mod Lx, :func:`lees_edwards_shift`)
+and it moves with velocity ``+shear_rate * Ly`` relative to the box.  Simple shear:
+``u_inf = shear_rate * y * x_hat``.
 
-All kernels take the box explicitly (``Lx, Ly, shift``) and are numba-compiled.
+Minimum image (one rounding rule everywhere: ``k = floor(x + 1/2)``): :func:`min_image` for one
+separation inside numba kernels, :func:`min_image_array` for NumPy arrays of separations.
+Kernels take the box explicitly (``Lx, Ly, shift``) and are numba-compiled.
 """
 
 from __future__ import annotations
@@ -25,6 +28,28 @@ def min_image(dx, dy, Lx, Ly, shift):
     dx = dx - k * shift
     dx = dx - np.floor(dx / Lx + 0.5) * Lx
     return dx, dy, k
+
+
+def min_image_array(d, box, shift):
+    """Minimum images of separations ``d`` (m, 2) = r_i - r_j (a new array), same rule as
+    :func:`min_image`: ``k = floor(dy/Ly + 1/2)``, ``dy -= k Ly``, ``dx -= k shift``, then x."""
+    lx, ly = float(box[0]), float(box[1])
+    d = np.array(d, dtype=np.float64, copy=True).reshape(-1, 2)
+    k = np.floor(d[:, 1] / ly + 0.5)
+    d[:, 1] -= k * ly
+    d[:, 0] -= k * shift
+    d[:, 0] -= np.floor(d[:, 0] / lx + 0.5) * lx
+    return d
+
+
+def periodic_difference_x(dx, lx):
+    """``dx`` brought into [-Lx/2, Lx/2) (e.g. to compare two runs' positions in one box)."""
+    return dx - np.floor(dx / lx + 0.5) * lx
+
+
+def lees_edwards_shift(strain, Lx, Ly) -> float:
+    """Offset of the image above the box, ``strain * Ly`` reduced into [0, Lx)."""
+    return float(np.fmod(strain * Ly, Lx) % Lx)
 
 
 @njit(cache=True)

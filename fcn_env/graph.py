@@ -27,8 +27,9 @@ Edges: every pair with reduced gap ``xi = 2h/(a_i + a_j) < max_gap`` (``h = r - 
 found with :func:`fcn_env.neighbors.pairs_within`.
 
 Lees-Edwards convention: box ``(Lx, Ly)``; the image above the box (``y + Ly``) is displaced by
-``+shift`` in x.  Minimum image of ``d = r_i - r_j``: ``k = round(dy/Ly)``; ``dy -= k Ly``;
-``dx -= k shift``; ``dx -= round(dx/Lx) Lx``.  The cutoff must be shorter than half the box.
+``+shift`` in x.  Minimum image of ``d = r_i - r_j`` as :func:`fcn_env.geometry.min_image`
+(``k = floor(dy/Ly + 1/2)``; ``dy -= k Ly``; ``dx -= k shift``; then x likewise).  The cutoff
+must be shorter than half the box.
 """
 
 from __future__ import annotations

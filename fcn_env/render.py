@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from fcn_env.geometry import min_image_array
+
 __all__ = ["SMALL_COLOR", "LARGE_COLOR", "WRONG_COLOR", "draw_fcn", "render_rgb"]
 
 SMALL_COLOR = "#b9d3ea"
@@ -39,15 +41,6 @@ def _images(x, y, rad, lx, ly, shift):
             if cx + rad > 0 and cx - rad < lx and cy + rad > 0 and cy - rad < ly:
                 out.append((ox, oy))
     return out
-
-
-def _min_image(d, lx, ly, shift):
-    k = np.round(d[:, 1] / ly)
-    d = d.copy()
-    d[:, 1] -= k * ly
-    d[:, 0] -= k * shift
-    d[:, 0] -= np.round(d[:, 0] / lx) * lx
-    return d
 
 
 def draw_fcn(positions, radii, box, shift, contact_pairs, edge_frictional, node_labels=None,
@@ -113,7 +106,7 @@ def draw_fcn(positions, radii, box, shift, contact_pairs, edge_frictional, node_
         raise ValueError(f"edge_frictional has {len(fr)} entries for {len(cp)} contact pairs")
     cp = cp[fr]
     if len(cp):
-        d = _min_image(positions[cp[:, 1]] - positions[cp[:, 0]], lx, ly, shift)
+        d = min_image_array(positions[cp[:, 1]] - positions[cp[:, 0]], (lx, ly), shift)
         p0 = positions[cp[:, 0]]
         segs = [np.stack([p0, p0 + d], axis=1)]
         p1 = positions[cp[:, 1]]

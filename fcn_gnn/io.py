@@ -24,7 +24,8 @@ Datasets are gzip-compressed with the shuffle filter and carry Fletcher-32 check
 damaged chunk is reported on read instead of returning wrong numbers.
 
 Writes are atomic: the file is written under a temporary name in the same directory and
-renamed over the target with :func:`os.replace`, so a reader never sees half a file.
+renamed over the target (:func:`fcn_env.fileio.atomic_write`), so a reader never sees half a
+file.
 :func:`read_run` refuses incomplete, version-mismatched and corrupt files with a
 :class:`DatasetError` naming the file and the problem.
 """
@@ -32,8 +33,6 @@ renamed over the target with :func:`os.replace`, so a reader never sees half a f
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -42,6 +41,7 @@ import numpy as np
 
 import fcn_env
 from fcn_env.config import ConfigError, SimConfig
+from fcn_env.fileio import atomic_write
 
 __all__ = ["FORMAT_VERSION", "DatasetError", "IncompleteRunError", "Frame", "RunData", "read_run", "write_run",
            "frame_from_sim"]
@@ -137,7 +137,7 @@ def _ds(g, name, data, dtype=None):
 
 def write_run(path, config: SimConfig, frames: list[Frame], rheology: dict | None = None,
               meta: dict | None = None, complete: bool = True) -> Path:
-    """Write a run file atomically (temporary file in the same directory + ``os.replace``).
+    """Write a run file atomically (:func:`fcn_env.fileio.atomic_write`).
 
     ``complete=False`` marks a checkpoint of an unfinished run (the sampler's ``.partial``
     files); :func:`read_run` refuses such a file unless ``allow_incomplete=True``.
@@ -156,10 +156,7 @@ def write_run(path, config: SimConfig, frames: list[Frame], rheology: dict | Non
     if len(set(lengths.values())) > 1:
         raise ValueError(f"rheology series must have equal lengths, got {lengths}")
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_write(path) as tmp:
         with h5py.File(tmp, "w") as f:
             f.attrs["format"] = _FORMAT
             f.attrs["format_version"] = FORMAT_VERSION
@@ -182,11 +179,6 @@ def write_run(path, config: SimConfig, frames: list[Frame], rheology: dict | Non
             for k, v in rheology.items():
                 _ds(gr, k, np.asarray(v).reshape(-1))
             f.attrs["complete"] = bool(complete)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
 
 

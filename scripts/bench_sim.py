@@ -28,6 +28,8 @@ import numpy as np  # noqa: E402
 
 from fcn_env import SimConfig, SimulationError, Simulator  # noqa: E402
 from fcn_env.analysis import block_average  # noqa: E402
+from fcn_env.fileio import atomic_write_text  # noqa: E402
+from fcn_env.geometry import periodic_difference_x  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "bench"
@@ -42,9 +44,7 @@ def save(name, data):
     OUT.mkdir(parents=True, exist_ok=True)
     data["_meta"] = {"python": platform.python_version(), "machine": platform.machine(),
                      "date": time.strftime("%Y-%m-%d %H:%M"), "command": " ".join(sys.argv)}
-    tmp = OUT / f"{name}.json.tmp"
-    tmp.write_text(json.dumps(data, indent=1, default=float))
-    os.replace(tmp, OUT / f"{name}.json")
+    atomic_write_text(OUT / f"{name}.json", json.dumps(data, indent=1, default=float))
     print(f"wrote {OUT / name}.json", flush=True)
 
 
@@ -223,8 +223,7 @@ def sec_convergence(args):
         ref_lab, ref_pos = table["predictor_corrector:0.00025"]
         for name, (lab, pos) in table.items():
             runs[name][f"label_agreement_{suffix}"] = float(np.mean(lab == ref_lab))
-            d = pos - ref_pos
-            d -= np.round(d / start.Lx) * start.Lx
+            d = periodic_difference_x(pos - ref_pos, start.Lx)
             runs[name][f"position_error_{suffix}"] = float(np.abs(d).max())
     save("convergence", {"short_strain": short, "tiny_strain": tiny, "long_strain": args.strain,
                          "runs": runs})
