@@ -135,6 +135,13 @@ class SimConfig:
     #: Measured (docs/benchmarks.md): 2e-3 biases eta_r ~20% low at phi = 0.76 while Z_mu
     #: moves ~1%; use <= 1e-3 for viscosities
     disp_max: float = 2e-3
+    #: the step never exceeds this fraction of the shortest relaxation time of a sticking
+    #: tangential (or rolling) spring, tau = zeta / (kt abar) (Simulator._spring_time_cap).
+    #: Explicit Euler is stable below 2 tau; without the cap (None) dense frictional samples
+    #: run at that edge whatever disp_max is, and their eta_r is biased low and does not
+    #: converge in disp_max (docs/convergence.md).  None is cheaper and keeps the contact
+    #: statistics (Z, Z_mu, FCN fraction) that the learning studies sample.
+    spring_dt_fraction: float | None = 1.0
     #: "euler" or "predictor_corrector"
     integrator: str = "euler"
     #: seed of the initial packing
@@ -205,6 +212,9 @@ class SimConfig:
         num("lub_delta", 0.0, 1.0, lo_open=True, allowed="regularisation must lie in (0, 1]")
         num("lub_max_gap", 0.0, 5.0, lo_open=True, allowed="reduced gap cutoff must lie in (0, 5]")
         num("disp_max", 0.0, 0.1, lo_open=True, allowed="displacement per step must lie in (0, 0.1] a")
+        if self.spring_dt_fraction is not None:
+            num("spring_dt_fraction", 0.0, 2.0, lo_open=True,
+                allowed="fraction of the spring relaxation time must lie in (0, 2] (None: no cap)")
         if self.integrator not in ("euler", "predictor_corrector"):
             raise _bad("integrator", self.integrator, "must be 'euler' or 'predictor_corrector'")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:

@@ -188,6 +188,37 @@ class Simulator:
             taus.append((aeff**2 / (config.lub_delta * abar) + aeff)
                         / config.pair_stiffness(ai, aj))
         self._dt_stable = 0.5 * min(taus)
+        self._dt_spring = self._spring_time_cap()
+
+    def _spring_time_cap(self):
+        """``spring_dt_fraction`` times the shortest relaxation time of a sticking spring.
+
+        A sticking tangential spring of stiffness ``kt * ks`` (``ks = abar`` under the LF-DEM law,
+        1 unscaled) relaxes through the frozen tangential lubrication and the drag of its
+        particle, ``zeta_t = a_i (g_YA(lambda) log(1/delta) + 1)``, in ``tau_t = zeta_t / (kt ks)``;
+        a rolling spring through ``zeta_r = 4/3 a_i^3 (g_YC(lambda) log(1/delta) + 1)`` with the
+        rolling lever: ``tau_r = zeta_r / (kr ks a_ij l_i)``.  Explicit Euler is stable for
+        dt < 2 tau; at the edge the velocities of sticking contacts oscillate, dt = disp_max/v
+        stays pinned there whatever disp_max is, and the spurious slip fluidises dense samples
+        (docs/convergence.md).  Returns inf when the cap is off or no spring exists.
+        """
+        cfg = self.config
+        if cfg.spring_dt_fraction is None or not (self.use_slide or self.use_roll):
+            return np.inf
+        amin, amax = float(self.radii.min()), float(self.radii.max())
+        log_d = np.log(1.0 / cfg.lub_delta)
+        taus = []
+        for ai, aj in ((amin, amin), (amin, amax), (amax, amin), (amax, amax)):
+            lam = aj / ai
+            ks = 0.5 * (ai + aj) if self.lfdem else 1.0
+            if self.use_slide:
+                taus.append(ai * (hydro.g_ya(lam) * log_d + 1.0) / (self.kt * ks))
+            if self.use_roll:
+                aij = 2.0 * ai * aj / (ai + aj)
+                lever = ai if self.lfdem else aij
+                taus.append(4.0 / 3.0 * ai**3 * (hydro.g_yc(lam) * log_d + 1.0)
+                            / (self.kr * ks * aij * lever))
+        return float(cfg.spring_dt_fraction * min(taus))
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -319,7 +350,7 @@ class Simulator:
         scale = max(vmax, vslip, rate)
         floor = cfg.jam_rate * (self.target_stress if cfg.control == "stress"
                                 else max(cfg.shear_rate, 1.0))
-        return min(cfg.disp_max / max(scale, floor), self._dt_stable)
+        return min(cfg.disp_max / max(scale, floor), self._dt_stable, self._dt_spring)
 
     # ------------------------------------------------------------------ stepping
     def step(self, dt_limit=None, strain_goal=None):

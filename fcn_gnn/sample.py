@@ -204,19 +204,17 @@ def sampling_key(sim_config: SimConfig, mode: str, n_frames: int, **mode_kwargs)
                                      sort_keys=True).encode()).hexdigest()[:16]
 
 
-#: SimConfig fields added after dataset format 2 that leave the data unchanged at their
-#: default value: they enter the cache key only when set to something else, so adding a
-#: field to SimConfig does not orphan every cached dataset.  A new field whose default changes
-#: the trajectories must NOT be listed here (bump FORMAT_VERSION instead).
-KEY_FIELDS_IF_NOT_DEFAULT: tuple = ()
+#: SimConfig fields added after dataset format 2, each with the value under which the
+#: simulator behaves as it did before the field existed: a config holding that value hashes as
+#: the field did not exist, so data sampled before the field was added keep their cache key.
+KEY_LEGACY_VALUES: dict = {"spring_dt_fraction": None}
 
 
 def _key_content(cfg: SimConfig, spec: SamplingSpec) -> dict:
     c = cfg.to_dict()
     c.pop("seed")
-    defaults = SimConfig()
-    for name in KEY_FIELDS_IF_NOT_DEFAULT:
-        if c.get(name) == getattr(defaults, name):
+    for name, legacy in KEY_LEGACY_VALUES.items():
+        if name in c and c[name] == legacy:
             c.pop(name)
     return {"config": c, "sampling": spec.relevant(), "fcn_env_version": fcn_env.__version__,
             "format_version": FORMAT_VERSION}

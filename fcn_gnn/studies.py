@@ -12,9 +12,10 @@ follows from it: changing a value below orphans the data sampled so far.
 
 Protocol (paper scale, DESIGN.md section 6 and the paper-studies issue):
 
-* N = 400, bidisperse 1 : 1.4, LF-DEM contact law, ``disp_max = 2e-3`` (the labels' statistics
-  do not move at finer steps: measured in docs/studies.md; eta_r is biased low there, see
-  docs/benchmarks.md), steady state after a warm-up strain of 1, a frame every 0.05 of strain.
+* N = 400, bidisperse 1 : 1.4, LF-DEM contact law, ``disp_max = 2e-3`` without the spring
+  time-step cap (``spring_dt_fraction=None``): the labels' statistics (FCN fraction, Z_mu) do not
+  move against the converged setting, while eta_r is biased low (docs/convergence.md), so the
+  studies' rheology panels are labelled as such; steady state after a warm-up strain of 1, a frame every 0.05 of strain.
 * ``phi_sigma``: CLM (F0 = 1), mu_s = 0.5, mu_r = 0; train at phi = 0.70 and 0.80, each at
   sigma/sigma0 = 5, 10, 50, 100; test at phi = 0.70 ... 0.80 at the training stress.
 * ``mu_s``: rate-independent (F0 = 0), sigma/sigma0 = 10; train at mu_s = 0.01 at phi = 0.70,
@@ -42,7 +43,7 @@ __all__ = ["BASE_SIM", "STEADY", "TRAIN_SEEDS", "TEST_SEEDS", "Condition", "Stud
 
 #: SimConfig fields shared by every study condition (a condition overrides some of them)
 BASE_SIM = dict(n_particles=400, size_ratio=1.4, stress=10.0, mu_s=0.5, mu_r=0.0,
-                critical_load=1.0, contact_law="lfdem", disp_max=2e-3)
+                critical_load=1.0, contact_law="lfdem", disp_max=2e-3, spring_dt_fraction=None)
 #: steady-state sampling: n_frames per start after warmup_strain, one every frame_interval
 STEADY = dict(mode="steady", n_frames=20, warmup_strain=1.0, frame_interval=0.05,
               rheology_interval=0.01)

@@ -54,6 +54,10 @@ __all__ = ["StudyError", "run_study", "main", "INPUT_SETS", "job_done"]
 
 ROOT = Path(__file__).resolve().parents[1]
 INPUT_SETS = ("paper", "engineered")
+#: model config (conf/model/) of each input set: the paper's inputs go to the DeepGCN whose
+#: edge encoder computes the surface gap from r and the radii inside the model (issue 8 §3);
+#: ``--model INPUTS=NAME`` chooses another (e.g. paper=deepgcn, the paper's linear encoder)
+DEFAULT_MODELS = {"paper": "deepgcn_gap", "engineered": "deepgcn"}
 
 
 class StudyError(ValueError):
@@ -87,9 +91,10 @@ def _group_label(fixed: dict) -> str:
     return "_".join(f"{k}{v:g}" for k, v in sorted(fixed.items())) or "all"
 
 
-def compose_train_cfg(inputs: str, overrides=()):
+def compose_train_cfg(inputs: str, overrides=(), model: str | None = None):
     """The trainer config of one input set: ``conf/train.yaml`` + ``+inputs=NAME`` +
-    ``overrides``, validated by the schema."""
+    ``model=MODEL`` (default :data:`DEFAULT_MODELS`) + ``overrides``, validated by the
+    schema."""
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
@@ -100,7 +105,8 @@ def compose_train_cfg(inputs: str, overrides=()):
     schema.register()
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("train", overrides=[f"+inputs={inputs}", *overrides])
+        cfg = compose("train", overrides=[f"+inputs={inputs}",
+                                          f"model={model or DEFAULT_MODELS[inputs]}", *overrides])
     return schema.validate(cfg)
 
 
@@ -224,7 +230,11 @@ def _train_job(job: dict) -> dict:
     for c in tests:
         paths = _paths(c, job["cache_dir"], True)
         jammed, n_j, n = _jammed(paths)
-        test_data.append((c, _graphs(c, paths, load_kw), jammed, n_j, n))
+        g = _graphs(c, paths, load_kw)
+        if not g and not jammed:
+            raise StudyError(f"{study}: test condition {c.name} has no frames in {paths[0].parent} "
+                             f"although fewer than half of its {n} starts jammed ({n_j})")
+        test_data.append((c, g, jammed, n_j, n))
     data_cpu, data_wall = time.process_time() - c0, time.perf_counter() - w0
 
     device = pick_device(str(tcfg.device))
@@ -259,7 +269,8 @@ def _train_job(job: dict) -> dict:
         save_model(model_dir, model.cpu(), graph_kwargs=gkw, meta={
             "study": study, "train_condition": train_c.name,
             "train": train_c.params(STUDIES[study].param), "sim": train_c.sim,
-            "sampling": train_c.sampling, "inputs": inputs, "n_train_graphs": len(tr),
+            "sampling": train_c.sampling, "inputs": inputs, "model_config": job["model_config"],
+            "n_train_graphs": len(tr),
             "n_val_graphs": len(va), "val_accuracy": val_acc,
             "best_epoch": fit_info["best_epoch"], "epochs_run": fit_info["epochs_run"]})
         model.to(device)
@@ -288,6 +299,7 @@ def _train_job(job: dict) -> dict:
                           **rheology_by_start(graphs)}
     eval_cpu, eval_wall = time.process_time() - c2, time.perf_counter() - w2
     rec = {"study": study, "train": train_c.name, "inputs": inputs,
+           "model_config": job["model_config"],
            "tests": [c.name for c in tests], "rows": rows, "rheology": rheo,
            "n_particles": n_part, "fit": fit_info,
            "cost": {"graphs": {"cpu_s": data_cpu, "wall_s": data_wall},
@@ -322,7 +334,8 @@ def _setup_logging(log_file, console=True):
 
 def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
               threads: int = 1, sample_workers: int = 2, inputs=INPUT_SETS, groups=None,
-              sample: bool = True, overrides=(), console: bool = True) -> dict:
+              sample: bool = True, overrides=(), console: bool = True,
+              models: dict | None = None) -> dict:
     """Run (or complete) study ``name``; returns ``{"rows": [...], "cost": {...},
     "skipped_jobs": [...], "ran_jobs": [...], "missing_data": [...]}`` (module docstring)."""
     if name not in STUDIES:
@@ -337,6 +350,8 @@ def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
     out = Path(results_dir) / name
     out.mkdir(parents=True, exist_ok=True)
     log_file = out / "study.log"
+    (out / "runs").mkdir(exist_ok=True)  # checkpoints and histories: not for git
+    (out / "runs" / ".gitignore").write_text("*\n")
     _setup_logging(log_file, console=console)
     t_start, c_start = time.perf_counter(), time.process_time()
     grouped = study.group_conditions()
@@ -350,10 +365,12 @@ def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
     for i in inputs:
         if i not in INPUT_SETS:
             raise StudyError(f"inputs entry {i!r} is invalid: allowed {list(INPUT_SETS)}")
+    models = {**DEFAULT_MODELS, **(models or {})}
     cfgs = {i: compose_train_cfg(i, ["trainer.tensorboard=false",
                                      f"trainer.progress={str(sys.stderr.isatty()).lower()}",
-                                     *overrides]) for i in inputs}
-    log.info("study %s: %d groups, inputs %s, cache %s", name, len(grouped), inputs, cache_dir)
+                                     *overrides], models[i]) for i in inputs}
+    log.info("study %s: %d groups, inputs %s (models %s), cache %s", name, len(grouped), inputs,
+             {i: models[i] for i in inputs}, cache_dir)
 
     # ---- sampling
     needed = {c.name: c for _, tr, te in grouped for c in [*tr, *te]}
@@ -392,7 +409,8 @@ def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
                              "cfg": OmegaConf.to_container(cfgs[i], resolve=True),
                              "model_dir": str(mdir), "run_dir": str(out / "runs" / key),
                              "rows_path": str(rpath), "cache_dir": str(cache_dir),
-                             "threads": threads, "log_file": str(log_file), "key": key})
+                             "threads": threads, "log_file": str(log_file), "key": key,
+                             "model_config": models[i]})
     t0 = time.perf_counter()
     if todo:
         log.info("%d training jobs (%d at a time, %d torch threads each)", len(todo),
@@ -570,6 +588,9 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1, help="torch threads per job (default 1)")
     ap.add_argument("--sample-workers", type=int, default=2)
     ap.add_argument("--inputs", nargs="+", default=list(INPUT_SETS), choices=INPUT_SETS)
+    ap.add_argument("--model", action="append", default=[], metavar="INPUTS=NAME",
+                    help="model config (conf/model/) of an input set; default "
+                         + ", ".join(f"{k}={v}" for k, v in DEFAULT_MODELS.items()))
     ap.add_argument("--group", action="append", default=None,
                     help="run only this group (repeatable), e.g. stress10; default: all")
     ap.add_argument("--no-sample", action="store_true",
@@ -584,8 +605,15 @@ def main(argv=None) -> int:
         print(json.dumps(bench_parallel(a.name, a.bench_parallel, cache, a.bench_epochs)))
         return 0
     try:
+        models = {}
+        for m in a.model:
+            k, sep, v = m.partition("=")
+            if not sep or k not in INPUT_SETS or not v:
+                raise StudyError(f"--model {m!r} is invalid: INPUTS=NAME with INPUTS in "
+                                 f"{list(INPUT_SETS)} and NAME a file of conf/model/")
+            models[k] = v
         res = run_study(a.name, a.results, a.cache_dir, a.jobs, a.threads, a.sample_workers,
-                        a.inputs, a.group, not a.no_sample, a.overrides)
+                        a.inputs, a.group, not a.no_sample, a.overrides, models=models)
     except (StudyError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

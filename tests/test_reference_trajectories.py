@@ -18,7 +18,9 @@ import pytest
 from fcn_env import SimConfig, Simulator
 
 DATA = Path(__file__).parent / "data" / "reference_trajectories.npz"
-BASE = dict(n_particles=100, phi=0.76, stress=10.0, seed=4, disp_max=2e-3)
+# spring_dt_fraction=None: the time-step rule the references were recorded with; "euler_cap" is
+# the spring time-step cap (recorded when the cap was added)
+BASE = dict(n_particles=100, phi=0.76, stress=10.0, seed=4, disp_max=2e-3, spring_dt_fraction=None)
 #: name -> config changes; each run is sheared by STRAIN from its seed's packing
 RUNS = {
     "euler": {},
@@ -27,12 +29,13 @@ RUNS = {
     "pc_mu_r": dict(integrator="predictor_corrector", mu_r=0.1),
     "euler_F0_0": dict(critical_load=0.0),
     "pc_F0_0": dict(integrator="predictor_corrector", critical_load=0.0),
+    "euler_cap": dict(spring_dt_fraction=1.0),
 }
 STRAIN = 0.1
 
 
 def run(name):
-    sim = Simulator(SimConfig(**BASE, **RUNS[name]))
+    sim = Simulator(SimConfig(**{**BASE, **RUNS[name]}))
     sim.advance(strain=STRAIN)
     return {"positions": sim.pos.copy(), "angles": sim.angles.copy(),
             "steps": np.array(sim.steps), "strain": np.array(sim.strain),

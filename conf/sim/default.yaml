@@ -19,6 +19,7 @@ kr_ratio: 0.5
 lub_delta: 0.001
 lub_max_gap: 0.5
 disp_max: 0.002
+spring_dt_fraction: 1.0
 integrator: euler
 aspect: 1.0
 skin: 0.4
