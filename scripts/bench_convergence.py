@@ -20,8 +20,10 @@ Averages over the measuring window (per-step series of the simulator):
   is the standard error of the per-start window means (independent starts).
 
 The binding step limit is read off the steps taken: a step whose dt equals the contacts'
-stability cap (``Simulator._dt_stable``) was set by the spring limit, any other by ``disp_max``
-(or by landing on a requested strain, at most one step per block).
+caps (``Simulator._dt_stable``, normal modes, and ``Simulator._dt_spring``, the sticking-spring
+cap of ``SimConfig.spring_dt_fraction``) was set by the springs, any other by ``disp_max`` (or by
+landing on a requested strain, at most one step per observation).  ``--spring-dt-fraction``
+sweeps the cap ('none' = the old rule, dt set by disp_max alone).
 
 Usage::
 
@@ -57,14 +59,20 @@ DISP_MAX = (4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4)
 SEEDS = (11, 12, 13)
 
 
-def run_path(scene, integrator, dm, seed) -> Path:
-    return OUT / f"{scene}_{integrator}_dm{dm:g}_seed{seed}.json"
+def run_path(scene, integrator, dm, seed, frac=None) -> Path:
+    cap = "" if frac is None else f"_cap{frac:g}"
+    return OUT / f"{scene}_{integrator}_dm{dm:g}{cap}_seed{seed}.json"
 
 
-def one_run(scene, integrator, dm, seed, warmup, window, block, label_interval=0.05) -> dict:
+def one_run(scene, integrator, dm, seed, frac, warmup, window, block,
+            label_interval=0.05) -> dict:
     from fcn_env import SimConfig, Simulator
 
-    cfg = SimConfig(**BASE, **SCENES[scene], integrator=integrator, disp_max=dm, seed=seed)
+    extra = {} if frac is None else {"spring_dt_fraction": frac}
+    if frac is None and "spring_dt_fraction" in SimConfig.__dataclass_fields__:
+        extra = {"spring_dt_fraction": None}
+    cfg = SimConfig(**BASE, **SCENES[scene], integrator=integrator, disp_max=dm, seed=seed,
+                    **extra)
     sim = Simulator(cfg)
     c0 = time.process_time()
     sim.advance(strain=warmup)
@@ -106,10 +114,12 @@ def one_run(scene, integrator, dm, seed, warmup, window, block, label_interval=0
     eta_step = sim.target_stress / rate
     ok = np.isfinite(eta_step) & (dt > 0)
     stable = float(getattr(sim, "_dt_stable", np.nan))
-    spring_bound = np.isclose(dt, stable, rtol=1e-9, atol=0.0)
+    cap = min(stable, float(getattr(sim, "_dt_spring", np.inf)))
+    spring_bound = np.isclose(dt, cap, rtol=1e-9, atol=0.0)
     strain_done = float(g[-1] - g[0])
     return dict(
-        scene=scene, integrator=integrator, disp_max=dm, seed=seed, warmup=warmup,
+        scene=scene, integrator=integrator, disp_max=dm, seed=seed, spring_dt_fraction=frac,
+        dt_spring_cap=float(getattr(sim, "_dt_spring", np.inf)), warmup=warmup,
         window=window, block=block, jammed=jammed, strain_measured=strain_done,
         eta_t=float(np.sum(eta_step[ok] * dt[ok]) / np.sum(dt[ok])) if ok.any() else None,
         eta_g=float(sim.target_stress * (t[-1] - t[0]) / strain_done) if strain_done > 0
@@ -125,11 +135,11 @@ def one_run(scene, integrator, dm, seed, warmup, window, block, label_interval=0
         kn=cfg.kn_value, date=time.strftime("%Y-%m-%d %H:%M"))
 
 
-def _job(scene, integrator, dm, seed, warmup, window, block):
-    p = run_path(scene, integrator, dm, seed)
+def _job(scene, integrator, dm, seed, frac, warmup, window, block):
+    p = run_path(scene, integrator, dm, seed, frac)
     if p.exists():
         return json.loads(p.read_text())
-    res = one_run(scene, integrator, dm, seed, warmup, window, block)
+    res = one_run(scene, integrator, dm, seed, frac, warmup, window, block)
     OUT.mkdir(parents=True, exist_ok=True)
     tmp = p.with_name(p.name + f".{os.getpid()}.tmp")
     tmp.write_text(json.dumps(res, indent=1))
@@ -140,14 +150,16 @@ def _job(scene, integrator, dm, seed, warmup, window, block):
 def cmd_run(a):
     from joblib import Parallel, delayed
 
-    jobs = [(sc, integ, dm, seed) for sc in a.scenes for integ in a.integrators
-            for dm in a.disp_max for seed in a.seeds]
-    todo = [j for j in jobs if not run_path(*j).exists()]
+    fracs = [None if f == "none" else float(f) for f in a.spring_dt_fraction]
+    jobs = [(sc, integ, dm, seed, fr) for sc in a.scenes for integ in a.integrators
+            for fr in fracs for dm in a.disp_max for seed in a.seeds]
+    todo = [j for j in jobs if not run_path(*j[:4], j[4]).exists()]
     print(f"{len(jobs)} runs, {len(jobs) - len(todo)} done, {len(todo)} to go", flush=True)
     gen = Parallel(n_jobs=a.workers, return_as="generator")(
         delayed(_job)(*j, a.warmup, a.window, a.block) for j in todo)
     for k, r in enumerate(gen, 1):
         print(f"[{k}/{len(todo)}] {r['scene']} {r['integrator']} dm={r['disp_max']:g} "
+              f"cap={r.get('spring_dt_fraction')} "
               f"seed={r['seed']}: eta_g={r['eta_g']} Z_mu={r['Z_mu']} jammed={r['jammed']} "
               f"{r['cpu_per_strain']:.1f} CPU-s/strain, spring-bound {r['spring_bound_fraction']:.2f}",
               flush=True)
@@ -165,11 +177,17 @@ def cmd_report(a):
     runs = [json.loads(p.read_text()) for p in sorted(OUT.glob("*.json"))]
     groups = {}
     for r in runs:
-        groups.setdefault((r["scene"], r["integrator"], r["disp_max"]), []).append(r)
+        r.setdefault("spring_dt_fraction", None)
+        groups.setdefault((r["scene"], r["integrator"], r["spring_dt_fraction"], r["disp_max"]),
+                          []).append(r)
     rows = []
-    for (scene, integ, dm), rs in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1],
-                                                                          -kv[0][2])):
-        row = dict(scene=scene, integrator=integ, disp_max=dm, n_starts=len(rs),
+    def order(kv):
+        scene, integ, frac, dm = kv[0]
+        return (scene, integ, -1.0 if frac is None else -frac, -dm)
+
+    for (scene, integ, frac, dm), rs in sorted(groups.items(), key=order):
+        row = dict(scene=scene, integrator=integ, spring_dt_fraction=frac, disp_max=dm,
+                   n_starts=len(rs),
                    jammed=sum(bool(r["jammed"]) for r in rs))
         flowing = [r for r in rs if not r["jammed"]]
         for key in ("eta_g", "eta_t", "Z", "Z_mu", "prevalence", "sliding_fraction",
@@ -184,7 +202,9 @@ def cmd_report(a):
                and r["eta_g"] is not None]
         if not sub:
             continue
-        finest = min(sub, key=lambda r: r["disp_max"])
+        # reference: the smallest spring cap fraction, then the smallest disp_max
+        finest = min(sub, key=lambda r: (r["spring_dt_fraction"] is None,
+                                         r["spring_dt_fraction"] or 0.0, r["disp_max"]))
         for r in sub:
             r["eta_g_rel_to_finest"] = r["eta_g"] / finest["eta_g"]
     summary = dict(rows=rows, warmup=runs[0]["warmup"] if runs else None,
@@ -201,9 +221,9 @@ def cmd_report(a):
              "independent starts (flowing starts only; jammed starts counted apart).  'spring' = "
              "fraction of steps whose dt was set by the contact stability cap rather than "
              "disp_max.", "",
-             "| scene | integrator | disp_max | starts (jammed) | η_g | η_t | Z | Z_μ | "
+             "| scene | integrator | spring cap | disp_max | starts (jammed) | η_g | η_t | Z | Z_μ | "
              "FCN fraction | sliding | η_g / finest | spring | CPU-s/strain |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
 
     def f(m, se, fmt="{:.3g}"):
         if m is None:
@@ -212,7 +232,9 @@ def cmd_report(a):
 
     for r in rows:
         lines.append(
-            f"| {r['scene']} | {r['integrator']} | {r['disp_max']:g} | {r['n_starts']} "
+            f"| {r['scene']} | {r['integrator']} | "
+            f"{'none' if r['spring_dt_fraction'] is None else r['spring_dt_fraction']} | "
+            f"{r['disp_max']:g} | {r['n_starts']} "
             f"({r['jammed']}) | {f(r['eta_g'], r['eta_g_se'])} | {f(r['eta_t'], r['eta_t_se'])} "
             f"| {f(r['Z'], r['Z_se'])} | {f(r['Z_mu'], r['Z_mu_se'])} | "
             f"{f(r['prevalence'], r['prevalence_se'])} | "
@@ -230,12 +252,15 @@ def cmd_report(a):
         fig, ax = plt.subplots(figsize=(5.5, 4))
         for scene in sorted({r["scene"] for r in rows}):
             for integ in sorted({r["integrator"] for r in rows}):
-                sub = [r for r in rows if r["scene"] == scene and r["integrator"] == integ
-                       and r["eta_g"] is not None]
-                if sub:
-                    ax.errorbar([r["disp_max"] for r in sub], [r["eta_g"] for r in sub],
-                                yerr=[r["eta_g_se"] or 0 for r in sub], marker="o", capsize=3,
-                                label=f"{scene} {integ}")
+                for frac in sorted({r["spring_dt_fraction"] for r in rows},
+                                   key=lambda f: -1 if f is None else f):
+                    sub = [r for r in rows if r["scene"] == scene and r["integrator"] == integ
+                           and r["eta_g"] is not None and r["spring_dt_fraction"] == frac]
+                    if sub:
+                        ax.errorbar([r["disp_max"] for r in sub], [r["eta_g"] for r in sub],
+                                    yerr=[r["eta_g_se"] or 0 for r in sub], marker="o",
+                                    capsize=3, ls="--" if frac is None else "-",
+                                    label=f"{scene} {integ} cap={frac}")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("disp_max (a)")
@@ -257,6 +282,8 @@ def main(argv=None):
                     choices=["euler", "predictor_corrector"])
     ap.add_argument("--disp-max", nargs="+", type=float, default=list(DISP_MAX))
     ap.add_argument("--seeds", nargs="+", type=int, default=list(SEEDS))
+    ap.add_argument("--spring-dt-fraction", nargs="+", default=["1.0"],
+                    help="values of SimConfig.spring_dt_fraction ('none': no spring time cap)")
     ap.add_argument("--warmup", type=float, default=1.0)
     ap.add_argument("--window", type=float, default=2.0)
     ap.add_argument("--block", type=float, default=0.5)
