@@ -250,3 +250,27 @@ def test_studies_doc_is_generated_from_the_summaries(smoke, tmp_path):
     lo, hi = r["accuracy_ci"]
     assert f"{r['accuracy']:.4f} [{lo:.3f}, {hi:.3f}] / {r['mcc']:.3f}" in text
     assert "](../demo/accuracy_vs_phi.png)" in text and "| training |" in text
+
+
+def test_no_sample_skips_conditions_missing_from_the_cache(tmp_path):
+    res = run_study("smoke", tmp_path / "r", tmp_path / "empty_cache", sample=False,
+                    console=False)
+    assert sorted(res["missing_data"]) == sorted(c.name for c in STUDIES["smoke"].conditions())
+    assert res["ran_jobs"] == [] and res["rows"] == []
+    assert json.loads((tmp_path / "r/smoke/summary.json").read_text()) == []
+    assert not list((tmp_path / "empty_cache").rglob("*.h5"))
+
+
+def test_study_command_line(tmp_path):
+    base = [sys.executable, "-m", "fcn_gnn.study", "smoke", "--results", str(tmp_path),
+            "--cache-dir", str(tmp_path / "c"), "--no-sample"]
+    p = subprocess.run(base + ["--group", "stress7"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 2 and "groups ['stress7'] are not groups of study 'smoke'" in p.stderr
+    p = subprocess.run(base + ["--model", "paper", "trainer.max_epochs=1"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and "--model 'paper' is invalid: INPUTS=NAME" in p.stderr
+    p = subprocess.run(base + ["trainer.max_epochs=1"], cwd=ROOT, capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "0 rows" in p.stdout and (tmp_path / "smoke" / "study.log").is_file()
