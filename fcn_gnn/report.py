@@ -278,6 +278,8 @@ def write_studies_doc(results_dir: Path, doc_path: Path, studies) -> Path:
                      f"{b['jobs2_threads1_wall_s']:.1f} |")
         parts.append(f"| 1 job x 2 torch threads, one after the other (`--jobs 1 --threads 2`) | "
                      f"{b['jobs1_threads2_wall_s']:.1f} |\n")
+        if b.get("note"):
+            parts.append(b["note"] + "\n")
     atomic_text(doc_path, "\n".join(parts))
     return doc_path
 
