@@ -20,6 +20,7 @@ from fcn_env.graph import (
     build_graph,
     edge_contact_states,
 )
+from fcn_env.observables import edge_labels
 
 __all__ = ["REWARDS", "ShearSuspensionEnv"]
 
@@ -418,7 +419,7 @@ class ShearSuspensionEnv(gym.Env):
             "Z": float(o.Z),
             "Z_mu": float(o.Z_mu),
             "node_labels": np.array(o.node_labels, dtype=np.int8),
-            "edge_labels": (states >= 2).astype(np.int8),
+            "edge_labels": edge_labels(states),
             "contact_state": states,
             "contact_pairs": np.array(o.contact_pairs, dtype=np.int64),
             "contact_states": np.array(o.contact_states, dtype=np.int8),

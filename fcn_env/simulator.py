@@ -26,15 +26,23 @@ from dataclasses import dataclass, field
 import h5py
 import numpy as np
 
-from fcn_env import contacts, hydro
+from fcn_env import hydro, observables
 from fcn_env.config import ConfigError, SimConfig, given_box
+from fcn_env.evaluation import EvaluationError, ForceModel, evaluate
 from fcn_env.fileio import array_checksum, atomic_write
-from fcn_env.geometry import bidisperse_radii, box_for, check_disks, wrap_positions
-from fcn_env.neighbors import find_pairs, list_is_stale, pair_separations
+from fcn_env.geometry import (
+    bidisperse_radii,
+    box_for,
+    check_disks,
+    lees_edwards_shift,
+    wrap_positions,
+)
+from fcn_env.integrators import INTEGRATORS
 from fcn_env.packing import random_packing
+from fcn_env.pairlist import PairList
 from fcn_env.solver import ResistanceSolver
 
-SIX_PI = 6.0 * np.pi
+SIX_PI = observables.SIX_PI
 #: phase timers (``Simulator.timings``) count CPU time of this thread, so a busy machine does not
 #: inflate them; ``advance()`` reports wall time separately
 _cpu = _time.thread_time
@@ -97,23 +105,6 @@ class Observation:
         return [k for k in self.__dataclass_fields__]
 
 
-@dataclass
-class _Eval:
-    """Everything one force/velocity evaluation produces."""
-
-    shear_rate: float
-    U: np.ndarray
-    U_H: np.ndarray
-    U_C: np.ndarray
-    dx: np.ndarray
-    dy: np.ndarray
-    r: np.ndarray
-    n_contact: int
-    max_overlap: float
-    sigma_H: float
-    sigma_C: float
-
-
 class Simulator:
     """2D LF-DEM simulation of a sheared bidisperse suspension (see module docstring).
 
@@ -162,7 +153,9 @@ class Simulator:
         self.solver = ResistanceSolver(config.solver, config.refactor_iters, config.solver_rtol)
         self._X0 = np.zeros((2, 3 * self.n))
         self._rheo = {k: [] for k in ("strain", "time", "shear_rate", "eta_r", "Z", "Z_mu")}
-        self.r_list = 2.0 * self.radii.max() * (1.0 + 0.5 * config.lub_max_gap) + config.skin
+        self.model = ForceModel.from_config(config, self.radii, (self.Lx, self.Ly))
+        self.pairlist = PairList(self.radii, (self.Lx, self.Ly), config.lub_max_gap, config.skin)
+        self.r_list = self.pairlist.r_list
         if min(self.Lx, self.Ly) < 2.0 * self.r_list:
             raise ConfigError(
                 f"box {self.Lx:.4g} x {self.Ly:.4g} a is smaller than twice the pair-list range "
@@ -170,10 +163,7 @@ class Simulator:
                 f"+ skin, a_max={self.radii.max():g}, lub_max_gap={config.lub_max_gap}, "
                 f"skin={config.skin}): the minimum image would not be unique; use a larger box "
                 f"(more particles or lower phi) or a smaller lub_max_gap / skin")
-        self.pairs = np.zeros((0, 2), dtype=np.int64)
-        self.keys = np.zeros(0, dtype=np.int64)
-        self.xi = np.zeros((0, 2))
-        self.psi = np.zeros((0, 2))
+        self._integrate = INTEGRATORS[config.integrator]
         self._rebuild_list()
         self.last_eta_r = float("nan")
         # Explicit springs: when the flow is slow, disp_max alone would let dt grow past the
@@ -245,7 +235,7 @@ class Simulator:
         sim = cls(cfg, _arrays=(pos, rad, box, np.asarray(angles, dtype=np.float64)))
         if strain:
             sim.strain = float(strain)
-            sim.keys = np.zeros(0, dtype=np.int64)
+            sim.pairlist.keys = np.zeros(0, dtype=np.int64)
             sim._rebuild_list()
         return sim
 
@@ -256,82 +246,51 @@ class Simulator:
 
     @property
     def shift(self) -> float:
-        return float(np.fmod(self.strain * self.Ly, self.Lx) % self.Lx)
+        """Lees–Edwards offset ``strain * Ly mod Lx`` of the image above the box."""
+        return lees_edwards_shift(self.strain, self.Lx, self.Ly)
 
     def _shift_at(self, strain):
-        return float(np.fmod(strain * self.Ly, self.Lx) % self.Lx)
+        return lees_edwards_shift(strain, self.Lx, self.Ly)
 
     @property
     def state(self) -> SimState:
         return SimState(self.pos.copy(), self.angles.copy(), self.radii.copy(), self.box,
                         float(self.strain), float(self.time), self.shift)
 
-    # ------------------------------------------------------------------ neighbour list
+    # ------------------------------------------------------------------ pair list
+    #: the pair list's arrays, by their historical names (read-only views of the pieces)
+    pairs = property(lambda self: self.pairlist.pairs)
+    keys = property(lambda self: self.pairlist.keys)
+    xi = property(lambda self: self.pairlist.xi)
+    psi = property(lambda self: self.pairlist.psi)
+    _disp = property(lambda self: self.pairlist.disp)
+    _strain_at_build = property(lambda self: self.pairlist.strain_at_build)
+    indptr = property(lambda self: self.pairlist.indptr)
+    indices = property(lambda self: self.pairlist.indices)
+    cstate = property(lambda self: self.pairlist.buf.cstate)
+    coef = property(lambda self: self.pairlist.buf.coef)
+    data = property(lambda self: self.pairlist.buf.data)
+
     def _rebuild_list(self):
         t0 = _cpu()
-        cfg = self.config
-        wrap_positions(self.pos, self.Lx, self.Ly, self.shift)
-        pairs = find_pairs(self.pos, self.radii, self.box, self.shift, cfg.lub_max_gap,
-                           skin=cfg.skin)
-        keys = pairs[:, 0] * self.n + pairs[:, 1]
-        xi = np.zeros((len(pairs), 2))
-        psi = np.zeros((len(pairs), 2))
-        contacts.transfer_springs(self.keys, self.xi, self.psi, keys, xi, psi)
-        self.pairs, self.keys, self.xi, self.psi = pairs, keys, xi, psi
-        self._rebuild_list_from(pairs)
+        self.pairlist.rebuild(self.pos, self.strain, self.shift)
+        self.solver.set_pattern(self.pairlist.indptr, self.pairlist.indices)
         self.timings["neighbors"] += _cpu() - t0
 
     def _list_stale(self):
-        d = np.sqrt((self._disp**2).sum(axis=1).max()) if self.n else 0.0
-        return list_is_stale(d, self.strain - self._strain_at_build, self.r_list,
-                             self.config.skin)
+        return self.pairlist.stale(self.strain)
 
     # ------------------------------------------------------------------ one evaluation
-    def _evaluate(self, pos, strain, xi, psi, solver, X0, target_stress, shear_rate):
-        """Forces, velocities and stress control at (pos, strain, springs); caps springs."""
-        cfg = self.config
-        tm = self.timings
-        t0 = _cpu()
-        dx, dy, r, _k = pair_separations(pos, self.pairs, self.Lx, self.Ly, self._shift_at(strain))
-        S_c = np.zeros((2, 2))
-        n_contact, max_ov = contacts.contact_forces(
-            self.radii, self.pairs, dx, dy, r, xi, psi, self.kn, self.kt, self.kr,
-            cfg.mu_s, cfg.mu_r, cfg.critical_load, self.use_slide, self.use_roll, self.lfdem,
-            self.F_C, self.fn, self.ft, self.fr, self.cstate, self.rcap, S_c)
-        t1 = _cpu()
-        hydro.assemble(self.radii, self.pairs, dx, dy, r, cfg.lub_delta, cfg.lub_max_gap,
-                       self.indptr, self.loc_ii, self.loc_ij, self.loc_ji, self.data,
-                       self.F_E, self.coef)
-        t2 = _cpu()
-        B = np.empty((2, 3 * self.n))
-        B[0] = self.F_E
-        B[1] = self.F_C
-        B[1] += self.external_force.reshape(-1)
-        X = solver.solve(self.data, B, X0)
-        t3 = _cpu()
-        U_H, U_C = X[0], X[1]
-        S_H = hydro.lubrication_forces(self.pairs, dx, dy, r, self.coef, U_H, 1.0, self.flub)
-        S_C = hydro.lubrication_forces(self.pairs, dx, dy, r, self.coef, U_C, 0.0, self.flub)
-        V = self.volume
-        # xy components of -sym(virial)/V in code units; solvent 2 eta0 E: eta0 = 1/(6 pi)
-        sig_H = 1.0 / SIX_PI - 0.5 * (S_H[0, 1] + S_H[1, 0]) / V
-        sig_C = -0.5 * (S_C[0, 1] + S_C[1, 0] + S_c[0, 1] + S_c[1, 0]) / V
-        if cfg.control == "stress":
-            gd = (target_stress / SIX_PI - sig_C) / sig_H
-        else:
-            gd = shear_rate
-        U = gd * U_H + U_C
-        tm["contacts"] += t1 - t0
-        tm["assembly"] += t2 - t1
-        tm["solve"] += t3 - t2
-        tm["stress"] += _cpu() - t3
-        if not (np.isfinite(gd) and np.all(np.isfinite(U))):
-            raise SimulationError(self._diagnose("non-finite velocities", max_ov, gd))
-        if max_ov > cfg.max_overlap_abort:
-            raise SimulationError(self._diagnose(
-                f"overlap {max_ov:.3g} a exceeds max_overlap_abort={cfg.max_overlap_abort}",
-                max_ov, gd))
-        return _Eval(gd, U, U_H, U_C, dx, dy, r, n_contact, max_ov, sig_H, sig_C)
+    def _evaluate_at(self, pos, strain, xi, psi, solver, X0, with_slip=True):
+        """:func:`fcn_env.evaluation.evaluate` at this simulator's pair list, force model,
+        target and external force; a failure becomes a SimulationError with a diagnosis."""
+        try:
+            return evaluate(self.model, self.pairlist, pos, strain, self._shift_at(strain), xi,
+                            psi, solver, X0, self.target_stress, self.shear_rate,
+                            self.external_force, self.timings, with_slip=with_slip)
+        except EvaluationError as e:
+            what, max_ov, gd = e.args
+            raise SimulationError(self._diagnose(what, max_ov, gd)) from None
 
     def _diagnose(self, what, max_ov, gd):
         cfg = self.config
@@ -362,10 +321,7 @@ class Simulator:
         if self._list_stale():
             self._rebuild_list()
         cfg = self.config
-        if cfg.integrator == "euler":
-            ev, dt = self._step_euler(dt_limit, strain_goal)
-        else:
-            ev, dt = self._step_pc(dt_limit, strain_goal)
+        ev, dt = self._integrate(self, dt_limit, strain_goal)
         self.steps += 1
         self.shear_rate = ev.shear_rate
         # shear jamming: over a window of time long enough to shear by jam_strain at the
@@ -377,102 +333,21 @@ class Simulator:
             if span >= cfg.jam_strain / rate_c:
                 self.jammed = bool((self.strain - self._jam_g0) / span < rate_c)
                 self._jam_t0, self._jam_g0 = self.time, self.strain
-            eta = self.target_stress / ev.shear_rate if ev.shear_rate != 0 else np.inf
+            eta = observables.eta_r(self.target_stress, ev.shear_rate)
         else:
-            sig = ev.shear_rate * ev.sigma_H + ev.sigma_C
-            eta = sig / (ev.shear_rate / SIX_PI) if ev.shear_rate != 0 else np.nan
+            eta = observables.eta_r(SIX_PI * (ev.shear_rate * ev.sigma_H + ev.sigma_C),
+                                    ev.shear_rate)
         self.last_eta_r = float(eta)
         nf = int(np.count_nonzero(self.cstate >= 2))
+        z, z_mu = observables.coordination_numbers(self.n, ev.n_contact, nf)
         rh = self._rheo
         rh["strain"].append(self.strain)
         rh["time"].append(self.time)
         rh["shear_rate"].append(ev.shear_rate)
         rh["eta_r"].append(eta)
-        rh["Z"].append(2.0 * ev.n_contact / self.n)
-        rh["Z_mu"].append(2.0 * nf / self.n)
+        rh["Z"].append(z)
+        rh["Z_mu"].append(z_mu)
         return dt
-
-    def _velocities_and_slip(self, pos, strain, xi, psi, solver, X0):
-        ev = self._evaluate(pos, strain, xi, psi, solver, X0, self.target_stress, self.shear_rate)
-        vslip = contacts.contact_velocities(
-            self.radii, self.pairs, ev.dx, ev.dy, ev.r, self.cstate, ev.U, ev.shear_rate,
-            self.use_slide, self.use_roll, self.slip, self.roll)
-        return ev, vslip
-
-    def _move(self, pos, ang, U, gd, y_affine, dt):
-        pos[:, 0] += (U[0::3] + gd * y_affine) * dt
-        pos[:, 1] += U[1::3] * dt
-        ang += (U[2::3] - 0.5 * gd) * dt
-
-    def _limit_dt(self, dt, gd, dt_limit, strain_goal):
-        if dt_limit is not None:
-            dt = min(dt, dt_limit)
-        if strain_goal is not None and gd > 0:
-            dt = min(dt, max(strain_goal - self.strain, 0.0) / gd)
-        return dt
-
-    def _step_euler(self, dt_limit, strain_goal):
-        ev, vslip = self._velocities_and_slip(self.pos, self.strain, self.xi, self.psi,
-                                              self.solver, self._X0)
-        t0 = _cpu()
-        self._X0[0] = ev.U_H
-        self._X0[1] = ev.U_C
-        dt = self._limit_dt(self._timestep(ev, vslip), ev.shear_rate, dt_limit, strain_goal)
-        contacts.advance_springs(self.cstate, self.xi, self.psi, self.slip, self.roll, dt,
-                                 self.use_slide, self.use_roll)
-        self._move(self.pos, self.angles, ev.U, ev.shear_rate, self.pos[:, 1].copy(), dt)
-        self._disp[:, 0] += ev.U[0::3] * dt
-        self._disp[:, 1] += ev.U[1::3] * dt
-        self.strain += ev.shear_rate * dt
-        self.time += dt
-        wrap_positions(self.pos, self.Lx, self.Ly, self.shift)
-        self.timings["integrate"] += _cpu() - t0
-        return ev, dt
-
-    def _step_pc(self, dt_limit, strain_goal):
-        pos0 = self.pos.copy()
-        ang0 = self.angles.copy()
-        ev0, vslip0 = self._velocities_and_slip(self.pos, self.strain, self.xi, self.psi,
-                                                self.solver, self._X0)
-        self._X0[0] = ev0.U_H
-        self._X0[1] = ev0.U_C
-        # the corrected shear rate is not known yet: the goal is met to O(dt^2) only
-        dt = self._limit_dt(self._timestep(ev0, vslip0), ev0.shear_rate, dt_limit, strain_goal)
-        fr0 = self.cstate >= 2
-        slip0 = self.slip.copy()
-        roll0 = self.roll.copy()
-        xi0 = self.xi.copy()
-        psi0 = self.psi.copy()
-        # predictor
-        pos1 = pos0.copy()
-        ang1 = ang0.copy()
-        self._move(pos1, ang1, ev0.U, ev0.shear_rate, pos0[:, 1], dt)
-        xi1 = xi0 + slip0 * dt * fr0[:, None]
-        psi1 = psi0 + roll0 * dt * fr0[:, None]
-        strain1 = self.strain + ev0.shear_rate * dt
-        ev1, _v = self._velocities_and_slip(pos1, strain1, xi1, psi1, self.solver, self._X0)
-        t0 = _cpu()
-        fr1 = (self.cstate >= 2)[:, None]
-        # corrector: trapezoidal average of the two velocity evaluations
-        self.pos[:] = pos0
-        self.angles[:] = ang0
-        self._move(self.pos, self.angles, ev0.U, ev0.shear_rate, pos0[:, 1], 0.5 * dt)
-        self._move(self.pos, self.angles, ev1.U, ev1.shear_rate, pos1[:, 1], 0.5 * dt)
-        keep = fr0[:, None]
-        self.xi[:] = xi0 + 0.5 * dt * (slip0 * keep + self.slip * fr1 * keep)
-        self.psi[:] = psi0 + 0.5 * dt * (roll0 * keep + self.roll * fr1 * keep)
-        Ua = 0.5 * (ev0.U + ev1.U)
-        self._disp[:, 0] += Ua[0::3] * dt
-        self._disp[:, 1] += Ua[1::3] * dt
-        gd = 0.5 * (ev0.shear_rate + ev1.shear_rate)
-        self.strain += gd * dt
-        self.time += dt
-        wrap_positions(self.pos, self.Lx, self.Ly, self.shift)
-        # the shear rate reported for this step is the one used on average
-        ev1.shear_rate = gd
-        ev1.U = Ua
-        self.timings["integrate"] += _cpu() - t0
-        return ev1, dt
 
     def advance(self, strain=None, time=None, progress=False, stop_on_jam=True):
         """Advance by a strain increment or a time increment (exactly one of them).
@@ -531,8 +406,8 @@ class Simulator:
         return out
 
     def observe(self) -> Observation:
-        """Contacts, forces, stresses and labels of the current configuration (no side effects)."""
-        cfg = self.config
+        """Contacts, forces, stresses and labels of the current configuration (no side effects
+        on the trajectory: a fresh direct solve on copies of the stretches)."""
         if self._list_stale():
             self._rebuild_list()
         xi = self.xi.copy()
@@ -540,62 +415,40 @@ class Simulator:
         solver = ResistanceSolver("direct")
         solver.set_pattern(self.indptr, self.indices)
         saved_t = dict(self.timings)
-        ev = self._evaluate(self.pos, self.strain, xi, psi, solver, None, self.target_stress,
-                            self.shear_rate)
+        ev = self._evaluate_at(self.pos, self.strain, xi, psi, solver, None, with_slip=False)
         self.timings = saved_t
+        b = self.pairlist.buf
         gd = ev.shear_rate
-        V = self.volume
-        S_lub = hydro.lubrication_forces(self.pairs, ev.dx, ev.dy, ev.r, self.coef, ev.U, gd,
-                                         self.flub)
-        inc = self.cstate > 0
-        idx = np.nonzero(inc)[0]
+        S_lub = hydro.lubrication_forces(self.pairs, ev.dx, ev.dy, ev.r, b.coef, ev.U, gd,
+                                         b.flub)
+        idx = np.nonzero(b.cstate > 0)[0]
         pairs = self.pairs[idx]
         dxy = np.column_stack([ev.dx[idx], ev.dy[idx]])
         nvec = dxy / ev.r[idx, None]
-        fn = self.fn[idx]
-        ft = self.ft[idx]
-
-        def part(S):
-            S = -0.5 * (S + S.T) / V
-            return SIX_PI * S  # sigma0 units
-
-        S_n = dxy.T @ (fn[:, None] * nvec)
-        S_t = dxy.T @ ft
-        parts = {
-            "solvent": gd * np.array([[0.0, 1.0], [1.0, 0.0]]),
-            "lubrication": part(S_lub),
-            "contact_normal": part(S_n),
-            "contact_tangential": part(S_t),
-        }
+        fn = b.fn[idx]
+        ft = b.ft[idx]
+        parts = observables.stress_parts(gd, self.volume, S_lub, dxy.T @ (fn[:, None] * nvec),
+                                         dxy.T @ ft)
         stress = sum(parts.values())
-        states = self.cstate[idx].astype(np.int8)
-        fric = states >= 2
-        n = self.n
-        zc = np.bincount(pairs.ravel(), minlength=n)
-        zf = np.bincount(pairs[fric].ravel(), minlength=n)
-        node = (zf > 0).astype(np.int8)
-        nonrattler = zf >= 2
-        nnr = int(nonrattler.sum())
-        Z_nr = float(zc[nonrattler].sum() / nnr) if nnr else 0.0
-        Z_mu_nr = float(zf[nonrattler].sum() / nnr) if nnr else 0.0
+        states = b.cstate[idx].astype(np.int8)
+        coord = observables.coordination(self.n, pairs, states)
         ov = self.radii[pairs[:, 0]] + self.radii[pairs[:, 1]] - ev.r[idx]
-        if cfg.control == "stress":
-            eta = self.target_stress / gd if gd != 0 else np.inf
+        if self.config.control == "stress":
+            eta = observables.eta_r(self.target_stress, gd)
         else:
-            eta = stress[0, 1] / gd if gd != 0 else np.nan
+            eta = observables.eta_r(stress[0, 1], gd)
         return Observation(
             contact_pairs=pairs.copy(), contact_states=states,
             normal_forces=fn.copy(), tangential_forces=ft.copy(),
-            rolling_forces=self.fr[idx].copy(), rolling_at_cap=self.rcap[idx].astype(bool),
-            stress=stress, stress_parts=parts,
-            shear_rate=float(gd), eta_r=float(eta), Z=2.0 * len(idx) / n,
-            Z_mu=2.0 * int(fric.sum()) / n, Z_nr=Z_nr, Z_mu_nr=Z_mu_nr,
-            frictional_fraction=float(fric.mean()) if len(idx) else 0.0,
-            node_labels=node, edge_labels=fric.astype(np.int8), strain=float(self.strain),
-            time=float(self.time), jammed=bool(self.jammed),
+            rolling_forces=b.fr[idx].copy(), rolling_at_cap=b.rcap[idx].astype(bool),
+            stress=stress, stress_parts=parts, shear_rate=float(gd), eta_r=float(eta),
+            Z=coord["Z"], Z_mu=coord["Z_mu"], Z_nr=coord["Z_nr"], Z_mu_nr=coord["Z_mu_nr"],
+            frictional_fraction=coord["frictional_fraction"],
+            node_labels=coord["node_labels"], edge_labels=coord["edge_labels"],
+            strain=float(self.strain), time=float(self.time), jammed=bool(self.jammed),
             max_overlap=float(ov.max()) if len(ov) else 0.0,
             mean_overlap=float(ov.mean()) if len(ov) else 0.0,
-            extra={"velocities": ev.U.reshape(n, 3).copy(), "sigma_H": ev.sigma_H,
+            extra={"velocities": ev.U.reshape(self.n, 3).copy(), "sigma_H": ev.sigma_H,
                    "sigma_C": ev.sigma_C})
 
     # ------------------------------------------------------------------ checkpoints
@@ -618,11 +471,7 @@ class Simulator:
                 "external_force": np.array(self.external_force, dtype=np.float64),
                 "warm_start": self._X0.copy(),
             },
-            "pairlist": {
-                "pairs": self.pairs.copy(), "xi": self.xi.copy(), "psi": self.psi.copy(),
-                "displacement": self._disp.copy(),
-                "strain_at_build": float(self._strain_at_build),
-            },
+            "pairlist": self.pairlist.state_dict(),
             "solver": self.solver.state_dict(),
         }
 
@@ -632,27 +481,16 @@ class Simulator:
         Raises :class:`SimulationError` naming the piece and value when an array has the wrong
         shape, non-finite values or pair indices outside ``0 <= i < j < N``.
         """
-        st, pl, so = state["simulator"], state["pairlist"], state["solver"]
+        st, so = state["simulator"], state["solver"]
         n = self.n
-        pairs = np.asarray(pl["pairs"])
-        _check_array("pairlist.pairs", pairs, (None, 2), kind="i")
-        pairs = pairs.astype(np.int64)
-        m = len(pairs)
-        if m and (pairs.min() < 0 or pairs.max() >= n or np.any(pairs[:, 0] >= pairs[:, 1])):
-            bad = np.nonzero((pairs[:, 0] < 0) | (pairs[:, 1] >= n)
-                             | (pairs[:, 0] >= pairs[:, 1]))[0][0]
-            raise SimulationError(f"pairlist.pairs[{bad}] = {pairs[bad].tolist()}: pair "
-                                  f"indices must satisfy 0 <= i < j < N = {n}")
-        keys = pairs[:, 0] * n + pairs[:, 1]
-        if m > 1 and np.any(np.diff(keys) <= 0):
-            raise SimulationError("pairlist.pairs are not sorted and unique")
+        try:
+            self.pairlist.load_state_dict(state["pairlist"])
+        except ValueError as e:
+            raise SimulationError(str(e)) from None
         for name, shape, arr in (("simulator.positions", (n, 2), st["positions"]),
                                  ("simulator.angles", (n,), st["angles"]),
                                  ("simulator.external_force", (n, 3), st["external_force"]),
-                                 ("simulator.warm_start", (2, 3 * n), st["warm_start"]),
-                                 ("pairlist.xi", (m, 2), pl["xi"]),
-                                 ("pairlist.psi", (m, 2), pl["psi"]),
-                                 ("pairlist.displacement", (n, 2), pl["displacement"])):
+                                 ("simulator.warm_start", (2, 3 * n), st["warm_start"])):
             _check_array(name, arr, shape)
         self.pos[:] = st["positions"]
         self.angles[:] = st["angles"]
@@ -664,12 +502,7 @@ class Simulator:
         self.steps = int(st["steps"])
         self.jammed = bool(st["jammed"])
         self.external_force = np.array(st["external_force"], dtype=np.float64)
-        self.pairs, self.keys = pairs, keys
-        self.xi = np.array(pl["xi"], dtype=np.float64)
-        self.psi = np.array(pl["psi"], dtype=np.float64)
-        self._rebuild_list_from(pairs)  # per-pair arrays and matrix pattern of that list
-        self._strain_at_build = float(pl["strain_at_build"])
-        self._disp = np.array(pl["displacement"], dtype=np.float64)
+        self.solver.set_pattern(self.pairlist.indptr, self.pairlist.indices)
         self._X0 = np.array(st["warm_start"], dtype=np.float64)
         try:
             self.solver.load_state_dict(so)
@@ -728,27 +561,6 @@ class Simulator:
             raise SimulationError(f"checkpoint {path!r} is corrupt or unreadable "
                                   f"({type(e).__name__}: {e})") from e
         return sim
-
-    def _rebuild_list_from(self, pairs):
-        """Per-pair work arrays and the sparse pattern for the pair list ``pairs``."""
-        m = len(pairs)
-        (self.indptr, self.indices, self.loc_ii, self.loc_ij,
-         self.loc_ji) = hydro.build_pattern(self.n, pairs)
-        self.data = np.zeros(len(self.indices))
-        self.F_E = np.zeros(3 * self.n)
-        self.F_C = np.zeros(3 * self.n)
-        self.coef = np.zeros((m, 7))
-        self.fn = np.zeros(m)
-        self.ft = np.zeros((m, 2))
-        self.fr = np.zeros((m, 2))
-        self.cstate = np.zeros(m, dtype=np.int8)
-        self.rcap = np.zeros(m, dtype=np.int8)
-        self.slip = np.zeros((m, 2))
-        self.roll = np.zeros((m, 2))
-        self.flub = np.zeros((m, 2))
-        self.solver.set_pattern(self.indptr, self.indices)
-        self._disp = np.zeros((self.n, 2))
-        self._strain_at_build = self.strain
 
 
 #: what each checkpoint piece must hold (datasets and attributes alike)

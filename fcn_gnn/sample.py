@@ -63,6 +63,8 @@ import numpy as np
 
 import fcn_env
 from fcn_env.config import SimConfig
+from fcn_env.fileio import atomic_write_text
+from fcn_env.observables import interval_rheology
 from fcn_gnn.io import (
     FORMAT_VERSION,
     DatasetError,
@@ -242,9 +244,7 @@ class _Checkpointer:
 
     def save(self, cfg, frames, rheo, meta, sim=None):
         if sim is not None:
-            tmp = self.simckpt.with_name(self.simckpt.name + f".{os.getpid()}.tmp")
-            sim.save(tmp)
-            os.replace(tmp, self.simckpt)
+            sim.save(self.simckpt)  # atomic (fcn_env.fileio.atomic_write)
             meta = {**meta, "sim_strain": float(sim.state.strain)}
         write_run(self.partial, cfg, frames, _rheo_arrays(rheo), meta, complete=False)
         self._last = time.monotonic()
@@ -303,8 +303,8 @@ def _advance_and_record(rheo, sim, d, start=None):
     st = sim.state
     dt = float(st.time) - t0
     # interval means: shear rate = strain / time, eta_r = stress / that (stress control)
-    rate = (float(st.strain) - s0) / dt if dt > 0 else float(res["shear_rate"])
-    eta = float(sim.target_stress) / rate if rate > 0 else float("inf")
+    rate, eta = interval_rheology(float(sim.target_stress), float(st.strain) - s0, dt,
+                                  res["shear_rate"])
     if len(series["Z"]):
         z, zmu = float(series["Z"][-1]), float(series["Z_mu"][-1])
     else:
@@ -557,9 +557,7 @@ def ensure_dataset(sim_config: SimConfig, mode: str, n_frames: int, seeds, cache
     d.mkdir(parents=True, exist_ok=True)
     info = d / "sampling.json"
     if not info.exists():
-        tmp = d / f".sampling.json.{os.getpid()}.tmp"
-        tmp.write_text(json.dumps(content, indent=2, sort_keys=True))
-        os.replace(tmp, info)
+        atomic_write_text(info, json.dumps(content, indent=2, sort_keys=True))
     kw = {k: getattr(spec, k) for k in _DEFAULTS}
     paths = []
     for s in seeds:

@@ -17,7 +17,10 @@ from fcn_env import SimConfig, Simulator
 from fcn_env.analysis import block_average
 from fcn_env.graph import pairs_reference
 
-SHEARED = dict(n_particles=100, phi=0.76, stress=10.0, seed=3, disp_max=2e-3)
+#: spring_dt_fraction=None (the step rule without the spring cap): what these checks test does
+#: not depend on the step rule, and the cap's 4-6x more steps would take them out of CI's budget
+NO_CAP = dict(spring_dt_fraction=None)
+SHEARED = dict(n_particles=100, phi=0.76, stress=10.0, seed=3, disp_max=2e-3, **NO_CAP)
 
 
 # --------------------------------------------------------------------------- production solver
@@ -63,6 +66,7 @@ def test_auto_solver_residual_and_error_bound_every_solve():
     assert worst["factor"] < 1e-10
 
 
+@pytest.mark.slow
 def test_auto_and_direct_give_the_same_rheology():
     """Same packing, solver 'auto' against 'direct', N = 100, phi = 0.76, sigma/sigma0 = 10,
     strain 0.2 of warm-up then 0.8 measured in 4 blocks: eta_r and Z_mu agree within twice their
@@ -81,6 +85,7 @@ def test_auto_and_direct_give_the_same_rheology():
 
 
 # --------------------------------------------------------------------------- rate control
+@pytest.mark.slow
 def test_rate_control_at_the_measured_rate_gives_back_the_imposed_stress():
     """Stress control (sigma = 10, kn = 1e4 set explicitly) measures <shear rate> = strain/time;
     rate control at that rate with the SAME kn must give <sigma_xy> = 10 within twice the combined
@@ -92,7 +97,7 @@ def test_rate_control_at_the_measured_rate_gives_back_the_imposed_stress():
     Critical Load Model they need not at N = 100 (docs/benchmarks.md).  Measured:
     <sigma> = 10.47 +- 0.62 against 10 +- 1.0 (stress-run error)."""
     base = SimConfig(n_particles=100, phi=0.72, stress=10.0, seed=3, disp_max=2e-3, kn=1e4,
-                     critical_load=0.0)
+                     critical_load=0.0, **NO_CAP)
     s = Simulator(base)
     s.advance(strain=0.5)
     s.rheology(clear=True)
@@ -135,7 +140,7 @@ def test_neighbour_list_and_contacts_during_long_shear(phi, skin):
     simulator's list, and the simulator's contacts are exactly the overlapping pairs
     (tolerance: exact set equality)."""
     sim = Simulator(SimConfig(n_particles=80, phi=phi, stress=10.0, seed=5, disp_max=2e-3,
-                              skin=skin))
+                              skin=skin, **NO_CAP))
     cfg = sim.config
     checks = 0
     shifts = []
@@ -201,3 +206,36 @@ def test_translation_in_y_under_lees_edwards(frac):
     d = back - a.pos
     d[:, 0] -= np.round(d[:, 0] / a.Lx) * a.Lx
     assert np.abs(d).max() < 1e-7
+
+
+# --------------------------------------------------------------------------- integrators
+def test_integrator_orders_on_a_smooth_many_body_scene():
+    """N = 100 frictionless disks at phi = 0.4, time window 0.002 from the packing: no contact
+    forms and no pair crosses the lubrication cutoff (checked), so the velocity field is smooth.
+    Final-position errors against a predictor–corrector run at disp_max = 1e-5 fall with
+    disp_max (4e-3 ... 5e-4) at order 1 for Euler (measured 0.96-0.99; asserted in [0.85, 1.15])
+    and order 2 for the predictor–corrector (measured 1.92-2.00; asserted >= 1.8)."""
+    base = SimConfig(n_particles=100, phi=0.4, stress=10.0, seed=3, mu_s=0.0, solver="direct")
+    start = Simulator(base).state_dict()
+    T = 0.002
+
+    def run(cfg):
+        s = Simulator(cfg)
+        s.load_state_dict(start)
+        lub0 = None
+        while s.time < T - 1e-15:
+            s.step(dt_limit=T - s.time)
+            assert not np.any(s.cstate > 0), "a contact formed"
+            lub = s.pairs[s.coef[:, 0] != 0].tolist()
+            assert lub0 is None or lub == lub0, "a pair crossed the lubrication cutoff"
+            lub0 = lub
+        return s.pos.copy()
+
+    ref = run(base.replace(integrator="predictor_corrector", disp_max=1e-5))
+    for integ, lo, hi in (("euler", 0.85, 1.15), ("predictor_corrector", 1.8, 2.3)):
+        errs = []
+        for dm in (4e-3, 2e-3, 1e-3, 5e-4):
+            d = run(base.replace(integrator=integ, disp_max=dm)) - ref
+            errs.append(np.abs(d).max())
+        orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+        assert np.all((orders >= lo) & (orders <= hi)), (integ, errs, orders)

@@ -1,0 +1,147 @@
+"""One force/velocity evaluation: springs, resistance matrix, solve, stress control.
+
+:func:`evaluate` takes a configuration (positions, strain, spring stretches) on a
+:class:`~fcn_env.pairlist.PairList` and returns an :class:`Evaluation`: the shear rate chosen by
+stress control (or imposed), the non-affine velocities and the per-pair results.  Per-pair
+arrays live in the pair list's work buffers (reused every step, so a later evaluation on the same
+list overwrites them); the stretches passed in are capped in place (Coulomb, Critical Load).
+
+Stress control (DESIGN §2.4): every force is either proportional to the shear rate
+(hydrodynamic) or independent of it (springs, external forces), so one solve with two
+right-hand sides ``R [U_H, U_C] = [F_E, F_C + F_ext]`` gives the stresses ``sigma_H`` (rate 1)
+and ``sigma_C``; ``rate = (sigma_target - sigma_C) / sigma_H`` makes the total equal the target.
+Stresses inside are in code units (``sigma0 = 1/(6 pi)``).
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass
+
+import numpy as np
+
+from fcn_env import contacts, hydro
+from fcn_env.neighbors import pair_separations
+from fcn_env.observables import SIX_PI
+
+__all__ = ["ForceModel", "Evaluation", "evaluate"]
+
+_cpu = _time.thread_time
+
+
+@dataclass(frozen=True)
+class ForceModel:
+    """The constants of the force law of one simulation (from its SimConfig and radii)."""
+
+    radii: np.ndarray
+    Lx: float
+    Ly: float
+    volume: float
+    kn: float
+    kt: float
+    kr: float
+    mu_s: float
+    mu_r: float
+    critical_load: float
+    use_slide: bool
+    use_roll: bool
+    lfdem: bool
+    lub_delta: float
+    lub_max_gap: float
+    stress_control: bool
+    max_overlap_abort: float
+
+    @classmethod
+    def from_config(cls, config, radii, box):
+        Lx, Ly = float(box[0]), float(box[1])
+        return cls(radii=radii, Lx=Lx, Ly=Ly, volume=Lx * Ly, kn=config.kn_value,
+                   kt=config.kt_value, kr=config.kr_value, mu_s=config.mu_s, mu_r=config.mu_r,
+                   critical_load=config.critical_load, use_slide=config.mu_s > 0.0,
+                   use_roll=config.mu_r > 0.0, lfdem=config.contact_law == "lfdem",
+                   lub_delta=config.lub_delta, lub_max_gap=config.lub_max_gap,
+                   stress_control=config.control == "stress",
+                   max_overlap_abort=config.max_overlap_abort)
+
+
+@dataclass
+class Evaluation:
+    """Result of :func:`evaluate` (per-pair arrays are the pair list's buffers)."""
+
+    shear_rate: float
+    U: np.ndarray
+    U_H: np.ndarray
+    U_C: np.ndarray
+    dx: np.ndarray
+    dy: np.ndarray
+    r: np.ndarray
+    n_contact: int
+    max_overlap: float
+    sigma_H: float
+    sigma_C: float
+    #: largest tangential slip speed of sliding contacts (0 when slip was not computed)
+    vslip: float = 0.0
+
+
+class EvaluationError(RuntimeError):
+    """Raised by :func:`evaluate` with ``(what, max_overlap, shear_rate)`` for the caller to
+    turn into a diagnosis."""
+
+
+def evaluate(model: ForceModel, pl, pos, strain, shift, xi, psi, solver, X0, target_stress,
+             shear_rate, external_force, timings, with_slip=True) -> Evaluation:
+    """Forces, velocities and stress control at (pos, strain, springs) on pair list ``pl``.
+
+    ``target_stress`` in sigma0 units (stress control); ``shear_rate`` imposed under rate
+    control.  ``with_slip`` also computes the stretch rates of frictional contacts
+    (``pl.buf.slip``, ``pl.buf.roll``) and ``Evaluation.vslip``.  ``timings`` (dict) gets CPU
+    seconds added under contacts / assembly / solve / stress.  Raises :class:`EvaluationError`
+    on non-finite velocities or an overlap above ``max_overlap_abort``.
+    """
+    b = pl.buf
+    pairs = pl.pairs
+    radii = model.radii
+    t0 = _cpu()
+    dx, dy, r, _k = pair_separations(pos, pairs, model.Lx, model.Ly, shift)
+    S_c = np.zeros((2, 2))
+    n_contact, max_ov = contacts.contact_forces(
+        radii, pairs, dx, dy, r, xi, psi, model.kn, model.kt, model.kr,
+        model.mu_s, model.mu_r, model.critical_load, model.use_slide, model.use_roll,
+        model.lfdem, b.F_C, b.fn, b.ft, b.fr, b.cstate, b.rcap, S_c)
+    t1 = _cpu()
+    hydro.assemble(radii, pairs, dx, dy, r, model.lub_delta, model.lub_max_gap,
+                   pl.indptr, pl.loc_ii, pl.loc_ij, pl.loc_ji, b.data, b.F_E, b.coef)
+    t2 = _cpu()
+    B = np.empty((2, 3 * len(radii)))
+    B[0] = b.F_E
+    B[1] = b.F_C
+    B[1] += external_force.reshape(-1)
+    X = solver.solve(b.data, B, X0)
+    t3 = _cpu()
+    U_H, U_C = X[0], X[1]
+    S_H = hydro.lubrication_forces(pairs, dx, dy, r, b.coef, U_H, 1.0, b.flub)
+    S_C = hydro.lubrication_forces(pairs, dx, dy, r, b.coef, U_C, 0.0, b.flub)
+    V = model.volume
+    # xy components of -sym(virial)/V in code units; solvent 2 eta0 E: eta0 = 1/(6 pi)
+    sig_H = 1.0 / SIX_PI - 0.5 * (S_H[0, 1] + S_H[1, 0]) / V
+    sig_C = -0.5 * (S_C[0, 1] + S_C[1, 0] + S_c[0, 1] + S_c[1, 0]) / V
+    if model.stress_control:
+        gd = (target_stress / SIX_PI - sig_C) / sig_H
+    else:
+        gd = shear_rate
+    U = gd * U_H + U_C
+    timings["contacts"] += t1 - t0
+    timings["assembly"] += t2 - t1
+    timings["solve"] += t3 - t2
+    timings["stress"] += _cpu() - t3
+    if not (np.isfinite(gd) and np.all(np.isfinite(U))):
+        raise EvaluationError("non-finite velocities", max_ov, gd)
+    if max_ov > model.max_overlap_abort:
+        raise EvaluationError(
+            f"overlap {max_ov:.3g} a exceeds max_overlap_abort={model.max_overlap_abort}",
+            max_ov, gd)
+    ev = Evaluation(gd, U, U_H, U_C, dx, dy, r, n_contact, max_ov, sig_H, sig_C)
+    if with_slip:
+        ev.vslip = contacts.contact_velocities(
+            radii, pairs, dx, dy, r, b.cstate, U, gd, model.use_slide, model.use_roll,
+            b.slip, b.roll)
+    return ev
