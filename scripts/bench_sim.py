@@ -90,9 +90,14 @@ def measure(sim, strain, n_blocks=5):
 
 def with_solver(sim, mode, **changes):
     """Switch a loaded simulator to another solver mode / config values (benchmarks only)."""
+    from fcn_env.evaluation import ForceModel
+    from fcn_env.integrators import INTEGRATORS
     from fcn_env.solver import ResistanceSolver
 
     sim.config = sim.config.replace(solver=mode, **changes)
+    # the pieces built from the config at construction follow the new values
+    sim.model = ForceModel.from_config(sim.config, sim.radii, sim.box)
+    sim._integrate = INTEGRATORS[sim.config.integrator]
     sim.solver = ResistanceSolver(mode, sim.config.refactor_iters, sim.config.solver_rtol)
     sim.solver.set_pattern(sim.indptr, sim.indices)
     return sim
