@@ -28,7 +28,12 @@ __all__ = ["atomic_text", "write_metrics", "metrics_markdown", "write_plots", "S
            "write_summary", "summary_markdown", "study_figures", "write_studies_doc"]
 
 CSV_FIELDS = ["condition", "param", "value", "model"] + list(METRIC_NAMES)
-#: keys of every row of ``results/<study>/summary.json`` (``model_dir`` only on deepgcn rows)
+#: keys of every row of ``results/<study>/summary.json`` (``model_dir`` only on deepgcn rows):
+#: ``train``/``test`` every parameter of the condition; ``accuracy`` the paper's (per graph,
+#: averaged over graphs) with ``accuracy_ci`` its 95 % bootstrap interval over graphs; ``mcc``
+#: and ``prevalence`` pooled over particles; ``n_graphs`` scored test graphs; ``n_particles``
+#: the system size N; ``n_train_graphs`` the training split (validation graphs excluded);
+#: ``jammed`` true where the test condition shear-jams (metrics null)
 SUMMARY_KEYS = ("train", "test", "inputs", "model", "accuracy", "accuracy_ci", "mcc",
                 "prevalence", "n_graphs", "n_particles", "n_train_graphs", "jammed",
                 "model_dir")

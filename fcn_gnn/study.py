@@ -23,7 +23,10 @@ Resume: a job whose model folder verifies (weights SHA-256 as recorded in ``mode
 ``model.json`` as recorded in its rows file) and whose rows cover every test condition of
 its group is skipped; an interrupted training continues from ``runs/.../checkpoints/last.pt``;
 a complete model folder without rows is evaluated without retraining.  So a study can be
-completed over several sittings, and ``--group`` runs one group at a time.
+completed over several sittings, and ``--group`` runs one group at a time.  A job is finished
+only for the trainer config it was made with (:func:`config_hash`, which ignores progress
+bars, threads, device and the like): after a change of config its checkpoints and model are
+dropped and it trains afresh, never resuming a checkpoint of another config.
 
 A test condition is reported ``jammed`` (metrics null) when at least half of its starts
 shear-jammed (``meta["jammed"]`` of steady runs, ``meta["jammed_starts"]`` otherwise).
@@ -154,11 +157,29 @@ def _graphs(cond: Condition, paths, gkw: dict) -> list:
     return graphs
 
 
-def job_done(rows_path: Path, model_dir: Path, test_names) -> bool:
-    """A finished job: rows file readable, covering ``test_names``, and a model folder whose
-    ``model.json`` and weights match the recorded checksums."""
+#: trainer settings that do not change what a job computes (left out of its config hash)
+_HASH_IGNORED = {"trainer": ("progress", "resume", "tensorboard", "num_threads", "device",
+                             "eval_batch_size"), "<root>": ("output_dir", "plots", "notes")}
+
+
+def config_hash(cfg: dict) -> str:
+    """SHA-256 of a job's trainer config (a plain dict) without :data:`_HASH_IGNORED`."""
+    c = json.loads(json.dumps(cfg))
+    for k in _HASH_IGNORED["<root>"]:
+        c.pop(k, None)
+    for k in _HASH_IGNORED["trainer"]:
+        c.get("trainer", {}).pop(k, None)
+    return hashlib.sha256(json.dumps(c, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def job_done(rows_path: Path, model_dir: Path, test_names, cfg_hash: str | None = None) -> bool:
+    """A finished job: rows file readable, covering ``test_names``, made with the config of
+    hash ``cfg_hash`` (if given), and a model folder whose ``model.json`` and weights match the
+    recorded checksums."""
     try:
         rec = json.loads(Path(rows_path).read_text())
+        if cfg_hash is not None and rec.get("config_hash") != cfg_hash:
+            return False
         doc_path = Path(model_dir) / "model.json"
         if rec.get("model_json_sha256") != _sha256(doc_path):
             return False
@@ -240,6 +261,17 @@ def _train_job(job: dict) -> dict:
     device = pick_device(str(tcfg.device))
     seed = int(cfg.seed)
     c1, w1 = time.process_time(), time.perf_counter()
+    chash = config_hash(job["cfg"])
+    stamp = run_dir / "config_hash"
+    if stamp.is_file() and stamp.read_text().strip() != chash:
+        import shutil
+
+        log.warning("%s/%s: the trainer config changed since the last sitting (hash %s -> %s): "
+                    "training afresh", study, key, stamp.read_text().strip(), chash)
+        shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
+        shutil.rmtree(model_dir, ignore_errors=True)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    stamp.write_text(chash + "\n")
     if _model_complete(model_dir):  # trained in an earlier sitting: evaluate only
         from fcn_gnn.predict import FCNPredictor
 
@@ -306,7 +338,7 @@ def _train_job(job: dict) -> dict:
                     "training": {"cpu_s": train_cpu, "wall_s": train_wall},
                     "evaluation": {"cpu_s": eval_cpu, "wall_s": eval_wall},
                     "threads": int(job["threads"])},
-           "model_json_sha256": _sha256(model_dir / "model.json")}
+           "model_json_sha256": _sha256(model_dir / "model.json"), "config_hash": chash}
     _atomic_json(rows_path, rec)  # written last: marks the job finished
     log.info("%s/%s done: training %.0f CPU-s / %.0f s, evaluation %.0f CPU-s", study, key,
              train_cpu, train_wall, eval_cpu)
@@ -401,12 +433,13 @@ def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
             for i in inputs:
                 key = f"{tc.name}__{i}"
                 mdir, rpath = out / "models" / key, out / "rows" / f"{key}.json"
-                if job_done(rpath, mdir, [c.name for c in tests_ok]):
+                plain = OmegaConf.to_container(cfgs[i], resolve=True)
+                if job_done(rpath, mdir, [c.name for c in tests_ok], config_hash(plain)):
                     skipped.append(key)
                     log.info("%s/%s finished in an earlier sitting: skipped", name, key)
                     continue
                 todo.append({"study": name, "inputs": i, "train": tc, "tests": tests_ok,
-                             "cfg": OmegaConf.to_container(cfgs[i], resolve=True),
+                             "cfg": plain,
                              "model_dir": str(mdir), "run_dir": str(out / "runs" / key),
                              "rows_path": str(rpath), "cache_dir": str(cache_dir),
                              "threads": threads, "log_file": str(log_file), "key": key,
@@ -419,9 +452,13 @@ def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
             for j in todo:
                 _train_job(j)
         else:
+            import warnings
+
             from joblib import Parallel, delayed
 
-            Parallel(n_jobs=min(jobs, len(todo)))(delayed(_train_job)(j) for j in todo)
+            with warnings.catch_warnings():  # loky's note on workers it recycles: noise here
+                warnings.filterwarnings("ignore", message="A worker stopped while some jobs")
+                Parallel(n_jobs=min(jobs, len(todo)))(delayed(_train_job)(j) for j in todo)
     jobs_wall = time.perf_counter() - t0
 
     # ---- report (every finished job of the study, this sitting's and earlier ones)

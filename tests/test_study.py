@@ -113,6 +113,18 @@ def test_rerun_skips_finished_jobs_and_keeps_the_summary(smoke, cache):
     assert (out / "summary.json").read_bytes() == before
 
 
+def test_changed_trainer_config_retrains_instead_of_skipping(tmp_path, cache):
+    kw = dict(cache_dir=cache, jobs=1, inputs=["engineered"], console=False)
+    run_study("smoke", tmp_path, overrides=FAST, **kw)
+    same = run_study("smoke", tmp_path, overrides=[*FAST, "trainer.progress=false"], **kw)
+    assert same["ran_jobs"] == []  # progress bars do not change the result
+    res = run_study("smoke", tmp_path, overrides=[*FAST, "trainer.max_epochs=2"], **kw)
+    assert sorted(res["ran_jobs"]) == ["train_phi0.74__engineered", "train_phi0.7__engineered"]
+    rec = json.loads((tmp_path / "smoke/rows/train_phi0.7__engineered.json").read_text())
+    assert rec["fit"]["epochs_run"] == 2 and rec["fit"]["resumed_from_epoch"] == 0
+    assert "trainer config changed" in (tmp_path / "smoke/study.log").read_text()
+
+
 def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, cache, monkeypatch):
     kw = dict(cache_dir=cache, jobs=1, inputs=["paper"], console=False,
               overrides=["trainer.max_epochs=4", "trainer.patience=100", "model.hidden=8"])
