@@ -73,38 +73,49 @@ def one_run(scene, integrator, dm, seed, frac, warmup, window, block,
         extra = {"spring_dt_fraction": None}
     cfg = SimConfig(**BASE, **SCENES[scene], integrator=integrator, disp_max=dm, seed=seed,
                     **extra)
-    sim = Simulator(cfg)
-    c0 = time.process_time()
-    sim.advance(strain=warmup)
-    c1 = time.process_time()
-    sim.rheology(clear=True)
-    t_start, g_start, steps0 = sim.time, sim.strain, sim.steps
+    # resumable: after the warm-up and after every block the simulator and the accumulators
+    # are checkpointed beside the result file; a restarted run continues from there
+    ck_sim = run_path(scene, integrator, dm, seed, frac).with_suffix(".partial.h5")
+    ck_acc = ck_sim.with_suffix(".json")
+    if ck_sim.exists() and ck_acc.exists():
+        sim = Simulator.load(ck_sim)
+        acc = json.loads(ck_acc.read_text())
+    else:
+        sim = Simulator(cfg)
+        c0 = time.process_time()
+        sim.advance(strain=warmup)
+        sim.rheology(clear=True)
+        acc = dict(cpu_warmup=time.process_time() - c0, cpu_window=0.0, t_start=sim.time,
+                   g_start=sim.strain, steps0=sim.steps, blocks=[], jammed=False,
+                   series={k: [] for k in ("strain", "time", "Z", "Z_mu")},
+                   prevalence=[], sliding=[])
+        _checkpoint(sim, acc, ck_sim, ck_acc)
     n_blocks = int(round(window / block))
-    blocks = []
-    series = {k: [] for k in ("strain", "time", "Z", "Z_mu")}
-    jammed = False
-    prevalence = []  # label statistic: fraction of particles with a frictional contact
-    sliding = []  # fraction of frictional contacts at their Coulomb cap (state 3)
     n_sub = max(1, int(round(block / label_interval)))
-    for _ in range(n_blocks):
+    while len(acc["blocks"]) < n_blocks and not acc["jammed"]:
+        c1 = time.process_time()
         tb, gb = sim.time, sim.strain
         for _sub in range(n_sub):
             res = sim.advance(strain=block / n_sub)
             obs = sim.observe()
-            prevalence.append(float(np.mean(obs.node_labels)))
+            acc["prevalence"].append(float(np.mean(obs.node_labels)))
             st = np.asarray(obs.contact_states)
-            sliding.append(float(np.mean(st[st >= 2] == 3)) if np.any(st >= 2) else 0.0)
+            acc["sliding"].append(float(np.mean(st[st >= 2] == 3)) if np.any(st >= 2) else 0.0)
             if res["jammed"]:
+                acc["jammed"] = True
                 break
         rh = sim.rheology(clear=True)
-        for k in series:
-            series[k].append(rh[k])
-        blocks.append(dict(eta_g=float(sim.target_stress * (sim.time - tb) / (sim.strain - gb))
-                           if sim.strain > gb else float("inf")))
-        if res["jammed"]:
-            jammed = True
-            break
-    c2 = time.process_time()
+        for k in acc["series"]:
+            acc["series"][k].append(rh[k].tolist())
+        acc["blocks"].append(dict(eta_g=float(sim.target_stress * (sim.time - tb)
+                                              / (sim.strain - gb)) if sim.strain > gb
+                                  else float("inf")))
+        acc["cpu_window"] += time.process_time() - c1
+        _checkpoint(sim, acc, ck_sim, ck_acc)
+    blocks, jammed = acc["blocks"], acc["jammed"]
+    prevalence, sliding = acc["prevalence"], acc["sliding"]
+    t_start, g_start, steps0 = acc["t_start"], acc["g_start"], acc["steps0"]
+    series = {k: [np.asarray(v) for v in vs] for k, vs in acc["series"].items()}
     g = np.concatenate([[g_start]] + series["strain"])
     t = np.concatenate([[t_start]] + series["time"])
     dg, dt = np.diff(g), np.diff(t)
@@ -130,9 +141,17 @@ def one_run(scene, integrator, dm, seed, frac, warmup, window, block,
         prevalence=float(np.mean(prevalence)) if prevalence else None,
         sliding_fraction=float(np.mean(sliding)) if sliding else None,
         steps=int(sim.steps - steps0), spring_bound_fraction=float(spring_bound.mean()),
-        dt_stable=stable, cpu_warmup=c1 - c0, cpu_window=c2 - c1,
-        cpu_per_strain=(c2 - c1) / strain_done if strain_done > 0 else None,
+        dt_stable=stable, cpu_warmup=acc["cpu_warmup"], cpu_window=acc["cpu_window"],
+        cpu_per_strain=acc["cpu_window"] / strain_done if strain_done > 0 else None,
         kn=cfg.kn_value, date=time.strftime("%Y-%m-%d %H:%M"))
+
+
+def _checkpoint(sim, acc, ck_sim, ck_acc):
+    ck_sim.parent.mkdir(parents=True, exist_ok=True)
+    sim.save(ck_sim)  # atomic
+    tmp = ck_acc.with_name(ck_acc.name + f".{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(acc))
+    os.replace(tmp, ck_acc)
 
 
 def _job(scene, integrator, dm, seed, frac, warmup, window, block):
@@ -144,6 +163,8 @@ def _job(scene, integrator, dm, seed, frac, warmup, window, block):
     tmp = p.with_name(p.name + f".{os.getpid()}.tmp")
     tmp.write_text(json.dumps(res, indent=1))
     os.replace(tmp, p)
+    for q in (p.with_suffix(".partial.h5"), p.with_suffix(".partial.json")):
+        q.unlink(missing_ok=True)
     return res
 
 
@@ -174,7 +195,8 @@ def _mean_se(v):
 
 
 def cmd_report(a):
-    runs = [json.loads(p.read_text()) for p in sorted(OUT.glob("*.json"))]
+    runs = [json.loads(p.read_text()) for p in sorted(OUT.glob("*.json"))
+            if not p.name.endswith(".partial.json")]
     groups = {}
     for r in runs:
         r.setdefault("spring_dt_fraction", None)
