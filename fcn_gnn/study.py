@@ -360,6 +360,8 @@ def _setup_logging(log_file, console=True):
     if console and not any(getattr(h, "_fcn_console", False) for h in root.handlers):
         sh = logging.StreamHandler(sys.stderr)
         sh.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%H:%M:%S"))
+        # quiet console: the runner's own lines and warnings (everything goes to study.log)
+        sh.addFilter(lambda r: r.name.startswith("fcn_gnn.study") or r.levelno >= logging.WARNING)
         sh._fcn_console = True
         root.addHandler(sh)
 
