@@ -226,6 +226,9 @@ class Simulator:
             angles = np.zeros(len(rad))
         if not np.isfinite(strain):
             raise ConfigError(f"strain={strain!r} must be finite")
+        # positions outside the box re-enter through the sheared boundary with the offset of
+        # this strain (the constructor wraps with the offset of strain 0)
+        wrap_positions(pos, box[0], box[1], lees_edwards_shift(float(strain), box[0], box[1]))
         cfg = config
         if config.n_particles != len(rad):
             # the constructor checks the given box against the list range of the real radii;

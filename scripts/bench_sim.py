@@ -501,6 +501,9 @@ def sec_report(args):
               "order; it is second order on smooth problems (the two-sphere squeeze test: "
               "relative error 2.2e-3 Euler against 4.5e-6 predictor–corrector at the same step).",
               ""]
+    # hand-written sections of measurements made by other scripts (each names its command)
+    for p in sorted((OUT / "sections").glob("*.md")):
+        L += [p.read_text().rstrip("\n"), ""]
     groups = {}
     for p in sorted(OUT.glob("rheology*.json")):
         for k, v in _load(p.stem).items():

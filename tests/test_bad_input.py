@@ -137,3 +137,14 @@ def test_checkpoint_wrong_shape(checkpoint, tmp_path):
     _rewrite(p, "pairlist", "xi", np.zeros((3, 2)))
     with pytest.raises(SimulationError, match=r"shape\.h5.*pairlist\.xi has shape \(3, 2\)"):
         Simulator.load(p)
+
+
+def test_from_arrays_wraps_with_the_offset_of_the_given_strain():
+    """A disk given above the box re-enters shifted by the Lees–Edwards offset of the given
+    strain (x - shift), to 1e-12 a."""
+    box = (20.0, 20.0)
+    strain = 0.3
+    shift = (strain * box[1]) % box[0]
+    sim = Simulator.from_arrays(SimConfig(n_particles=2, phi=0.1), [[8.0, 25.0], [2.0, 2.0]],
+                                [1.0, 1.0], box, strain=strain)
+    np.testing.assert_allclose(sim.pos[0], [(8.0 - shift) % box[0], 5.0], atol=1e-12)
