@@ -1,17 +1,19 @@
-"""The 2D LF-DEM simulator: state, one time step, stress control, observables, checkpoints.
+"""The 2D LF-DEM simulator: state, one time step, jamming, rheology log, observe, checkpoints.
 
-One step (DESIGN §2.4–2.5):
+The method lives in its pieces, which the :class:`Simulator` assembles from its config:
 
-1. neighbour list check (rebuild + spring transfer + new sparse pattern when stale);
-2. pair geometry (Lees–Edwards minimum image);
-3. contact springs (explicit, capped by Coulomb and the Critical Load Model);
-4. assembly of the resistance matrix R and the strain forcing F_E (shear rate 1);
-5. one solve with two right-hand sides: ``R U_H = F_E`` and ``R U_C = F_contact + F_ext``;
-6. stress control: ``shear_rate = (sigma_target - sigma_C,xy) / sigma_H,xy`` so that the total
-   ``sigma_xy = shear_rate * sigma_H,xy + sigma_C,xy`` equals the target to round-off;
-   (rate control imposes the shear rate instead);
-7. adaptive time step ``dt = disp_max / max(max |U'|, max sliding speed, shear_rate * a)`` and
-   Euler or predictor–corrector update of positions, angles, strain and spring stretches.
+* :class:`fcn_env.pairlist.PairList` — pairs within the lubrication range plus a skin, their
+  spring stretches, staleness and rebuild (spring transfer, sparse pattern);
+* :func:`fcn_env.evaluation.evaluate` — springs (explicit, capped by Coulomb and the Critical
+  Load Model), assembly of R and F_E, one solve with two right-hand sides
+  ``R [U_H, U_C] = [F_E, F_contact + F_ext]``, stress control
+  ``shear_rate = (sigma_target - sigma_C,xy) / sigma_H,xy`` (or the imposed rate);
+* :mod:`fcn_env.integrators` — Euler or predictor–corrector update of positions, angles, strain
+  and stretches with the adaptive step of :meth:`Simulator._timestep`;
+* :class:`fcn_env.solver.ResistanceSolver` — factor reuse and PCG;
+* :mod:`fcn_env.observables` — eta_r, Z, Z_mu, stress parts and labels.
+
+A checkpoint is the union of the pieces' ``state_dict()`` with a SHA-256 checksum.
 
 Units are those of :mod:`fcn_env.config`; stresses leave the simulator in sigma0 units.
 """
