@@ -286,3 +286,27 @@ def test_study_command_line(tmp_path):
                        text=True, timeout=120)
     assert p.returncode == 0, p.stderr[-2000:]
     assert "0 rows" in p.stdout and (tmp_path / "smoke" / "study.log").is_file()
+
+
+def test_strain_test_conditions_select_their_frames_from_shared_runs(tmp_path):
+    """Two test conditions of one strains-mode run (one transient strain, one steady strain
+    with the frames after it) each get exactly their frames."""
+    from fcn_gnn.studies import Condition
+
+    sim = {**STUDIES["smoke"].conditions()[0].sim, "n_particles": 16, "phi": 0.6}
+    samp = dict(mode="strains", n_frames=2, strains=[0.01, 0.03], frames_after=2,
+                steady_from=0.03, frame_interval=0.01, rheology_interval=0.01)
+    a = Condition("demo", "test", "test_strain0.01", sim, samp, (1000,),
+                  {"strain": 0.01, "window": 0.0})
+    b = Condition("demo", "test", "test_strain0.03", sim, samp, (1000,),
+                  {"strain": 0.03, "window": 0.02})
+    assert a.n_graphs == 2 and b.n_graphs == 6
+    pa = study_mod._paths(a, tmp_path, True)
+    assert study_mod._paths(b, tmp_path, False) == pa  # the same run file serves both
+    gkw = dict(node_features="radius", edge_features="paper", max_gap=0.5)
+    ga, gb = study_mod._graphs(a, pa, gkw), study_mod._graphs(b, pa, gkw)
+    assert len(ga) == a.n_graphs and len(gb) == b.n_graphs
+    np.testing.assert_allclose([g.strain.item() for g in ga], [0.01, 0.01], atol=1e-9)
+    np.testing.assert_allclose([g.strain.item() for g in gb], [0.03, 0.04, 0.05] * 2, atol=1e-9)
+    assert len({int(g.packing_seed.item()) for g in gb}) == 2  # two independent starts
+    assert study_mod._jammed(pa) == (False, 0, 2)
