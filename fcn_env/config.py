@@ -41,6 +41,12 @@ class ConfigError(ValueError):
 #: disks (size ratio 1.4) jam near phi_J ~ 0.84, the largest value the generator is asked for.
 PHI_MAX = 0.84
 
+#: Fields added after dataset format 2 (fcn_gnn.io), each with the value under which the
+#: simulator behaves as it did before the field existed.  A stored config that lacks such a
+#: field was made with that value (:meth:`SimConfig.from_stored`), and a config holding it
+#: hashes as if the field did not exist (fcn_gnn.sample cache keys).
+LEGACY_VALUES = {"spring_dt_fraction": None}
+
 #: contact laws of :mod:`fcn_env.contacts`
 CONTACT_LAWS = ("lfdem", "unscaled")
 
@@ -299,4 +305,10 @@ class SimConfig:
             raise ConfigError(
                 f"unknown SimConfig field(s) {unknown}; allowed: {sorted(names)}")
         return cls(**dict(d))
+
+    @classmethod
+    def from_stored(cls, d: dict) -> SimConfig:
+        """A config read back from a file: fields the file predates take their legacy value
+        (:data:`LEGACY_VALUES`), not today's default; unknown keys raise as in from_dict."""
+        return cls.from_dict({**{k: v for k, v in LEGACY_VALUES.items() if k not in d}, **d})
 

@@ -295,7 +295,7 @@ def read_run(path, allow_incomplete: bool = False, check_version: bool = True,
                     f"{path}: incomplete run (complete=False: the run was interrupted or is "
                     "still being written); rerun the sampler to resume/regenerate it")
             try:
-                config = SimConfig.from_dict(json.loads(attrs["config_json"]))
+                config = SimConfig.from_stored(json.loads(attrs["config_json"]))
             except (KeyError, json.JSONDecodeError, ConfigError, TypeError) as e:
                 raise DatasetError(f"{path}: bad or missing config_json ({e})") from e
             out_frames = _read_frames(f["frames"], path) if frames else []

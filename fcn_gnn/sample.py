@@ -62,7 +62,7 @@ from pathlib import Path
 import numpy as np
 
 import fcn_env
-from fcn_env.config import SimConfig
+from fcn_env.config import LEGACY_VALUES, SimConfig
 from fcn_env.fileio import atomic_write_text
 from fcn_env.observables import interval_rheology
 from fcn_gnn.io import (
@@ -206,10 +206,10 @@ def sampling_key(sim_config: SimConfig, mode: str, n_frames: int, **mode_kwargs)
                                      sort_keys=True).encode()).hexdigest()[:16]
 
 
-#: SimConfig fields added after dataset format 2, each with the value under which the
-#: simulator behaves as it did before the field existed: a config holding that value hashes as
-#: the field did not exist, so data sampled before the field was added keep their cache key.
-KEY_LEGACY_VALUES: dict = {"spring_dt_fraction": None}
+#: SimConfig fields added after dataset format 2 with the value that reproduces the data
+#: made before they existed (fcn_env.config.LEGACY_VALUES): a config holding that value hashes
+#: as if the field did not exist, so data sampled before the field was added keep their key.
+KEY_LEGACY_VALUES: dict = LEGACY_VALUES
 
 
 def _key_content(cfg: SimConfig, spec: SamplingSpec) -> dict:

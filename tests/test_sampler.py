@@ -1,5 +1,6 @@
 """fcn_gnn.io and fcn_gnn.sample: run files, sampling modes, cache, resumption, CLI."""
 
+import json
 import os
 import subprocess
 import sys
@@ -420,3 +421,27 @@ def test_jammed_run_is_stored_complete_and_flagged(tmp_path, monkeypatch):
                      rheology_interval=0.01)
     assert run.attrs["meta"]["jammed_starts"] == [0]  # start 0 jams in its 4th interval
     assert len(run.frames) == 2
+
+
+def test_run_file_predating_a_field_reads_back_with_its_legacy_value(tmp_path):
+    """A run written before SimConfig.spring_dt_fraction existed (its config_json lacks the
+    field) was made with the old time-step rule: it reads back as spring_dt_fraction=None (not
+    today's default) and the cache reuses it under its old key instead of calling it foreign."""
+    import h5py
+
+    from fcn_gnn.io import read_run
+    from fcn_gnn.sample import ensure_dataset
+
+    cfg = SimConfig(n_particles=24, phi=0.6, stress=10.0, spring_dt_fraction=None)
+    kw = dict(progress=False, warmup_strain=0.02, frame_interval=0.01, rheology_interval=0.01)
+    (path,) = ensure_dataset(cfg, "steady", 2, [0], tmp_path, **kw)
+    with h5py.File(path, "r+") as f:  # make it look like a file of the earlier format
+        d = json.loads(f.attrs["config_json"])
+        del d["spring_dt_fraction"]
+        f.attrs["config_json"] = json.dumps(d, sort_keys=True)
+        if "spring_dt_fraction" in f.attrs:
+            del f.attrs["spring_dt_fraction"]
+    assert read_run(path).config.spring_dt_fraction is None
+    mtime = path.stat().st_mtime_ns
+    assert ensure_dataset(cfg, "steady", 2, [0], tmp_path, **kw) == [path]
+    assert path.stat().st_mtime_ns == mtime  # reused, not resampled
