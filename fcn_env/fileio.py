@@ -11,7 +11,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
-import tempfile
+import secrets
 from pathlib import Path
 
 import numpy as np
@@ -20,17 +20,18 @@ __all__ = ["atomic_write", "atomic_write_text", "array_checksum"]
 
 
 @contextlib.contextmanager
-def atomic_write(path):
+def atomic_write(path, suffix: str = ".tmp"):
     """Context manager: yields a temporary :class:`Path` beside ``path`` to write to.
 
     The parent directory is created if needed.  On success the temporary file replaces
-    ``path``; on any exception it is deleted and the exception propagates.
+    ``path``; on any exception it is deleted and the exception propagates.  ``suffix`` ends the
+    temporary name (for writers that choose the format by it, e.g. ``".tmp.npz"``).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp)
+    # a name unique to this process and call; the writer creates the file, so it gets the
+    # usual permissions (umask) rather than mkstemp's 0600
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}{suffix}")
     try:
         yield tmp
         os.replace(tmp, path)

@@ -17,7 +17,6 @@ import hashlib
 import json
 import logging
 import math
-import os
 import random
 import time
 from pathlib import Path
@@ -25,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from fcn_env.fileio import atomic_write, atomic_write_text
 from fcn_gnn.schema import TrainConfigError
 
 log = logging.getLogger(__name__)
@@ -71,15 +71,10 @@ def _sha256(path: Path) -> str:
 def atomic_save(obj, path: Path) -> None:
     """``torch.save`` to a temporary name, then rename; writes ``<path>.sha256``."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    torch.save(obj, tmp)
-    digest = _sha256(tmp)
-    side = path.with_name(path.name + ".sha256")
-    stmp = side.with_name(f".{side.name}.tmp{os.getpid()}")
-    stmp.write_text(digest + "\n")
-    os.replace(tmp, path)
-    os.replace(stmp, side)
+    with atomic_write(path) as tmp:
+        torch.save(obj, tmp)
+        digest = _sha256(tmp)
+    atomic_write_text(path.with_name(path.name + ".sha256"), digest + "\n")
 
 
 def load_checkpoint(path: Path, map_location="cpu") -> dict:

@@ -49,6 +49,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fcn_env.fileio import atomic_write
+
 __all__ = ["FORMAT", "FORMAT_VERSION", "GRAPH_DEFAULTS", "FCNPredictor", "ModelFolderError",
            "build_inputs", "load_positions", "main", "save_model"]
 
@@ -153,16 +155,10 @@ def _sha256(path: Path) -> str:
 
 
 def _atomic_write_bytes(path: Path, write) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_write(path) as tmp, open(tmp, "wb") as f:
+        write(f)
+        f.flush()
+        os.fsync(f.fileno())
 
 
 def save_model(model_dir, model, *, graph_kwargs: dict, meta: dict) -> Path:
@@ -416,7 +412,14 @@ def load_positions(path) -> dict:
 
 def _write_output(path: Path, labels, probs, model_dir) -> None:
     suffix = path.suffix.lower()
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}{suffix}")
+    if suffix not in (".npz", ".h5", ".hdf5"):
+        raise ValueError(f"--out {path}: unsupported suffix {suffix!r}; allowed: .npz, .h5, "
+                         ".hdf5")
+    with atomic_write(path, suffix=".tmp" + suffix) as tmp:
+        _write_arrays(tmp, suffix, labels, probs, model_dir)
+
+
+def _write_arrays(tmp, suffix, labels, probs, model_dir):
     if suffix == ".npz":
         np.savez(tmp, labels=labels, probabilities=probs, model_dir=np.str_(str(model_dir)))
     elif suffix in (".h5", ".hdf5"):
@@ -426,10 +429,6 @@ def _write_output(path: Path, labels, probs, model_dir) -> None:
             f["labels"] = labels
             f["probabilities"] = probs
             f.attrs["model_dir"] = str(model_dir)
-    else:
-        raise ValueError(f"--out {path}: unsupported suffix {suffix!r}; allowed: .npz, .h5, "
-                         ".hdf5")
-    os.replace(tmp, path)
 
 
 def main(argv=None) -> int:

@@ -22,6 +22,7 @@ import math
 import os
 from pathlib import Path
 
+from fcn_env.fileio import atomic_write_text
 from fcn_gnn.metrics import METRIC_NAMES
 
 __all__ = ["atomic_text", "write_metrics", "metrics_markdown", "write_plots", "SUMMARY_KEYS",
@@ -40,11 +41,8 @@ SUMMARY_KEYS = ("train", "test", "inputs", "model", "accuracy", "accuracy_ci", "
 
 
 def atomic_text(path: Path, text: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    """Write ``text`` atomically (:func:`fcn_env.fileio.atomic_write_text`)."""
+    atomic_write_text(path, text)
 
 
 # ---------------------------------------------------------------------------- run level

@@ -46,6 +46,8 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from fcn_env.fileio import atomic_write_text  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "bench" / "convergence"
 SCENES = {  # name: SimConfig overrides (N = 400, mu_s = 0.5, CLM F0 = 1, automatic kn)
@@ -149,9 +151,7 @@ def one_run(scene, integrator, dm, seed, frac, warmup, window, block,
 def _checkpoint(sim, acc, ck_sim, ck_acc):
     ck_sim.parent.mkdir(parents=True, exist_ok=True)
     sim.save(ck_sim)  # atomic
-    tmp = ck_acc.with_name(ck_acc.name + f".{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(acc))
-    os.replace(tmp, ck_acc)
+    atomic_write_text(ck_acc, json.dumps(acc))
 
 
 def _job(scene, integrator, dm, seed, frac, warmup, window, block):
@@ -160,9 +160,7 @@ def _job(scene, integrator, dm, seed, frac, warmup, window, block):
         return json.loads(p.read_text())
     res = one_run(scene, integrator, dm, seed, frac, warmup, window, block)
     OUT.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + f".{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(res, indent=1))
-    os.replace(tmp, p)
+    atomic_write_text(p, json.dumps(res, indent=1))
     for q in (p.with_suffix(".partial.h5"), p.with_suffix(".partial.json")):
         q.unlink(missing_ok=True)
     return res
