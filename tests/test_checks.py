@@ -70,7 +70,8 @@ def test_auto_solver_residual_and_error_bound_every_solve():
 def test_auto_and_direct_give_the_same_rheology():
     """Same packing, solver 'auto' against 'direct', N = 100, phi = 0.76, sigma/sigma0 = 10,
     strain 0.2 of warm-up then 0.8 measured in 4 blocks: eta_r and Z_mu agree within twice their
-    combined block standard error (measured: 110.6 +- 4.1 vs 110.7 +- 4.0 over strain 1)."""
+    combined block standard error (measured: eta_r 103.52 +- 14.67 vs
+    103.54 +- 14.67, Z_mu 1.856 +- 0.129 both)."""
     out = {}
     for mode in ("auto", "direct"):
         sim = Simulator(SimConfig(**SHEARED, solver=mode))
