@@ -143,3 +143,45 @@ def test_torque_balance(lam):
 
 def _cross(a, b):
     return a[0] * b[1] - a[1] * b[0]
+
+
+@pytest.mark.parametrize("lfdem", [True, False])
+def test_contact_torque_balance(lfdem):
+    """Contact forces and torques of a cluster (no periodic images): the total torque about the
+    origin, sum_i T_i + (r_i x F_i)_z, equals what the contact law leaves unbalanced and nothing
+    else: -overlap (n x F_T) per contact (levers a_i + a_j = r + overlap) plus (l_i - l_j)(n x F_R)
+    of the rolling quasi-force (LF-DEM levers a_i, a_j; 0 with the reduced radius on both).
+    Tolerance 1e-12 of the largest force times a.  Total force is 0 to the same tolerance."""
+    from fcn_env import contacts
+
+    rng = np.random.default_rng(11)
+    radii = np.array([1.0, 1.4, 1.0, 1.4, 1.0])
+    pos = np.array([[0.0, 0.0], [2.38, 0.1], [4.7, 0.4], [2.2, 2.35], [-0.3, 1.95]])
+    pairs = np.array([[i, j] for i in range(5) for j in range(i + 1, 5)], dtype=np.int64)
+    d = pos[pairs[:, 0]] - pos[pairs[:, 1]]
+    dx, dy = d[:, 0].copy(), d[:, 1].copy()
+    r = np.hypot(dx, dy)
+    m = len(pairs)
+    xi = rng.normal(scale=1e-3, size=(m, 2))
+    psi = rng.normal(scale=1e-3, size=(m, 2))
+    F = np.zeros(15)
+    fn, ft, fr = np.zeros(m), np.zeros((m, 2)), np.zeros((m, 2))
+    state, rcap, S = np.zeros(m, np.int8), np.zeros(m, np.int8), np.zeros((2, 2))
+    n_contact, _ = contacts.contact_forces(radii, pairs, dx, dy, r, xi, psi, 1e4, 5e3, 5e3,
+                                           1e6, 1e6, 0.0, True, True, lfdem, F, fn, ft, fr,
+                                           state, rcap, S)
+    assert n_contact >= 4 and np.all(state[state > 0] == 2)
+    Fxy = F.reshape(5, 3)
+    total = Fxy[:, 2].sum() + _cross(pos.T, Fxy[:, :2].T).sum()
+    expected = 0.0
+    for p in np.nonzero(state > 0)[0]:
+        i, j = pairs[p]
+        n = np.array([dx[p], dy[p]]) / r[p]
+        overlap = radii[i] + radii[j] - r[p]
+        expected -= overlap * _cross(n, ft[p])
+        if lfdem:
+            expected += (radii[i] - radii[j]) * _cross(n, fr[p])
+    scale = np.abs(F).max() * radii.max()
+    assert abs(total - expected) <= 1e-12 * scale, (total, expected)
+    np.testing.assert_allclose(Fxy[:, :2].sum(axis=0), 0.0, atol=1e-12 * scale)
+    assert abs(expected) > 1e-6 * scale  # the unbalanced part is really there
