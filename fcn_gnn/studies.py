@@ -254,17 +254,19 @@ def sample_conditions(conditions, cache_dir, workers: int = 2, log=print) -> lis
 if __name__ == "__main__":  # python -m fcn_gnn.studies sample NAME [NAME ...] [--role train]
     import argparse
     import os
+    import re
 
     ap = argparse.ArgumentParser(description="Sample the data of paper studies into the cache")
     ap.add_argument("command", choices=["sample", "list"])
     ap.add_argument("studies", nargs="+", choices=sorted(STUDIES))
     ap.add_argument("--role", choices=["train", "test"], default=None)
-    ap.add_argument("--only", default=None, help="substring a condition name must contain")
+    ap.add_argument("--only", default=None,
+                    help="regular expression a condition name must match (e.g. 'stress10$')")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--cache-dir", default=os.environ.get("FCN_CACHE", "data/cache"))
     a = ap.parse_args()
     conds = [c for name in a.studies for c in STUDIES[name].conditions(a.role)
-             if a.only is None or a.only in c.name]
+             if a.only is None or re.search(a.only, c.name)]
     for name in a.studies:
         check_disjoint(STUDIES[name].conditions())
     if a.command == "list":
