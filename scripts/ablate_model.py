@@ -56,12 +56,13 @@ VARIANTS = {
                   dict(BASE, standardize=True, **GAP, num_rbf=0, edge_mlp_layers=1), {}),
     "gap_asinh_mlp": ("asinh(h / 1e-4), 2-layer MLP encoder",
                       dict(BASE, standardize=True, **GAP, num_rbf=0, edge_mlp_layers=2), {}),
-    "gap_rbf": ("asinh(h / 1e-4) + 32 RBF, 2-layer MLP encoder (recommended)",
+    "gap_rbf": ("asinh(h / 1e-4) + 32 RBF, 2-layer MLP encoder",
                 dict(BASE, standardize=True, **GAP, num_rbf=32, edge_mlp_layers=2), {}),
     "gap_rbf_noraw": ("gap_rbf without the raw edge features in the encoder",
                       dict(BASE, standardize=True, **GAP, num_rbf=32, edge_mlp_layers=2,
                            raw_edge_features=False), {}),
-    "gap_rbf_raw": ("gap_rbf without input standardisation (conf/model/deepgcn_gap.yaml)",
+    "gap_rbf_raw": ("gap_rbf without input standardisation: conf/model/deepgcn_gap.yaml, "
+                    "recommended",
                     dict(BASE, standardize=False, **GAP, num_rbf=32, edge_mlp_layers=2), {}),
     "gap_rbf_h32": ("gap_rbf with 32 hidden channels (faster)",
                     dict(BASE, hidden=32, standardize=True, **GAP, num_rbf=32,
@@ -228,8 +229,15 @@ def encoder_weight_scale(model):
 # ---------------------------------------------------------------------------- main
 def markdown(results, meta):
     tests = meta["tests"]
-    head = ["variant", "what it tests", f"acc {meta['in_dist']}", f"MCC {meta['in_dist']}",
-            f"acc {meta['extrap']}", f"MCC {meta['extrap']}", "epochs", "train s"]
+    import re
+
+    def label(c):
+        m = re.search(r"phi([0-9.]+)", c)
+        return f"φ = {float(m.group(1)):.2f}" if m else c
+
+    head = ["variant", "what it tests", f"acc {label(meta['in_dist'])}",
+            f"MCC {label(meta['in_dist'])}", f"acc {label(meta['extrap'])}",
+            f"MCC {label(meta['extrap'])}", "epochs", "train s (wall, shared)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, r in results.items():
         runs = r["runs"]
@@ -248,7 +256,15 @@ def markdown(results, meta):
                      f"{fmt(meta['in_dist'], 'mcc')} | {fmt(meta['extrap'], 'accuracy')} | "
                      f"{fmt(meta['extrap'], 'mcc')} | {ep:.0f} | {ts:.0f} |")
     del tests
-    return "\n".join(lines) + "\n"
+    run0 = next(iter(results.values()))["runs"][0]["metrics"]
+    prev = ", ".join(f"{label(c)} (`{c}`): prevalence {m['prevalence']:.3f} (majority-class accuracy "
+                     f"{max(m['prevalence'], 1 - m['prevalence']):.3f})"
+                     for c, m in run0.items() if c in (meta["in_dist"], meta["extrap"]))
+    diag = meta["float32_diagnostic"]
+    f32 = ", ".join(f"{c}: {d['gap_exact_float32_inputs']:.5f} ({d['nodes_differing']} nodes "
+                    "differ from the float64 rule)" for c, d in diag.items())
+    return ("\n".join(lines) + "\n\n" + f"Labels: {prev}. The exact CLM rule evaluated on the "
+            f"network's own float32 inputs (gap = float32 r - a_i - a_j): {f32}.\n")
 
 
 def main():

@@ -47,9 +47,9 @@ CONFIGS = {
         ["+inputs=engineered", "model=deepgcn"]),
     "paper_linear": ("the paper's inputs and model (linear encoders, raw inputs)",
                      ["+inputs=paper", "model=deepgcn"]),
-    "paper_gap": ("the paper's inputs, model=deepgcn_gap (recommended)",
-                  ["+inputs=paper", "model=deepgcn_gap"]),
-    "paper_gap_h32": ("the paper's inputs, model=deepgcn_gap with model.hidden=32",
+    "paper_gap": ("the paper's inputs, model=deepgcn_gap with model.hidden=64 (the paper's width)",
+                  ["+inputs=paper", "model=deepgcn_gap", "model.hidden=64"]),
+    "paper_gap_h32": ("the paper's inputs, model=deepgcn_gap (hidden 32; recommended)",
                       ["+inputs=paper", "model=deepgcn_gap", "model.hidden=32"]),
 }
 
@@ -94,7 +94,7 @@ def _rate(fn, n, min_s=2.0):
             return {"wall": reps * n / dt, "cpu": reps * n / (time.process_time() - c0)}
 
 
-def bench_config(name, overrides, graphs_by_inputs, test_name, args):
+def bench_config(name, overrides, graphs_by_inputs, test_name, args, max_epochs):
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
@@ -105,7 +105,7 @@ def bench_config(name, overrides, graphs_by_inputs, test_name, args):
     from fcn_gnn.schema import graph_kwargs
 
     cfg = compose([*overrides, "trainer.progress=false", "trainer.tensorboard=false",
-                   f"trainer.num_threads={args.threads}", f"trainer.max_epochs={args.max_epochs}",
+                   f"trainer.num_threads={args.threads}", f"trainer.max_epochs={max_epochs}",
                    "trainer.max_time_s=null"])
     gkw = graph_kwargs(cfg)
     key = "engineered" if gkw["extra_edge_features"] else "paper"
@@ -165,7 +165,12 @@ def bench_config(name, overrides, graphs_by_inputs, test_name, args):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--configs", default=",".join(CONFIGS))
+    ap.add_argument("--configs", default="paper_gap,paper_gap_h32",
+                    help="configurations trained to early stop")
+    ap.add_argument("--probe", default="engineered_linear,paper_linear",
+                    help="configurations trained for --probe-epochs only (their s/epoch and "
+                         "inference speed; the epochs to early stop come from a full run)")
+    ap.add_argument("--probe-epochs", type=int, default=3)
     ap.add_argument("--max-epochs", type=int, default=300)
     ap.add_argument("--threads", type=int, default=1,
                     help="torch threads for training (1 is fastest on this busy machine)")
@@ -179,7 +184,8 @@ def main():
     ap.add_argument("--run-dir", default=str(ROOT / "outputs/bench_train"))
     args = ap.parse_args()
     names = [c for c in args.configs.split(",") if c]
-    for c in names:
+    probes = [c for c in args.probe.split(",") if c and c not in names]
+    for c in names + probes:
         if c not in CONFIGS:
             raise SystemExit(f"--configs entry {c!r} is unknown; allowed: {list(CONFIGS)}")
     torch.set_num_threads(args.threads)
@@ -201,7 +207,7 @@ def main():
     graphs_by_inputs = {}
     for key, gkw in (("paper", {}), ("engineered", {"extra_edge_features": ("overlap",)})):
         if not any((key == "engineered") == ("+inputs=engineered" in CONFIGS[c][1])
-                   for c in names):
+                   for c in names + probes):
             continue
         tr, tr_seeds = condition_graphs(train_c, args.cache, **gkw)
         te, te_seeds = condition_graphs(test_c, args.cache, max_seeds=4, **gkw)
@@ -219,8 +225,11 @@ def main():
     wall_strain, cpu_strain = sim_cost(test_paths)
     load0 = os.getloadavg()
     results = {}
-    for c in names:
-        results[c] = bench_config(c, CONFIGS[c][1], graphs_by_inputs, test_spec, args)
+    for c in names + probes:
+        results[c] = bench_config(c, CONFIGS[c][1], graphs_by_inputs, test_spec, args,
+                                  max_epochs=args.max_epochs if c in names else
+                                  args.probe_epochs)
+        results[c]["probe"] = c in probes
         r = results[c]
         print(f"{c}: {r['train_time_s']:.0f} s, {r['epochs_run']} epochs, test acc "
               f"{r['test']['accuracy']:.4f}, inference {r['inference_graphs_per_s']}", flush=True)
@@ -258,14 +267,16 @@ def markdown(meta, results) -> str:
         "",
         "Train s: wall time (in brackets: CPU time of the process).",
         "",
-        "| config | what | params | batch | epochs (best) | s/epoch | train s | val acc | "
+        "| config | what | params | batch | epochs (best) | s/epoch (CPU) | train s (CPU) | val acc | "
         "test acc | test MCC |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c, r in results.items():
+        probe = f" ({r['epochs_run']}-epoch probe: s/epoch only)" if r["probe"] else ""
         lines.append(
-            f"| `{c}` | {r['description']} | {r['n_parameters']} | {r['batch_size']} | "
-            f"{r['epochs_run']} ({r['best_epoch']}) | {r['s_per_epoch']:.2f} | "
+            f"| `{c}`{probe} | {r['description']} | {r['n_parameters']} | {r['batch_size']} | "
+            f"{r['epochs_run']} ({r['best_epoch']}) | {r['s_per_epoch']:.2f} "
+            f"({r['train_cpu_s'] / max(r['epochs_run'], 1):.2f}) | "
             f"{r['train_time_s']:.0f} ({r['train_cpu_s']:.0f}) | {r['val']['accuracy']:.4f} | "
             f"{r['test']['accuracy']:.4f} | {r['test']['mcc']:.4f} |")
     lines += [
