@@ -52,7 +52,7 @@ import numpy as np
 from fcn_env.fileio import atomic_write
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "GRAPH_DEFAULTS", "FCNPredictor", "ModelFolderError",
-           "build_inputs", "load_positions", "main", "save_model"]
+           "build_inputs", "load_positions", "main", "save_model", "sha256_file"]
 
 FORMAT = "fcn_gnn.model"
 FORMAT_VERSION = 1
@@ -146,7 +146,8 @@ def build_inputs(positions, radii, box, shift=0.0, *, node_features="radius",
 
 
 # ---------------------------------------------------------------------------- saving
-def _sha256(path: Path) -> str:
+def sha256_file(path) -> str:
+    """Hex SHA-256 of a file (the checksum of the model folder's weights)."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -203,7 +204,7 @@ def save_model(model_dir, model, *, graph_kwargs: dict, meta: dict) -> Path:
         fcn_version = None
     doc = {"format": FORMAT, "format_version": FORMAT_VERSION, "model_class": MODEL_CLASS,
            "model_kwargs": hp, "graph_kwargs": g, "meta": meta_json,
-           "weights": {"file": WEIGHTS, "sha256": _sha256(wpath),
+           "weights": {"file": WEIGHTS, "sha256": sha256_file(wpath),
                        "bytes": wpath.stat().st_size},
            "fcn_version": fcn_version, "torch_version": torch.__version__,
            "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(
@@ -280,7 +281,7 @@ class FCNPredictor:
         wpath = model_dir / doc["weights"]["file"]
         if not wpath.is_file():
             raise ModelFolderError(f"{wpath}: missing (named by {jpath})")
-        digest = _sha256(wpath)
+        digest = sha256_file(wpath)
         if digest != doc["weights"]["sha256"]:
             raise ModelFolderError(
                 f"{wpath}: corrupt or replaced: its SHA-256 {digest[:16]}... differs from the "
