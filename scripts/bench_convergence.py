@@ -134,6 +134,7 @@ def one_run(scene, integrator, dm, seed, frac, warmup, window, block,
         scene=scene, integrator=integrator, disp_max=dm, seed=seed, spring_dt_fraction=frac,
         dt_spring_cap=float(getattr(sim, "_dt_spring", np.inf)), warmup=warmup,
         window=window, block=block, jammed=jammed, strain_measured=strain_done,
+        strain_at_window_start=float(g_start),  # < warmup: shear-jammed during the warm-up
         eta_t=float(np.sum(eta_step[ok] * dt[ok]) / np.sum(dt[ok])) if ok.any() else None,
         eta_g=float(sim.target_stress * (t[-1] - t[0]) / strain_done) if strain_done > 0
         else None,
