@@ -345,6 +345,14 @@ def sec_report(args):
          "All numbers measured on the project's 2-core CI machine class (one thread, "
          "`OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1`), CPU time of the process.  "
          "Regenerate with `python scripts/bench_sim.py all && python scripts/bench_sim.py report`.",
+         "",
+         "**Provenance.**  Each table below is only as current as its JSON in `docs/bench/` "
+         "(its `_meta` names date and command).  The reference scene, scenes, unused terms, cost "
+         "against N, η_r against disp_max, rheology and hard-case tables were measured before "
+         "the LF-DEM contact law (`contact_law`) and the spring time-step cap "
+         "(`spring_dt_fraction`) became the defaults, i.e. with F_N = kn·overlap and dt set by "
+         "disp_max alone; the sections written by other scripts name their own settings.  "
+         "Converged rheology with the current defaults: [convergence.md](convergence.md).",
          ""]
     ref = _load("reference")
     if ref:
