@@ -241,7 +241,11 @@ def cmd_report(a):
              "η_r), η_t = time average of η_r(t); Z, Z_μ strain-weighted.  ± = standard error over "
              "independent starts (flowing starts only; jammed starts counted apart).  'spring' = "
              "fraction of steps whose dt was set by the contact stability cap rather than "
-             "disp_max.", "",
+             "disp_max.  The table holds the runs finished so far: `run` resumes where it "
+             "stopped (finished runs are skipped, an unfinished one continues from its last "
+             "block).  CPU-s/strain is the process's CPU time; runs made while the 2-core "
+             "machine was shared (the first sitting ran at load 3–14) cost more per step than "
+             "on an idle one.", "",
              "| scene | integrator | spring cap | disp_max | starts (jammed) | η_g | η_t | Z | Z_μ | "
              "FCN fraction | sliding | η_g / finest | spring | CPU-s/strain |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
