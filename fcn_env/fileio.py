@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["atomic_write", "atomic_write_text", "array_checksum"]
+__all__ = ["atomic_write", "atomic_write_text", "array_checksum", "sha256_file"]
 
 
 @contextlib.contextmanager
@@ -63,4 +63,13 @@ def array_checksum(items) -> str:
             h.update(a.tobytes())
         else:
             h.update(repr(value).encode())
+    return h.hexdigest()
+
+
+def sha256_file(path) -> str:
+    """Hex SHA-256 of a file's bytes (checksums of model weights and training checkpoints)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
     return h.hexdigest()

@@ -13,7 +13,6 @@ resuming verifies it.  Resuming continues bit-identically (same weights, history
 from __future__ import annotations
 
 import csv
-import hashlib
 import json
 import logging
 import math
@@ -24,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from fcn_env.fileio import atomic_write, atomic_write_text
+from fcn_env.fileio import atomic_write, atomic_write_text, sha256_file
 from fcn_gnn.schema import TrainConfigError
 
 log = logging.getLogger(__name__)
@@ -60,20 +59,12 @@ def pick_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def atomic_save(obj, path: Path) -> None:
     """``torch.save`` to a temporary name, then rename; writes ``<path>.sha256``."""
     path = Path(path)
     with atomic_write(path) as tmp:
         torch.save(obj, tmp)
-        digest = _sha256(tmp)
+        digest = sha256_file(tmp)
     atomic_write_text(path.with_name(path.name + ".sha256"), digest + "\n")
 
 
@@ -81,7 +72,7 @@ def load_checkpoint(path: Path, map_location="cpu") -> dict:
     """``torch.load(weights_only=True)`` after checking the SHA-256 side file (if present)."""
     path = Path(path)
     side = path.with_name(path.name + ".sha256")
-    if side.exists() and side.read_text().strip() != _sha256(path):
+    if side.exists() and side.read_text().strip() != sha256_file(path):
         raise TrainConfigError(f"checkpoint {str(path)!r} does not match its checksum {side}: "
                                "damaged or half-written; delete it to start afresh")
     try:

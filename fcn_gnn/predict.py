@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import hashlib
 import json
 import os
 import sys
@@ -49,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fcn_env.fileio import atomic_write
+from fcn_env.fileio import atomic_write, sha256_file
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "GRAPH_DEFAULTS", "FCNPredictor", "ModelFolderError",
            "build_inputs", "load_positions", "main", "save_model", "sha256_file"]
@@ -146,15 +145,6 @@ def build_inputs(positions, radii, box, shift=0.0, *, node_features="radius",
 
 
 # ---------------------------------------------------------------------------- saving
-def sha256_file(path) -> str:
-    """Hex SHA-256 of a file (the checksum of the model folder's weights)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def _atomic_write_bytes(path: Path, write) -> None:
     with atomic_write(path) as tmp, open(tmp, "wb") as f:
         write(f)

@@ -49,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fcn_env.fileio import sha256_file
 from fcn_gnn.studies import STUDIES, Condition, check_disjoint
 
 log = logging.getLogger("fcn_gnn.study")
@@ -68,14 +69,6 @@ class StudyError(ValueError):
 
 
 # ---------------------------------------------------------------------------- helpers
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def _atomic_json(path: Path, obj) -> None:
     from fcn_gnn.report import atomic_text
 
@@ -181,10 +174,10 @@ def job_done(rows_path: Path, model_dir: Path, test_names, cfg_hash: str | None 
         if cfg_hash is not None and rec.get("config_hash") != cfg_hash:
             return False
         doc_path = Path(model_dir) / "model.json"
-        if rec.get("model_json_sha256") != _sha256(doc_path):
+        if rec.get("model_json_sha256") != sha256_file(doc_path):
             return False
         doc = json.loads(doc_path.read_text())
-        if _sha256(Path(model_dir) / doc["weights"]["file"]) != doc["weights"]["sha256"]:
+        if sha256_file(Path(model_dir) / doc["weights"]["file"]) != doc["weights"]["sha256"]:
             return False
     except (OSError, ValueError, KeyError, TypeError):
         return False
@@ -194,7 +187,7 @@ def job_done(rows_path: Path, model_dir: Path, test_names, cfg_hash: str | None 
 def _model_complete(model_dir: Path) -> bool:
     try:
         doc = json.loads((Path(model_dir) / "model.json").read_text())
-        return _sha256(Path(model_dir) / doc["weights"]["file"]) == doc["weights"]["sha256"]
+        return sha256_file(Path(model_dir) / doc["weights"]["file"]) == doc["weights"]["sha256"]
     except (OSError, ValueError, KeyError, TypeError):
         return False
 
@@ -338,7 +331,7 @@ def _train_job(job: dict) -> dict:
                     "training": {"cpu_s": train_cpu, "wall_s": train_wall},
                     "evaluation": {"cpu_s": eval_cpu, "wall_s": eval_wall},
                     "threads": int(job["threads"])},
-           "model_json_sha256": _sha256(model_dir / "model.json"), "config_hash": chash}
+           "model_json_sha256": sha256_file(model_dir / "model.json"), "config_hash": chash}
     _atomic_json(rows_path, rec)  # written last: marks the job finished
     log.info("%s/%s done: training %.0f CPU-s / %.0f s, evaluation %.0f CPU-s", study, key,
              train_cpu, train_wall, eval_cpu)
