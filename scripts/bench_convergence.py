@@ -81,7 +81,7 @@ def one_run(scene, integrator, dm, seed, frac, warmup, window, block,
     ck_acc = ck_sim.with_suffix(".json")
     if ck_sim.exists() and ck_acc.exists():
         sim = Simulator.load(ck_sim)
-        acc = json.loads(ck_acc.read_text())
+        acc = _upgrade(json.loads(ck_acc.read_text()), sim)
     else:
         sim = Simulator(cfg)
         c0 = time.process_time()
@@ -89,8 +89,7 @@ def one_run(scene, integrator, dm, seed, frac, warmup, window, block,
         sim.rheology(clear=True)
         acc = dict(cpu_warmup=time.process_time() - c0, cpu_window=0.0, t_start=sim.time,
                    g_start=sim.strain, steps0=sim.steps, blocks=[], jammed=False,
-                   series={k: [] for k in ("strain", "time", "Z", "Z_mu")},
-                   prevalence=[], sliding=[])
+                   sums=[], prevalence=[], sliding=[])
         _checkpoint(sim, acc, ck_sim, ck_acc)
     n_blocks = int(round(window / block))
     n_sub = max(1, int(round(block / label_interval)))
@@ -106,9 +105,7 @@ def one_run(scene, integrator, dm, seed, frac, warmup, window, block,
             if res["jammed"]:
                 acc["jammed"] = True
                 break
-        rh = sim.rheology(clear=True)
-        for k in acc["series"]:
-            acc["series"][k].append(rh[k].tolist())
+        acc["sums"].append(_block_sums(sim, tb, gb, sim.rheology(clear=True)))
         acc["blocks"].append(dict(eta_g=float(sim.target_stress * (sim.time - tb)
                                               / (sim.strain - gb)) if sim.strain > gb
                                   else float("inf")))
@@ -116,37 +113,61 @@ def one_run(scene, integrator, dm, seed, frac, warmup, window, block,
         _checkpoint(sim, acc, ck_sim, ck_acc)
     blocks, jammed = acc["blocks"], acc["jammed"]
     prevalence, sliding = acc["prevalence"], acc["sliding"]
-    t_start, g_start, steps0 = acc["t_start"], acc["g_start"], acc["steps0"]
-    series = {k: [np.asarray(v) for v in vs] for k, vs in acc["series"].items()}
-    g = np.concatenate([[g_start]] + series["strain"])
-    t = np.concatenate([[t_start]] + series["time"])
-    dg, dt = np.diff(g), np.diff(t)
-    Z = np.concatenate(series["Z"])
-    Zm = np.concatenate(series["Z_mu"])
-    rate = dg / np.where(dt > 0, dt, np.nan)
-    eta_step = sim.target_stress / rate
-    ok = np.isfinite(eta_step) & (dt > 0)
+    g_start, steps0 = acc["g_start"], acc["steps0"]
+    tot = {k: sum(b[k] for b in acc["sums"]) for k in _SUM_KEYS}
     stable = float(getattr(sim, "_dt_stable", np.nan))
-    cap = min(stable, float(getattr(sim, "_dt_spring", np.inf)))
-    spring_bound = np.isclose(dt, cap, rtol=1e-9, atol=0.0)
-    strain_done = float(g[-1] - g[0])
+    strain_done = tot["dg"]
     return dict(
         scene=scene, integrator=integrator, disp_max=dm, seed=seed, spring_dt_fraction=frac,
         dt_spring_cap=float(getattr(sim, "_dt_spring", np.inf)), warmup=warmup,
         window=window, block=block, jammed=jammed, strain_measured=strain_done,
         strain_at_window_start=float(g_start),  # < warmup: shear-jammed during the warm-up
-        eta_t=float(np.sum(eta_step[ok] * dt[ok]) / np.sum(dt[ok])) if ok.any() else None,
-        eta_g=float(sim.target_stress * (t[-1] - t[0]) / strain_done) if strain_done > 0
-        else None,
+        eta_t=tot["eta_dt"] / tot["dt_ok"] if tot["dt_ok"] > 0 else None,
+        eta_g=float(sim.target_stress * tot["dt"] / strain_done) if strain_done > 0 else None,
         blocks=blocks,
-        Z=float(np.sum(Z * dg) / np.sum(dg)) if dg.sum() > 0 else None,
-        Z_mu=float(np.sum(Zm * dg) / np.sum(dg)) if dg.sum() > 0 else None,
+        Z=tot["Z_dg"] / strain_done if strain_done > 0 else None,
+        Z_mu=tot["Zm_dg"] / strain_done if strain_done > 0 else None,
         prevalence=float(np.mean(prevalence)) if prevalence else None,
         sliding_fraction=float(np.mean(sliding)) if sliding else None,
-        steps=int(sim.steps - steps0), spring_bound_fraction=float(spring_bound.mean()),
+        steps=int(sim.steps - steps0),
+        spring_bound_fraction=tot["n_bound"] / tot["n"] if tot["n"] else 0.0,
         dt_stable=stable, cpu_warmup=acc["cpu_warmup"], cpu_window=acc["cpu_window"],
         cpu_per_strain=acc["cpu_window"] / strain_done if strain_done > 0 else None,
         kn=cfg.kn_value, date=time.strftime("%Y-%m-%d %H:%M"))
+
+
+_SUM_KEYS = ("dg", "dt", "dt_ok", "eta_dt", "Z_dg", "Zm_dg", "n_bound", "n")
+
+
+def _block_sums(sim, tb, gb, rh) -> dict:
+    """Sums over one block's steps from the per-step series ``rh`` (block start tb, gb), so a
+    checkpoint carries a few numbers per block instead of the series."""
+    g = np.concatenate([[gb], rh["strain"]])
+    t = np.concatenate([[tb], rh["time"]])
+    dg, dt = np.diff(g), np.diff(t)
+    rate = dg / np.where(dt > 0, dt, np.nan)
+    eta_step = sim.target_stress / rate
+    ok = np.isfinite(eta_step) & (dt > 0)
+    cap = min(float(getattr(sim, "_dt_stable", np.nan)), float(getattr(sim, "_dt_spring", np.inf)))
+    return dict(dg=float(dg.sum()), dt=float(dt.sum()), dt_ok=float(dt[ok].sum()),
+                eta_dt=float(np.sum(eta_step[ok] * dt[ok])),
+                Z_dg=float(np.sum(np.asarray(rh["Z"]) * dg)),
+                Zm_dg=float(np.sum(np.asarray(rh["Z_mu"]) * dg)),
+                n_bound=int(np.isclose(dt, cap, rtol=1e-9, atol=0.0).sum()), n=int(dt.size))
+
+
+def _upgrade(acc, sim) -> dict:
+    """A checkpoint written by the first version (full per-step series) as block sums."""
+    if "series" in acc:
+        series = acc.pop("series")
+        acc["sums"] = []
+        tb, gb = acc["t_start"], acc["g_start"]
+        for k in range(len(series["strain"])):
+            rh = {key: np.asarray(series[key][k]) for key in series}
+            acc["sums"].append(_block_sums(sim, tb, gb, rh))
+            if rh["strain"].size:
+                tb, gb = float(rh["time"][-1]), float(rh["strain"][-1])
+    return acc
 
 
 def _checkpoint(sim, acc, ck_sim, ck_acc):
