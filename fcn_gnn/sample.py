@@ -357,6 +357,12 @@ def _bar(total, desc, progress, initial=0):
                 dynamic_ncols=True)
 
 
+def _elapsed(cpu_before, cpu0, wall_before, wall0) -> dict:
+    """CPU and wall seconds of a run so far: those of earlier sittings plus this one's."""
+    return dict(cpu_time=cpu_before + time.process_time() - cpu0,
+                wall_time=wall_before + time.perf_counter() - wall0)
+
+
 def _sample_steady(cfg, spec, progress, ckpt):
     from fcn_env.simulator import Simulator
 
@@ -395,13 +401,12 @@ def _sample_steady(cfg, spec, progress, ckpt):
                 bar.set_postfix(frames=len(frames))
                 if ckpt is not None and ckpt.due() and len(frames) < spec.n_frames:
                     meta.update(increments_done=done,
-                                cpu_time=cpu_before + time.process_time() - cpu0,
-                                wall_time=wall_before + time.perf_counter() - wall0)
+                                **_elapsed(cpu_before, cpu0, wall_before, wall0))
                     ckpt.save(cfg, frames, rheo, meta, sim=sim)
     finally:
         bar.close()
-    meta.update(increments_done=done, cpu_time=cpu_before + time.process_time() - cpu0,
-                wall_time=wall_before + time.perf_counter() - wall0, n_frames_written=len(frames))
+    meta.update(increments_done=done, n_frames_written=len(frames),
+                **_elapsed(cpu_before, cpu0, wall_before, wall0))
     return frames, rheo, meta
 
 
@@ -438,14 +443,12 @@ def _sample_transient(cfg, spec, progress, ckpt):
             frames.append(frame_from_sim(sim))
             bar.update(1)
             if ckpt is not None and ckpt.due() and len(frames) < spec.n_frames:
-                meta.update(cpu_time=cpu_before + time.process_time() - cpu0,
-                            wall_time=wall_before + time.perf_counter() - wall0)
+                meta.update(**_elapsed(cpu_before, cpu0, wall_before, wall0))
                 ckpt.save(cfg, frames, rheo, meta)
     finally:
         bar.close()
     meta["jammed"] = bool(meta["jammed_starts"])
-    meta.update(cpu_time=cpu_before + time.process_time() - cpu0,
-                wall_time=wall_before + time.perf_counter() - wall0, n_frames_written=len(frames))
+    meta.update(n_frames_written=len(frames), **_elapsed(cpu_before, cpu0, wall_before, wall0))
     return frames, rheo, meta
 
 
@@ -486,14 +489,12 @@ def _sample_strains(cfg, spec, progress, ckpt):
             meta["starts_done"] = k + 1
             bar.update(1)
             if ckpt is not None and ckpt.due() and k + 1 < spec.n_frames:
-                meta.update(cpu_time=cpu_before + time.process_time() - cpu0,
-                            wall_time=wall_before + time.perf_counter() - wall0)
+                meta.update(**_elapsed(cpu_before, cpu0, wall_before, wall0))
                 ckpt.save(cfg, frames, rheo, meta)
     finally:
         bar.close()
     meta["jammed"] = bool(meta["jammed_starts"])
-    meta.update(cpu_time=cpu_before + time.process_time() - cpu0,
-                wall_time=wall_before + time.perf_counter() - wall0, n_frames_written=len(frames))
+    meta.update(n_frames_written=len(frames), **_elapsed(cpu_before, cpu0, wall_before, wall0))
     return frames, rheo, meta
 
 
