@@ -22,11 +22,18 @@ from fcn_env.graph import (
 )
 from fcn_env.observables import edge_labels
 
-__all__ = ["REWARDS", "ShearSuspensionEnv"]
+__all__ = ["REWARDS", "ShearSuspensionEnv", "default_action_bounds"]
 
 _RAGGED_KEYS = ("edge_labels", "contact_state", "contact_pairs", "contact_states",
                 "normal_forces", "tangential_forces")
 _SIM_FIELDS = tuple(f.name for f in dataclasses.fields(SimConfig))
+
+
+def default_action_bounds(stress: float) -> tuple[float, float]:
+    """The default action range ``(stress/10, 10 stress)`` (sigma/sigma0) of an env made with
+    the target ``stress``: the automatic spring constant scales with ``stress``, so overlaps
+    stay small in this range."""
+    return float(stress) / 10.0, float(stress) * 10.0
 
 
 def _reward_zero(env, action, info) -> float:
@@ -195,8 +202,9 @@ class ShearSuspensionEnv(gym.Env):
                 and strain_per_step > 0):
             raise ValueError(f"strain_per_step={strain_per_step!r} is invalid: must be > 0")
         self.strain_per_step = float(strain_per_step)
-        lo = self.config.stress / 10.0 if stress_low is None else float(stress_low)
-        hi = self.config.stress * 10.0 if stress_high is None else float(stress_high)
+        lo, hi = default_action_bounds(self.config.stress)
+        lo = lo if stress_low is None else float(stress_low)
+        hi = hi if stress_high is None else float(stress_high)
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
             raise ValueError(
                 f"stress_low={stress_low!r}, stress_high={stress_high!r} are invalid: need "

@@ -30,6 +30,18 @@ Lees-Edwards convention: box ``(Lx, Ly)``; the image above the box (``y + Ly``) 
 ``+shift`` in x.  Minimum image of ``d = r_i - r_j`` as :func:`fcn_env.geometry.min_image`
 (``k = floor(dy/Ly + 1/2)``; ``dy -= k Ly``; ``dx -= k shift``; then x likewise).  The cutoff
 must be shorter than half the box.
+
+Learning inputs (the trainer's dataset and the predictor build their graphs here too)
+------------------------------------------------------------------------------------
+* :func:`noisy_positions`: microscopy-like Gaussian noise on the positions (std ``sigma`` in
+  units of the small radius a, per coordinate), wrapped back into the box; the graph is then
+  built from the noisy positions while labels stay those of the clean simulation.
+* :func:`edge_overlap`: ``a_src + a_dst - r`` of every link in float64 (positive = overlap).
+* :data:`EXTRA_EDGE_FEATURES`: columns appended after a feature set's own,
+  ``"overlap"`` = ``max(a_src + a_dst - r, 0) / overlap_scale`` (overlap in units of
+  ``overlap_scale``, 0 for a gap).
+* :func:`build_features`: :func:`build_graph` plus those extra columns, and the overlap.
+* :func:`to_pyg`: a :class:`GraphObs` as a ``torch_geometric.data.Data``.
 """
 
 from __future__ import annotations
@@ -38,16 +50,20 @@ from typing import NamedTuple
 
 import numpy as np
 
-from fcn_env.geometry import check_disks
+from fcn_env.geometry import check_disks, min_image_array
 
 __all__ = [
     "EDGE_FEATURES",
+    "EXTRA_EDGE_FEATURES",
     "NODE_FEATURES",
     "GraphObs",
+    "build_features",
     "build_graph",
     "edge_contact_states",
     "edge_labels",
+    "edge_overlap",
     "feature_names",
+    "noisy_positions",
     "pairs_reference",
     "to_pyg",
 ]
@@ -63,6 +79,9 @@ NODE_FEATURES: dict[str, tuple[str, ...]] = {
     "radius": ("radius",),
     "radius+coordination": ("radius", "coordination"),
 }
+#: edge columns :func:`build_features` can append (computed from float64 positions):
+#: ``"overlap"`` = max(a_i + a_j - r_ij, 0) / overlap_scale (DESIGN §5: "the overlap scaled")
+EXTRA_EDGE_FEATURES: tuple[str, ...] = ("overlap",)
 
 
 class GraphObs(NamedTuple):
@@ -149,6 +168,72 @@ def _assemble(pairs, dx, dy, r, radii, node_features, edge_features) -> GraphObs
         z = np.bincount(i[touching], minlength=n) + np.bincount(j[touching], minlength=n)
         nodes = np.stack([radii, z.astype(np.float64)], axis=1).astype(np.float32)
     return GraphObs(nodes=nodes, edges=edges, edge_links=np.ascontiguousarray(links))
+
+
+def noisy_positions(positions, box, shift, sigma: float, rng) -> np.ndarray:
+    """``positions`` plus Gaussian noise of standard deviation ``sigma`` (units of the small
+    radius a, each coordinate independently), drawn from ``rng`` (a
+    :class:`numpy.random.Generator`), wrapped into ``[0, Lx) x [0, Ly)`` under Lees-Edwards (a
+    point pushed above the box re-enters at ``y - Ly`` with ``x - shift``).  A new float64
+    array; ``sigma = 0`` returns a copy without drawing."""
+    sigma = float(sigma)
+    if not (np.isfinite(sigma) and sigma >= 0):
+        raise ValueError(f"noise sigma={sigma!r} is invalid: must be a finite number >= 0")
+    pos = np.array(positions, dtype=np.float64, copy=True)
+    if sigma == 0:
+        return pos
+    if rng is None:
+        raise ValueError("noisy_positions: sigma > 0 needs an rng (numpy.random.Generator)")
+    lx, ly = float(box[0]), float(box[1])
+    shift = float(shift)
+    pos = pos + rng.normal(0.0, sigma, size=pos.shape)
+    k = np.floor(pos[:, 1] / ly)
+    pos[:, 1] -= k * ly
+    pos[:, 0] -= k * shift
+    pos[:, 0] -= np.floor(pos[:, 0] / lx) * lx
+    return pos
+
+
+def edge_overlap(positions, radii, edge_links, box, shift) -> np.ndarray:
+    """(2m,) float64 ``a_src + a_dst - r`` of every link (positive = overlap, negative = the
+    surface gap), with the Lees-Edwards minimum image of
+    :func:`fcn_env.geometry.min_image_array`; float64 throughout, so an overlap of 1e-4 a keeps
+    its digits."""
+    pos = np.asarray(positions, dtype=np.float64)
+    rad = np.asarray(radii, dtype=np.float64)
+    links = np.asarray(edge_links, dtype=np.int64).reshape(-1, 2)
+    d = min_image_array(pos[links[:, 0]] - pos[links[:, 1]], box, float(shift))
+    return rad[links[:, 0]] + rad[links[:, 1]] - np.hypot(d[:, 0], d[:, 1])
+
+
+def build_features(positions, radii, box, shift, max_gap: float = 0.5,
+                   node_features: str = "radius", edge_features: str = "paper",
+                   extra_edge_features=(), overlap_scale: float = 1e-3):
+    """The learning input of one configuration: ``(graph, overlap)``.
+
+    ``graph`` is :func:`build_graph`'s :class:`GraphObs` with the columns of
+    ``extra_edge_features`` (names from :data:`EXTRA_EDGE_FEATURES`, in the order given)
+    appended to ``edges`` (float32); ``overlap`` is :func:`edge_overlap` of its links (float64).
+    ``overlap_scale`` (units of a, > 0) is the unit of the ``"overlap"`` column.
+    """
+    extra_edge_features = tuple(extra_edge_features)
+    for name in extra_edge_features:
+        if name not in EXTRA_EDGE_FEATURES:
+            raise ValueError(f"extra_edge_features entry {name!r} is not supported; allowed: "
+                             f"{list(EXTRA_EDGE_FEATURES)}")
+    scale = float(overlap_scale)
+    if "overlap" in extra_edge_features and not (np.isfinite(scale) and scale > 0):
+        raise ValueError(f"overlap_scale={overlap_scale!r} is invalid: must be a finite "
+                         "number > 0 (units of a)")
+    g = build_graph(positions, radii, box, shift, max_gap=max_gap, node_features=node_features,
+                    edge_features=edge_features)
+    overlap = edge_overlap(positions, radii, g.edge_links, box, shift)
+    extra = [np.maximum(overlap, 0.0) / scale for name in extra_edge_features
+             if name == "overlap"]
+    if extra:
+        edges = np.concatenate([g.edges, np.stack(extra, 1).astype(np.float32)], 1)
+        g = g._replace(edges=edges)
+    return g, overlap
 
 
 def pairs_reference(positions, radii, box, shift, max_gap):
@@ -252,5 +337,4 @@ def to_pyg(graph_obs: GraphObs, **extra):
         edge_attr=torch.from_numpy(np.ascontiguousarray(edges, dtype=np.float32)),
         **{k: tensor(v) for k, v in extra.items()},
     )
-    data.num_nodes = int(nodes.shape[0])
-    return data
+    return data  # num_nodes is x's row count

@@ -31,6 +31,8 @@ import numpy as np
 import torch
 from torch_geometric.data import Data
 
+from fcn_env import graph as _graph
+
 log = logging.getLogger(__name__)
 
 __all__ = [
@@ -41,36 +43,13 @@ __all__ = [
     "split_train_val",
 ]
 
-MODES = ("steady", "transient")
-#: edge features computed here (float64 positions) and appended to the graph builder's:
-#: ``"overlap"`` = max(a_i + a_j - r_ij, 0) / overlap_scale (DESIGN §5: "the overlap scaled")
-EXTRA_EDGE_FEATURES = ("overlap",)
+MODES = ("steady", "transient", "episode")
+#: edge features appended to the graph builder's (:data:`fcn_env.graph.EXTRA_EDGE_FEATURES`)
+EXTRA_EDGE_FEATURES = _graph.EXTRA_EDGE_FEATURES
 
 
 class DatasetConfigError(ValueError):
     """A data configuration value is invalid (names the key, value and what is allowed)."""
-
-
-def _wrap(pos, box, shift):
-    """Wrap positions into [0,Lx)x[0,Ly) with the Lees-Edwards shift (image at y+Ly is +shift)."""
-    lx, ly = float(box[0]), float(box[1])
-    pos = np.array(pos, dtype=np.float64, copy=True)
-    k = np.floor(pos[:, 1] / ly)
-    pos[:, 1] -= k * ly
-    pos[:, 0] -= k * shift
-    pos[:, 0] -= np.floor(pos[:, 0] / lx) * lx
-    return pos
-
-
-def _edge_distance(pos, links, box, shift):
-    """Float64 Lees-Edwards minimum-image distance |r_i - r_j| of each (i, j) link."""
-    lx, ly = float(box[0]), float(box[1])
-    d = pos[links[:, 0]] - pos[links[:, 1]]
-    k = np.floor(d[:, 1] / ly + 0.5)
-    d[:, 1] -= k * ly
-    d[:, 0] -= k * shift
-    d[:, 0] -= np.floor(d[:, 0] / lx + 0.5) * lx
-    return np.hypot(d[:, 0], d[:, 1])
 
 
 def frame_to_data(frame, config, *, noise_sigma: float = 0.0, rng=None,
@@ -78,52 +57,43 @@ def frame_to_data(frame, config, *, noise_sigma: float = 0.0, rng=None,
                   max_gap: float = 0.5, seed: int = -1, frame_index: int = -1,
                   packing_seed: int | None = None, extra_edge_features=(),
                   overlap_scale: float = 1e-3) -> Data:
-    """Build the PyG graph of one saved frame (see module docstring for its attributes)."""
-    from fcn_env.graph import build_graph, edge_labels
+    """Build the PyG graph of one saved frame (see module docstring for its attributes).
 
+    Noise, features and the ``Data`` come from :mod:`fcn_env.graph` (:func:`noisy_positions`,
+    :func:`build_features`, :func:`to_pyg`), the builder the env and the predictor use."""
     sigma = float(noise_sigma)
     if sigma < 0 or not np.isfinite(sigma):
         raise DatasetConfigError(f"data.noise_sigma={noise_sigma!r} is invalid: must be >= 0")
-    box = np.asarray(frame.box, dtype=np.float64)
-    shift = float(frame.shift)
-    pos = np.asarray(frame.positions, dtype=np.float64)
-    if sigma > 0:
-        if rng is None:
-            raise ValueError("frame_to_data: noise_sigma > 0 needs an rng")
-        pos = _wrap(pos + rng.normal(0.0, sigma, size=pos.shape), box, shift)
-    radii = np.asarray(frame.radii, dtype=np.float64)
-    g = build_graph(pos, radii, box, shift, max_gap=max_gap, node_features=node_features,
-                    edge_features=edge_features)
-    links = np.asarray(g.edge_links, dtype=np.int64).reshape(-1, 2)
-    overlap = radii[links[:, 0]] + radii[links[:, 1]] - _edge_distance(pos, links, box, shift)
-    pairs = np.asarray(frame.contact_pairs, dtype=np.int64).reshape(-1, 2)
-    states = np.asarray(frame.contact_states, dtype=np.int8).reshape(-1)
-    # with noisy inputs a contact may fall outside the cutoff: its label cannot be an edge label
-    ey = np.asarray(edge_labels(links, pairs, states, missing="ignore" if sigma > 0 else "raise"))
-    ey = ey.astype(np.float32)
-    edge_attr = np.asarray(g.edges, dtype=np.float32)
-    extra = []
     for name in extra_edge_features:
         if name not in EXTRA_EDGE_FEATURES:
             raise DatasetConfigError(f"data.extra_edge_features entry {name!r} is invalid: "
                                      f"allowed {list(EXTRA_EDGE_FEATURES)}")
-        if name == "overlap":  # overlap in units of overlap_scale, 0 for gaps
-            extra.append(np.maximum(overlap, 0.0) / float(overlap_scale))
-    if extra:
-        edge_attr = np.concatenate([edge_attr, np.stack(extra, 1).astype(np.float32)], 1)
+    box = np.asarray(frame.box, dtype=np.float64)
+    shift = float(frame.shift)
+    if sigma > 0 and rng is None:
+        raise ValueError("frame_to_data: noise_sigma > 0 needs an rng")
+    pos = _graph.noisy_positions(frame.positions, box, shift, sigma, rng)
+    radii = np.asarray(frame.radii, dtype=np.float64)
+    g, overlap = _graph.build_features(
+        pos, radii, box, shift, max_gap=max_gap, node_features=node_features,
+        edge_features=edge_features, extra_edge_features=extra_edge_features,
+        overlap_scale=overlap_scale)
+    pairs = np.asarray(frame.contact_pairs, dtype=np.int64).reshape(-1, 2)
+    states = np.asarray(frame.contact_states, dtype=np.int8).reshape(-1)
+    # with noisy inputs a contact may fall outside the cutoff: its label cannot be an edge label
+    ey = np.asarray(_graph.edge_labels(g.edge_links, pairs, states,
+                                       missing="ignore" if sigma > 0 else "raise"))
     friction = float(config.mu_s > 0 or config.mu_r > 0)
     scal = lambda v: torch.tensor([float(v)], dtype=torch.float64)  # noqa: E731
-    return Data(
-        x=torch.as_tensor(np.asarray(g.nodes, dtype=np.float32)),
-        edge_index=torch.as_tensor(links.T.copy()),
-        edge_attr=torch.as_tensor(edge_attr),
-        y=torch.as_tensor(np.asarray(frame.node_labels).astype(np.float32)),
-        edge_y=torch.as_tensor(ey),
-        pos=torch.as_tensor(pos),
-        radius=torch.as_tensor(radii),
-        overlap=torch.as_tensor(overlap),
-        fcn_pairs=torch.as_tensor(pairs),
-        fcn_states=torch.as_tensor(states),
+    return _graph.to_pyg(
+        g,
+        y=np.asarray(frame.node_labels).astype(np.float32),
+        edge_y=ey.astype(np.float32),
+        pos=pos,
+        radius=radii,
+        overlap=overlap,
+        fcn_pairs=pairs,
+        fcn_states=states,
         phi=scal(config.phi), stress=scal(config.stress), mu_s=scal(config.mu_s),
         mu_r=scal(config.mu_r), F0=scal(config.critical_load), kn=scal(config.kn_value),
         lfdem=scal(config.contact_law == "lfdem"),

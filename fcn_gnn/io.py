@@ -23,6 +23,10 @@ Group ``rheology``: 1D arrays of equal length (``strain``, ``shear_rate``, ``eta
 Datasets are gzip-compressed with the shuffle filter and carry Fletcher-32 checksums, so a
 damaged chunk is reported on read instead of returning wrong numbers.
 
+This module defines the format only: it converts, writes and reads, and never runs or
+observes a simulation (:func:`make_frame` turns a state and an observation someone else made
+into a :class:`Frame`; :func:`fcn_gnn.sample.frame_from_sim` observes a simulator).
+
 Writes are atomic: the file is written under a temporary name in the same directory and
 renamed over the target (:func:`fcn_env.fileio.atomic_write`), so a reader never sees half a
 file.
@@ -43,8 +47,8 @@ import fcn_env
 from fcn_env.config import ConfigError, SimConfig
 from fcn_env.fileio import atomic_write
 
-__all__ = ["FORMAT_VERSION", "DatasetError", "IncompleteRunError", "Frame", "RunData", "read_run", "write_run",
-           "frame_from_sim"]
+__all__ = ["FORMAT_VERSION", "FRAME_OBSERVATION_KEYS", "DatasetError", "IncompleteRunError",
+           "Frame", "RunData", "make_frame", "read_run", "read_header", "write_run"]
 
 FORMAT_VERSION = 2  # 2: contact_law in the config (LF-DEM's abar-scaled springs by default)
 _FORMAT = "fcn-run"
@@ -91,10 +95,34 @@ class RunData:
     rheology: dict = field(default_factory=dict)
 
 
-def frame_from_sim(sim) -> Frame:
-    """Snapshot a :class:`fcn_env.Simulator` into a :class:`Frame`."""
-    st = sim.state
-    o = sim.observe()
+#: the observation entries a frame holds (an ``fcn_env.Observation``'s attributes, or the keys
+#: of the env's ``info`` dict, which carry the same values)
+FRAME_OBSERVATION_KEYS = ("shear_rate", "stress", "contact_pairs", "contact_states",
+                          "normal_forces", "tangential_forces", "node_labels", "eta_r")
+
+
+def make_frame(state, observation, packing_seed: int = -1) -> Frame:
+    """A :class:`Frame` from a configuration and what was observed on it (no simulation here:
+    the callers observe; this only converts and copies).
+
+    Args:
+        state: an object with ``positions`` (N, 2), ``radii`` (N,), ``angles`` (N,), ``box``
+            (Lx, Ly), ``shift``, ``strain`` and ``time`` (e.g. ``fcn_env.SimState``).
+        observation: an ``fcn_env.Observation`` or a mapping such as the env's ``info`` with
+            the entries :data:`FRAME_OBSERVATION_KEYS` (stress in sigma0 units, forces in F0).
+        packing_seed: seed of the packing the frame was sheared from (-1: unknown).
+    """
+    is_map = isinstance(observation, dict)
+    missing = [k for k in FRAME_OBSERVATION_KEYS
+               if (k not in observation if is_map else not hasattr(observation, k))]
+    if missing:
+        raise ValueError(f"make_frame: the observation lacks {missing} (needs "
+                         f"{list(FRAME_OBSERVATION_KEYS)})")
+
+    def o(name):
+        return observation[name] if is_map else getattr(observation, name)
+
+    st = state
     return Frame(
         positions=np.array(st.positions, dtype=np.float64),
         radii=np.array(st.radii, dtype=np.float64),
@@ -102,17 +130,26 @@ def frame_from_sim(sim) -> Frame:
         box=np.array(st.box, dtype=np.float64),
         shift=float(st.shift),
         strain=float(st.strain),
-        shear_rate=float(o.shear_rate),
-        stress=np.array(o.stress, dtype=np.float64).reshape(2, 2),
-        contact_pairs=np.array(o.contact_pairs, dtype=np.int64).reshape(-1, 2),
-        contact_states=np.array(o.contact_states, dtype=np.int8).reshape(-1),
-        normal_forces=np.array(o.normal_forces, dtype=np.float64).reshape(-1),
-        tangential_forces=np.array(o.tangential_forces, dtype=np.float64).reshape(-1, 2),
-        node_labels=np.array(o.node_labels, dtype=np.int8).reshape(-1),
+        shear_rate=float(o("shear_rate")),
+        stress=np.array(o("stress"), dtype=np.float64).reshape(2, 2),
+        contact_pairs=np.array(o("contact_pairs"), dtype=np.int64).reshape(-1, 2),
+        contact_states=np.array(o("contact_states"), dtype=np.int8).reshape(-1),
+        normal_forces=np.array(o("normal_forces"), dtype=np.float64).reshape(-1),
+        tangential_forces=np.array(o("tangential_forces"), dtype=np.float64).reshape(-1, 2),
+        node_labels=np.array(o("node_labels"), dtype=np.int8).reshape(-1),
         time=float(st.time),
-        eta_r=float(o.eta_r),
-        packing_seed=int(sim.config.seed),
+        eta_r=float(o("eta_r")),
+        packing_seed=int(packing_seed),
     )
+
+
+def __getattr__(name):
+    # ``frame_from_sim`` (it observes a simulator) moved to fcn_gnn.sample; old imports work
+    if name == "frame_from_sim":
+        from fcn_gnn.sample import frame_from_sim
+
+        return frame_from_sim
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # ---------------------------------------------------------------------------- writing

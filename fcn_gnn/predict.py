@@ -120,28 +120,19 @@ def build_inputs(positions, radii, box, shift=0.0, *, node_features="radius",
     :func:`fcn_gnn.dataset.frame_to_data` builds the training graphs (without noise)."""
     import torch
 
-    from fcn_env.graph import build_graph
-    from fcn_gnn.dataset import _edge_distance
+    from fcn_env.graph import EXTRA_EDGE_FEATURES, build_features
 
-    pos = np.asarray(positions, dtype=np.float64)
-    rad = np.asarray(radii, dtype=np.float64)
-    box = np.asarray(box, dtype=np.float64)
-    g = build_graph(pos, rad, box, float(shift), max_gap=float(max_gap),
-                    node_features=node_features, edge_features=edge_features)
-    links = np.asarray(g.edge_links, dtype=np.int64).reshape(-1, 2)
-    edge_attr = np.asarray(g.edges, dtype=np.float32)
-    extra = []
     for name in extra_edge_features:
-        if name == "overlap":
-            ov = rad[links[:, 0]] + rad[links[:, 1]] - _edge_distance(pos, links, box,
-                                                                       float(shift))
-            extra.append(np.maximum(ov, 0.0) / float(overlap_scale))
-        else:
+        if name not in EXTRA_EDGE_FEATURES:
             raise ModelFolderError(f"extra_edge_features entry {name!r} is not supported")
-    if extra:
-        edge_attr = np.concatenate([edge_attr, np.stack(extra, 1).astype(np.float32)], 1)
+    g, _ = build_features(np.asarray(positions, dtype=np.float64),
+                          np.asarray(radii, dtype=np.float64), np.asarray(box, dtype=np.float64),
+                          float(shift), max_gap=float(max_gap), node_features=node_features,
+                          edge_features=edge_features, extra_edge_features=extra_edge_features,
+                          overlap_scale=overlap_scale)
     return (torch.as_tensor(np.asarray(g.nodes, dtype=np.float32)),
-            torch.as_tensor(links.T.copy()), torch.as_tensor(edge_attr))
+            torch.as_tensor(np.asarray(g.edge_links, dtype=np.int64).T.copy()),
+            torch.as_tensor(np.asarray(g.edges, dtype=np.float32)))
 
 
 # ---------------------------------------------------------------------------- saving

@@ -18,8 +18,18 @@ Modes
     slowly, so a few frames per start there are nearly independent samples and 80 test graphs
     need fewer starts).  A start that shear-jams stops there (``meta["jammed_starts"]``).
     Frames carry their strain, so a consumer selects the frames of one listed strain.
+``episode``
+    One episode of the Gymnasium env ``fcn_env/ShearSuspension-v0`` (:mod:`fcn_gnn.episodes`):
+    ``reset(seed=<run seed>)``, then steps of ``strain_per_step = rheology_interval`` whose
+    actions (the target stress sigma/sigma0) follow ``protocol`` (a
+    :class:`fcn_gnn.episodes.Protocol`: constant, step, ramp or oscillation in strain); frames
+    as in ``steady`` (the first at ``warmup_strain``, then every ``frame_interval``), built
+    from the env's step ``info`` and the state its observation graph comes from.  With a
+    constant protocol at the config's stress it writes the same frames as ``steady`` from the
+    env's packing seed (``tests/test_episodes.py``).  ``meta["frame_target_stress"]`` holds the
+    target stress each frame was sheared under; the rheology adds ``target_stress``.
 
-Both record a rheology series every ``rheology_interval`` of strain: ``strain`` and ``time``
+All record a rheology series every ``rheology_interval`` of strain: ``strain`` and ``time``
 at the end of the interval, ``shear_rate`` (the interval mean, strain/time) and ``eta_r``
 (stress over that mean), ``Z`` and ``Z_mu`` (at the end of the interval), ``substeps``;
 transient runs add ``start`` (the start index).
@@ -36,7 +46,8 @@ again; a corrupt one raises a
 :class:`fcn_gnn.io.DatasetError` (or, with ``on_corrupt="regenerate"``, is moved aside to
 ``*.corrupt`` and sampled again).  While a run is sampled the sampler checkpoints every
 ``checkpoint_seconds`` into ``seed_<k>.h5.partial`` (the frames so far, ``complete=False``)
-and, in steady mode, ``seed_<k>.h5.simckpt`` (``Simulator.save``); an interrupted run
+and, in steady and episode modes, ``seed_<k>.h5.simckpt`` (``Simulator.save``; an episode
+resumes through the env's ``reset(options={"checkpoint": ...})``); an interrupted run
 resumes from there and gives the same file as an uninterrupted one.  The final file is
 written atomically; a lock file serialises concurrent samplers of the same run.
 
@@ -45,6 +56,8 @@ Command line (Hydra; ``conf/sample.yaml``, presets in ``conf/sim/``)::
     python -m fcn_gnn.sample sim=phi_sigma sim.phi=0.76 n_frames=400 seeds=0
     python -m fcn_gnn.sample -m sim=strain mode=transient target_strain=0.04 seeds=0,1
     python -m fcn_gnn.sample -m hydra/launcher=joblib sim.phi=0.70,0.76,0.80
+    python -m fcn_gnn.sample mode=episode protocol.kind=step protocol.stress_after=50 \
+        protocol.step_strain=0.2 warmup_strain=0.1 frame_interval=0.02 n_frames=20
 """
 
 from __future__ import annotations
@@ -58,6 +71,7 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -65,30 +79,34 @@ import fcn_env
 from fcn_env.config import LEGACY_VALUES, SimConfig
 from fcn_env.fileio import atomic_write_text
 from fcn_env.observables import interval_rheology
+from fcn_gnn.episodes import Protocol
 from fcn_gnn.io import (
     FORMAT_VERSION,
     DatasetError,
+    Frame,
     IncompleteRunError,
     RunData,
-    frame_from_sim,
+    make_frame,
     read_run,
     write_run,
 )
 
-__all__ = ["MODES", "SamplingSpec", "ensure_dataset", "run_path", "sample_run", "sampling_key",
-           "start_seed"]
+__all__ = ["MODES", "SamplingSpec", "ensure_dataset", "frame_from_sim", "run_path",
+           "sample_run", "sampling_key", "start_seed"]
 
 log = logging.getLogger(__name__)
 
-MODES = ("steady", "transient", "strains")
+MODES = ("steady", "transient", "strains", "episode")
 _MODE_KWARGS = {
     "steady": ("warmup_strain", "frame_interval", "rheology_interval"),
     "transient": ("target_strain", "rheology_interval"),
     "strains": ("strains", "frames_after", "steady_from", "frame_interval",
                 "rheology_interval"),
+    "episode": ("warmup_strain", "frame_interval", "rheology_interval", "protocol"),
 }
 _DEFAULTS = dict(warmup_strain=1.0, frame_interval=0.05, target_strain=0.04,
-                 rheology_interval=0.01, strains=(), frames_after=0, steady_from=1.0)
+                 rheology_interval=0.01, strains=(), frames_after=0, steady_from=1.0,
+                 protocol=None)
 _RHEO_KEYS = ("strain", "time", "shear_rate", "eta_r", "Z", "Z_mu", "substeps")
 
 
@@ -105,6 +123,9 @@ class SamplingSpec:
     strains: tuple = ()
     frames_after: int = 0
     steady_from: float = 1.0
+    #: episode mode: a :class:`fcn_gnn.episodes.Protocol` (or a mapping of its fields, or None
+    #: for a constant stress at the config's); stored as a Protocol
+    protocol: Any = None
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -119,11 +140,16 @@ class SamplingSpec:
                     or v < 0 or (lo_open and v == 0):
                 raise ValueError(f"{name}={v!r} is invalid: must be a finite number "
                                  f"{'> 0' if lo_open else '>= 0'}")
-        if self.mode == "steady":
+        if self.mode in ("steady", "episode"):
             self.increments("frame_interval")
             self.increments("warmup_strain")
         if self.mode == "strains":
             self._check_strains()
+        if self.mode == "episode":
+            object.__setattr__(self, "protocol", Protocol.from_value(self.protocol))
+        elif self.protocol is not None:
+            raise ValueError(f"protocol={self.protocol!r} is only used by mode='episode' "
+                             f"(mode={self.mode!r})")
 
     def _check_strains(self):
         try:
@@ -182,6 +208,9 @@ class SamplingSpec:
         d = {"mode": self.mode, "n_frames": int(self.n_frames)}
         for k in _MODE_KWARGS[self.mode]:
             v = getattr(self, k)
+            if k == "protocol":
+                d[k] = v.to_dict()
+                continue
             d[k] = ([float(x) for x in v] if k == "strains" else int(v) if k == "frames_after"
                     else float(v))
         return d
@@ -263,7 +292,7 @@ class _Checkpointer:
             log.warning("%s: checkpoint of another config; starting afresh", self.partial)
             return None
         sim = None
-        if spec.mode == "steady":
+        if spec.mode in ("steady", "episode"):
             if not self.simckpt.exists():
                 return None
             from fcn_env.simulator import Simulator
@@ -292,6 +321,12 @@ def _rheo_arrays(rheo: dict) -> dict:
     for k, v in rheo.items():
         out[k] = np.asarray(v, dtype=np.int64 if k in ("substeps", "start") else np.float64)
     return out
+
+
+def frame_from_sim(sim) -> Frame:
+    """Observe a :class:`fcn_env.Simulator` (``sim.observe()``) and snapshot it into a
+    :class:`fcn_gnn.io.Frame` (packing seed = the simulator config's seed)."""
+    return make_frame(sim.state, sim.observe(), packing_seed=int(sim.config.seed))
 
 
 def _advance_and_record(rheo, sim, d, start=None):
@@ -326,7 +361,7 @@ def sample_run(sim_config: SimConfig, mode: str, n_frames: int, warmup_strain: f
                frame_interval: float = 0.05, target_strain: float = 0.04,
                rheology_interval: float = 0.01, progress: bool = True,
                _checkpoint: _Checkpointer | None = None, strains=(), frames_after: int = 0,
-               steady_from: float = 1.0) -> RunData:
+               steady_from: float = 1.0, protocol=None) -> RunData:
     """Sample one run in memory (see the module docstring); returns a :class:`RunData`
     whose ``attrs["meta"]`` describes the sampling (``write_run`` stores it)."""
     if not isinstance(sim_config, SimConfig):
@@ -334,9 +369,11 @@ def sample_run(sim_config: SimConfig, mode: str, n_frames: int, warmup_strain: f
     spec = SamplingSpec(mode=mode, n_frames=int(n_frames), warmup_strain=warmup_strain,
                         frame_interval=frame_interval, target_strain=target_strain,
                         rheology_interval=rheology_interval, strains=tuple(strains),
-                        frames_after=frames_after, steady_from=steady_from)
+                        frames_after=frames_after, steady_from=steady_from, protocol=protocol)
     if spec.mode == "steady":
         frames, rheo, meta = _sample_steady(sim_config, spec, progress, _checkpoint)
+    elif spec.mode == "episode":
+        frames, rheo, meta = _sample_episode(sim_config, spec, progress, _checkpoint)
     elif spec.mode == "strains":
         frames, rheo, meta = _sample_strains(sim_config, spec, progress, _checkpoint)
     else:
@@ -498,6 +535,81 @@ def _sample_strains(cfg, spec, progress, ckpt):
     return frames, rheo, meta
 
 
+def _episode_protocol(cfg, spec) -> Protocol:
+    """The run's protocol with ``stress=None`` taken from ``cfg``, checked against the env's
+    default action range (``ValueError`` naming the parameter)."""
+    from fcn_env.env import default_action_bounds
+
+    protocol = spec.protocol.resolve(cfg.stress)
+    protocol.check_range(*default_action_bounds(cfg.stress))
+    return protocol
+
+
+def _sample_episode(cfg, spec, progress, ckpt):
+    from fcn_gnn.episodes import ENV_ID, frame_from_env, make_env
+
+    protocol = _episode_protocol(cfg, spec)
+    dg = spec.rheology_interval
+    n_warm = spec.increments("warmup_strain")
+    per = spec.increments("frame_interval")
+    total = n_warm + (spec.n_frames - 1) * per
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    env = make_env(cfg, dg)
+    resumed = ckpt.load(cfg, spec) if ckpt is not None else None
+    if resumed is not None:
+        frames, rheo, meta, _ = resumed
+        done = int(meta["increments_done"])
+        _, info = env.reset(seed=int(cfg.seed), options={"checkpoint": str(ckpt.simckpt)})
+        log.info("resuming %s at strain %.4g with %d frames", ckpt.partial, info["strain"],
+                 len(frames))
+    else:
+        frames, rheo, meta, done = [], {}, _base_meta(cfg, spec), 0
+        _, info = env.reset(seed=int(cfg.seed))
+        meta.update(env_id=ENV_ID, packing_seed=int(env.unwrapped.packing_seed),
+                    protocol=protocol.to_dict(), frame_target_stress=[])
+        if n_warm == 0:
+            frames.append(frame_from_env(env, info))
+            meta["frame_target_stress"].append(float(info["target_stress"]))
+    cpu_before, wall_before = meta["cpu_time"], meta["wall_time"]
+    bar = _bar(total, f"episode seed={cfg.seed}", progress, initial=done)
+    try:
+        while done < total and len(frames) < spec.n_frames:
+            target = float(protocol.stress_at(done * dg))
+            s0, t0 = info["strain"], info["time"]
+            _, _, terminated, _, info = env.step(np.array([target], dtype=np.float64))
+            done += 1
+            rate, eta = interval_rheology(target, info["strain"] - s0, info["time"] - t0,
+                                          info["shear_rate"])
+            for k, v in (("strain", info["strain"]), ("time", info["time"]),
+                         ("shear_rate", rate), ("eta_r", eta), ("Z", info["Z"]),
+                         ("Z_mu", info["Z_mu"]), ("substeps", info["substeps"]),
+                         ("target_stress", target)):
+                rheo.setdefault(k, []).append(v)
+            meta["substeps"] += int(info["substeps"])
+            bar.update(1)
+            if terminated or info["jammed"]:
+                meta["jammed"] = True
+                meta["jammed_at_strain"] = float(info["strain"])
+                log.warning("seed %d shear-jammed at strain %.4g after %d of %d frames; the run "
+                            "is stored with the frames so far", cfg.seed, info["strain"],
+                            len(frames), spec.n_frames)
+                break
+            if done >= n_warm and (done - n_warm) % per == 0:
+                frames.append(frame_from_env(env, info))
+                meta["frame_target_stress"].append(target)
+                bar.set_postfix(frames=len(frames))
+                if ckpt is not None and ckpt.due() and len(frames) < spec.n_frames:
+                    meta.update(increments_done=done,
+                                **_elapsed(cpu_before, cpu0, wall_before, wall0))
+                    ckpt.save(cfg, frames, rheo, meta, sim=env.unwrapped.sim)
+    finally:
+        bar.close()
+        env.close()
+    meta.update(increments_done=done, n_frames_written=len(frames),
+                **_elapsed(cpu_before, cpu0, wall_before, wall0))
+    return frames, rheo, meta
+
+
 # ---------------------------------------------------------------------------- cache
 @contextlib.contextmanager
 def _locked(path: Path):
@@ -547,6 +659,8 @@ def ensure_dataset(sim_config: SimConfig, mode: str, n_frames: int, seeds, cache
     if verify not in ("full", "header"):
         raise ValueError(f"verify={verify!r} is not supported; allowed: ['full', 'header']")
     spec = _spec(mode, n_frames, mode_kwargs)
+    if spec.mode == "episode":
+        _episode_protocol(sim_config, spec)  # a bad protocol fails before anything is sampled
     if isinstance(seeds, (int, np.integer)):
         seeds = [int(seeds)]
     seeds = [int(s) for s in seeds]
@@ -604,12 +718,20 @@ def _main(cfg) -> list[str]:
     sim = OmegaConf.to_container(cfg.sim, resolve=True)
     sim_config = SimConfig.from_dict(sim)
     seeds = OmegaConf.to_container(cfg.seeds) if OmegaConf.is_list(cfg.seeds) else cfg.seeds
+    extra = {}
+    protocol = {k: v for k, v in (OmegaConf.to_container(cfg.protocol, resolve=True)
+                                  if cfg.get("protocol") is not None else {}).items()
+                if v is not None}
+    if cfg.mode == "episode":
+        extra["protocol"] = protocol
+    elif protocol not in ({}, {"kind": "constant"}):
+        raise ValueError(f"protocol={protocol} is only used with mode=episode (mode={cfg.mode})")
     paths = ensure_dataset(
         sim_config, cfg.mode, cfg.n_frames, seeds, to_absolute_path(str(cfg.cache_dir)),
         progress=bool(cfg.progress), on_corrupt=cfg.on_corrupt, verify=cfg.verify,
         checkpoint_seconds=float(cfg.checkpoint_seconds), warmup_strain=float(cfg.warmup_strain),
         frame_interval=float(cfg.frame_interval), target_strain=float(cfg.target_strain),
-        rheology_interval=float(cfg.rheology_interval))
+        rheology_interval=float(cfg.rheology_interval), **extra)
     for p in paths:
         print(p)
     return [str(p) for p in paths]
