@@ -91,11 +91,12 @@ def _cond_label(d: dict, param: str) -> str:
     return f"{param}={d.get(param):g}" if isinstance(d.get(param), (int, float)) else str(d)
 
 
-def _check_rows(rows) -> None:
+def _check_rows(rows, extra_keys=()) -> None:
     for i, r in enumerate(rows):
         want = set(SUMMARY_KEYS) - ({"model_dir"} if r.get("model") != "deepgcn" else set())
-        if set(r) != want:
-            raise ValueError(f"summary row {i} has keys {sorted(r)}; expected {sorted(want)}")
+        if set(r) - set(extra_keys) != want:
+            raise ValueError(f"summary row {i} has keys {sorted(r)}; expected {sorted(want)}"
+                             + (f" plus any of {sorted(extra_keys)}" if extra_keys else ""))
 
 
 def summary_markdown(rows, param: str) -> str:
@@ -142,18 +143,21 @@ def summary_markdown(rows, param: str) -> str:
     return "\n".join(out) + "\n"
 
 
-def write_summary(rows, out_dir: Path, param: str) -> None:
+def write_summary(rows, out_dir: Path, param: str, extra_keys=(), markdown=None) -> None:
     """``summary.json`` (the rows), ``summary.csv`` (train/test flattened as ``train.phi`` ...)
-    and ``summary.md`` in ``out_dir``."""
+    and ``summary.md`` in ``out_dir``.  ``extra_keys``: row keys allowed beside
+    :data:`SUMMARY_KEYS` (written as CSV columns after them, e.g. ``level``); ``markdown``: the
+    text of ``summary.md`` (default :func:`summary_markdown`)."""
     rows = list(rows)
-    _check_rows(rows)
+    _check_rows(rows, extra_keys)
     out_dir = Path(out_dir)
     atomic_text(out_dir / "summary.json", json.dumps(rows, indent=1) + "\n")
     tkeys = sorted({k for r in rows for k in r["train"]})
     skeys = sorted({k for r in rows for k in r["test"]})
     fields = ([f"train.{k}" for k in tkeys] + [f"test.{k}" for k in skeys] +
               ["inputs", "model", "accuracy", "accuracy_ci_low", "accuracy_ci_high", "mcc",
-               "prevalence", "n_graphs", "n_particles", "n_train_graphs", "jammed", "model_dir"])
+               "prevalence", "n_graphs", "n_particles", "n_train_graphs", "jammed", "model_dir",
+               *extra_keys])
     buf = io.StringIO()
     w = csv.DictWriter(buf, fields)
     w.writeheader()
@@ -163,10 +167,11 @@ def write_summary(rows, out_dir: Path, param: str) -> None:
                     **{f"test.{k}": r["test"].get(k) for k in skeys},
                     **{k: r.get(k) for k in ("inputs", "model", "accuracy", "mcc", "prevalence",
                                              "n_graphs", "n_particles", "n_train_graphs",
-                                             "jammed", "model_dir")},
+                                             "jammed", "model_dir", *extra_keys)},
                     "accuracy_ci_low": ci[0], "accuracy_ci_high": ci[1]})
     atomic_text(out_dir / "summary.csv", buf.getvalue())
-    atomic_text(out_dir / "summary.md", summary_markdown(rows, param))
+    atomic_text(out_dir / "summary.md",
+                summary_markdown(rows, param) if markdown is None else markdown)
 
 
 def study_figures(rows, rheology: dict, out_dir: Path, param: str, groups) -> list:

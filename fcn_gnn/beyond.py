@@ -1,0 +1,880 @@
+"""Studies beyond the paper: ``python -m fcn_gnn.beyond {noise,edges,future,size} [options]``.
+
+Each study writes ``results/<study>/`` like the paper studies (:mod:`fcn_gnn.study`):
+``summary.json`` / ``.csv`` / ``.md`` (rows with the paper studies' keys plus ``level``),
+a figure, ``cost.json``, ``study.log``, ``rows/<job>.json`` (a finished job) and
+``models/<job>/`` (loadable by :meth:`fcn_gnn.predict.FCNPredictor.load`); ``runs/`` holds
+checkpoints (not for git).  A job whose rows file exists, made with the same config, and whose
+model folder verifies is skipped on the next run; an interrupted training resumes from its
+last checkpoint.  Data come from the sample cache (``--cache-dir``, ``$FCN_CACHE``); what is
+missing is sampled (:mod:`fcn_gnn.beyond_specs` says which conditions each study reads).
+
+``noise``
+    Gaussian noise sigma_x (:data:`~fcn_gnn.beyond_specs.NOISE_LEVELS`, units of a) on the
+    positions, labels of the clean simulation.  Training: the 400 frames of ``phi_sigma``'s
+    phi = 0.80, sigma/sigma0 = 10 condition, ``draws`` (5) noise draws each = 2000 graphs,
+    split 80/20 by start; one DeepGCN (paper inputs, ``conf/model/deepgcn_gap``) per level and
+    one on the mixture (a frame's level rotates over the draws).  Test: the phi = 0.70 ... 0.80
+    test starts (seeds 1000-1003, disjoint from training), one draw each, at the model's level
+    (the mixture model at every level).  Models: ``deepgcn``, ``gap_exact`` (the simulator's
+    rule on the noisy positions), ``gap_fitted`` (overlap thresholds per size pair fitted on the
+    level's training graphs), ``majority`` and ``features_mlp`` (:class:`FeatureMLP` on
+    hand-made per-particle neighbourhood features: no message passing).
+``edges``
+    Edge level: every pair in the lubrication range (each undirected pair once), label = the
+    pair is in frictional contact (sticking or sliding).  Clean and at every noise level, on the
+    noise study's training (one draw) and test graphs.  Models: ``gap_exact`` (the pair rule
+    F_N > F0 on the noisy overlap), ``gap_fitted`` (one overlap threshold per size pair fitted
+    by pair MCC), ``majority``, ``features_mlp`` (MLP on hand-made pair features) and
+    ``deepgcn``: the same pair MLP given also the node logits of both endpoints from the noise
+    study's DeepGCN of that level (clean: ``phi_sigma``'s phi = 0.80 paper model); its
+    ``model_dir`` is that DeepGCN's folder; the pair head itself is not saved.
+``future``
+    From the configuration at strain gamma predict the node labels at gamma + delta_strain:
+    delta_strain = 0.05 and 0.2 from the cached steady runs (a frame every 0.05), 0.01 from a
+    condition sampled with a frame every 0.01 (8 training starts x 30 frames, 4 test starts);
+    train at phi = 0.80, test at phi = 0.76 and 0.80, sigma/sigma0 = 10 and 100.  Models:
+    ``deepgcn`` (paper inputs), ``persistence`` (the labels at gamma), ``rule_now``
+    (``gap_exact`` on the positions at gamma), ``majority``, ``features_mlp``.
+``size``
+    The N = 400 models of ``phi_sigma`` (phi = 0.70, sigma/sigma0 = 10, paper and engineered
+    inputs) and the baselines fitted on their training split, tested at N = 400, 1600 and 6400
+    (same phi, stress, friction); ``cost.json`` and ``summary.md`` give the simulator's CPU
+    seconds per configuration and the predictor's wall seconds per configuration at each size.
+
+``--scale smoke`` runs the same code on a tiny grid (N = 40, a few frames, 2 epochs) for tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fcn_gnn import beyond_specs as specs
+from fcn_gnn.features import FeatureMLP, edge_labels_of, pair_index
+from fcn_gnn.metrics import binary_metrics, mcc_from_counts
+
+log = logging.getLogger("fcn_gnn.study.beyond")
+
+__all__ = ["STUDY_NAMES", "EdgeRule", "EdgeFitted", "EdgeMajority", "run", "main"]
+
+STUDY_NAMES = ("noise", "edges", "future", "size")
+ROOT = Path(__file__).resolve().parents[1]
+#: trainer overrides of the DeepGCNs trained here (the noise study's 2000 graphs per model
+#: make an epoch 5x longer than a paper study's; the cap is part of the job's config hash)
+TRAIN_OVERRIDES = {"full": ["trainer.max_epochs=40", "trainer.patience=8"],
+                   "smoke": ["trainer.max_epochs=2", "trainer.checkpoint_every=1"]}
+#: the noise study's other levels (not the goal level 1e-2 nor the mixture): a shorter cap
+#: so that every level gets a model on two shared cores (docs/beyond.md says so)
+SHORT_TRAINING = ("trainer.max_epochs=15", "trainer.patience=5")
+_EXTRA_KEYS = ("level",)
+TEST_NOISE_SEED = 10_000
+
+
+# ---------------------------------------------------------------------------- edge baselines
+def _np(t):
+    return t.detach().cpu().numpy() if hasattr(t, "detach") else np.asarray(t)
+
+
+class EdgeRule:
+    """The pair rule: a pair is frictional iff ``F_N > F0`` on its (noisy) overlap with the
+    data's contact law (``gap_exact`` at the edge level)."""
+
+    name = "gap_exact"
+
+    def fit(self, graphs):
+        return self
+
+    def predict(self, g) -> np.ndarray:
+        from fcn_gnn.baselines import _scalar
+
+        p = pair_index(g)
+        if not _scalar(g, "frictional"):
+            return np.zeros(len(p), dtype=bool)
+        ov = _np(g.overlap).astype(np.float64)[p]
+        ei = _np(g.edge_index)[:, p]
+        k = np.full(ov.shape, _scalar(g, "kn"))
+        if _scalar(g, "lfdem"):
+            rad = _np(g.radius).astype(np.float64)
+            k *= 0.5 * (rad[ei[0]] + rad[ei[1]])
+        return (ov > 0.0) & (k * ov > _scalar(g, "F0"))
+
+
+class EdgeMajority:
+    """The training pairs' majority class for every pair."""
+
+    name = "majority"
+
+    def fit(self, graphs):
+        y = np.concatenate([edge_labels_of(g) for g in graphs])
+        self.label = bool(2 * int(y.sum()) > y.size)
+        return self
+
+    def predict(self, g) -> np.ndarray:
+        return np.full(len(pair_index(g)), self.label, dtype=bool)
+
+
+class EdgeFitted:
+    """One overlap threshold per size-pair class, fitted on the training pairs by pair MCC
+    (coordinate descent over the classes, exact over every candidate cut); per noise level."""
+
+    name = "gap_fitted"
+
+    def _classes(self, g):
+        from fcn_gnn.baselines import GapFitted
+
+        return GapFitted._edge_class(self._gf, g)[pair_index(g)]
+
+    def fit(self, graphs):
+        from fcn_gnn.baselines import GapFitted, _scalar
+
+        graphs = list(graphs)
+        self._gf = GapFitted()
+        radii = np.unique(np.round(np.concatenate([_np(g.radius) for g in graphs]), 6))
+        self._gf.radii = radii if len(radii) <= self._gf.max_radii else None
+        self.thresholds = {}
+        for s in sorted({_scalar(g, "noise_sigma") for g in graphs}):
+            sub = [g for g in graphs if _scalar(g, "noise_sigma") == s]
+            ov = np.concatenate([_np(g.overlap)[pair_index(g)] for g in sub])
+            cl = np.concatenate([self._classes(g) for g in sub])
+            y = np.concatenate([edge_labels_of(g) for g in sub])
+            self.thresholds[s] = self._fit(ov, cl, y, self._gf.n_classes)
+        return self
+
+    @staticmethod
+    def _fit(ov, cl, y, k):
+        thr = np.zeros(k)
+        for _ in range(3):
+            for c in range(k):
+                m = cl == c
+                if not m.any():
+                    thr[c] = np.inf
+                    continue
+                o = ~m
+                po = ov[o] > thr[cl[o]]
+                tp0, fp0 = int(np.sum(po & y[o])), int(np.sum(po & ~y[o]))
+                fn0, tn0 = int(np.sum(~po & y[o])), int(np.sum(~po & ~y[o]))
+                v, yy = ov[m], y[m]
+                order = np.argsort(-v)
+                v, yy = v[order], yy[order]
+                # cut after the first q pairs (the q largest overlaps predicted frictional)
+                tp = np.concatenate([[0], np.cumsum(yy)])
+                fp = np.concatenate([[0], np.cumsum(~yy)])
+                pos, neg = int(yy.sum()), int((~yy).sum())
+                best, best_q = -2.0, 0
+                for q in np.unique(np.concatenate([[0, len(v)], np.flatnonzero(
+                        np.diff(v) != 0) + 1])):
+                    s = mcc_from_counts(tp0 + tp[q], fp0 + fp[q], tn0 + neg - fp[q],
+                                        fn0 + pos - tp[q])
+                    if s > best + 1e-12:
+                        best, best_q = s, q
+                thr[c] = np.inf if best_q == 0 else (
+                    v[best_q - 1] - 1e-12 if best_q == len(v)
+                    else 0.5 * (v[best_q - 1] + v[best_q]))
+        return thr
+
+    def predict(self, g) -> np.ndarray:
+        from fcn_gnn.baselines import _scalar
+
+        s = _scalar(g, "noise_sigma")
+        thr = self.thresholds[min(self.thresholds, key=lambda x: abs(x - s))]
+        return _np(g.overlap)[pair_index(g)] > thr[self._classes(g)]
+
+
+class _Persistence:
+    name = "persistence"
+
+    def fit(self, graphs):
+        return self
+
+    def predict(self, g) -> np.ndarray:
+        return _np(g.y_now) > 0.5
+
+
+# ---------------------------------------------------------------------------- helpers
+def _rel(p) -> str:
+    from fcn_gnn.study import _rel as rel
+
+    return rel(Path(p))
+
+
+def _graphs(cond, cache_dir, noise_sigma=0.0, noise_seed=0, gkw=None):
+    """(graphs, jammed) of a condition (sampled if missing) with noise ``noise_sigma``."""
+    from fcn_gnn.dataset import FCNDataset
+    from fcn_gnn.study import _jammed, _paths
+
+    paths = _paths(cond, cache_dir, True)
+    jammed = _jammed(paths)[0]
+    gkw = dict(gkw or {"node_features": "radius", "edge_features": "paper"})
+    ds = FCNDataset.from_runs(paths, name=cond.name, allow_empty=True, noise_sigma=noise_sigma,
+                              noise_seed=noise_seed, **gkw)
+    return ds.graphs, jammed
+
+
+def _params(cond, **extra) -> dict:
+    out = {k: float(cond.sim[k]) for k in ("phi", "stress", "mu_s", "mu_r")}
+    out.update(extra)
+    return out
+
+
+def _row(train_p, test_p, model, m, n_particles, n_train, jammed, model_dir, level,
+         inputs="paper"):
+    from fcn_gnn.study import _row as paper_row
+
+    r = paper_row(train_p, test_p, inputs, model, m, n_particles, n_train, jammed, model_dir)
+    r["level"] = level
+    return r
+
+
+def _metrics_node(preds, graphs):
+    return binary_metrics([_np(g.y) > 0.5 for g in graphs], preds)
+
+
+def _metrics_edge(preds, graphs):
+    return binary_metrics([edge_labels_of(g) for g in graphs], preds)
+
+
+def _cfg(scale, extra=()):
+    from omegaconf import OmegaConf
+
+    from fcn_gnn.study import compose_train_cfg
+
+    cfg = compose_train_cfg("paper", ["trainer.tensorboard=false", "trainer.progress=false",
+                                      *TRAIN_OVERRIDES[scale], *extra])
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def _train(cfg_plain, graphs, run_dir, model_dir, meta):
+    """Train (resume, or reload a complete folder) a DeepGCN on ``graphs``; returns
+    ``(model, fit info, n_train, cpu_s, wall_s)``."""
+    import torch
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    from fcn_gnn.dataset import split_train_val
+    from fcn_gnn.fit import fit, seed_everything
+    from fcn_gnn.predict import FCNPredictor, save_model
+    from fcn_gnn.schema import graph_kwargs, validate
+    from fcn_gnn.study import _model_complete, config_hash
+
+    cfg = validate(OmegaConf.create(cfg_plain))
+    c0, w0 = time.process_time(), time.perf_counter()
+    tr, va = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,
+                             cfg.data.split_by)
+    run_dir, model_dir = Path(run_dir), Path(model_dir)
+    chash = config_hash(cfg_plain)
+    stamp = run_dir / "config_hash"
+    if stamp.is_file() and stamp.read_text().strip() != chash:
+        import shutil
+
+        shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
+        shutil.rmtree(model_dir, ignore_errors=True)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    stamp.write_text(chash + "\n")
+    if _model_complete(model_dir):
+        return (FCNPredictor.load(model_dir).model, {"reloaded": True}, len(tr),
+                time.process_time() - c0, time.perf_counter() - w0)
+    seed_everything(int(cfg.seed), bool(cfg.trainer.deterministic))
+    model = instantiate(cfg.model, node_dim=int(tr[0].x.shape[1]),
+                        edge_dim=int(tr[0].edge_attr.shape[1]))
+    if getattr(model, "standardize", False):
+        model.fit_scaler(tr)
+    OmegaConf.set_struct(cfg, False)
+    cfg.trainer.resume = "auto"
+    info = fit(model, tr, va, cfg.trainer, run_dir, int(cfg.seed), torch.device("cpu"),
+               json.dumps(cfg_plain))
+    info = {k: v for k, v in info.items() if k != "history"}
+    save_model(model_dir, model, graph_kwargs=graph_kwargs(cfg),
+               meta={**meta, "n_train_graphs": len(tr), "n_val_graphs": len(va),
+                     "best_epoch": info["best_epoch"], "epochs_run": info["epochs_run"]})
+    return model, info, len(tr), time.process_time() - c0, time.perf_counter() - w0
+
+
+def _predict(model, graphs):
+    from fcn_gnn.predict import FCNPredictor
+
+    pred = model if isinstance(model, FCNPredictor) else FCNPredictor(model, {})
+    return pred.predict_graphs(graphs)
+
+
+def _level_key(level) -> str:
+    return "mix" if level == "mix" or isinstance(level, (list, tuple)) else f"{level:g}"
+
+
+# ---------------------------------------------------------------------------- jobs
+def _job_noise(job) -> dict:
+    """One DeepGCN (and the baselines) trained at one noise level (or the mixture)."""
+    from omegaconf import OmegaConf
+
+    from fcn_gnn.baselines import make_baselines
+    from fcn_gnn.dataset import split_train_val
+
+    sp, cache, level = job["spec"], job["cache_dir"], job["level"]
+    levels = list(sp["levels"])
+    c0, w0 = time.process_time(), time.perf_counter()
+    graphs = []
+    for d in range(sp["draws"]):
+        sig = levels[d % len(levels):] + levels[:d % len(levels)] if level == "mix" else level
+        graphs += _graphs(sp["train"], cache, sig, d)[0]
+    tests = {}
+    for lev in (levels if level == "mix" else [level]):
+        for c in sp["tests"]:
+            tests[(c.name, lev)] = (c, *_graphs(c, cache, lev, TEST_NOISE_SEED))
+    data_cpu = time.process_time() - c0
+    train_sigma = levels if level == "mix" else float(level)
+    model, info, n_tr, t_cpu, t_wall = _train(
+        job["cfg"], graphs, job["run_dir"], job["model_dir"],
+        {"study": "noise", "train_condition": sp["train"].name,
+         "train": _params(sp["train"], noise_sigma=train_sigma), "noise_draws": sp["draws"]})
+    c2 = time.process_time()
+    cfg = OmegaConf.create(job["cfg"])
+    tr, _ = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,
+                            cfg.data.split_by)
+    base = make_baselines(["gap_exact", "gap_fitted", "majority"], tr)
+    base["features_mlp"] = FeatureMLP("node").fit(graphs)
+    rows = []
+    tp = _params(sp["train"], noise_sigma=train_sigma)
+    for (_, lev), (c, g, jammed) in tests.items():
+        preds = {"deepgcn": _predict(model, g) if g else None}
+        preds.update({k: [b.predict(x) for x in g] for k, b in base.items()})
+        for m, p in preds.items():
+            met = None if (jammed or not g) else _metrics_node(p, g)
+            rows.append(_row(tp, _params(c, noise_sigma=float(lev)), m, met,
+                             c.sim["n_particles"], n_tr, jammed or not g,
+                             _rel(job["model_dir"]), "node"))
+    cost = {"graphs_cpu_s": data_cpu, "training_cpu_s": t_cpu, "training_wall_s": t_wall,
+            "evaluation_cpu_s": time.process_time() - c2,
+            "features_mlp_fit_cpu_s": base["features_mlp"].info["fit_cpu_s"],
+            "wall_s": time.perf_counter() - w0}
+    return {"rows": rows, "fit": info, "cost": cost, "n_graphs_built": len(graphs)}
+
+
+def _job_edges(job) -> dict:
+    """Pair-level models at one noise level (0 = clean)."""
+    from omegaconf import OmegaConf
+
+    from fcn_gnn.dataset import split_train_val
+    from fcn_gnn.predict import FCNPredictor
+
+    sp, cache, level = job["spec"], job["cache_dir"], float(job["level"])
+    c0, w0 = time.process_time(), time.perf_counter()
+    node = FCNPredictor.load(job["node_model"])
+    graphs = _graphs(sp["train"], cache, level, 0)[0]
+    cfg = OmegaConf.create(job["cfg"])
+    tr, _ = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,
+                            cfg.data.split_by)
+    cache_logits = {}
+
+    def node_logits(g):
+        key = id(g)
+        if key not in cache_logits:
+            cache_logits[key] = node.logits_graphs([g])[0]
+        return cache_logits[key]
+
+    models = {"gap_exact": EdgeRule().fit(tr), "gap_fitted": EdgeFitted().fit(tr),
+              "majority": EdgeMajority().fit(tr),
+              "features_mlp": FeatureMLP("edge").fit(graphs),
+              "deepgcn": FeatureMLP("edge", node_extra=node_logits).fit(graphs)}
+    fit_cpu = time.process_time() - c0
+    c2 = time.process_time()
+    rows = []
+    tp = _params(sp["train"], noise_sigma=level)
+    for c in sp["tests"]:
+        g, jammed = _graphs(c, cache, level, TEST_NOISE_SEED)
+        for m, b in models.items():
+            met = None if (jammed or not g) else _metrics_edge([b.predict(x) for x in g], g)
+            rows.append(_row(tp, _params(c, noise_sigma=level), m, met, c.sim["n_particles"],
+                             len(tr), jammed or not g, _rel(job["node_model"]), "edge"))
+        cache_logits.clear()
+    cost = {"fit_cpu_s": fit_cpu, "evaluation_cpu_s": time.process_time() - c2,
+            "wall_s": time.perf_counter() - w0}
+    return {"rows": rows, "cost": cost,
+            "fit": {k: models[k].info for k in ("features_mlp", "deepgcn")}}
+
+
+def _future_pairs(graphs, k):
+    """Graphs at frame f with the node labels of frame f + k of the same run (``y``) and their
+    own labels (``y_now``)."""
+    by_run = {}
+    for g in graphs:
+        by_run.setdefault(int(g.seed.item()), {})[int(g.frame.item())] = g
+    out = []
+    for frames in by_run.values():
+        for f, g in sorted(frames.items()):
+            if f + k in frames:
+                h = g.clone()
+                h.y_now = g.y.clone()
+                h.y = frames[f + k].y.clone()
+                out.append(h)
+    return out
+
+
+def _job_future(job) -> dict:
+    from omegaconf import OmegaConf
+
+    from fcn_gnn.baselines import make_baselines
+    from fcn_gnn.dataset import split_train_val
+
+    train_c, tests, k = job["train"], job["tests"], int(job["k"])
+    dg = float(job["delta_strain"])
+    c0, w0 = time.process_time(), time.perf_counter()
+    graphs = _future_pairs(_graphs(train_c, job["cache_dir"])[0], k)
+    model, info, n_tr, t_cpu, t_wall = _train(
+        job["cfg"], graphs, job["run_dir"], job["model_dir"],
+        {"study": "future", "train_condition": train_c.name, "delta_strain": dg,
+         "train": _params(train_c, delta_strain=dg)})
+    c2 = time.process_time()
+    cfg = OmegaConf.create(job["cfg"])
+    tr, _ = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,
+                            cfg.data.split_by)
+    base = {"persistence": _Persistence(),
+            "rule_now": make_baselines(["gap_exact"], tr)["gap_exact"],
+            "majority": make_baselines(["majority"], tr)["majority"],
+            "features_mlp": FeatureMLP("node").fit(graphs)}
+    rows = []
+    tp = _params(train_c, delta_strain=dg)
+    for c in tests:
+        raw, jammed = _graphs(c, job["cache_dir"])
+        g = _future_pairs(raw, k)
+        preds = {"deepgcn": _predict(model, g) if g else None}
+        preds.update({n: [b.predict(x) for x in g] for n, b in base.items()})
+        for m, p in preds.items():
+            met = None if (jammed or not g) else _metrics_node(p, g)
+            rows.append(_row(tp, _params(c, delta_strain=dg), m, met, c.sim["n_particles"],
+                             n_tr, jammed or not g, _rel(job["model_dir"]), "node"))
+    cost = {"training_cpu_s": t_cpu, "training_wall_s": t_wall,
+            "graphs_cpu_s": c2 - c0 - t_cpu, "evaluation_cpu_s": time.process_time() - c2,
+            "wall_s": time.perf_counter() - w0}
+    return {"rows": rows, "fit": info, "cost": cost}
+
+
+def _run_cost(cond, cache_dir) -> dict:
+    """Simulator CPU seconds of a condition's runs per configuration (frame) and per unit
+    strain (warm-up included), from the run files' metadata."""
+    from fcn_gnn.io import read_run
+    from fcn_gnn.study import _paths
+
+    cpu = frames = strain = 0.0
+    for p in _paths(cond, cache_dir, True):
+        meta = read_run(p, frames=False).attrs.get("meta", {})
+        cpu += float(meta.get("cpu_time", 0.0))
+        s = cond.sampling
+        frames += s["n_frames"]
+        strain += s["warmup_strain"] + s["n_frames"] * s["frame_interval"]
+    return {"runs": len(cond.seeds), "sim_cpu_s": cpu, "sim_cpu_s_per_frame": cpu / frames,
+            "sim_cpu_s_per_strain": cpu / strain}
+
+
+def _job_size(job) -> dict:
+    from omegaconf import OmegaConf
+
+    from fcn_gnn.baselines import make_baselines
+    from fcn_gnn.dataset import split_train_val
+    from fcn_gnn.io import read_run
+    from fcn_gnn.predict import FCNPredictor
+    from fcn_gnn.study import _paths
+
+    sp, cache = job["spec"], job["cache_dir"]
+    w0 = time.perf_counter()
+    if job.get("train_model"):  # smoke scale: a tiny model of our own
+        graphs = _graphs(sp["train"], cache)[0]
+        _train(job["cfg"], graphs, job["run_dir"], job["model_dir"],
+               {"study": "size", "train_condition": sp["train"].name})
+    pred = FCNPredictor.load(job["model_dir"])
+    gkw = dict(pred.graph_kwargs)
+    inputs = pred.meta.get("inputs", "paper")
+    train_graphs = _graphs(sp["train"], cache, gkw=gkw)[0]
+    cfg = OmegaConf.create(job["cfg"])
+    tr, _ = split_train_val(train_graphs, cfg.data.val_fraction, cfg.data.split_seed,
+                            cfg.data.split_by)
+    base = make_baselines(["gap_exact", "gap_fitted", "majority"], tr)
+    rows, per_size = [], {}
+    tp = _params(sp["train"])
+    for c in sp["tests"]:
+        g, jammed = _graphs(c, cache, gkw=gkw)
+        preds = {"deepgcn": pred.predict_graphs(g, batch_size=1) if g else None}
+        preds.update({n: [b.predict(x) for x in g] for n, b in base.items()})
+        n = int(c.sim["n_particles"])
+        for m, p in preds.items():
+            met = None if (jammed or not g) else _metrics_node(p, g)
+            r = _row(tp, _params(c, n_particles=n), m, met, n, len(tr), jammed or not g,
+                     _rel(job["model_dir"]), "node", inputs=inputs)
+            rows.append(r)
+        # predictor cost per configuration: positions -> labels (graph building included)
+        times = []
+        for p in _paths(c, cache, True)[:2]:
+            for fr in read_run(p).frames[:3]:
+                t = time.perf_counter()
+                pred.predict(fr.positions, fr.radii, fr.box, fr.shift)
+                times.append(time.perf_counter() - t)
+        per_size[str(n)] = {**_run_cost(c, cache), "predict_wall_s_per_config":
+                            float(np.median(times)), "predict_calls": len(times)}
+    return {"rows": rows, "cost": {"wall_s": time.perf_counter() - w0, "per_size": per_size}}
+
+
+_JOBS = {"noise": _job_noise, "edges": _job_edges, "future": _job_future, "size": _job_size}
+
+
+def _run_job(job) -> dict:
+    import torch
+
+    from fcn_gnn.study import _setup_logging
+
+    _setup_logging(job["log_file"], console=False)
+    torch.set_num_threads(1)
+    log.info("%s/%s: started", job["study"], job["key"])
+    rec = _JOBS[job["study"]](job)
+    rec.update({"study": job["study"], "key": job["key"], "config_hash": job["hash"]})
+    mj = Path(job["model_dir"]) / "model.json" if job.get("model_dir") else None
+    if mj is not None and mj.is_file():
+        from fcn_env.fileio import sha256_file
+
+        rec["model_json_sha256"] = sha256_file(mj)
+    from fcn_gnn.study import _atomic_json
+
+    _atomic_json(Path(job["rows_path"]), rec)
+    log.info("%s/%s: done (%d rows)", job["study"], job["key"], len(rec["rows"]))
+    return rec
+
+
+def _done(job) -> bool:
+    try:
+        rec = json.loads(Path(job["rows_path"]).read_text())
+    except (OSError, ValueError):
+        return False
+    if rec.get("config_hash") != job["hash"]:
+        return False
+    if job.get("own_model"):
+        from fcn_gnn.study import job_done
+
+        return job_done(job["rows_path"], job["model_dir"], [], job["hash"])
+    return True
+
+
+# ---------------------------------------------------------------------------- the studies
+def _jobs(study, scale, out, cache_dir, gap_scale=None) -> list:
+    from fcn_gnn.study import config_hash
+
+    extra = [f"model.gap_scale={gap_scale}"] if gap_scale else []
+    cfg = _cfg(scale, extra)
+    base = {"study": study, "cache_dir": str(cache_dir), "log_file": str(out / "study.log"),
+            "cfg": cfg}
+    jobs = []
+
+    def add(key, own_model=True, model_dir=None, cfg_extra=(), **kw):
+        c = _cfg(scale, [*extra, *cfg_extra]) if cfg_extra else cfg
+        jobs.append({**base, **kw, "cfg": c, "key": key, "own_model": own_model,
+                     "model_dir": str(model_dir or out / "models" / key),
+                     "run_dir": str(out / "runs" / key),
+                     "rows_path": str(out / "rows" / f"{key}.json"),
+                     "hash": config_hash({**c, "_job": {k: str(v) for k, v in kw.items()
+                                                        if k != "spec"}})})
+
+    if study in ("noise", "edges"):
+        sp = specs.spec("noise", scale)
+        lv = list(sp["levels"])
+        if study == "noise":
+            # the goal level first, then the mixture, then outwards
+            order = sorted(lv, key=lambda s: abs(np.log10(s) - np.log10(1e-2)))
+            for lev in [order[0], "mix", *order[1:]]:
+                short = scale == "full" and lev not in ("mix", order[0])
+                add(f"train_phi{sp['train'].sim['phi']:g}_noise{_level_key(lev)}", spec=sp,
+                    level=lev, cfg_extra=SHORT_TRAINING if short else ())
+        else:
+            nmodels = out.parent / "noise" / "models"
+            clean = (ROOT / "results/phi_sigma/models/train_phi0.8_stress10__paper"
+                     if scale == "full" else nmodels / next(iter(
+                         sorted(p.name for p in nmodels.glob("*")) or ["none"])))
+            for lev in [0.0, *lv]:
+                node = clean if lev == 0.0 else nmodels / (
+                    f"train_phi{sp['train'].sim['phi']:g}_noise{_level_key(lev)}")
+                add(f"edges_noise{lev:g}", own_model=False, model_dir=node, spec=sp,
+                    level=lev, node_model=str(node))
+    elif study == "future":
+        for stress, by_d in specs.spec("future", scale)["by_stress"].items():
+            for dg, (tr, te, k) in sorted(by_d.items()):
+                add(f"train_phi{tr.sim['phi']:g}_stress{stress:g}_dgamma{dg:g}", train=tr,
+                    tests=te, k=k, delta_strain=dg)
+    else:
+        sp = specs.spec("size", scale)
+        if sp["models"] is None:
+            add("smoke_paper", spec=sp, train_model=True)
+        else:
+            for m in sp["models"]:
+                add(Path(m).name, own_model=False, model_dir=ROOT / m, spec=sp)
+    return jobs
+
+
+def run(study: str, scale: str = "full", results_dir="results", cache_dir=None,
+        jobs: int = 2, only=None, gap_scale=None, console: bool = True) -> dict:
+    """Run (or complete) one study; returns ``{"rows", "ran", "skipped", "missing"}``."""
+    import re
+
+    from fcn_gnn.study import StudyError, _setup_logging
+
+    if study not in STUDY_NAMES:
+        raise StudyError(f"study {study!r} is unknown: allowed {list(STUDY_NAMES)}")
+    if scale not in specs.SCALES:
+        raise StudyError(f"--scale {scale!r} is invalid: allowed {list(specs.SCALES)}")
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise StudyError(f"jobs={jobs!r} is invalid: must be an integer >= 1")
+    cache_dir = Path(cache_dir or os.environ.get("FCN_CACHE", "data/cache"))
+    out = Path(results_dir) / study
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    (out / "runs" / ".gitignore").write_text("*\n")
+    _setup_logging(out / "study.log", console=console)
+    t0, c0 = time.perf_counter(), time.process_time()
+    from fcn_gnn.studies import check_disjoint
+
+    check_disjoint(specs.sampled_conditions(study if study != "edges" else "noise", scale))
+    todo, skipped, missing = [], [], []
+    for j in _jobs(study, scale, out, cache_dir, gap_scale):
+        if only is not None and not re.search(only, j["key"]):
+            continue
+        if _done(j):
+            skipped.append(j["key"])
+            continue
+        if study == "edges" and not (Path(j["node_model"]) / "model.json").is_file():
+            log.warning("edges/%s: node model %s not trained yet (run the noise study): "
+                        "skipped", j["key"], j["node_model"])
+            missing.append(j["key"])
+            continue
+        todo.append(j)
+    log.info("beyond %s (%s): %d jobs to run, %d finished earlier, %d waiting for models",
+             study, scale, len(todo), len(skipped), len(missing))
+    if todo:
+        if jobs == 1 or len(todo) == 1:
+            for j in todo:
+                _run_job(j)
+        else:
+            from joblib import Parallel, delayed
+
+            Parallel(n_jobs=min(jobs, len(todo)))(delayed(_run_job)(j) for j in todo)
+    rows = write_outputs(study, out, scale, cache_dir)
+    _write_cost(study, out, {"finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                             "wall_s": time.perf_counter() - t0,
+                             "runner_cpu_s": time.process_time() - c0,
+                             "jobs_run": [j["key"] for j in todo], "jobs_skipped": skipped},
+                cache_dir, scale)
+    return {"rows": rows, "ran": [j["key"] for j in todo], "skipped": skipped,
+            "missing": missing}
+
+
+def _records(out: Path) -> list:
+    return [json.loads(p.read_text()) for p in sorted((out / "rows").glob("*.json"))]
+
+
+# ---------------------------------------------------------------------------- reports
+_SHOW = {"noise": (("noise_sigma",), ("phi", "noise_sigma")),
+         "edges": (("noise_sigma",), ("phi", "noise_sigma")),
+         "future": (("stress", "delta_strain"), ("phi", "stress", "delta_strain")),
+         "size": ((), ("n_particles",))}
+_MODELS = {"noise": ["deepgcn", "features_mlp", "gap_fitted", "gap_exact", "majority"],
+           "edges": ["deepgcn", "features_mlp", "gap_fitted", "gap_exact", "majority"],
+           "future": ["deepgcn", "persistence", "rule_now", "features_mlp", "majority"],
+           "size": ["deepgcn", "gap_exact", "gap_fitted", "majority"]}
+
+
+def _label(d, keys) -> str:
+    out = []
+    for k in keys:
+        v = d.get(k)
+        out.append(f"{k}=mix" if isinstance(v, list) else f"{k}={v:g}")
+    return ", ".join(out) or "–"
+
+
+def markdown(study: str, rows) -> str:
+    """Tables of a study: rows = (inputs, train, test), columns = models, cells
+    accuracy [95 % CI] / MCC."""
+    tk, sk = _SHOW[study]
+    models = _MODELS[study]
+    lines = [f"level = {rows[0]['level'] if rows else '?'}; accuracy = mean over graphs "
+             "[95 % bootstrap interval] / MCC (pooled)\n",
+             "| inputs | train | test | prevalence | " + " | ".join(models) + " | graphs |",
+             "|---|---|---|---|" + "---|" * len(models) + "---|"]
+    cells = {}
+    for r in rows:
+        key = (r["inputs"], _label(r["train"], tk), _label(r["test"], sk))
+        cells.setdefault(key, {})[r["model"]] = r
+    for (inputs, tr, te), by in cells.items():
+        any_r = next(iter(by.values()))
+        if any_r["jammed"]:
+            cs, prev = ["shear-jammed"] * len(models), "–"
+        else:
+            cs = []
+            for m in models:
+                r = by.get(m)
+                cs.append("–" if r is None or r["accuracy"] is None else
+                          f"{r['accuracy']:.4f} [{r['accuracy_ci'][0]:.3f}, "
+                          f"{r['accuracy_ci'][1]:.3f}] / {r['mcc']:.3f}")
+            prev = f"{any_r['prevalence']:.3f}"
+        lines.append(f"| {inputs} | {tr} | {te} | {prev} | " + " | ".join(cs) +
+                     f" | {any_r['n_graphs']} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(study: str, out: Path, scale: str, cache_dir) -> list:
+    from fcn_gnn import report
+
+    rows = [r for rec in _records(out) for r in rec["rows"]]
+    param = {"noise": "noise_sigma", "edges": "noise_sigma", "future": "delta_strain",
+             "size": "n_particles"}[study]
+    report.write_summary(rows, out, param, extra_keys=_EXTRA_KEYS,
+                         markdown=markdown(study, rows) if rows else "no rows yet\n")
+    if rows:
+        figure(study, rows, out)
+    return rows
+
+
+def figure(study: str, rows, out: Path) -> Path:
+    """noise/edges: MCC against sigma_x, one line per model, a panel per test phi (0.70,
+    0.76, 0.80; the per-level models' rows solid, the mixture model dotted); future: MCC against
+    delta_strain, a panel per (phi, stress); size: accuracy against N."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ok = [r for r in rows if r["mcc"] is not None]
+    colours = {m: f"C{i}" for i, m in enumerate(_MODELS[study])}
+    if study in ("noise", "edges"):
+        phis = sorted({r["test"]["phi"] for r in ok})
+        phis = [p for p in phis if round(p, 2) in (0.70, 0.76, 0.80)] or phis
+        fig, axes = plt.subplots(1, len(phis), figsize=(4.2 * len(phis), 3.6), squeeze=False)
+        for ax, phi in zip(axes[0], phis, strict=True):
+            for m in _MODELS[study]:
+                for mix, ls in ((False, "-"), (True, ":")):
+                    pts = sorted((r["test"]["noise_sigma"], r["mcc"]) for r in ok
+                                 if r["model"] == m and r["test"]["phi"] == phi
+                                 and isinstance(r["train"]["noise_sigma"], list) == mix
+                                 and r["test"]["noise_sigma"] > 0)
+                    if pts:
+                        x, y = zip(*pts, strict=True)
+                        ax.plot(x, y, ls, marker="o", ms=3, color=colours[m],
+                                label=m + (" (mixture)" if mix else ""))
+            ax.set_xscale("log")
+            ax.set_xlabel(r"$\sigma_x / a$")
+            ax.set_ylabel(f"MCC ({rows[0]['level']} level)")
+            ax.set_title(f"test $\\phi$ = {phi:g}")
+            ax.set_ylim(-0.05, 1.02)
+            ax.grid(alpha=0.3)
+        axes[0][0].legend(fontsize=7)
+        path = out / ("mcc_vs_noise.png" if study == "noise" else "edge_mcc_vs_noise.png")
+    elif study == "future":
+        panels = sorted({(r["test"]["phi"], r["test"]["stress"]) for r in ok})
+        fig, axes = plt.subplots(1, max(len(panels), 1), figsize=(4.2 * max(len(panels), 1),
+                                                                  3.6), squeeze=False)
+        for ax, (phi, s) in zip(axes[0], panels, strict=True):
+            for m in _MODELS[study]:
+                pts = sorted((r["test"]["delta_strain"], r["mcc"]) for r in ok
+                             if r["model"] == m and r["test"]["phi"] == phi
+                             and r["test"]["stress"] == s)
+                if pts:
+                    x, y = zip(*pts, strict=True)
+                    ax.plot(x, y, marker="o", ms=3, color=colours[m], label=m)
+            ax.set_xscale("log")
+            ax.set_xlabel(r"$\Delta\gamma$")
+            ax.set_ylabel("MCC")
+            ax.set_title(f"$\\phi$ = {phi:g}, $\\sigma/\\sigma_0$ = {s:g}")
+            ax.grid(alpha=0.3)
+        axes[0][0].legend(fontsize=7)
+        path = out / "mcc_vs_delta_strain.png"
+    else:
+        fig, ax = plt.subplots(figsize=(4.5, 3.6))
+        for inputs in sorted({r["inputs"] for r in ok}):
+            for m in _MODELS[study]:
+                if m != "deepgcn" and inputs != "paper":
+                    continue
+                pts = sorted((r["test"]["n_particles"], r["accuracy"]) for r in ok
+                             if r["model"] == m and r["inputs"] == inputs)
+                if pts:
+                    x, y = zip(*pts, strict=True)
+                    ax.plot(x, y, "-" if inputs == "paper" else "--", marker="o", ms=3,
+                            color=colours[m], label=m + (f" ({inputs})" if m == "deepgcn"
+                                                         else ""))
+        ax.set_xscale("log")
+        ax.set_xlabel("N (test)")
+        ax.set_ylabel("accuracy")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        path = out / "accuracy_vs_n_particles.png"
+    fig.tight_layout()
+    from fcn_env.fileio import atomic_write
+
+    with atomic_write(path, suffix=".tmp.png") as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _write_cost(study, out, sitting, cache_dir, scale) -> dict:
+    from fcn_gnn.study import _atomic_json
+
+    path = out / "cost.json"
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError):
+        old = {}
+    recs = _records(out)
+    jobs = {r["key"]: r["cost"] for r in recs}
+    tot = {}
+    for k in ("training_cpu_s", "training_wall_s", "evaluation_cpu_s", "graphs_cpu_s",
+              "fit_cpu_s", "features_mlp_fit_cpu_s", "wall_s"):
+        v = [c[k] for c in jobs.values() if k in c]
+        if v:
+            tot[k] = float(sum(v))
+    data_cpu, seen = 0.0, set()
+    from fcn_gnn.io import read_run
+    from fcn_gnn.study import _paths
+
+    for c in specs.sampled_conditions(study if study != "edges" else "noise", scale):
+        # a condition counts once all its runs are in the cache (nothing is sampled here)
+        for p in set(_paths(c, cache_dir, False) or ()) - seen:
+            seen.add(p)
+            data_cpu += float(read_run(p, frames=False).attrs["meta"].get("cpu_time", 0.0))
+    cost = {"study": study, "scale": scale, "totals": tot, "data_cpu_s": data_cpu,
+            "data_files": len(seen), "jobs": jobs,
+            "sittings": [*old.get("sittings", []), sitting],
+            "note": "per job: CPU seconds of the job's process (training includes the graphs "
+                    "of its split, evaluation the baselines' fits and all predictions); "
+                    "data_cpu_s: simulation CPU recorded in the run files the study reads "
+                    "(whoever sampled them; the noise/edges/future studies share phi_sigma's)"}
+    _atomic_json(path, cost)
+    return cost
+
+
+# ---------------------------------------------------------------------------- CLI
+def main(argv=None) -> int:
+    from fcn_gnn.study import StudyError
+
+    ap = argparse.ArgumentParser(prog="python -m fcn_gnn.beyond",
+                                 description="Studies beyond the paper (fcn_gnn/beyond.py).")
+    ap.add_argument("study", choices=STUDY_NAMES)
+    ap.add_argument("--scale", choices=specs.SCALES, default="full")
+    ap.add_argument("--results", default="results")
+    ap.add_argument("--cache-dir", default=None)
+    ap.add_argument("--jobs", type=int, default=2, help="jobs at once (1 torch thread each)")
+    ap.add_argument("--only", default=None, help="regular expression on job names")
+    ap.add_argument("--gap-scale", type=float, default=None,
+                    help="model.gap_scale of the DeepGCNs trained (default: the config's 1e-4)")
+    a = ap.parse_args(argv)
+    try:
+        res = run(a.study, a.scale, a.results, a.cache_dir, a.jobs, a.only, a.gap_scale)
+    except (StudyError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"{len(res['rows'])} rows -> {Path(a.results) / a.study / 'summary.json'} "
+          f"(ran {len(res['ran'])}, skipped {len(res['skipped'])}, waiting "
+          f"{len(res['missing'])})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,235 @@
+"""The studies beyond the paper (fcn_gnn.beyond) at smoke scale (N = 40, a few frames, 2
+epochs): outputs and row keys, models loadable by the predictor and reproducing their rows,
+the edge-level and future-strain baselines against hand checks, the size study's cost fields,
+resume, errors; and the hand-made features (fcn_gnn.features) against brute force."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from fcn_gnn import beyond
+from fcn_gnn.beyond_specs import spec
+from fcn_gnn.features import (
+    COUNT_THRESHOLDS,
+    N_NODE_FEATURES,
+    FeatureMLP,
+    K,
+    edge_features,
+    edge_labels_of,
+    node_features,
+    pair_index,
+)
+from fcn_gnn.report import SUMMARY_KEYS
+from fcn_gnn.study import StudyError
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    """The four studies at smoke scale, in dependency order (edges needs noise's models)."""
+    cache = tmp_path_factory.mktemp("beyond_cache")
+    results = tmp_path_factory.mktemp("beyond_results")
+    res = {s: beyond.run(s, "smoke", results, cache, jobs=1, console=False)
+           for s in ("noise", "edges", "future", "size")}
+    return results, cache, res
+
+
+def _rows(results, study):
+    return json.loads((results / study / "summary.json").read_text())
+
+
+def _check_keys(r):
+    want = set(SUMMARY_KEYS) - ({"model_dir"} if r["model"] != "deepgcn" else set())
+    assert set(r) == want | {"level"}, r
+
+
+def test_noise_study_rows_models_and_outputs(smoke):
+    results, _, res = smoke
+    rows = _rows(results, "noise")
+    sp = spec("noise", "smoke")
+    levels = list(sp["levels"])
+    # per level: 2 tests x 5 models; mixture: 2 levels x 2 tests x 5 models
+    assert len(rows) == len(levels) * 2 * 5 + len(levels) * 2 * 5
+    for r in rows:
+        _check_keys(r)
+        assert r["level"] == "node" and r["n_particles"] == 40
+        assert r["test"]["noise_sigma"] in levels
+        if isinstance(r["train"]["noise_sigma"], list):
+            assert r["train"]["noise_sigma"] == levels
+        else:  # a per-level model is tested at its own level only
+            assert r["train"]["noise_sigma"] == r["test"]["noise_sigma"]
+        lo, hi = r["accuracy_ci"]
+        assert 0.0 <= lo <= r["accuracy"] <= hi <= 1.0
+    assert {r["model"] for r in rows} == {"deepgcn", "features_mlp", "gap_fitted",
+                                           "gap_exact", "majority"}
+    out = results / "noise"
+    for f in ("summary.json", "summary.csv", "summary.md", "mcc_vs_noise.png", "cost.json"):
+        assert (out / f).is_file(), f
+    header = (out / "summary.csv").read_text().splitlines()[0].split(",")
+    assert "train.noise_sigma" in header and "test.noise_sigma" in header and "level" in header
+    cost = json.loads((out / "cost.json").read_text())
+    assert cost["totals"]["training_cpu_s"] > 0 and len(cost["jobs"]) == len(levels) + 1
+
+
+def test_noise_models_load_and_reproduce_their_rows(smoke):
+    from fcn_gnn.predict import FCNPredictor
+
+    results, cache, _ = smoke
+    sp = spec("noise", "smoke")
+    lev = sp["levels"][-1]
+    row = next(r for r in _rows(results, "noise") if r["model"] == "deepgcn"
+               and r["train"]["noise_sigma"] == lev and r["test"]["phi"] == 0.74)
+    pred = FCNPredictor.load(row["model_dir"])
+    cond = next(c for c in sp["tests"] if c.sim["phi"] == 0.74)
+    graphs, _ = beyond._graphs(cond, cache, lev, beyond.TEST_NOISE_SEED)
+    m = beyond._metrics_node(pred.predict_graphs(graphs), graphs)
+    assert m["accuracy"] == pytest.approx(row["accuracy"], abs=1e-12)
+    assert m["mcc"] == pytest.approx(row["mcc"], abs=1e-12)
+    # the noisy inputs differ from the clean ones by about sigma
+    clean, _ = beyond._graphs(cond, cache)
+    d = (graphs[0].pos - clean[0].pos).numpy()
+    d = d[np.abs(d).max(1) < 1.0]  # wrapped particles aside
+    assert 0.5 * lev < d.std() < 2.0 * lev
+
+
+def test_edge_study_rule_is_exact_on_clean_pairs_and_not_under_noise(smoke):
+    results, _, res = smoke
+    rows = _rows(results, "edges")
+    for r in rows:
+        _check_keys(r)
+        assert r["level"] == "edge"
+    clean = [r for r in rows if r["model"] == "gap_exact" and r["test"]["noise_sigma"] == 0]
+    assert clean and all(r["mcc"] == 1.0 and r["accuracy"] == 1.0 for r in clean)
+    noisy = [r for r in rows if r["model"] == "gap_exact" and r["test"]["noise_sigma"] == 1e-2]
+    assert noisy and all(r["mcc"] < 0.9 for r in noisy)
+    # the edge prevalence is that of the pairs, not of the particles
+    node = {(r["test"]["phi"]): r["prevalence"] for r in _rows(results, "noise")
+            if r["model"] == "majority"}
+    for r in clean:
+        assert r["prevalence"] < node[r["test"]["phi"]]
+    assert (results / "edges" / "edge_mcc_vs_noise.png").is_file()
+
+
+def test_edge_baselines_against_hand_counts(smoke):
+    _, cache, _ = smoke
+    sp = spec("noise", "smoke")
+    graphs, _ = beyond._graphs(sp["train"], cache)
+    g = graphs[0]
+    p = pair_index(g)
+    ei = g.edge_index.numpy()
+    assert np.all(ei[0, p] < ei[1, p]) and 2 * len(p) == ei.shape[1]
+    # the rule on clean pairs is the simulator's state: frictional pairs = contacts with state >= 2
+    pred = beyond.EdgeRule().predict(g)
+    assert np.array_equal(pred, edge_labels_of(g))
+    assert int(pred.sum()) == int(np.sum(g.fcn_states.numpy() >= 2))
+    fitted = beyond.EdgeFitted().fit(graphs)
+    m = beyond._metrics_edge([fitted.predict(x) for x in graphs], graphs)
+    assert m["mcc"] > 0.9
+    maj = beyond.EdgeMajority().fit(graphs)
+    assert not maj.label and not maj.predict(g).any()
+
+
+def test_future_study_pairs_and_baselines(smoke):
+    results, cache, _ = smoke
+    rows = _rows(results, "future")
+    for r in rows:
+        _check_keys(r)
+        assert r["test"]["delta_strain"] in (0.01, 0.02)
+    assert {r["model"] for r in rows} >= {"persistence", "rule_now", "deepgcn"}
+    # on clean positions the rule reproduces today's labels: rule_now == persistence
+    for dg in (0.01, 0.02):
+        a = next(r for r in rows if r["model"] == "persistence"
+                 and r["test"]["delta_strain"] == dg)
+        b = next(r for r in rows if r["model"] == "rule_now" and r["test"]["delta_strain"] == dg)
+        assert a["accuracy"] == b["accuracy"] and a["mcc"] == b["mcc"]
+        assert a["accuracy"] < 1.0  # the network has something to beat
+    tr, te, k = spec("future", "smoke")["by_stress"][10.0][0.02]
+    raw, _ = beyond._graphs(te[0], cache)
+    pairs = beyond._future_pairs(raw, k)
+    assert len(pairs) == len(raw) - k  # one start
+    by_frame = {int(g.frame.item()): g for g in raw}
+    for h in pairs:
+        f = int(h.frame.item())
+        assert torch.equal(h.y, by_frame[f + k].y) and torch.equal(h.y_now, by_frame[f].y)
+        assert torch.equal(h.pos, by_frame[f].pos)
+
+
+def test_size_study_rows_and_costs(smoke):
+    results, _, _ = smoke
+    rows = _rows(results, "size")
+    assert sorted({r["test"]["n_particles"] for r in rows}) == [40, 80]
+    for r in rows:
+        _check_keys(r)
+        assert r["n_particles"] == r["test"]["n_particles"]
+    gap = [r for r in rows if r["model"] == "gap_exact"]
+    assert all(r["accuracy"] == 1.0 for r in gap)
+    cost = json.loads((results / "size" / "cost.json").read_text())
+    per = cost["jobs"]["smoke_paper"]["per_size"]
+    assert set(per) == {"40", "80"}
+    for v in per.values():
+        assert v["sim_cpu_s_per_frame"] > 0 and v["predict_wall_s_per_config"] > 0
+
+
+def test_rerun_skips_every_finished_job(smoke):
+    results, cache, res = smoke
+    before = {s: (results / s / "summary.json").read_text() for s in res}
+    for s in ("noise", "edges", "future", "size"):
+        again = beyond.run(s, "smoke", results, cache, jobs=1, console=False)
+        assert again["ran"] == [] and sorted(again["skipped"]) == sorted(res[s]["ran"])
+        assert (results / s / "summary.json").read_text() == before[s]
+
+
+def test_errors_name_the_parameter(tmp_path):
+    with pytest.raises(StudyError, match="study 'nope' is unknown"):
+        beyond.run("nope", "smoke", tmp_path, tmp_path, console=False)
+    with pytest.raises(StudyError, match="--scale 'huge' is invalid"):
+        beyond.run("noise", "huge", tmp_path, tmp_path, console=False)
+    with pytest.raises(StudyError, match="jobs=0 is invalid"):
+        beyond.run("noise", "smoke", tmp_path, tmp_path, jobs=0, console=False)
+    with pytest.raises(ValueError, match="level='pair' is invalid"):
+        FeatureMLP(level="pair")
+    with pytest.raises(ValueError, match="hidden=0 is invalid"):
+        FeatureMLP(hidden=0)
+    assert beyond.main(["noise", "--scale", "smoke", "--jobs", "0",
+                        "--results", str(tmp_path)]) == 2
+
+
+def test_node_features_against_brute_force(smoke):
+    _, cache, _ = smoke
+    g = beyond._graphs(spec("noise", "smoke")["train"], cache, 1e-3, 0)[0][0]
+    f = node_features(g)
+    n = int(g.num_nodes)
+    assert f.shape == (n, N_NODE_FEATURES) and np.isfinite(f).all()
+    src = g.edge_index[0].numpy()
+    h = -g.overlap.numpy()
+    rad = g.radius.numpy()
+    for i in range(n):
+        gaps = np.sort(h[src == i])[:K]
+        got = f[i, 1:1 + 5 * K].reshape(K, 5)
+        np.testing.assert_allclose(got[:len(gaps), 1], gaps / 0.05, rtol=1e-5, atol=1e-6)
+        if len(gaps) < K:
+            assert np.all(got[len(gaps):, 2] == 0.0)  # padding: no neighbour radius
+        counts = f[i, 1 + 5 * K:1 + 5 * K + len(COUNT_THRESHOLDS)]
+        assert list(counts) == [float(np.sum(h[src == i] < t)) for t in COUNT_THRESHOLDS]
+        assert f[i, 0] == pytest.approx(rad[i])
+    e = edge_features(g, node_extra=np.arange(n, dtype=float))
+    assert e.shape[0] == len(pair_index(g))
+    # symmetric in the pair's ends: the extras' sum, |difference|, min and max
+    ei = g.edge_index.numpy()[:, pair_index(g)]
+    np.testing.assert_allclose(e[:, -4], ei[0] + ei[1])
+    np.testing.assert_allclose(e[:, -1], np.maximum(ei[0], ei[1]))
+
+
+def test_feature_mlp_learns_the_clean_rule(smoke):
+    _, cache, _ = smoke
+    sp = spec("noise", "smoke")
+    graphs, _ = beyond._graphs(sp["train"], cache)
+    tests, _ = beyond._graphs(sp["tests"][1], cache)
+    mlp = FeatureMLP("node", max_epochs=80, patience=20).fit(graphs)
+    m = beyond._metrics_node([mlp.predict(g) for g in tests], tests)
+    maj = tests[0].y.numpy().mean()
+    assert m["accuracy"] > max(maj, 1 - maj) + 0.05, m
+    assert mlp.info["n_features"] == N_NODE_FEATURES
