@@ -74,7 +74,9 @@ TRAIN_OVERRIDES = {"full": ["trainer.max_epochs=40", "trainer.patience=8"],
 #: the noise study's other levels (not the goal level 1e-2 nor the mixture): a shorter cap
 #: so that every level gets a model on two shared cores (docs/beyond.md says so)
 SHORT_TRAINING = ("trainer.max_epochs=15", "trainer.patience=5")
-_EXTRA_KEYS = ("level",)
+#: row keys beside the paper studies': ``level`` ("node" / "edge"), ``mcc_ci`` (95 % bootstrap
+#: interval of the MCC over graphs)
+_EXTRA_KEYS = ("level", "mcc_ci")
 TEST_NOISE_SEED = 10_000
 
 
@@ -230,15 +232,36 @@ def _row(train_p, test_p, model, m, n_particles, n_train, jammed, model_dir, lev
 
     r = paper_row(train_p, test_p, inputs, model, m, n_particles, n_train, jammed, model_dir)
     r["level"] = level
+    r["mcc_ci"] = None if m is None else m["mcc_ci"]
     return r
 
 
+def mcc_interval(labels, preds, n_boot: int = 2000, seed: int = 0) -> list:
+    """95 % percentile-bootstrap interval of the pooled MCC over graphs (the graphs resampled
+    with replacement, their confusion counts summed; seeded like the accuracy's)."""
+    from fcn_gnn.metrics import confusion
+
+    c = np.array([confusion(t, p) for t, p in zip(labels, preds, strict=True)], dtype=float)
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(c), size=(int(n_boot), len(c)))
+    tp, fp, tn, fn = (c[:, k][idx].sum(1) for k in range(4))
+    den = np.sqrt((tp + fp) * (tp + fn) * (tn + fp) * (tn + fn))
+    m = np.where(den > 0, (tp * tn - fp * fn) / np.where(den > 0, den, 1.0), 0.0)
+    return [float(np.quantile(m, 0.025)), float(np.quantile(m, 0.975))]
+
+
+def _metrics(labels, preds):
+    m = binary_metrics(labels, preds)
+    m["mcc_ci"] = mcc_interval(labels, preds)
+    return m
+
+
 def _metrics_node(preds, graphs):
-    return binary_metrics([_np(g.y) > 0.5 for g in graphs], preds)
+    return _metrics([_np(g.y) > 0.5 for g in graphs], preds)
 
 
 def _metrics_edge(preds, graphs):
-    return binary_metrics([edge_labels_of(g) for g in graphs], preds)
+    return _metrics([edge_labels_of(g) for g in graphs], preds)
 
 
 def _cfg(scale, extra=()):
@@ -696,7 +719,7 @@ def markdown(study: str, rows) -> str:
     tk, sk = _SHOW[study]
     models = _MODELS[study]
     lines = [f"level = {rows[0]['level'] if rows else '?'}; accuracy = mean over graphs "
-             "[95 % bootstrap interval] / MCC (pooled)\n",
+             "[95 % bootstrap interval] / MCC (pooled) [95 % bootstrap interval over graphs]\n",
              "| inputs | train | test | prevalence | " + " | ".join(models) + " | graphs |",
              "|---|---|---|---|" + "---|" * len(models) + "---|"]
     cells = {}
@@ -713,7 +736,8 @@ def markdown(study: str, rows) -> str:
                 r = by.get(m)
                 cs.append("–" if r is None or r["accuracy"] is None else
                           f"{r['accuracy']:.4f} [{r['accuracy_ci'][0]:.3f}, "
-                          f"{r['accuracy_ci'][1]:.3f}] / {r['mcc']:.3f}")
+                          f"{r['accuracy_ci'][1]:.3f}] / {r['mcc']:.3f} "
+                          f"[{r['mcc_ci'][0]:.3f}, {r['mcc_ci'][1]:.3f}]")
             prev = f"{any_r['prevalence']:.3f}"
         lines.append(f"| {inputs} | {tr} | {te} | {prev} | " + " | ".join(cs) +
                      f" | {any_r['n_graphs']} |")

@@ -43,7 +43,10 @@ def _rows(results, study):
 
 def _check_keys(r):
     want = set(SUMMARY_KEYS) - ({"model_dir"} if r["model"] != "deepgcn" else set())
-    assert set(r) == want | {"level"}, r
+    assert set(r) == want | {"level", "mcc_ci"}, r
+    if r["mcc"] is not None:
+        lo, hi = r["mcc_ci"]
+        assert -1.0 <= lo <= hi <= 1.0
 
 
 def test_noise_study_rows_models_and_outputs(smoke):
@@ -233,3 +236,15 @@ def test_feature_mlp_learns_the_clean_rule(smoke):
     maj = tests[0].y.numpy().mean()
     assert m["accuracy"] > max(maj, 1 - maj) + 0.05, m
     assert mlp.info["n_features"] == N_NODE_FEATURES
+
+
+def test_mcc_interval_brackets_the_pooled_mcc():
+    rng = np.random.default_rng(1)
+    labels = [rng.random(50) < 0.4 for _ in range(30)]
+    assert beyond.mcc_interval(labels, labels) == [1.0, 1.0]
+    noisy = [np.where(rng.random(50) < 0.2, ~t, t) for t in labels]
+    lo, hi = beyond.mcc_interval(labels, noisy)
+    m = beyond._metrics(labels, noisy)["mcc"]
+    assert lo < m < hi and hi - lo < 0.2
+    lo, hi = beyond.mcc_interval(labels, [rng.random(50) < 0.4 for _ in range(30)])
+    assert lo < 0.0 < hi
