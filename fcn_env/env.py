@@ -19,6 +19,7 @@ from fcn_env.graph import (
     GraphObs,
     build_graph,
     edge_contact_states,
+    noisy_positions,
 )
 from fcn_env.observables import edge_labels
 
@@ -91,6 +92,12 @@ class ShearSuspensionEnv(gym.Env):
       the flow direction x; ``"paper+gap"`` adds the surface gap ``h`` (negative = overlap);
       ``"paper+xi"`` the reduced gap.
 
+    With ``obs_noise = sigma > 0`` the graph is built from the positions plus Gaussian noise of
+    standard deviation ``sigma`` (units of a, each coordinate; microscopy-like inputs,
+    :func:`fcn_env.graph.noisy_positions`, drawn from ``self.np_random``, so a seeded reset
+    reproduces it); the labels in ``info`` stay those of the clean simulation, and a contact
+    whose pair is not an edge of the noisy graph has no edge label.
+
     ## Info
 
     ``strain``, ``time``, ``shear_rate``, ``stress`` (2x2, :math:`\sigma/\sigma_0`),
@@ -151,7 +158,8 @@ class ShearSuspensionEnv(gym.Env):
       seeded from ``reset``: a ``seed`` given here only seeds the first ``reset()`` called
       without one;
     * ``strain_per_step=0.01``; ``stress_low``, ``stress_high`` (action bounds);
-    * ``node_features="radius"``, ``edge_features="paper"``, ``edge_max_gap=None``;
+    * ``node_features="radius"``, ``edge_features="paper"``, ``edge_max_gap=None``,
+      ``obs_noise=0.0`` (units of a);
     * ``reward=None``, ``target_eta_r=100.0``; ``terminate_on_jam=True``; ``max_strain=None``;
     * ``wall_time_info=False``; ``ragged_info="ndarray" | "list"`` (see Vector environments);
     * ``render_mode=None | "rgb_array"``, ``render_size=480`` (pixels).
@@ -177,6 +185,7 @@ class ShearSuspensionEnv(gym.Env):
         node_features: str = "radius",
         edge_features: str = "paper",
         edge_max_gap: float | None = None,
+        obs_noise: float = 0.0,
         reward: str | Callable | None = None,
         target_eta_r: float = 100.0,
         terminate_on_jam: bool = True,
@@ -190,8 +199,9 @@ class ShearSuspensionEnv(gym.Env):
             raise TypeError(
                 f"ShearSuspensionEnv got unknown argument(s) {unknown}; allowed: the SimConfig "
                 f"fields {list(_SIM_FIELDS)} and strain_per_step, stress_low, stress_high, "
-                "render_mode, render_size, node_features, edge_features, edge_max_gap, reward, "
-                "target_eta_r, terminate_on_jam, max_strain, wall_time_info, ragged_info")
+                "render_mode, render_size, node_features, edge_features, edge_max_gap, "
+                "obs_noise, reward, target_eta_r, terminate_on_jam, max_strain, wall_time_info, "
+                "ragged_info")
         self._default_seed = sim_fields.get("seed")
         self.config = SimConfig(**sim_fields)
         if self.config.control != "stress":
@@ -224,6 +234,11 @@ class ShearSuspensionEnv(gym.Env):
         self.edge_max_gap = float(self.config.lub_max_gap if edge_max_gap is None else edge_max_gap)
         if not (math.isfinite(self.edge_max_gap) and self.edge_max_gap > 0):
             raise ValueError(f"edge_max_gap={edge_max_gap!r} is invalid: must be > 0")
+        if isinstance(obs_noise, bool) or not isinstance(obs_noise, (int, float, np.number)) \
+                or not (math.isfinite(obs_noise) and obs_noise >= 0):
+            raise ValueError(f"obs_noise={obs_noise!r} is invalid: must be a finite number >= 0 "
+                             "(standard deviation of the position noise, units of a)")
+        self.obs_noise = float(obs_noise)
         if reward is None:
             reward = "zero"
         if isinstance(reward, str):
@@ -411,9 +426,14 @@ class ShearSuspensionEnv(gym.Env):
         st = self.sim.state
         o = self.sim.observe()
         self._sim_obs = o
-        g = build_graph(st.positions, st.radii, st.box, st.shift, max_gap=self.edge_max_gap,
+        pos = st.positions
+        if self.obs_noise > 0:
+            pos = noisy_positions(pos, st.box, st.shift, self.obs_noise, self.np_random)
+        g = build_graph(pos, st.radii, st.box, st.shift, max_gap=self.edge_max_gap,
                         node_features=self.node_features, edge_features=self.edge_features)
-        states = edge_contact_states(g.edge_links, o.contact_pairs, o.contact_states)
+        # noisy inputs may move a contact pair beyond the cutoff: it then has no edge label
+        states = edge_contact_states(g.edge_links, o.contact_pairs, o.contact_states,
+                                     missing="ignore" if self.obs_noise > 0 else "raise")
         obs = spaces.GraphInstance(nodes=g.nodes, edges=g.edges, edge_links=g.edge_links)
         last = self._last or {}
         jammed = bool(last.get("jammed", False) or getattr(o, "jammed", False))

@@ -127,16 +127,13 @@ class ConditionSpec:
     param: str | None = None
     value: float | None = None
 
-    _KEYS = ("name", "sim", "mode", "n_frames", "seeds", "mode_kwargs", "noise_sigma",
-             "param", "value")
-
     @classmethod
     def from_mapping(cls, d, where: str = "data") -> ConditionSpec:
         d = dict(d)
-        unknown = sorted(set(d) - set(cls._KEYS))
+        keys = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(d) - set(keys))
         if unknown:
-            raise DatasetConfigError(
-                f"{where}: unknown key(s) {unknown}; allowed: {list(cls._KEYS)}")
+            raise DatasetConfigError(f"{where}: unknown key(s) {unknown}; allowed: {keys}")
         if "name" not in d:
             raise DatasetConfigError(f"{where}: missing key 'name'")
         spec = cls(**d)

@@ -51,7 +51,8 @@ resumes through the env's ``reset(options={"checkpoint": ...})``); an interrupte
 resumes from there and gives the same file as an uninterrupted one.  The final file is
 written atomically; a lock file serialises concurrent samplers of the same run.
 
-Command line (Hydra; ``conf/sample.yaml``, presets in ``conf/sim/``)::
+Command line (Hydra; ``conf/sample.yaml`` on the structured config :data:`SampleConfig`, whose
+sampling keys and defaults are :class:`SamplingSpec`'s; presets in ``conf/sim/``)::
 
     python -m fcn_gnn.sample sim=phi_sigma sim.phi=0.76 n_frames=400 seeds=0
     python -m fcn_gnn.sample -m sim=strain mode=transient target_strain=0.04 seeds=0,1
@@ -63,12 +64,14 @@ Command line (Hydra; ``conf/sample.yaml``, presets in ``conf/sim/``)::
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import json
 import logging
 import math
 import os
 import time
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -104,15 +107,17 @@ _MODE_KWARGS = {
                 "rheology_interval"),
     "episode": ("warmup_strain", "frame_interval", "rheology_interval", "protocol"),
 }
-_DEFAULTS = dict(warmup_strain=1.0, frame_interval=0.05, target_strain=0.04,
-                 rheology_interval=0.01, strains=(), frames_after=0, steady_from=1.0,
-                 protocol=None)
 _RHEO_KEYS = ("strain", "time", "shear_rate", "eta_r", "Z", "Z_mu", "substeps")
 
 
 @dataclass(frozen=True)
 class SamplingSpec:
-    """What to sample (everything but the simulation config); validated."""
+    """What to sample (everything but the simulation config); validated.
+
+    The one place of the sampling parameters and their defaults: :func:`sample_run`,
+    :func:`ensure_dataset` and the command line's schema (:class:`SampleConfig`) take theirs
+    from these fields.
+    """
 
     mode: str
     n_frames: int
@@ -214,6 +219,11 @@ class SamplingSpec:
             d[k] = ([float(x) for x in v] if k == "strains" else int(v) if k == "frames_after"
                     else float(v))
         return d
+
+
+#: the sampling parameters besides mode and n_frames, with their defaults (SamplingSpec's)
+_DEFAULTS = {f.name: f.default for f in dataclasses.fields(SamplingSpec)
+             if f.name not in ("mode", "n_frames")}
 
 
 def start_seed(seed: int, k: int) -> int:
@@ -357,27 +367,24 @@ def _advance_and_record(rheo, sim, d, start=None):
     return res
 
 
-def sample_run(sim_config: SimConfig, mode: str, n_frames: int, warmup_strain: float = 1.0,
-               frame_interval: float = 0.05, target_strain: float = 0.04,
-               rheology_interval: float = 0.01, progress: bool = True,
-               _checkpoint: _Checkpointer | None = None, strains=(), frames_after: int = 0,
-               steady_from: float = 1.0, protocol=None) -> RunData:
+def sample_run(sim_config: SimConfig, mode: str, n_frames: int, progress: bool = True,
+               _checkpoint: _Checkpointer | None = None, **mode_kwargs) -> RunData:
     """Sample one run in memory (see the module docstring); returns a :class:`RunData`
-    whose ``attrs["meta"]`` describes the sampling (``write_run`` stores it)."""
+    whose ``attrs["meta"]`` describes the sampling (``write_run`` stores it).
+
+    ``mode_kwargs`` are :class:`SamplingSpec` fields (``warmup_strain``, ``frame_interval``,
+    ``target_strain``, ``rheology_interval``, ``strains``, ``frames_after``, ``steady_from``,
+    ``protocol``); the others keep SamplingSpec's defaults.
+    """
     if not isinstance(sim_config, SimConfig):
         raise TypeError(f"sim_config must be a fcn_env.SimConfig, got {type(sim_config).__name__}")
-    spec = SamplingSpec(mode=mode, n_frames=int(n_frames), warmup_strain=warmup_strain,
-                        frame_interval=frame_interval, target_strain=target_strain,
-                        rheology_interval=rheology_interval, strains=tuple(strains),
-                        frames_after=frames_after, steady_from=steady_from, protocol=protocol)
-    if spec.mode == "steady":
-        frames, rheo, meta = _sample_steady(sim_config, spec, progress, _checkpoint)
-    elif spec.mode == "episode":
-        frames, rheo, meta = _sample_episode(sim_config, spec, progress, _checkpoint)
-    elif spec.mode == "strains":
-        frames, rheo, meta = _sample_strains(sim_config, spec, progress, _checkpoint)
-    else:
-        frames, rheo, meta = _sample_transient(sim_config, spec, progress, _checkpoint)
+    return _sample(sim_config, _spec(mode, n_frames, mode_kwargs), progress, _checkpoint)
+
+
+def _sample(sim_config, spec, progress, ckpt) -> RunData:
+    run_mode = {"steady": _sample_steady, "transient": _sample_transient,
+                "strains": _sample_strains, "episode": _sample_episode}[spec.mode]
+    frames, rheo, meta = run_mode(sim_config, spec, progress, ckpt)
     attrs = {"meta": meta, "complete": True, "fcn_env_version": fcn_env.__version__}
     return RunData(config=sim_config, attrs=attrs, frames=frames, rheology=_rheo_arrays(rheo))
 
@@ -673,7 +680,6 @@ def ensure_dataset(sim_config: SimConfig, mode: str, n_frames: int, seeds, cache
     info = d / "sampling.json"
     if not info.exists():
         atomic_write_text(info, json.dumps(content, indent=2, sort_keys=True))
-    kw = {k: getattr(spec, k) for k in _DEFAULTS}
     paths = []
     for s in seeds:
         cfg = sim_config.replace(seed=s)
@@ -697,8 +703,7 @@ def ensure_dataset(sim_config: SimConfig, mode: str, n_frames: int, seeds, cache
                     log.warning("%s; moving it to %s and sampling again", e, bad)
                     os.replace(path, bad)
             ckpt = _Checkpointer(path, checkpoint_seconds)
-            run = sample_run(cfg, spec.mode, spec.n_frames, progress=progress, _checkpoint=ckpt,
-                             **kw)
+            run = _sample(cfg, spec, progress, ckpt)
             meta = dict(run.attrs["meta"], sampling_key=key)
             write_run(path, cfg, run.frames, run.rheology, meta, complete=True)
             ckpt.clear()
@@ -708,6 +713,63 @@ def ensure_dataset(sim_config: SimConfig, mode: str, n_frames: int, seeds, cache
 
 
 # ---------------------------------------------------------------------------- CLI
+def _schema_class(name: str, spec: list, doc: str):
+    cls = dataclasses.make_dataclass(name, spec)
+    cls.__module__, cls.__qualname__, cls.__doc__ = __name__, name, doc  # picklable by name
+    return cls
+
+
+def _fields_of(cls, types=None, factories=None) -> list:
+    """``(name, type, field)`` of every field of ``cls`` with its default (``types`` and
+    ``factories`` replace some), for a mutable copy Hydra can override."""
+    hints = typing.get_type_hints(cls)
+    types, factories = dict(types or {}), dict(factories or {})
+    out = []
+    for f in dataclasses.fields(cls):
+        if f.name in factories:
+            out.append((f.name, types.get(f.name, hints[f.name]),
+                        dataclasses.field(default_factory=factories[f.name])))
+        elif f.default is not dataclasses.MISSING:
+            out.append((f.name, types.get(f.name, hints[f.name]),
+                        dataclasses.field(default=f.default)))
+    return out
+
+
+#: schema of the command line's ``protocol`` node: the fields of
+#: :class:`fcn_gnn.episodes.Protocol` with its defaults (a mutable copy: Protocol is frozen)
+ProtocolConfig = _schema_class("ProtocolConfig", _fields_of(Protocol),
+                               "The fields of fcn_gnn.episodes.Protocol, overridable by Hydra.")
+
+_MISSING = "???"  # omegaconf.MISSING: the value comes from conf/sample.yaml
+#: the structured config of ``python -m fcn_gnn.sample`` (``conf/sample.yaml`` starts from it,
+#: registered as ``sample_schema``): the command line's own keys (values in the YAML), then
+#: every :class:`SamplingSpec` parameter with SamplingSpec's default (the only place of
+#: those), then ``protocol``; Hydra checks keys and types while it composes.
+SampleConfig = _schema_class("SampleConfig", [
+    ("sim", dict[str, Any], dataclasses.field(default_factory=dict)),
+    ("mode", str, dataclasses.field(default=_MISSING)),
+    ("n_frames", int, dataclasses.field(default=_MISSING)),
+    ("seeds", Any, dataclasses.field(default=_MISSING)),
+    ("cache_dir", str, dataclasses.field(default=_MISSING)),
+    ("progress", bool, dataclasses.field(default=_MISSING)),
+    ("on_corrupt", str, dataclasses.field(default=_MISSING)),
+    ("verify", str, dataclasses.field(default=_MISSING)),
+    ("checkpoint_seconds", float, dataclasses.field(default=_MISSING)),
+    *_fields_of(SamplingSpec, types={"strains": list[float], "protocol": ProtocolConfig},
+                factories={"strains": list, "protocol": ProtocolConfig}),
+], "Structured config of python -m fcn_gnn.sample (see the module comment above).")
+
+
+def register() -> None:
+    """Register :data:`SampleConfig` with Hydra's ConfigStore as ``sample_schema``."""
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(name="sample_schema", node=SampleConfig)
+
+
+register()
+
+
 def _main(cfg) -> list[str]:
     from omegaconf import OmegaConf
 
@@ -718,20 +780,18 @@ def _main(cfg) -> list[str]:
     sim = OmegaConf.to_container(cfg.sim, resolve=True)
     sim_config = SimConfig.from_dict(sim)
     seeds = OmegaConf.to_container(cfg.seeds) if OmegaConf.is_list(cfg.seeds) else cfg.seeds
-    extra = {}
-    protocol = {k: v for k, v in (OmegaConf.to_container(cfg.protocol, resolve=True)
-                                  if cfg.get("protocol") is not None else {}).items()
-                if v is not None}
-    if cfg.mode == "episode":
-        extra["protocol"] = protocol
-    elif protocol not in ({}, {"kind": "constant"}):
-        raise ValueError(f"protocol={protocol} is only used with mode=episode (mode={cfg.mode})")
+    kw = {k: OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k])
+          else cfg[k] for k in _DEFAULTS}
+    kw["protocol"] = {k: v for k, v in kw["protocol"].items() if v is not None}
+    if cfg.mode != "episode":
+        if kw["protocol"] != {"kind": "constant"}:
+            raise ValueError(f"protocol={kw['protocol']} is only used with mode=episode "
+                             f"(mode={cfg.mode})")
+        kw["protocol"] = None
     paths = ensure_dataset(
         sim_config, cfg.mode, cfg.n_frames, seeds, to_absolute_path(str(cfg.cache_dir)),
         progress=bool(cfg.progress), on_corrupt=cfg.on_corrupt, verify=cfg.verify,
-        checkpoint_seconds=float(cfg.checkpoint_seconds), warmup_strain=float(cfg.warmup_strain),
-        frame_interval=float(cfg.frame_interval), target_strain=float(cfg.target_strain),
-        rheology_interval=float(cfg.rheology_interval), **extra)
+        checkpoint_seconds=float(cfg.checkpoint_seconds), **kw)
     for p in paths:
         print(p)
     return [str(p) for p in paths]

@@ -5,6 +5,7 @@ The central check: an episode of ``fcn_env/ShearSuspension-v0`` under a constant
 sampler's direct ``steady`` path from the same packing seed give identical frames, graphs and
 labels (exact equality, not a tolerance)."""
 
+import copy
 import os
 import subprocess
 import sys
@@ -21,6 +22,7 @@ from fcn_env.graph import (
     EXTRA_EDGE_FEATURES,
     build_features,
     build_graph,
+    edge_labels,
     edge_overlap,
     noisy_positions,
     pairs_reference,
@@ -354,3 +356,40 @@ def test_graph_learning_inputs():
                        extra_edge_features=["overlap"], overlap_scale=0.0)
     with pytest.raises(ValueError, match=r"noise sigma=-0.1 is invalid"):
         noisy_positions(st.positions, st.box, st.shift, -0.1, rng)
+
+
+def test_env_observation_noise_is_the_graph_modules():
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    kw = dict(n_particles=50, phi=0.76, strain_per_step=0.01)
+    clean = gym.make("fcn_env/ShearSuspension-v0", **kw)
+    noisy = gym.make("fcn_env/ShearSuspension-v0", obs_noise=np.float64(0.02), **kw)
+    clean.reset(seed=4)
+    first, _ = noisy.reset(seed=4)
+    max_gap = noisy.unwrapped.edge_max_gap
+    for _ in range(3):
+        rng = copy.deepcopy(noisy.unwrapped.np_random)
+        oc, _, _, _, ic = clean.step(np.array([10.0]))
+        on, _, _, _, inn = noisy.step(np.array([10.0]))
+        st = noisy.unwrapped.sim.state
+        # the noise is on the inputs only: same trajectory, same (clean) node labels
+        np.testing.assert_array_equal(st.positions, clean.unwrapped.sim.state.positions)
+        np.testing.assert_array_equal(inn["node_labels"], ic["node_labels"])
+        g = build_graph(noisy_positions(st.positions, st.box, st.shift, 0.02, rng), st.radii,
+                        st.box, st.shift, max_gap)
+        for a, b in zip(on, g, strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert on.edges.shape != oc.edges.shape or not np.array_equal(on.edges, oc.edges)
+        np.testing.assert_array_equal(inn["edge_labels"], edge_labels(
+            on.edge_links, ic["contact_pairs"], ic["contact_states"], missing="ignore"))
+    assert ic["Z_mu"] > 0
+    again, _ = noisy.reset(seed=4)
+    for a, b in zip(first, again, strict=True):
+        np.testing.assert_array_equal(a, b)
+    check_env(gym.make("fcn_env/ShearSuspension-v0", n_particles=24, phi=0.65,
+                       strain_per_step=0.002, obs_noise=0.01).unwrapped)
+    for bad in (-0.1, float("inf"), "0.1", True):
+        with pytest.raises(ValueError, match=r"obs_noise=.* is invalid: must be a finite number "
+                                             r">= 0 \(standard deviation"):
+            gym.make("fcn_env/ShearSuspension-v0", n_particles=24, obs_noise=bad)
