@@ -45,7 +45,7 @@ PHI_MAX = 0.84
 #: simulator behaves as it did before the field existed.  A stored config that lacks such a
 #: field was made with that value (:meth:`SimConfig.from_stored`), and a config holding it
 #: hashes as if the field did not exist (fcn_gnn.sample cache keys).
-LEGACY_VALUES = {"spring_dt_fraction": None}
+LEGACY_VALUES = {"spring_dt_fraction": None, "springs": "explicit"}
 
 #: contact laws of :mod:`fcn_env.contacts`
 CONTACT_LAWS = ("lfdem", "unscaled")
@@ -148,6 +148,11 @@ class SimConfig:
     #: converge in disp_max (docs/convergence.md).  None is cheaper and keeps the contact
     #: statistics (Z, Z_mu, FCN fraction) that the learning studies sample.
     spring_dt_fraction: float | None = 1.0
+    #: "explicit" (forward Euler on every spring stretch) or "implicit": the tangential springs
+    #: of sticking contacts are integrated by linearised backward Euler inside the solve
+    #: (evaluation.evaluate), stable at any step, so spring_dt_fraction then caps only the
+    #: rolling springs.  Needs integrator="euler".
+    springs: str = "explicit"
     #: "euler" or "predictor_corrector"
     integrator: str = "euler"
     #: seed of the initial packing
@@ -223,6 +228,11 @@ class SimConfig:
                 allowed="fraction of the spring relaxation time must lie in (0, 2] (None: no cap)")
         if self.integrator not in ("euler", "predictor_corrector"):
             raise _bad("integrator", self.integrator, "must be 'euler' or 'predictor_corrector'")
+        if self.springs not in ("explicit", "implicit"):
+            raise _bad("springs", self.springs, "must be 'explicit' or 'implicit'")
+        if self.springs == "implicit" and self.integrator != "euler":
+            raise _bad("springs", self.springs,
+                       f"'implicit' needs integrator='euler' (got {self.integrator!r})")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise _bad("seed", self.seed, "must be a non-negative integer")
         num("aspect", 0.1, 10.0, allowed="Ly/Lx must lie in [0.1, 10]")

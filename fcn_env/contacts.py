@@ -38,6 +38,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from fcn_env.hydro import _add_block
+
 
 @njit(cache=True, inline="always")
 def _spring_force(stretch, p, nx, ny, k, cap):
@@ -233,3 +235,91 @@ def transfer_springs(old_keys, old_xi, old_psi, new_keys, new_xi, new_psi):
             new_xi[b, 1] = old_xi[a, 1]
             new_psi[b, 0] = old_psi[a, 0]
             new_psi[b, 1] = old_psi[a, 1]
+
+
+# ---------------------------------------------------------------- implicit tangential springs
+# Backward Euler, linearised, for the tangential springs of sticking contacts (state 2).  Over a
+# step of length h the scalar stretch along t grows by h v_t with the slip rate
+#     v_t = g . U + rate * c,   g = (t, -a_i; -t, -a_j) on (U_i, Omega_i; U_j, Omega_j),
+#     c = dy t_x + (a_i + a_j)/2  (affine relative velocity and ambient rotation -rate/2),
+# and the force on the generalized coordinates is f g with f = -k (xi_t + h v_t), k = kt * ks.
+# The part -h k (g . U) g moves to the left-hand side, R + h sum_p k g g^T (symmetric positive
+# semi-definite, the pattern of R), and -h k c g joins the strain forcing F_E.  Explicit Euler
+# is stable only for h < 2 tau_t (Simulator._spring_time_cap); this form is stable for any h.
+
+
+@njit(cache=True, inline="always")
+def _tangent_vector(radii, pairs, dx, dy, r, p, lfdem, g):
+    """Fill ``g`` (6) for pair p; return (c, ks): the rate coefficient and the spring scale."""
+    i = pairs[p, 0]
+    j = pairs[p, 1]
+    ai = radii[i]
+    aj = radii[j]
+    tx = -dy[p] / r[p]
+    ty = dx[p] / r[p]
+    g[0] = tx
+    g[1] = ty
+    g[2] = -ai
+    g[3] = -tx
+    g[4] = -ty
+    g[5] = -aj
+    ks = 0.5 * (ai + aj) if lfdem else 1.0
+    return dy[p] * tx + 0.5 * (ai + aj), ks
+
+
+@njit(cache=True)
+def implicit_tangential_stiffness(radii, pairs, dx, dy, r, state, kt, lfdem, h, indptr,
+                                  loc_ii, loc_ij, loc_ji, data, F_E):
+    """Add ``h kt ks g g^T`` of every sticking contact to R (CSC ``data``, the pattern of
+    :func:`fcn_env.hydro.assemble`) and ``-h kt ks c g`` to the strain forcing ``F_E``.
+    Returns the number of contacts treated implicitly."""
+    g = np.empty(6)
+    M = np.empty((6, 6))
+    count = 0
+    for p in range(pairs.shape[0]):
+        if state[p] != 2:
+            continue
+        count += 1
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        c, ks = _tangent_vector(radii, pairs, dx, dy, r, p, lfdem, g)
+        kh = kt * ks * h
+        for a in range(6):
+            for b in range(6):
+                M[a, b] = kh * g[a] * g[b]
+        _add_block(data, indptr, i, loc_ii[i], M, 0, 0)
+        _add_block(data, indptr, j, loc_ii[j], M, 3, 3)
+        _add_block(data, indptr, i, loc_ij[p], M, 3, 0)  # rows j, cols i
+        _add_block(data, indptr, j, loc_ji[p], M, 0, 3)  # rows i, cols j
+        for a in range(3):
+            F_E[3 * i + a] -= kh * c * g[a]
+            F_E[3 * j + a] -= kh * c * g[3 + a]
+    return count
+
+
+@njit(cache=True)
+def implicit_tangential_forces(radii, pairs, dx, dy, r, state, kt, lfdem, h, U, rate, df):
+    """The implicit part ``-h kt ks v_t`` of the tangential force of every sticking contact
+    (scalar along t, on i) for velocities ``U`` at shear rate ``rate``, written to ``df`` (m,);
+    returns its virial ``sum dx (x) df t`` (2x2; stress -sym/V)."""
+    g = np.empty(6)
+    S = np.zeros((2, 2))
+    for p in range(pairs.shape[0]):
+        df[p] = 0.0
+        if state[p] != 2:
+            continue
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        c, ks = _tangent_vector(radii, pairs, dx, dy, r, p, lfdem, g)
+        v = rate * c
+        for a in range(3):
+            v += g[a] * U[3 * i + a] + g[3 + a] * U[3 * j + a]
+        f = -kt * ks * h * v
+        df[p] = f
+        fx = f * g[0]
+        fy = f * g[1]
+        S[0, 0] += dx[p] * fx
+        S[0, 1] += dx[p] * fy
+        S[1, 0] += dy[p] * fx
+        S[1, 1] += dy[p] * fy
+    return S

@@ -88,7 +88,8 @@ class EvaluationError(RuntimeError):
 
 
 def evaluate(model: ForceModel, pl, pos, strain, shift, xi, psi, solver, X0, target_stress,
-             shear_rate, external_force, timings, with_slip=True) -> Evaluation:
+             shear_rate, external_force, timings, with_slip=True,
+             spring_h=0.0) -> Evaluation:
     """Forces, velocities and stress control at (pos, strain, springs) on pair list ``pl``.
 
     ``target_stress`` in sigma0 units (stress control); ``shear_rate`` imposed under rate
@@ -96,6 +97,12 @@ def evaluate(model: ForceModel, pl, pos, strain, shift, xi, psi, solver, X0, tar
     (``pl.buf.slip``, ``pl.buf.roll``) and ``Evaluation.vslip``.  ``timings`` (dict) gets CPU
     seconds added under contacts / assembly / solve / stress.  Raises :class:`EvaluationError`
     on non-finite velocities or an overlap above ``max_overlap_abort``.
+
+    ``spring_h`` > 0 treats the tangential springs of sticking contacts implicitly over a step
+    of that length (linearised backward Euler, :func:`fcn_env.contacts.
+    implicit_tangential_stiffness`): their force is ``-k (xi + h v_t)`` with the slip rate v_t
+    of the solved velocities, in the solve and in both stresses, so stress control still meets
+    the target.  0 (default) is the explicit force ``-k xi``.
     """
     b = pl.buf
     pairs = pl.pairs
@@ -110,6 +117,11 @@ def evaluate(model: ForceModel, pl, pos, strain, shift, xi, psi, solver, X0, tar
     t1 = _cpu()
     hydro.assemble(radii, pairs, dx, dy, r, model.lub_delta, model.lub_max_gap,
                    pl.indptr, pl.loc_ii, pl.loc_ij, pl.loc_ji, b.data, b.F_E, b.coef)
+    implicit = spring_h > 0.0 and model.use_slide
+    if implicit:
+        contacts.implicit_tangential_stiffness(
+            radii, pairs, dx, dy, r, b.cstate, model.kt, model.lfdem, spring_h, pl.indptr,
+            pl.loc_ii, pl.loc_ij, pl.loc_ji, b.data, b.F_E)
     t2 = _cpu()
     B = np.empty((2, 3 * len(radii)))
     B[0] = b.F_E
@@ -124,6 +136,16 @@ def evaluate(model: ForceModel, pl, pos, strain, shift, xi, psi, solver, X0, tar
     # xy components of -sym(virial)/V in code units; solvent 2 eta0 E: eta0 = 1/(6 pi)
     sig_H = 1.0 / SIX_PI - 0.5 * (S_H[0, 1] + S_H[1, 0]) / V
     sig_C = -0.5 * (S_C[0, 1] + S_C[1, 0] + S_c[0, 1] + S_c[1, 0]) / V
+    if implicit:  # the implicit part of the sticking springs' forces, per unit rate and at 0
+        df = np.empty(len(pairs))
+        for U_k, rate_k in ((U_H, 1.0), (U_C, 0.0)):
+            S_k = contacts.implicit_tangential_forces(radii, pairs, dx, dy, r, b.cstate,
+                                                      model.kt, model.lfdem, spring_h, U_k,
+                                                      rate_k, df)
+            if rate_k:
+                sig_H -= 0.5 * (S_k[0, 1] + S_k[1, 0]) / V
+            else:
+                sig_C -= 0.5 * (S_k[0, 1] + S_k[1, 0]) / V
     if model.stress_control:
         gd = (target_stress / SIX_PI - sig_C) / sig_H
     else:

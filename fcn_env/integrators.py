@@ -39,14 +39,25 @@ def _limit_dt(sim, dt, gd, dt_limit, strain_goal):
     return dt
 
 
+#: implicit springs: the step the next solve assumes is at most this factor times the step
+#: just taken (before landing on a requested strain or time), so h follows dt within 10 %
+SPRING_H_GROWTH = 1.1
+
+
 def euler(sim, dt_limit=None, strain_goal=None):
-    """One explicit Euler step of ``sim``."""
+    """One Euler step of ``sim``: explicit, or with the sticking tangential springs implicit
+    (``springs="implicit"``: the solve assumes the step ``sim._spring_h`` and dt never exceeds
+    it; see :func:`fcn_env.evaluation.evaluate`)."""
     pl = sim.pairlist
-    ev = sim._evaluate_at(sim.pos, sim.strain, pl.xi, pl.psi, sim.solver, sim._X0)
+    ev = sim._evaluate_at(sim.pos, sim.strain, pl.xi, pl.psi, sim.solver, sim._X0,
+                          spring_h=sim._spring_h)
     t0 = _cpu()
     sim._X0[0] = ev.U_H
     sim._X0[1] = ev.U_C
-    dt = _limit_dt(sim, sim._timestep(ev, ev.vslip), ev.shear_rate, dt_limit, strain_goal)
+    dt_free = sim._timestep(ev, ev.vslip)
+    if sim._implicit:
+        sim._spring_h = SPRING_H_GROWTH * dt_free
+    dt = _limit_dt(sim, dt_free, ev.shear_rate, dt_limit, strain_goal)
     b = pl.buf
     contacts.advance_springs(b.cstate, pl.xi, pl.psi, b.slip, b.roll, dt, sim.use_slide,
                              sim.use_roll)

@@ -180,37 +180,58 @@ class Simulator:
             taus.append((aeff**2 / (config.lub_delta * abar) + aeff)
                         / config.pair_stiffness(ai, aj))
         self._dt_stable = 0.5 * min(taus)
+        self._implicit = config.springs == "implicit" and self.use_slide
         self._dt_spring = self._spring_time_cap()
+        # implicit springs: the step length h the next solve assumes (a step never exceeds it;
+        # it follows the steps taken, growing by at most SPRING_H_GROWTH per step)
+        self._spring_h = self._initial_spring_h()
 
-    def _spring_time_cap(self):
-        """``spring_dt_fraction`` times the shortest relaxation time of a sticking spring.
+    def _spring_taus(self):
+        """Shortest relaxation times ``(tau_t, tau_r)`` of a sticking tangential and a rolling
+        spring (inf where that spring does not exist).
 
         A sticking tangential spring of stiffness ``kt * ks`` (``ks = abar`` under the LF-DEM law,
         1 unscaled) relaxes through the frozen tangential lubrication and the drag of its
         particle, ``zeta_t = a_i (g_YA(lambda) log(1/delta) + 1)``, in ``tau_t = zeta_t / (kt ks)``;
         a rolling spring through ``zeta_r = 4/3 a_i^3 (g_YC(lambda) log(1/delta) + 1)`` with the
-        rolling lever: ``tau_r = zeta_r / (kr ks a_ij l_i)``.  Explicit Euler is stable for
-        dt < 2 tau; at the edge the velocities of sticking contacts oscillate, dt = disp_max/v
-        stays pinned there whatever disp_max is, and the spurious slip fluidises dense samples
-        (docs/convergence.md).  Returns inf when the cap is off or no spring exists.
+        rolling lever: ``tau_r = zeta_r / (kr ks a_ij l_i)``.
         """
         cfg = self.config
-        if cfg.spring_dt_fraction is None or not (self.use_slide or self.use_roll):
-            return np.inf
         amin, amax = float(self.radii.min()), float(self.radii.max())
         log_d = np.log(1.0 / cfg.lub_delta)
-        taus = []
+        tau_t, tau_r = np.inf, np.inf
         for ai, aj in ((amin, amin), (amin, amax), (amax, amin), (amax, amax)):
             lam = aj / ai
             ks = 0.5 * (ai + aj) if self.lfdem else 1.0
             if self.use_slide:
-                taus.append(ai * (hydro.g_ya(lam) * log_d + 1.0) / (self.kt * ks))
+                tau_t = min(tau_t, ai * (hydro.g_ya(lam) * log_d + 1.0) / (self.kt * ks))
             if self.use_roll:
                 aij = 2.0 * ai * aj / (ai + aj)
                 lever = ai if self.lfdem else aij
-                taus.append(4.0 / 3.0 * ai**3 * (hydro.g_yc(lam) * log_d + 1.0)
+                tau_r = min(tau_r, 4.0 / 3.0 * ai**3 * (hydro.g_yc(lam) * log_d + 1.0)
                             / (self.kr * ks * aij * lever))
-        return float(cfg.spring_dt_fraction * min(taus))
+        return float(tau_t), float(tau_r)
+
+    def _initial_spring_h(self):
+        """The step the first implicit solve assumes (tau_t, within the normal-mode limit);
+        0 for explicit springs."""
+        return min(self._spring_taus()[0], self._dt_stable) if self._implicit else 0.0
+
+    def _spring_time_cap(self):
+        """``spring_dt_fraction`` times the shortest relaxation time of an explicit spring
+        (:meth:`_spring_taus`; with ``springs="implicit"`` the tangential springs are not
+        explicit and only the rolling ones count).  Explicit Euler is stable for dt < 2 tau; at
+        the edge the velocities of sticking contacts oscillate, dt = disp_max/v stays pinned
+        there whatever disp_max is, and the spurious slip fluidises dense samples
+        (docs/convergence.md).  Returns inf when the cap is off or no explicit spring exists.
+        """
+        if self.config.spring_dt_fraction is None:
+            return np.inf
+        tau_t, tau_r = self._spring_taus()
+        if self._implicit:
+            tau_t = np.inf
+        tau = min(tau_t, tau_r)
+        return float(self.config.spring_dt_fraction * tau) if np.isfinite(tau) else np.inf
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -286,13 +307,14 @@ class Simulator:
         return self.pairlist.stale(self.strain)
 
     # ------------------------------------------------------------------ one evaluation
-    def _evaluate_at(self, pos, strain, xi, psi, solver, X0, with_slip=True):
+    def _evaluate_at(self, pos, strain, xi, psi, solver, X0, with_slip=True, spring_h=0.0):
         """:func:`fcn_env.evaluation.evaluate` at this simulator's pair list, force model,
         target and external force; a failure becomes a SimulationError with a diagnosis."""
         try:
             return evaluate(self.model, self.pairlist, pos, strain, self._shift_at(strain), xi,
                             psi, solver, X0, self.target_stress, self.shear_rate,
-                            self.external_force, self.timings, with_slip=with_slip)
+                            self.external_force, self.timings, with_slip=with_slip,
+                            spring_h=spring_h)
         except EvaluationError as e:
             what, max_ov, gd = e.args
             raise SimulationError(self._diagnose(what, max_ov, gd)) from None
@@ -314,7 +336,10 @@ class Simulator:
         scale = max(vmax, vslip, rate)
         floor = cfg.jam_rate * (self.target_stress if cfg.control == "stress"
                                 else max(cfg.shear_rate, 1.0))
-        return min(cfg.disp_max / max(scale, floor), self._dt_stable, self._dt_spring)
+        dt = min(cfg.disp_max / max(scale, floor), self._dt_stable, self._dt_spring)
+        if self._implicit:  # the solve assumed a step of _spring_h: never exceed it
+            dt = min(dt, self._spring_h)
+        return dt
 
     # ------------------------------------------------------------------ stepping
     def step(self, dt_limit=None, strain_goal=None):
@@ -475,6 +500,7 @@ class Simulator:
                 "jam_g0": float(self._jam_g0), "last_eta_r": float(self.last_eta_r),
                 "external_force": np.array(self.external_force, dtype=np.float64),
                 "warm_start": self._X0.copy(),
+                "spring_h": float(self._spring_h),
             },
             "pairlist": self.pairlist.state_dict(),
             "solver": self.solver.state_dict(),
@@ -509,6 +535,10 @@ class Simulator:
         self.external_force = np.array(st["external_force"], dtype=np.float64)
         self.solver.set_pattern(self.pairlist.indptr, self.pairlist.indices)
         self._X0 = np.array(st["warm_start"], dtype=np.float64)
+        # the step the next implicit solve assumes; a state saved with explicit springs (or
+        # before implicit springs existed) starts from the initial value
+        h = float(st.get("spring_h", 0.0))
+        self._spring_h = h if (self._implicit and h > 0.0) else self._initial_spring_h()
         try:
             self.solver.load_state_dict(so)
         except ValueError as e:
@@ -576,6 +606,27 @@ _CHECKPOINT_NAMES = {
     "pairlist": ("pairs", "xi", "psi", "displacement", "strain_at_build"),
     "solver": ("factor_data", "refactor_next"),
 }
+#: names added to a piece after its format was fixed: read when present (an older checkpoint
+#: lacks them and its checksum covers the rest; load_state_dict supplies the default)
+_OPTIONAL_CHECKPOINT_NAMES = {"simulator": ("spring_h",)}
+
+
+def stored_state(f) -> tuple[dict, list]:
+    """The state_dict held by an open checkpoint file ``f`` and the names it lacks."""
+    state = {}
+    missing = []
+    for piece, names in _CHECKPOINT_NAMES.items():
+        g = f.get(piece)
+        items = {}
+        for name in (*names, *_OPTIONAL_CHECKPOINT_NAMES.get(piece, ())):
+            if g is not None and name in g:
+                items[name] = g[name][...]
+            elif g is not None and name in g.attrs:
+                items[name] = _plain(g.attrs[name])
+            elif name not in _OPTIONAL_CHECKPOINT_NAMES.get(piece, ()):
+                missing.append(f"{piece}/{name}")
+        state[piece] = items
+    return state, missing
 
 
 def _plain(v):
@@ -602,19 +653,7 @@ def _read_checkpoint(f, path):
     if int(f.attrs["format"]) != CHECKPOINT_FORMAT:
         raise SimulationError(f"{path!r}: checkpoint format {f.attrs['format']} "
                               f"(this version reads {CHECKPOINT_FORMAT})")
-    state = {}
-    missing = []
-    for piece, names in _CHECKPOINT_NAMES.items():
-        g = f.get(piece)
-        items = {}
-        for name in names:
-            if g is not None and name in g:
-                items[name] = g[name][...]
-            elif g is not None and name in g.attrs:
-                items[name] = _plain(g.attrs[name])
-            else:
-                missing.append(f"{piece}/{name}")
-        state[piece] = items
+    state, missing = stored_state(f)
     if missing:
         raise SimulationError(f"checkpoint {path!r} lacks {missing}")
     stored = _plain(f.attrs.get("checksum", ""))

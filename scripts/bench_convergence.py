@@ -73,8 +73,11 @@ def one_run(scene, integrator, dm, seed, frac, warmup, window, block,
     extra = {} if frac is None else {"spring_dt_fraction": frac}
     if frac is None and "spring_dt_fraction" in SimConfig.__dataclass_fields__:
         extra = {"spring_dt_fraction": None}
-    cfg = SimConfig(**BASE, **SCENES[scene], integrator=integrator, disp_max=dm, seed=seed,
-                    **extra)
+    # "euler_implicit": Euler with the sticking tangential springs implicit
+    if integrator == "euler_implicit":
+        extra["springs"] = "implicit"
+    cfg = SimConfig(**BASE, **SCENES[scene], integrator=integrator.removesuffix("_implicit"),
+                    disp_max=dm, seed=seed, **extra)
     # resumable: after the warm-up and after every block the simulator and the accumulators
     # are checkpointed beside the result file; a restarted run continues from there
     ck_sim = run_path(scene, integrator, dm, seed, frac).with_suffix(".partial.h5")
@@ -244,9 +247,13 @@ def cmd_report(a):
                and r["eta_g"] is not None]
         if not sub:
             continue
-        # reference: the smallest spring cap fraction, then the smallest disp_max
-        finest = min(sub, key=lambda r: (r["spring_dt_fraction"] is None,
-                                         r["spring_dt_fraction"] or 0.0, r["disp_max"]))
+        sub += [r for r in rows if r["scene"] == scene and r["integrator"] == "euler_implicit"
+                and r["eta_g"] is not None]
+        # reference: explicit Euler at the smallest spring cap fraction, then the smallest
+        # disp_max
+        finest = min((r for r in sub if r["integrator"] == "euler"),
+                     key=lambda r: (r["spring_dt_fraction"] is None,
+                                    r["spring_dt_fraction"] or 0.0, r["disp_max"]))
         for r in sub:
             r["eta_g_rel_to_finest"] = r["eta_g"] / finest["eta_g"]
     summary = dict(rows=rows, warmup=runs[0]["warmup"] if runs else None,
@@ -325,7 +332,9 @@ def main(argv=None):
     ap.add_argument("command", choices=["run", "report"])
     ap.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
     ap.add_argument("--integrators", nargs="+", default=["euler"],
-                    choices=["euler", "predictor_corrector"])
+                    choices=["euler", "euler_implicit", "predictor_corrector"],
+                    help="euler_implicit: Euler with springs='implicit' (the sticking "
+                         "tangential springs by linearised backward Euler)")
     ap.add_argument("--disp-max", nargs="+", type=float, default=list(DISP_MAX))
     ap.add_argument("--seeds", nargs="+", type=int, default=list(SEEDS))
     ap.add_argument("--spring-dt-fraction", nargs="+", default=["1.0"],

@@ -4,7 +4,8 @@ From one steady-state frame of the phi/sigma study's phi = 0.80, sigma/sigma0 = 
 condition (N = 400, mu_s = 0.5, CLM; the frame is taken from the study cache, or sampled if
 absent), shear by ``--settle`` strain, then measure over ``--strain`` with several time-step rules:
 ``disp_max`` alone (``spring_dt_fraction=None``, the old rule) at two disp_max, and the spring
-cap (``spring_dt_fraction`` = 1 and 0.5).  Writes ``docs/bench/spring_cap.json`` and prints a
+cap (``spring_dt_fraction`` = 1 and 0.5), and the implicit tangential springs
+(``springs="implicit"``, no cap) at disp_max 4e-3 ... 5e-4.  Writes ``docs/bench/spring_cap.json`` and prints a
 Markdown table: eta_g = sigma/<gamma_dot> over the window, median dt, the cap, steps, CPU s.
 
     OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench_spring_cap.py
@@ -30,8 +31,15 @@ from fcn_gnn.sample import ensure_dataset  # noqa: E402
 from fcn_gnn.studies import STUDIES  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-RULES = (("disp_max 2e-3, no cap", 2e-3, None), ("disp_max 5e-4, no cap", 5e-4, None),
-         ("disp_max 2e-3, cap 1.0", 2e-3, 1.0), ("disp_max 2e-3, cap 0.5", 2e-3, 0.5))
+#: (label, disp_max, spring_dt_fraction, springs)
+RULES = (("disp_max 2e-3, no cap", 2e-3, None, "explicit"),
+         ("disp_max 5e-4, no cap", 5e-4, None, "explicit"),
+         ("disp_max 2e-3, cap 1.0", 2e-3, 1.0, "explicit"),
+         ("disp_max 2e-3, cap 0.5", 2e-3, 0.5, "explicit"),
+         ("implicit springs, disp_max 4e-3", 4e-3, None, "implicit"),
+         ("implicit springs, disp_max 2e-3", 2e-3, None, "implicit"),
+         ("implicit springs, disp_max 1e-3", 1e-3, None, "implicit"),
+         ("implicit springs, disp_max 5e-4", 5e-4, None, "implicit"))
 
 
 def main(argv=None):
@@ -41,6 +49,9 @@ def main(argv=None):
     ap.add_argument("--settle", type=float, default=0.005)
     ap.add_argument("--strain", type=float, default=0.01)
     ap.add_argument("--cache-dir", default=os.environ.get("FCN_CACHE", "data/cache"))
+    ap.add_argument("--rules", nargs="*", default=[],
+                    help="only the rules whose label contains one of these strings")
+    ap.add_argument("--out", default=str(ROOT / "docs" / "bench" / "spring_cap.json"))
     a = ap.parse_args(argv)
     cond = next(c for c in STUDIES["phi_sigma"].conditions() if c.name == a.condition)
     samp = dict(cond.sampling)
@@ -50,8 +61,10 @@ def main(argv=None):
     run = read_run(path)
     fr = run.frames[-1]
     rows = []
-    for label, dm, frac in RULES:
-        cfg = run.config.replace(disp_max=dm, spring_dt_fraction=frac)
+    for label, dm, frac, springs in RULES:
+        if a.rules and not any(k in label for k in a.rules):
+            continue
+        cfg = run.config.replace(disp_max=dm, spring_dt_fraction=frac, springs=springs)
         sim = Simulator.from_arrays(cfg, fr.positions, fr.radii, fr.box, strain=fr.strain)
         sim.advance(strain=a.settle)
         sim.rheology(clear=True)
@@ -59,14 +72,14 @@ def main(argv=None):
         sim.advance(strain=a.strain)
         cpu = time.process_time() - c0
         dt = np.diff(np.concatenate([[t0], sim.rheology(clear=True)["time"]]))
-        rows.append(dict(rule=label, disp_max=dm, spring_dt_fraction=frac,
+        rows.append(dict(rule=label, disp_max=dm, spring_dt_fraction=frac, springs=springs,
                          eta_g=sim.target_stress * (sim.time - t0) / (sim.strain - g0),
                          dt_median=float(np.median(dt)), dt_cap=float(sim._dt_spring),
                          steps=int(sim.steps - n0), cpu_s=cpu))
     out = dict(run_file=str(path), frame_strain=float(fr.strain), settle=a.settle,
                window=a.strain, rows=rows, date=time.strftime("%Y-%m-%d %H:%M"),
                command="python scripts/bench_spring_cap.py")
-    atomic_write_text(ROOT / "docs" / "bench" / "spring_cap.json", json.dumps(out, indent=1))
+    atomic_write_text(Path(a.out), json.dumps(out, indent=1))
     print("| rule | η_g | median dt | spring cap | steps | CPU s |\n|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['rule']} | {r['eta_g']:.0f} | {r['dt_median']:.2e} | {r['dt_cap']:.2e} | "

@@ -111,14 +111,12 @@ def test_checkpoint_garbage_anywhere_gives_simulation_error(checkpoint, tmp_path
 
 def _rewrite(p, group, name, value):
     """Replace one dataset and make the checksum match, as a buggy writer would."""
-    from fcn_env.simulator import _CHECKPOINT_NAMES, _plain, _state_checksum
+    from fcn_env.simulator import _state_checksum, stored_state
 
     with h5py.File(p, "r+") as f:
         del f[group][name]
         f[group].create_dataset(name, data=value)
-        state = {g: {k: f[g][k][...] if k in f[g] else _plain(f[g].attrs[k]) for k in names}
-                 for g, names in _CHECKPOINT_NAMES.items()}
-        f.attrs["checksum"] = _state_checksum(state)
+        f.attrs["checksum"] = _state_checksum(stored_state(f)[0])
 
 
 @pytest.mark.parametrize("bad", [[0, 40], [-1, 3], [5, 5], [7, 2]])
