@@ -27,12 +27,12 @@ missing is sampled (:mod:`fcn_gnn.beyond_specs` says which conditions each study
     F_N > F0 on the noisy overlap), ``gap_fitted`` (one overlap threshold per size pair fitted
     by pair MCC), ``majority``, ``features_mlp`` (MLP on hand-made pair features) and
     ``deepgcn``: the same pair MLP given also the node logits of both endpoints from the noise
-    study's DeepGCN of that level (clean: ``phi_sigma``'s phi = 0.80 paper model); its
+    study's mixture DeepGCN (clean: ``phi_sigma``'s phi = 0.80 paper model); its
     ``model_dir`` is that DeepGCN's folder; the pair head itself is not saved.
 ``future``
     From the configuration at strain gamma predict the node labels at gamma + delta_strain:
     delta_strain = 0.05 and 0.2 from the cached steady runs (a frame every 0.05), 0.01 from a
-    condition sampled with a frame every 0.01 (8 training starts x 30 frames, 4 test starts);
+    condition sampled with a frame every 0.01 (4 training starts x 30 frames, 2 test starts);
     train at phi = 0.80, test at phi = 0.76 and 0.80, sigma/sigma0 = 10 and 100.  Models:
     ``deepgcn`` (paper inputs), ``persistence`` (the labels at gamma), ``rule_now``
     (``gap_exact`` on the positions at gamma), ``majority``, ``features_mlp``.
@@ -613,11 +613,11 @@ def _jobs(study, scale, out, cache_dir, gap_scale=None) -> list:
         else:
             nmodels = out.parent / "noise" / "models"
             clean = (ROOT / "results/phi_sigma/models/train_phi0.8_stress10__paper"
-                     if scale == "full" else nmodels / next(iter(
-                         sorted(p.name for p in nmodels.glob("*")) or ["none"])))
+                     if scale == "full" else nmodels / f"train_phi{sp['train'].sim['phi']:g}"
+                                                       f"_noise{sp['levels'][0]:g}")
+            mix = nmodels / f"train_phi{sp['train'].sim['phi']:g}_noisemix"
             for lev in [0.0, *lv]:
-                node = clean if lev == 0.0 else nmodels / (
-                    f"train_phi{sp['train'].sim['phi']:g}_noise{_level_key(lev)}")
+                node = clean if lev == 0.0 else mix
                 add(f"edges_noise{lev:g}", own_model=False, model_dir=node, spec=sp,
                     level=lev, node_model=str(node))
     elif study == "future":
@@ -874,13 +874,201 @@ def _write_cost(study, out, sitting, cache_dir, scale) -> dict:
     return cost
 
 
+# ---------------------------------------------------------------------------- docs
+def _cell(r, acc=True) -> str:
+    if r is None:
+        return "–"
+    if r["jammed"] or r["mcc"] is None:
+        return "shear-jammed"
+    lo, hi = r["mcc_ci"]
+    m = f"{r['mcc']:.3f} [{lo:.3f}, {hi:.3f}]"
+    if not acc:
+        return m
+    alo, ahi = r["accuracy_ci"]
+    return f"{r['accuracy']:.4f} [{alo:.3f}, {ahi:.3f}] / {m}"
+
+
+def _noise_tables(rows, models, phis) -> list:
+    """MCC [95 % CI] against sigma_x per test phi; a per-level model and the mixture model
+    in separate columns."""
+    out = []
+    mixed = lambda r: isinstance(r["train"]["noise_sigma"], list)  # noqa: E731
+    cols = []  # (model, trained on the mixture?: None = either, the model does not depend)
+    for m in models:
+        flags = [mx for mx in (False, True) if any(r["model"] == m and mixed(r) == mx
+                                                   for r in rows)]
+        if m in ("gap_exact", "majority") or len(flags) == 1:
+            flags = [None] if m in ("gap_exact", "majority") else flags
+            cols += [(m, f) for f in flags]
+        else:
+            cols += [(m, f) for f in flags]
+    both = any(f is True for _, f in cols) and any(f is False for _, f in cols)
+
+    def head(m, f):
+        return m if f is None or not both else f"{m} ({'mixture' if f else 'level'})"
+
+    for phi in phis:
+        sub = [r for r in rows if abs(r["test"]["phi"] - phi) < 1e-9]
+        if not sub:
+            continue
+        out.append(f"Test φ = {phi:g}: MCC [95 % interval]"
+                   + ("; (level) = trained at the test's σ_x, (mixture) = trained on all "
+                      "levels" if both else "") + "\n")
+        out.append("| σ_x / a | prevalence | " + " | ".join(head(m, f) for m, f in cols)
+                   + " |")
+        out.append("|---|---|" + "---|" * len(cols))
+        for sig in sorted({r["test"]["noise_sigma"] for r in sub}):
+            at = [r for r in sub if r["test"]["noise_sigma"] == sig]
+            cells = []
+            for m, mx in cols:  # noqa: B007
+                r = next((r for r in at if r["model"] == m
+                          and (mx is None or mixed(r) == mx)), None)
+                cells.append(_cell(r, acc=False))
+            prev = next((r["prevalence"] for r in at if r["prevalence"] is not None), None)
+            out.append(f"| {sig:g} | {'–' if prev is None else f'{prev:.3f}'} | "
+                       + " | ".join(cells) + " |")
+        out.append("")
+    return out
+
+
+def _cost_lines(d: Path) -> list:
+    try:
+        c = json.loads((d / "cost.json").read_text())
+    except (OSError, ValueError):
+        return []
+    t = c.get("totals", {})
+    parts = [f"{k.replace('_', ' ')} {v:.0f}" for k, v in t.items()]
+    return [f"Measured cost on this 2-core machine, shared with other jobs (seconds, summed over "
+            f"the study's jobs): {', '.join(parts)}; simulation CPU of the run files the study "
+            f"reads: {c.get('data_cpu_s', 0):.0f} CPU-s ({c.get('data_files', 0)} runs).\n"]
+
+
+def write_doc(results_dir="results", doc_path="docs/beyond.md") -> Path:
+    """``docs/beyond.md`` from ``results/{noise,edges,future,size}/`` (tables never typed)."""
+    from fcn_gnn.report import atomic_text
+
+    results_dir, doc_path = Path(results_dir), Path(doc_path)
+    parts = [_DOC_HEAD]
+    for study in STUDY_NAMES:
+        d = results_dir / study
+        parts.append(f"\n## {study}\n\n```\npython -m fcn_gnn.beyond {study}\n```\n")
+        parts.append(_DOC_STUDY[study])
+        try:
+            rows = json.loads((d / "summary.json").read_text())
+        except (OSError, ValueError):
+            rows = []
+        if not rows:
+            parts.append(f"Not run yet at this commit: no rows in `results/{study}/`.\n")
+            continue
+        jobs = sorted({p.stem for p in (d / "rows").glob("*.json")})
+        parts.append(f"Finished jobs: {', '.join(f'`{j}`' for j in jobs)}.  Full table: "
+                     f"[results/{study}/summary.md]"
+                     f"({os.path.relpath(d / 'summary.md', doc_path.parent)}).\n")
+        if study in ("noise", "edges"):
+            phis = sorted({r["test"]["phi"] for r in rows}, reverse=True)
+            if len(phis) > 3:  # the training phi, the middle and the far end
+                phis = [p for p in phis if round(p, 2) in (0.70, 0.76, 0.80)]
+            parts += _noise_tables(rows, _MODELS[study], phis)
+        else:
+            parts.append(markdown(study, rows))
+        if study == "size":
+            try:
+                per = {}
+                for j in json.loads((d / "cost.json").read_text())["jobs"].values():
+                    per.update(j.get("per_size", {}))
+                parts.append("| N | simulator CPU-s per configuration (warm-up included) | "
+                             "simulator CPU-s per unit strain | predictor wall-s per "
+                             "configuration (graph + DeepGCN, 1 thread) |\n|---|---|---|---|")
+                for n, v in sorted(per.items(), key=lambda kv: int(kv[0])):
+                    parts.append(f"| {n} | {v['sim_cpu_s_per_frame']:.1f} | "
+                                 f"{v['sim_cpu_s_per_strain']:.1f} | "
+                                 f"{v['predict_wall_s_per_config']:.3f} |")
+                parts.append("")
+            except (OSError, ValueError, KeyError):
+                pass
+        for fig in ("mcc_vs_noise.png", "edge_mcc_vs_noise.png", "mcc_vs_delta_strain.png",
+                    "accuracy_vs_n_particles.png"):
+            if (d / fig).is_file():
+                parts.append(f"![{fig}]({os.path.relpath(d / fig, doc_path.parent)})\n")
+        parts += _cost_lines(d)
+    atomic_text(doc_path, "\n".join(parts))
+    return doc_path
+
+
+_DOC_HEAD = """# Beyond the paper: noisy positions, edges, the FCN a strain later, system size
+
+Generated by `python -m fcn_gnn.beyond docs` from `results/{noise,edges,future,size}/`
+(`summary.json`, `cost.json`); do not edit the tables by hand.  Each study is one command,
+`python -m fcn_gnn.beyond STUDY` (resumable: finished jobs are skipped, interrupted trainings
+resume from their checkpoint; `--only REGEX` runs some jobs, `--jobs N` in parallel, `--scale
+smoke` the tiny grid of the tests).  Rows have the paper studies' keys (docs/studies.md) plus
+`level` (`node` / `edge`) and `mcc_ci` (95 % bootstrap interval of the pooled MCC over graphs,
+2000 resamples); `train.noise_sigma` / `test.noise_sigma`, `test.delta_strain` and
+`test.n_particles` where they apply.  Accuracy = fraction of particles (pairs) right per
+graph, averaged over graphs, with its 95 % bootstrap interval.
+
+On clean simulator output the geometric rule (`gap_exact`: F_N = kn·ā·overlap > F0) is exact,
+so a network is worth running only where the rule fails; these studies are such places.
+Data: N = 400, φ and σ/σ0 as stated, μs = 0.5, LF-DEM contact law, the paper studies'
+sampling (fcn_gnn/studies.py); the DeepGCN is the paper-input model `conf/model/deepgcn_gap`
+(32 channels, gap computed inside the model, gap_scale 1e-4 a).  The non-graph learner
+`features_mlp` (fcn_gnn/features.py) is an MLP on hand-made neighbourhood features (sorted gaps
+to the 8 nearest neighbours, their radii and orientations sin 2θ / cos 2θ, neighbour counts
+below gap thresholds, summed overlap; per pair the pair's own gap and orientation plus both
+ends' features): whatever it gets right "uses the neighbourhood" gets right, so the DeepGCN's
+margin over it is what message passing adds.  No gradient-boosted trees: the project has no
+tree library among its dependencies.
+"""
+
+_DOC_STUDY = {
+    "noise": """Gaussian noise σ_x on both coordinates of every position (radii known), labels
+from the clean simulation.  Training: the 400 frames of phi_sigma's φ = 0.80, σ/σ0 = 10
+condition (20 starts × 20 frames) × 5 noise draws = 2000 graphs, split 80/20 by start (1600
+train); one DeepGCN per σ_x and one on the mixture (each frame's level rotates over its 5
+draws).  The goal level 1e-2 and the mixture are trained for at most 40 epochs (patience 8),
+the other levels for at most 15 (patience 5) so that every level gets a model on two shared
+cores.  Test: the φ = 0.70 ... 0.80 test starts (seeds 1000-1003, disjoint from training),
+80 graphs per φ, one fresh noise draw; a level's model at its own level, the mixture model at
+every level.  Baselines fitted on the same training split: `gap_fitted` (overlap thresholds
+per size pair by node MCC, per level), `features_mlp`; `gap_exact` and `majority`.
+""",
+    "edges": """Every pair within the lubrication range (each undirected pair once) is labelled
+frictional (sticking or sliding) or not; the pair rule `gap_exact`, `gap_fitted` (one overlap
+threshold per size pair fitted by pair MCC), `majority` (never frictional), `features_mlp`
+(pair features) and `deepgcn`: the same pair MLP given in addition the node logits of both ends
+from the noise study's mixture DeepGCN (clean: phi_sigma's φ = 0.80 paper model); its
+`model_dir` is that node model (the small pair head is refitted by the command, not saved).
+Training: the noise study's 400 training frames at the level (first noise draw); test: its
+test graphs.  Sticking against sliding is not separated here.
+""",
+    "future": """From the positions at strain γ predict which particles are in the FCN at
+γ + Δγ (steady state).  Δγ = 0.05 and 0.2 from the cached steady runs (a frame every 0.05:
+frame f with the labels of frame f + 1 or f + 4; training φ = 0.80, 20 starts; test the 4 test
+starts at φ = 0.76 and 0.80); Δγ = 0.01 from a condition sampled for it with a frame every
+0.01 (4 training starts × 30 frames at φ = 0.80, 2 test starts at φ = 0.76 and 0.80, what the
+CPU allowed).  One DeepGCN (paper inputs, at most 40 epochs) per (σ/σ0, Δγ).  Baselines:
+`persistence` (today's labels, i.e. knowing the FCN now), `rule_now` (the exact rule on today's
+positions: equal to persistence on clean data), `features_mlp`, `majority`.
+""",
+    "size": """The N = 400 models of phi_sigma (trained at φ = 0.70, σ/σ0 = 10 on 320 graphs;
+paper and engineered inputs) and the baselines fitted on their training split, tested on
+N = 400 (phi_sigma's 4 test starts × 20 frames), N = 1600 (2 starts × 10 frames) and
+N = 6400 (2 starts × 4 frames), same φ, σ/σ0 and friction, steady state after a strain of 1.
+Simulator cost per configuration = the runs' CPU seconds (warm-up included) / frames; the
+predictor's = wall seconds of `FCNPredictor.predict` on one configuration (graph building
+included; median of up to 6 calls).
+""",
+}
+
+
 # ---------------------------------------------------------------------------- CLI
 def main(argv=None) -> int:
     from fcn_gnn.study import StudyError
 
     ap = argparse.ArgumentParser(prog="python -m fcn_gnn.beyond",
                                  description="Studies beyond the paper (fcn_gnn/beyond.py).")
-    ap.add_argument("study", choices=STUDY_NAMES)
+    ap.add_argument("study", choices=[*STUDY_NAMES, "docs"],
+                    help="a study, or docs: regenerate docs/beyond.md from results/")
     ap.add_argument("--scale", choices=specs.SCALES, default="full")
     ap.add_argument("--results", default="results")
     ap.add_argument("--cache-dir", default=None)
@@ -889,6 +1077,9 @@ def main(argv=None) -> int:
     ap.add_argument("--gap-scale", type=float, default=None,
                     help="model.gap_scale of the DeepGCNs trained (default: the config's 1e-4)")
     a = ap.parse_args(argv)
+    if a.study == "docs":
+        print(write_doc(a.results))
+        return 0
     try:
         res = run(a.study, a.scale, a.results, a.cache_dir, a.jobs, a.only, a.gap_scale)
     except (StudyError, ValueError) as e:

@@ -19,7 +19,8 @@ __all__ = ["NOISE_LEVELS", "SCALES", "spec", "sampled_conditions"]
 NOISE_LEVELS = (1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2)
 SCALES = ("full", "smoke")
 
-#: delta_strain = 0.01 needs frames 0.01 apart: its own steady condition (own cache key)
+#: delta_strain = 0.01 needs frames 0.01 apart: its own steady condition (own cache key);
+#: 4 training starts x 30 frames and 2 test starts per condition (what the CPU allowed)
 _STEADY_001 = dict(STEADY, n_frames=30, frame_interval=0.01)
 _SMOKE_SAMPLING = dict(mode="steady", n_frames=6, warmup_strain=0.05, frame_interval=0.01,
                        rheology_interval=0.01)
@@ -52,7 +53,7 @@ def spec(study: str, scale: str = "full") -> dict:
                 s01 = Study("future001", "phi", base=dict(critical_load=1.0, mu_s=0.5,
                                                           mu_r=0.0),
                             train_sampling=dict(_STEADY_001), test_sampling=dict(_STEADY_001),
-                            train_seeds=tuple(range(8)),
+                            train_seeds=tuple(range(4)), test_seeds=(1000, 1001),
                             groups=(({"stress": stress},
                                      [{"phi": 0.80, "_label": f"phi0.8_stress{stress:g}_every0.01"}],
                                      [{"phi": p, "_label": f"phi{p:g}_stress{stress:g}_every0.01"}

@@ -248,3 +248,16 @@ def test_mcc_interval_brackets_the_pooled_mcc():
     assert lo < m < hi and hi - lo < 0.2
     lo, hi = beyond.mcc_interval(labels, [rng.random(50) < 0.4 for _ in range(30)])
     assert lo < 0.0 < hi
+
+
+def test_doc_is_generated_from_the_summaries(smoke, tmp_path):
+    results, _, _ = smoke
+    doc = beyond.write_doc(results, tmp_path / "docs" / "beyond.md").read_text()
+    for s in beyond.STUDY_NAMES:
+        assert f"python -m fcn_gnn.beyond {s}" in doc
+    r = next(r for r in _rows(results, "edges") if r["model"] == "gap_fitted"
+             and r["test"]["noise_sigma"] == 1e-2 and r["test"]["phi"] == 0.74)
+    lo, hi = r["mcc_ci"]
+    assert f"| 0.01 | {r['prevalence']:.3f} |" in doc and f"{r['mcc']:.3f} [{lo:.3f}, {hi:.3f}]" in doc
+    assert "mcc_vs_noise.png" in doc and "| N | simulator CPU-s per configuration" in doc
+    assert "Not run yet" not in doc
