@@ -139,7 +139,10 @@ class ShearSuspensionEnv(gym.Env):
     or ``{"state": s}`` with ``s`` an object or mapping with ``positions``, ``radii``,
     ``box`` and optional ``angles`` and ``strain`` (or ``shift``), e.g. a ``SimState`` or an
     ``fcn_gnn.io.Frame`` (contact spring stretches restart at zero: use a checkpoint for a
-    bit-identical resume), and
+    bit-identical resume), or ``{"packing_seed": k}`` (an integer >= 0) to build the packing
+    of ``SimConfig(seed=k)`` instead of a drawn one (the packing a direct
+    ``Simulator(config.replace(seed=k))`` starts from; the draw from ``np_random`` still
+    happens, so the stream does not depend on the options), and
     ``{"stress": value}`` to change the initial target stress.
 
     ## Episode End
@@ -313,15 +316,23 @@ class ShearSuspensionEnv(gym.Env):
         from fcn_env.simulator import Simulator
 
         options = dict(options or {})
-        allowed = {"checkpoint", "state", "stress"}
+        allowed = {"checkpoint", "state", "stress", "packing_seed"}
         if set(options) - allowed:
             raise ValueError(f"reset options {sorted(set(options) - allowed)} are not "
                              f"supported; allowed: {sorted(allowed)}")
-        if "checkpoint" in options and "state" in options:
-            raise ValueError("reset options: give either 'checkpoint' or 'state', not both")
+        given = [k for k in ("checkpoint", "state", "packing_seed") if k in options]
+        if len(given) > 1:
+            raise ValueError(f"reset options: give at most one of 'checkpoint', 'state' and "
+                             f"'packing_seed', got {given}")
         # draw the packing seed from np_random in every case, so the RNG stream does not
         # depend on the options
         packing_seed = int(self.np_random.integers(0, 2**31 - 1))
+        if "packing_seed" in options:
+            k = options["packing_seed"]
+            if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+                raise ValueError(f"reset option packing_seed={k!r} is invalid: must be an "
+                                 "integer >= 0")
+            packing_seed = int(k)
         cfg = self.config.replace(seed=packing_seed)
         if "checkpoint" in options:
             path = os.fspath(options["checkpoint"])

@@ -36,8 +36,10 @@ Use it through the sampler (cached, checksummed, atomic and resumable like the o
                            rheology_interval=0.01)
 
 or ``python -m fcn_gnn.sample mode=episode protocol.kind=step protocol.stress_after=50
-protocol.step_strain=0.2 ...``.  The packing of run seed ``s`` is the env's
-``reset(seed=s)`` (the env draws its packing seed from ``np_random``; the frames record it).
+protocol.step_strain=0.2 ...``.  Run seed ``s`` resets the env with
+``reset(seed=s, options={"packing_seed": s})``: the packing of ``SimConfig(seed=s)``, the one
+the sampler's direct modes start run ``s`` from, so a protocol and a steady dataset with the
+same seeds start from the same packings.
 """
 
 from __future__ import annotations
@@ -233,8 +235,8 @@ class Protocol:
 # ---------------------------------------------------------------------------- the env
 def make_env(sim_config, strain_per_step: float):
     """``gymnasium.make(ENV_ID, ...)`` with every field of ``sim_config`` (its seed aside: the
-    packing comes from ``reset(seed=...)``) and ``strain_per_step``; the episode terminates
-    when the sample shear-jams."""
+    packing comes from ``reset(seed=..., options={"packing_seed": ...})``) and
+    ``strain_per_step``; the episode terminates when the sample shear-jams."""
     import gymnasium as gym
 
     import fcn_env  # noqa: F401  (registers ENV_ID)

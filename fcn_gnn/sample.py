@@ -20,13 +20,14 @@ Modes
     Frames carry their strain, so a consumer selects the frames of one listed strain.
 ``episode``
     One episode of the Gymnasium env ``fcn_env/ShearSuspension-v0`` (:mod:`fcn_gnn.episodes`):
-    ``reset(seed=<run seed>)``, then steps of ``strain_per_step = rheology_interval`` whose
+    ``reset(seed=s, options={"packing_seed": s})`` for run seed ``s`` (the packing of the other
+    modes' run seed ``s``), then steps of ``strain_per_step = rheology_interval`` whose
     actions (the target stress sigma/sigma0) follow ``protocol`` (a
     :class:`fcn_gnn.episodes.Protocol`: constant, step, ramp or oscillation in strain); frames
     as in ``steady`` (the first at ``warmup_strain``, then every ``frame_interval``), built
     from the env's step ``info`` and the state its observation graph comes from.  With a
-    constant protocol at the config's stress it writes the same frames as ``steady`` from the
-    env's packing seed (``tests/test_episodes.py``).  ``meta["frame_target_stress"]`` holds the
+    constant protocol at the config's stress it writes the same frames as ``steady`` with the
+    same seed (``tests/test_episodes.py``).  ``meta["frame_target_stress"]`` holds the
     target stress each frame was sheared under; the rheology adds ``target_stress``.
 
 All record a rheology series every ``rheology_interval`` of strain: ``strain`` and ``time``
@@ -571,7 +572,7 @@ def _sample_episode(cfg, spec, progress, ckpt):
                  len(frames))
     else:
         frames, rheo, meta, done = [], {}, _base_meta(cfg, spec), 0
-        _, info = env.reset(seed=int(cfg.seed))
+        _, info = env.reset(seed=int(cfg.seed), options={"packing_seed": int(cfg.seed)})
         meta.update(env_id=ENV_ID, packing_seed=int(env.unwrapped.packing_seed),
                     protocol=protocol.to_dict(), frame_target_stress=[])
         if n_warm == 0:

@@ -2,8 +2,8 @@
 inputs of fcn_env.graph (noise, overlap feature, to_pyg) that env, sampler and dataset share.
 
 The central check: an episode of ``fcn_env/ShearSuspension-v0`` under a constant stress and the
-sampler's direct ``steady`` path from the same packing seed give identical frames, graphs and
-labels (exact equality, not a tolerance)."""
+sampler's direct ``steady`` path with the same seed give identical frames, graphs and labels
+(exact equality, not a tolerance)."""
 
 import copy
 import os
@@ -71,12 +71,12 @@ def test_env_episode_and_direct_path_give_identical_graphs_and_labels(tmp_path):
     (ep_path,) = ensure_dataset(CFG, "episode", 3, [CFG.seed], tmp_path, progress=False, **KW)
     ep = read_run(ep_path)
     meta = ep.attrs["meta"]
-    packing = meta["packing_seed"]
-    assert meta["env_id"] == "fcn_env/ShearSuspension-v0" and packing != CFG.seed
-    assert {f.packing_seed for f in ep.frames} == {packing}
-    # today's direct path: the steady sampler from the packing the env's reset(seed=3) drew
-    (st_path,) = ensure_dataset(CFG, "steady", 3, [packing], tmp_path, progress=False, **KW)
+    assert meta["env_id"] == "fcn_env/ShearSuspension-v0" and meta["packing_seed"] == CFG.seed
+    # today's direct path: the steady sampler, same config, same seed
+    (st_path,) = ensure_dataset(CFG, "steady", 3, [CFG.seed], tmp_path, progress=False, **KW)
+    assert st_path.parent != ep_path.parent
     st = read_run(st_path)
+    assert ep.config == st.config
     assert len(ep.frames) == len(st.frames) == 3
     assert [f.strain for f in ep.frames] == pytest.approx([0.02, 0.04, 0.06], abs=1e-12)
     assert sum(int(np.sum(f.node_labels)) for f in ep.frames) > 0  # labels are not all 0
@@ -90,9 +90,15 @@ def test_env_episode_and_direct_path_give_identical_graphs_and_labels(tmp_path):
     gb = FCNDataset.from_runs([st_path], **GRAPH)
     for a, b in zip(ga, gb, strict=True):
         _graphs_equal(a, b)
+    # noisy inputs too (the noise is seeded by the run seed and the frame)
+    noisy = dict(GRAPH, noise_sigma=[0.01, 0.001], noise_seed=7)
+    ga, gb = FCNDataset.from_runs([ep_path], **noisy), FCNDataset.from_runs([st_path], **noisy)
+    assert not torch.equal(ga[0].pos, torch.as_tensor(ep.frames[0].positions))
+    for a, b in zip(ga, gb, strict=True):
+        _graphs_equal(a, b)
     # and the env's own observations at those steps are the trainer's graph inputs
     env = make_env(CFG, KW["rheology_interval"])
-    obs, info = env.reset(seed=CFG.seed)
+    obs, info = env.reset(seed=CFG.seed, options={"packing_seed": CFG.seed})
     graphs = iter(FCNDataset.from_runs([st_path]))  # the env's default features: paper/radius
     for k in range(6):
         obs, _, terminated, truncated, info = env.step(np.array([CFG.stress]))
@@ -393,3 +399,25 @@ def test_env_observation_noise_is_the_graph_modules():
         with pytest.raises(ValueError, match=r"obs_noise=.* is invalid: must be a finite number "
                                              r">= 0 \(standard deviation"):
             gym.make("fcn_env/ShearSuspension-v0", n_particles=24, obs_noise=bad)
+
+
+def test_env_packing_seed_option():
+    import gymnasium as gym
+
+    kw = dict(n_particles=24, phi=0.65, strain_per_step=0.002)
+    env = gym.make("fcn_env/ShearSuspension-v0", **kw)
+    env.reset(seed=9, options={"packing_seed": np.int64(5)})
+    direct = Simulator(SimConfig(n_particles=24, phi=0.65, seed=5))
+    np.testing.assert_array_equal(env.unwrapped.sim.state.positions, direct.state.positions)
+    assert env.unwrapped.packing_seed == 5
+    after_option = env.unwrapped.np_random.integers(0, 2**31 - 1)
+    env.reset(seed=9)  # the option does not shift the np_random stream
+    assert env.unwrapped.packing_seed != 5
+    assert env.unwrapped.np_random.integers(0, 2**31 - 1) == after_option
+    for bad in (-1, 1.5, True, "5"):
+        with pytest.raises(ValueError, match=r"reset option packing_seed=.* is invalid: must be "
+                                             r"an integer >= 0"):
+            env.reset(seed=0, options={"packing_seed": bad})
+    with pytest.raises(ValueError, match=r"at most one of 'checkpoint', 'state' and "
+                                         r"'packing_seed'"):
+        env.reset(options={"packing_seed": 1, "state": direct.state})
