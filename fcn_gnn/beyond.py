@@ -173,8 +173,9 @@ class EdgeFitted:
                 best, best_q = -2.0, 0
                 for q in np.unique(np.concatenate([[0, len(v)], np.flatnonzero(
                         np.diff(v) != 0) + 1])):
-                    s = mcc_from_counts(tp0 + tp[q], fp0 + fp[q], tn0 + neg - fp[q],
-                                        fn0 + pos - tp[q])
+                    # Python ints: the product of four numpy int64 counts overflows
+                    s = mcc_from_counts(int(tp0 + tp[q]), int(fp0 + fp[q]),
+                                        int(tn0 + neg - fp[q]), int(fn0 + pos - tp[q]))
                     if s > best + 1e-12:
                         best, best_q = s, q
                 thr[c] = np.inf if best_q == 0 else (
@@ -582,10 +583,10 @@ def _done(job) -> bool:
 
 
 # ---------------------------------------------------------------------------- the studies
-def _jobs(study, scale, out, cache_dir, gap_scale=None) -> list:
+def _jobs(study, scale, out, cache_dir, overrides=()) -> list:
     from fcn_gnn.study import config_hash
 
-    extra = [f"model.gap_scale={gap_scale}"] if gap_scale else []
+    extra = list(overrides)
     cfg = _cfg(scale, extra)
     base = {"study": study, "cache_dir": str(cache_dir), "log_file": str(out / "study.log"),
             "cfg": cfg}
@@ -636,8 +637,11 @@ def _jobs(study, scale, out, cache_dir, gap_scale=None) -> list:
 
 
 def run(study: str, scale: str = "full", results_dir="results", cache_dir=None,
-        jobs: int = 2, only=None, gap_scale=None, console: bool = True) -> dict:
-    """Run (or complete) one study; returns ``{"rows", "ran", "skipped", "missing"}``."""
+        jobs: int = 2, only=None, overrides=(), console: bool = True) -> dict:
+    """Run (or complete) one study; returns ``{"rows", "ran", "skipped", "missing"}``.
+    ``overrides``: trainer-config overrides (Hydra syntax) of the DeepGCNs trained, e.g.
+    ``["model.gap_scale=0.01"]`` (they enter the jobs' config hash: give a variant its own
+    ``results_dir``)."""
     import re
 
     from fcn_gnn.study import StudyError, _setup_logging
@@ -658,7 +662,7 @@ def run(study: str, scale: str = "full", results_dir="results", cache_dir=None,
 
     check_disjoint(specs.sampled_conditions(study if study != "edges" else "noise", scale))
     todo, skipped, missing = [], [], []
-    for j in _jobs(study, scale, out, cache_dir, gap_scale):
+    for j in _jobs(study, scale, out, cache_dir, overrides):
         if only is not None and not re.search(only, j["key"]):
             continue
         if _done(j):
@@ -800,9 +804,11 @@ def figure(study: str, rows, out: Path) -> Path:
                 pts = sorted((r["test"]["delta_strain"], r["mcc"]) for r in ok
                              if r["model"] == m and r["test"]["phi"] == phi
                              and r["test"]["stress"] == s)
-                if pts:
+                if pts:  # persistence dashed: on clean data rule_now lies on top of it
                     x, y = zip(*pts, strict=True)
-                    ax.plot(x, y, marker="o", ms=3, color=colours[m], label=m)
+                    ax.plot(x, y, "--" if m == "persistence" else "-",
+                            marker="x" if m == "persistence" else "o", ms=4, color=colours[m],
+                            label=m, zorder=3 if m == "persistence" else 2)
             ax.set_xscale("log")
             ax.set_xlabel(r"$\Delta\gamma$")
             ax.set_ylabel("MCC")
@@ -1074,14 +1080,15 @@ def main(argv=None) -> int:
     ap.add_argument("--cache-dir", default=None)
     ap.add_argument("--jobs", type=int, default=2, help="jobs at once (1 torch thread each)")
     ap.add_argument("--only", default=None, help="regular expression on job names")
-    ap.add_argument("--gap-scale", type=float, default=None,
-                    help="model.gap_scale of the DeepGCNs trained (default: the config's 1e-4)")
-    a = ap.parse_args(argv)
+    ap.add_argument("overrides", nargs="*",
+                    help="trainer config overrides of the DeepGCNs trained (Hydra syntax), "
+                         "e.g. model.gap_scale=0.01; use another --results for a variant")
+    a = ap.parse_intermixed_args(argv)
     if a.study == "docs":
         print(write_doc(a.results))
         return 0
     try:
-        res = run(a.study, a.scale, a.results, a.cache_dir, a.jobs, a.only, a.gap_scale)
+        res = run(a.study, a.scale, a.results, a.cache_dir, a.jobs, a.only, a.overrides)
     except (StudyError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
