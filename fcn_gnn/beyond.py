@@ -617,7 +617,8 @@ def _jobs(study, scale, out, cache_dir, overrides=()) -> list:
                      if scale == "full" else nmodels / f"train_phi{sp['train'].sim['phi']:g}"
                                                        f"_noise{sp['levels'][0]:g}")
             mix = nmodels / f"train_phi{sp['train'].sim['phi']:g}_noisemix"
-            for lev in [0.0, *lv]:
+            # clean, then the goal level 1e-2, then outwards (as the noise study)
+            for lev in [0.0, *sorted(lv, key=lambda s: abs(np.log10(s) + 2.0))]:
                 node = clean if lev == 0.0 else mix
                 add(f"edges_noise{lev:g}", own_model=False, model_dir=node, spec=sp,
                     level=lev, node_model=str(node))
@@ -982,13 +983,20 @@ def write_doc(results_dir="results", doc_path="docs/beyond.md") -> Path:
                 per = {}
                 for j in json.loads((d / "cost.json").read_text())["jobs"].values():
                     per.update(j.get("per_size", {}))
-                parts.append("| N | simulator CPU-s per configuration (warm-up included) | "
-                             "simulator CPU-s per unit strain | predictor wall-s per "
-                             "configuration (graph + DeepGCN, 1 thread) |\n|---|---|---|---|")
+                parts.append("| N | simulator CPU-s per unit strain | simulator CPU-s per "
+                             "new steady configuration (0.05 strain apart) | simulator CPU-s "
+                             "per saved frame, warm-up of 1 strain included | predictor wall-s "
+                             "per configuration (graph + DeepGCN, paper / engineered inputs, "
+                             "1 thread) |\n|---|---|---|---|---|")
+                pw = {}
+                jobs_cost = json.loads((d / "cost.json").read_text())["jobs"]
+                for _, j in sorted(jobs_cost.items(), key=lambda kv: "engineered" in kv[0]):
+                    for n, v in j.get("per_size", {}).items():
+                        pw.setdefault(n, []).append(f"{v['predict_wall_s_per_config']:.3f}")
                 for n, v in sorted(per.items(), key=lambda kv: int(kv[0])):
-                    parts.append(f"| {n} | {v['sim_cpu_s_per_frame']:.1f} | "
-                                 f"{v['sim_cpu_s_per_strain']:.1f} | "
-                                 f"{v['predict_wall_s_per_config']:.3f} |")
+                    parts.append(f"| {n} | {v['sim_cpu_s_per_strain']:.1f} | "
+                                 f"{0.05 * v['sim_cpu_s_per_strain']:.2f} | "
+                                 f"{v['sim_cpu_s_per_frame']:.1f} | {' / '.join(pw[n])} |")
                 parts.append("")
             except (OSError, ValueError, KeyError):
                 pass

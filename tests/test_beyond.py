@@ -259,5 +259,5 @@ def test_doc_is_generated_from_the_summaries(smoke, tmp_path):
              and r["test"]["noise_sigma"] == 1e-2 and r["test"]["phi"] == 0.74)
     lo, hi = r["mcc_ci"]
     assert f"| 0.01 | {r['prevalence']:.3f} |" in doc and f"{r['mcc']:.3f} [{lo:.3f}, {hi:.3f}]" in doc
-    assert "mcc_vs_noise.png" in doc and "| N | simulator CPU-s per configuration" in doc
+    assert "mcc_vs_noise.png" in doc and "| N | simulator CPU-s per unit strain" in doc
     assert "Not run yet" not in doc
