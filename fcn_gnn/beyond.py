@@ -555,7 +555,8 @@ def _run_job(job) -> dict:
     torch.set_num_threads(1)
     log.info("%s/%s: started", job["study"], job["key"])
     rec = _JOBS[job["study"]](job)
-    rec.update({"study": job["study"], "key": job["key"], "config_hash": job["hash"]})
+    rec.update({"study": job["study"], "key": job["key"], "config_hash": job["hash"],
+                "overrides": list(job.get("overrides", []))})
     mj = Path(job["model_dir"]) / "model.json" if job.get("model_dir") else None
     if mj is not None and mj.is_file():
         from fcn_env.fileio import sha256_file
@@ -589,7 +590,7 @@ def _jobs(study, scale, out, cache_dir, overrides=()) -> list:
     extra = list(overrides)
     cfg = _cfg(scale, extra)
     base = {"study": study, "cache_dir": str(cache_dir), "log_file": str(out / "study.log"),
-            "cfg": cfg}
+            "cfg": cfg, "overrides": list(overrides)}
     jobs = []
 
     def add(key, own_model=True, model_dir=None, cfg_extra=(), **kw):
@@ -938,6 +939,44 @@ def _noise_tables(rows, models, phis) -> list:
     return out
 
 
+def _variant_lines(d: Path, rows) -> list:
+    """The DeepGCN of a variant (``results/noise/variants/NAME/noise/``, trained with other
+    model settings on the same graphs) beside the default one, per test condition."""
+    out = []
+    for summ in sorted(d.glob("variants/*/noise/summary.json")):
+        name = summ.parent.parent.name
+        try:
+            vrows = [r for r in json.loads(summ.read_text()) if r["model"] == "deepgcn"]
+            rec = next(iter(json.loads(p.read_text())
+                            for p in (summ.parent / "rows").glob("*.json")))
+        except (OSError, ValueError, StopIteration):
+            continue
+        over = list(rec.get("overrides", []))
+        if not over:  # a record without them: the model settings that differ from the default
+            try:
+                mk = [json.loads((m / rec["key"] / "model.json").read_text())["model_kwargs"]
+                      for m in (summ.parent / "models", d / "models")]
+                over = [f"model.{k}={mk[0][k]}" for k in sorted(mk[0])
+                        if mk[0][k] != mk[1].get(k)]
+            except (OSError, ValueError, KeyError):
+                over = [name]
+        out.append(f"Variant `{name}` ({', '.join(over)}; command: `python -m fcn_gnn.beyond "
+                   f"noise --results results/noise/variants/{name} --only "
+                   f"'{rec['key']}$' {' '.join(over)}`), DeepGCN against the default one "
+                   "(MCC [95 % interval] / accuracy):\n")
+        out.append("| train σ_x | test φ | test σ_x | default | variant |\n|---|---|---|---|---|")
+        for v in sorted(vrows, key=lambda r: r["test"]["phi"]):
+            base = next((r for r in rows if r["model"] == "deepgcn" and r["train"] == v["train"]
+                         and r["test"] == v["test"]), None)
+            fmt = lambda r: "–" if r is None or r["mcc"] is None else (  # noqa: E731
+                f"{r['mcc']:.3f} [{r['mcc_ci'][0]:.3f}, {r['mcc_ci'][1]:.3f}] / "
+                f"{r['accuracy']:.4f}")
+            out.append(f"| {v['train']['noise_sigma']:g} | {v['test']['phi']:g} | "
+                       f"{v['test']['noise_sigma']:g} | {fmt(base)} | {fmt(v)} |")
+        out.append("")
+    return out
+
+
 def _cost_lines(d: Path) -> list:
     try:
         c = json.loads((d / "cost.json").read_text())
@@ -971,6 +1010,8 @@ def write_doc(results_dir="results", doc_path="docs/beyond.md") -> Path:
         parts.append(f"Finished jobs: {', '.join(f'`{j}`' for j in jobs)}.  Full table: "
                      f"[results/{study}/summary.md]"
                      f"({os.path.relpath(d / 'summary.md', doc_path.parent)}).\n")
+        if study == "noise":
+            parts += _variant_lines(d, rows)
         if study in ("noise", "edges"):
             phis = sorted({r["test"]["phi"] for r in rows}, reverse=True)
             if len(phis) > 3:  # the training phi, the middle and the far end
