@@ -939,6 +939,56 @@ def _noise_tables(rows, models, phis) -> list:
     return out
 
 
+def _findings(study: str, rows) -> list:
+    """A few sentences computed from the rows (so that no number in them is typed)."""
+    ok = [r for r in rows if r["mcc"] is not None]
+
+    def pick(model, **test):
+        return [r for r in ok if r["model"] == model and all(
+            abs(r["test"].get(k, -1) - v) < 1e-12 for k, v in test.items())]
+
+    out = []
+    if study in ("noise", "edges"):
+        goal = 1e-2
+        for phi in (0.80, 0.70):
+            cands = {m: pick(m, phi=phi, noise_sigma=goal) for m in _MODELS[study]}
+            if not cands["deepgcn"]:
+                continue
+            best = max(cands["deepgcn"], key=lambda r: r["mcc"])
+            mix = ("mixture model" if isinstance(best["train"]["noise_sigma"], list)
+                   else "level model" if study == "noise"
+                   else "pair head fitted at the level on the mixture node model")
+            others = ", ".join(f"{m} {max(r['mcc'] for r in v):.3f}" for m, v in cands.items()
+                               if v and m != "deepgcn")
+            out.append(f"At σ_x = 1e-2 a, test φ = {phi:g}: best DeepGCN ({mix}) MCC "
+                       f"{best['mcc']:.3f} [{best['mcc_ci'][0]:.3f}, {best['mcc_ci'][1]:.3f}], "
+                       f"accuracy {best['accuracy']:.4f}; {others}"
+                       + (f"; the issue's goal MCC ≥ 0.8 is {'met' if best['mcc'] >= 0.8 else 'not met'}"
+                          if study == "noise" else "") + ".")
+        return [" ".join(out) + "\n"] if out else []
+    if study == "future":
+        wins, ties, losses = [], [], []
+        for r in pick("deepgcn"):
+            p = next((q for q in pick("persistence") if q["test"] == r["test"]), None)
+            if p is None:
+                continue
+            lab = (f"φ = {r['test']['phi']:g}, σ/σ0 = {r['test']['stress']:g}, "
+                   f"Δγ = {r['test']['delta_strain']:g} ({r['mcc']:.3f} vs {p['mcc']:.3f})")
+            if r["mcc_ci"][0] > p["mcc_ci"][1]:
+                wins.append(lab)
+            elif r["mcc_ci"][1] < p["mcc_ci"][0]:
+                losses.append(lab)
+            else:
+                ties.append(lab)
+        out.append("DeepGCN against persistence by MCC (95 % intervals apart = a win or a "
+                   f"loss): wins at {'; '.join(wins) or 'none'}; losses at "
+                   f"{'; '.join(losses) or 'none'}; overlapping intervals at "
+                   f"{'; '.join(ties) or 'none'}.  By accuracy the DeepGCN is above persistence "
+                   f"in {sum(r['accuracy'] > next(q['accuracy'] for q in pick('persistence') if q['test'] == r['test']) for r in pick('deepgcn'))} "
+                   f"of {len(pick('deepgcn'))} conditions.\n")
+    return out
+
+
 def _variant_lines(d: Path, rows) -> list:
     """The DeepGCN of a variant (``results/noise/variants/NAME/noise/``, trained with other
     model settings on the same graphs) beside the default one, per test condition."""
@@ -982,9 +1032,21 @@ def _cost_lines(d: Path) -> list:
         c = json.loads((d / "cost.json").read_text())
     except (OSError, ValueError):
         return []
+    per = []
+    for rec in _records(d):
+        cj, fit = rec.get("cost", {}), rec.get("fit", {})
+        if "training_cpu_s" in cj:
+            per.append(f"| `{rec['key']}` | {fit.get('epochs_run', '–')} | "
+                       f"{fit.get('best_epoch', '–')} | {cj['training_cpu_s']:.0f} | "
+                       f"{cj['training_wall_s']:.0f} | {cj.get('wall_s', 0):.0f} |")
+    lines = []
+    if per:
+        lines = ["| job | epochs run | best epoch | training CPU-s | training wall-s | job "
+                 "wall-s (graphs, baselines, evaluation included) |",
+                 "|---|---|---|---|---|---|", *per, ""]
     t = c.get("totals", {})
     parts = [f"{k.replace('_', ' ')} {v:.0f}" for k, v in t.items()]
-    return [f"Measured cost on this 2-core machine, shared with other jobs (seconds, summed over "
+    return lines + [f"Measured cost on this 2-core machine, shared with other jobs (seconds, summed over "
             f"the study's jobs): {', '.join(parts)}; simulation CPU of the run files the study "
             f"reads: {c.get('data_cpu_s', 0):.0f} CPU-s ({c.get('data_files', 0)} runs).\n"]
 
@@ -1010,6 +1072,7 @@ def write_doc(results_dir="results", doc_path="docs/beyond.md") -> Path:
         parts.append(f"Finished jobs: {', '.join(f'`{j}`' for j in jobs)}.  Full table: "
                      f"[results/{study}/summary.md]"
                      f"({os.path.relpath(d / 'summary.md', doc_path.parent)}).\n")
+        parts += _findings(study, rows)
         if study == "noise":
             parts += _variant_lines(d, rows)
         if study in ("noise", "edges"):
