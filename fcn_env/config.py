@@ -148,11 +148,13 @@ class SimConfig:
     #: converge in disp_max (docs/convergence.md).  None is cheaper and keeps the contact
     #: statistics (Z, Z_mu, FCN fraction) that the learning studies sample.
     spring_dt_fraction: float | None = 1.0
-    #: "explicit" (forward Euler on every spring stretch) or "implicit": the tangential springs
-    #: of sticking contacts are integrated by linearised backward Euler inside the solve
-    #: (evaluation.evaluate), stable at any step, so spring_dt_fraction then caps only the
-    #: rolling springs.  Needs integrator="euler".
-    springs: str = "explicit"
+    #: "implicit": the tangential springs of sticking contacts are integrated by linearised
+    #: backward Euler inside the solve (evaluation.evaluate), stable at any step, so dt follows
+    #: disp_max and spring_dt_fraction caps only the rolling springs; near jamming it reaches
+    #: the capped explicit viscosity at 2.5-6x less CPU (docs/benchmarks.md).  Needs
+    #: integrator="euler".  "explicit": forward Euler on every spring stretch.  "auto"
+    #: (default): implicit with Euler, explicit with the predictor-corrector (``implicit_springs``)
+    springs: str = "auto"
     #: "euler" or "predictor_corrector"
     integrator: str = "euler"
     #: seed of the initial packing
@@ -228,8 +230,8 @@ class SimConfig:
                 allowed="fraction of the spring relaxation time must lie in (0, 2] (None: no cap)")
         if self.integrator not in ("euler", "predictor_corrector"):
             raise _bad("integrator", self.integrator, "must be 'euler' or 'predictor_corrector'")
-        if self.springs not in ("explicit", "implicit"):
-            raise _bad("springs", self.springs, "must be 'explicit' or 'implicit'")
+        if self.springs not in ("auto", "explicit", "implicit"):
+            raise _bad("springs", self.springs, "must be 'auto', 'explicit' or 'implicit'")
         if self.springs == "implicit" and self.integrator != "euler":
             raise _bad("springs", self.springs,
                        f"'implicit' needs integrator='euler' (got {self.integrator!r})")
@@ -315,6 +317,13 @@ class SimConfig:
             raise ConfigError(
                 f"unknown SimConfig field(s) {unknown}; allowed: {sorted(names)}")
         return cls(**dict(d))
+
+    @property
+    def implicit_springs(self) -> bool:
+        """Whether the sticking tangential springs are integrated implicitly (``springs``:
+        "implicit", or "auto" with the Euler integrator)."""
+        return self.springs == "implicit" or (self.springs == "auto"
+                                               and self.integrator == "euler")
 
     @classmethod
     def from_stored(cls, d: dict) -> SimConfig:

@@ -106,7 +106,10 @@ class ShearSuspensionEnv(gym.Env):
     (1 = the pair is in frictional contact), ``contact_state`` (2m,) int8 aligned with
     ``edge_links`` (0 none, 1 frictionless, 2 sticking, 3 sliding), the simulator's
     ``contact_pairs`` (M, 2), ``contact_states`` (M,), ``normal_forces`` (M,),
-    ``tangential_forces`` (M, 2), ``substeps`` (simulator steps taken) and ``jammed``.
+    ``tangential_forces`` (M, 2), ``substeps`` (simulator steps taken), ``jammed``, and
+    ``step_Z``, ``step_Z_mu``: Z and Z_mu of the step's last simulator step (its contacts at the
+    start of that step; the sampler's rheology records hold these), equal to ``Z``, ``Z_mu``
+    unless a contact formed or broke in that step (``Z``, ``Z_mu`` observe the end state).
     With ``wall_time_info=True`` also ``wall_time`` (seconds the step spent in the simulator).
     It is off by default because timings differ between identical runs and Gymnasium's
     ``check_env`` requires identical info for identical seeds; the last step's wall time is
@@ -365,7 +368,9 @@ class ShearSuspensionEnv(gym.Env):
         res = self.sim.advance(strain=self.strain_per_step)
         # the simulator keeps a per-step rheology series; drop it so long episodes do not
         # grow memory (the step's summary is in info)
-        self.sim.rheology(clear=True)
+        series = self.sim.rheology(clear=True)
+        if len(series["Z"]):
+            res["step_Z"], res["step_Z_mu"] = float(series["Z"][-1]), float(series["Z_mu"][-1])
         self._last = res
         obs, info = self._observe()
         reward = float(self._reward_fn(self, a.astype(np.float32), info))
@@ -467,6 +472,8 @@ class ShearSuspensionEnv(gym.Env):
             "substeps": int(last.get("steps", 0)),
             "jammed": jammed,
         }
+        info["step_Z"] = float(last.get("step_Z", info["Z"]))
+        info["step_Z_mu"] = float(last.get("step_Z_mu", info["Z_mu"]))
         self.last_wall_time = float(last.get("wall_time", 0.0))
         if self.ragged_info == "list":
             for k in _RAGGED_KEYS:

@@ -13,12 +13,13 @@ docs/benchmarks.md ("Predictor–corrector").
 
 from __future__ import annotations
 
+import math
 import time as _time
 
 from fcn_env import contacts
 from fcn_env.geometry import wrap_positions
 
-__all__ = ["euler", "predictor_corrector", "INTEGRATORS", "move"]
+__all__ = ["euler", "predictor_corrector", "INTEGRATORS", "move", "next_spring_h"]
 
 _cpu = _time.thread_time
 
@@ -39,9 +40,25 @@ def _limit_dt(sim, dt, gd, dt_limit, strain_goal):
     return dt
 
 
-#: implicit springs: the step the next solve assumes is at most this factor times the step
-#: just taken (before landing on a requested strain or time), so h follows dt within 10 %
-SPRING_H_GROWTH = 1.1
+#: implicit springs: the step h that the solve assumes moves on a ladder of this ratio, one rung
+#: up when the free step (disp_max and stability caps) allows h * ratio, down to the rung just
+#: above it when it falls below h / ratio; between, h stays fixed, so the matrix R + h K keeps
+#: its factor (a changing h forces a refactorisation almost every step: measured 379 factors in
+#: 643 steps against 35 in 3772 for explicit springs at phi = 0.80)
+SPRING_H_RATIO = 2.0 ** 0.25
+
+
+def next_spring_h(h, dt_free, h_min):
+    """The step the next implicit solve assumes, from this one's ``h`` and the free step
+    ``dt_free`` that the velocities allow (rung spacing :data:`SPRING_H_RATIO`, rungs at
+    ``h_min * ratio**k``)."""
+    q = SPRING_H_RATIO
+    if dt_free >= h * q:
+        return h * q
+    if dt_free < h / q:
+        k = math.ceil(math.log(max(dt_free, 1e-300) / h_min) / math.log(q) - 1e-9)
+        return h_min * q ** k
+    return h
 
 
 def euler(sim, dt_limit=None, strain_goal=None):
@@ -55,8 +72,9 @@ def euler(sim, dt_limit=None, strain_goal=None):
     sim._X0[0] = ev.U_H
     sim._X0[1] = ev.U_C
     dt_free = sim._timestep(ev, ev.vslip)
-    if sim._implicit:
-        sim._spring_h = SPRING_H_GROWTH * dt_free
+    if sim._implicit:  # never step further than the solve assumed
+        dt_free, sim._spring_h = min(dt_free, sim._spring_h), next_spring_h(
+            sim._spring_h, dt_free, sim._spring_h_min)
     dt = _limit_dt(sim, dt_free, ev.shear_rate, dt_limit, strain_goal)
     b = pl.buf
     contacts.advance_springs(b.cstate, pl.xi, pl.psi, b.slip, b.roll, dt, sim.use_slide,

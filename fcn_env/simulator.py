@@ -180,11 +180,13 @@ class Simulator:
             taus.append((aeff**2 / (config.lub_delta * abar) + aeff)
                         / config.pair_stiffness(ai, aj))
         self._dt_stable = 0.5 * min(taus)
-        self._implicit = config.springs == "implicit" and self.use_slide
+        self._implicit = config.implicit_springs and self.use_slide
         self._dt_spring = self._spring_time_cap()
+        # with implicit tangential springs the cap guards the explicit rolling springs only
+        self._rolling_cap_only = self._implicit and self.use_roll and np.isfinite(self._dt_spring)
         # implicit springs: the step length h the next solve assumes (a step never exceeds it;
         # it follows the steps taken, growing by at most SPRING_H_GROWTH per step)
-        self._spring_h = self._initial_spring_h()
+        self._spring_h = self._spring_h_min = self._initial_spring_h()
 
     def _spring_taus(self):
         """Shortest relaxation times ``(tau_t, tau_r)`` of a sticking tangential and a rolling
@@ -213,7 +215,8 @@ class Simulator:
         return float(tau_t), float(tau_r)
 
     def _initial_spring_h(self):
-        """The step the first implicit solve assumes (tau_t, within the normal-mode limit);
+        """The step the first implicit solve assumes, and the base rung of the ladder of
+        assumed steps (fcn_env.integrators.next_spring_h): tau_t, within the normal-mode limit;
         0 for explicit springs."""
         return min(self._spring_taus()[0], self._dt_stable) if self._implicit else 0.0
 
@@ -336,10 +339,20 @@ class Simulator:
         scale = max(vmax, vslip, rate)
         floor = cfg.jam_rate * (self.target_stress if cfg.control == "stress"
                                 else max(cfg.shear_rate, 1.0))
-        dt = min(cfg.disp_max / max(scale, floor), self._dt_stable, self._dt_spring)
-        if self._implicit:  # the solve assumed a step of _spring_h: never exceed it
-            dt = min(dt, self._spring_h)
-        return dt
+        cap = self._dt_spring
+        if self._rolling_cap_only and not self._rolling_spring_sticks():
+            cap = np.inf  # every rolling spring at its cap: a constant torque, no stiff mode
+        return min(cfg.disp_max / max(scale, floor), self._dt_stable, cap)
+
+    def _rolling_spring_sticks(self) -> bool:
+        """Whether some frictional contact's rolling spring is stretched and below its Coulomb
+        cap: a stiff mode that explicit rolling springs must resolve.  A spring at its cap
+        exerts a constant torque, and a new one (zero stretch) is judged after its first step,
+        so an inert mu_r (every stretched spring at its cap) leaves the step alone."""
+        b = self.pairlist.buf
+        psi = self.pairlist.psi
+        stretched = (psi[:, 0] != 0.0) | (psi[:, 1] != 0.0)
+        return bool(np.any((b.cstate >= 2) & (b.rcap == 0) & stretched))
 
     # ------------------------------------------------------------------ stepping
     def step(self, dt_limit=None, strain_goal=None):

@@ -340,6 +340,15 @@ def frame_from_sim(sim) -> Frame:
     return make_frame(sim.state, sim.observe(), packing_seed=int(sim.config.seed))
 
 
+def _interval_contacts(sim, series) -> tuple[float, float]:
+    """(Z, Z_mu) of a rheology record: those of the interval's last step (its contacts at the
+    start of that step), or of an observation when the interval took no step."""
+    if len(series["Z"]):
+        return float(series["Z"][-1]), float(series["Z_mu"][-1])
+    o = sim.observe()
+    return float(o.Z), float(o.Z_mu)
+
+
 def _advance_and_record(rheo, sim, d, start=None):
     """Advance the strain by ``d`` and append one rheology record; returns advance's dict."""
     s0, t0 = float(sim.state.strain), float(sim.state.time)
@@ -351,11 +360,7 @@ def _advance_and_record(rheo, sim, d, start=None):
     # interval means: shear rate = strain / time, eta_r = stress / that (stress control)
     rate, eta = interval_rheology(float(sim.target_stress), float(st.strain) - s0, dt,
                                   res["shear_rate"])
-    if len(series["Z"]):
-        z, zmu = float(series["Z"][-1]), float(series["Z_mu"][-1])
-    else:
-        o = sim.observe()
-        z, zmu = float(o.Z), float(o.Z_mu)
+    z, zmu = _interval_contacts(sim, series)
     rheo.setdefault("strain", []).append(float(st.strain))
     rheo.setdefault("time", []).append(float(st.time))
     rheo.setdefault("shear_rate", []).append(rate)
@@ -589,8 +594,10 @@ def _sample_episode(cfg, spec, progress, ckpt):
             rate, eta = interval_rheology(target, info["strain"] - s0, info["time"] - t0,
                                           info["shear_rate"])
             for k, v in (("strain", info["strain"]), ("time", info["time"]),
-                         ("shear_rate", rate), ("eta_r", eta), ("Z", info["Z"]),
-                         ("Z_mu", info["Z_mu"]), ("substeps", info["substeps"]),
+                         ("shear_rate", rate), ("eta_r", eta),
+                         # as the direct path records them: the interval's last step
+                         ("Z", info["step_Z"]), ("Z_mu", info["step_Z_mu"]),
+                         ("substeps", info["substeps"]),
                          ("target_stress", target)):
                 rheo.setdefault(k, []).append(v)
             meta["substeps"] += int(info["substeps"])

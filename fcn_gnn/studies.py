@@ -42,8 +42,11 @@ __all__ = ["BASE_SIM", "STEADY", "TRAIN_SEEDS", "TEST_SEEDS", "Condition", "Stud
            "check_disjoint"]
 
 #: SimConfig fields shared by every study condition (a condition overrides some of them)
+#: (springs="explicit" is the legacy value: it hashes as if absent, so the cache keys of the data
+#: sampled before the implicit springs existed stay valid)
 BASE_SIM = dict(n_particles=400, size_ratio=1.4, stress=10.0, mu_s=0.5, mu_r=0.0,
-                critical_load=1.0, contact_law="lfdem", disp_max=2e-3, spring_dt_fraction=None)
+                critical_load=1.0, contact_law="lfdem", disp_max=2e-3, spring_dt_fraction=None,
+                springs="explicit")
 #: steady-state sampling: n_frames per start after warmup_strain, one every frame_interval
 STEADY = dict(mode="steady", n_frames=20, warmup_strain=1.0, frame_interval=0.05,
               rheology_interval=0.01)

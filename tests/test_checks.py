@@ -232,7 +232,7 @@ def test_integrator_orders_on_a_smooth_many_body_scene():
             lub0 = lub
         return s.pos.copy()
 
-    ref = run(base.replace(integrator="predictor_corrector", disp_max=1e-5))
+    ref = run(base.replace(integrator="predictor_corrector", springs="explicit", disp_max=1e-5))
     for integ, lo, hi in (("euler", 0.85, 1.15), ("predictor_corrector", 1.8, 2.3)):
         errs = []
         for dm in (4e-3, 2e-3, 1e-3, 5e-4):

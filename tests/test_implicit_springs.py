@@ -134,7 +134,7 @@ def _periodic_dev(a, b, box):
 @pytest.fixture(scope="module")
 def sheared_state():
     base = dict(n_particles=100, phi=0.78, stress=10.0, seed=3, mu_s=0.5, critical_load=1.0)
-    sim = Simulator(SimConfig(**base, disp_max=2e-3, spring_dt_fraction=1.0))
+    sim = Simulator(SimConfig(**base, disp_max=2e-3, spring_dt_fraction=1.0, springs="explicit"))
     sim.advance(strain=0.3)
     return sim.state_dict()
 
@@ -147,13 +147,15 @@ def test_time_step_convergence_against_fine_explicit(sheared_state):
     deviation from the reference shrinks when disp_max is halved (measured 6.1e-3 -> 7.5e-4 a).
     The explicit step rule without the cap at disp_max 2e-3 (measured 192) misses by > 20 %:
     the tolerance separates the schemes."""
-    ref, eta_ref = _restart(sheared_state, disp_max=5e-4, spring_dt_fraction=0.25)
+    ref, eta_ref = _restart(sheared_state, disp_max=5e-4, spring_dt_fraction=0.25,
+                            springs="explicit")
     box = ref.box
     imp2, eta2 = _restart(sheared_state, disp_max=2e-3, spring_dt_fraction=None,
                           springs="implicit")
     imp1, eta1 = _restart(sheared_state, disp_max=1e-3, spring_dt_fraction=None,
                           springs="implicit")
-    _, eta_nocap = _restart(sheared_state, disp_max=2e-3, spring_dt_fraction=None)
+    _, eta_nocap = _restart(sheared_state, disp_max=2e-3, spring_dt_fraction=None,
+                            springs="explicit")
     assert eta2 == pytest.approx(eta_ref, rel=0.015)
     assert eta1 == pytest.approx(eta_ref, rel=0.0075)
     assert abs(eta_nocap / eta_ref - 1.0) > 0.2
@@ -179,5 +181,8 @@ def test_checkpoint_continuation_is_bit_identical(tmp_path):
 def test_bad_springs_values_name_the_field():
     with pytest.raises(ConfigError, match="springs='semi'"):
         SimConfig(springs="semi")
+    assert SimConfig().implicit_springs
+    assert not SimConfig(integrator="predictor_corrector").implicit_springs
+    assert not SimConfig(springs="explicit").implicit_springs
     with pytest.raises(ConfigError, match="springs.*integrator='euler'"):
         SimConfig(springs="implicit", integrator="predictor_corrector")

@@ -325,7 +325,8 @@ def test_time_step_convergence():
     """Final positions after a fixed strain converge with disp_max: Euler at first order,
     predictor–corrector faster.  Errors against a fine predictor–corrector reference."""
     base = SimConfig(n_particles=40, phi=0.72, stress=10.0, seed=5, mu_s=0.0)
-    ref = Simulator(base.replace(integrator="predictor_corrector", disp_max=1.25e-4))
+    ref = Simulator(base.replace(integrator="predictor_corrector", springs="explicit",
+                                 disp_max=1.25e-4))
     ref.advance(strain=0.02)
 
     def err(integ, dm):

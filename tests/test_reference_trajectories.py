@@ -20,7 +20,9 @@ from fcn_env import SimConfig, Simulator
 DATA = Path(__file__).parent / "data" / "reference_trajectories.npz"
 # spring_dt_fraction=None: the time-step rule the references were recorded with; "euler_cap" is
 # the spring time-step cap (recorded when the cap was added)
-BASE = dict(n_particles=100, phi=0.76, stress=10.0, seed=4, disp_max=2e-3, spring_dt_fraction=None)
+#: springs="explicit": the stored trajectories predate the implicit springs
+BASE = dict(n_particles=100, phi=0.76, stress=10.0, seed=4, disp_max=2e-3, spring_dt_fraction=None,
+            springs="explicit")
 #: name -> config changes; each run is sheared by STRAIN from its seed's packing
 RUNS = {
     "euler": {},

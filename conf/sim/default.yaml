@@ -20,6 +20,7 @@ lub_delta: 0.001
 lub_max_gap: 0.5
 disp_max: 0.002
 spring_dt_fraction: 1.0
+springs: auto
 integrator: euler
 aspect: 1.0
 skin: 0.4

@@ -1,0 +1,107 @@
+"""Explicit against implicit tangential springs on the reference scene, measured in one run.
+
+The reference scene of ``scripts/bench_sim.py`` (N = 400, phi = 0.76, sigma/sigma0 = 10,
+mu_s = 0.5, CLM, kn = 1e4, seed 1) is warmed by ``--warmup`` strain with the default springs and
+saved; from that one state every rule shears ``--strain``, ``--repeats`` times in alternation
+(medians reported, so drifting machine load hits every rule alike):
+
+* ``explicit, cap 1.0``: the previous default (explicit Euler springs, dt capped at tau_t);
+* ``explicit, no cap``: the old rule (dt from disp_max alone; biased near jamming);
+* ``implicit``: ``springs="implicit"`` (the new default with Euler) at several disp_max.
+
+Writes ``docs/bench/springs.json`` and prints a Markdown table (CPU-s per strain, steps per
+strain, factorisations per step, eta_g over the window).  eta_g of one short window from one
+state is not a converged viscosity (docs/convergence.md has those): it shows that the rules
+follow the same trajectory statistics over the window.
+
+    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench_springs.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from fcn_env import SimConfig, Simulator  # noqa: E402
+from fcn_env.fileio import atomic_write_text  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+REFERENCE = dict(n_particles=400, phi=0.76, stress=10.0, mu_s=0.5, mu_r=0.0, critical_load=1.0,
+                 kn=10_000.0, kt_ratio=0.5, lub_delta=1e-3, lub_max_gap=0.5, integrator="euler",
+                 seed=1)
+#: label -> SimConfig overrides
+RULES = {
+    "explicit, cap 1.0, disp_max 1e-3": dict(springs="explicit", spring_dt_fraction=1.0,
+                                             disp_max=1e-3),
+    "explicit, no cap, disp_max 1e-3": dict(springs="explicit", spring_dt_fraction=None,
+                                            disp_max=1e-3),
+    "implicit, disp_max 1e-3": dict(springs="implicit", disp_max=1e-3),
+    "implicit, disp_max 2e-3": dict(springs="implicit", disp_max=2e-3),
+}
+
+
+def shear(state, overrides, strain):
+    sim = Simulator(SimConfig(**REFERENCE, **overrides))
+    st = {**state, "simulator": {**state["simulator"],
+                                 "config": json.dumps(sim.config.to_dict())}}
+    sim.load_state_dict(st)
+    f0, n0, t0, g0 = sim.solver.n_factor, sim.steps, sim.time, sim.strain
+    c0 = time.process_time()
+    sim.advance(strain=strain)
+    cpu = time.process_time() - c0
+    dg = sim.strain - g0
+    steps = sim.steps - n0
+    return dict(cpu_s_per_strain=cpu / dg, steps_per_strain=steps / dg,
+                factors_per_step=(sim.solver.n_factor - f0) / max(steps, 1),
+                eta_g=sim.target_stress * (sim.time - t0) / dg)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--warmup", type=float, default=1.0)
+    ap.add_argument("--strain", type=float, default=0.3)
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--out", default=str(ROOT / "docs" / "bench" / "springs.json"))
+    a = ap.parse_args(argv)
+    load0 = os.getloadavg()[0]
+    warm = Simulator(SimConfig(**REFERENCE, disp_max=1e-3))
+    c0 = time.process_time()
+    warm.advance(strain=a.warmup)
+    warm_cpu = time.process_time() - c0
+    state = warm.state_dict()
+    runs = {k: [] for k in RULES}
+    for _ in range(a.repeats):
+        for label, ov in RULES.items():
+            runs[label].append(shear(state, ov, a.strain))
+            print(label, runs[label][-1], flush=True)
+    rows = []
+    for label, rs in runs.items():
+        row = {"rule": label, **RULES[label], "runs": rs}
+        for key in ("cpu_s_per_strain", "steps_per_strain", "factors_per_step", "eta_g"):
+            row[key] = float(np.median([r[key] for r in rs]))
+        rows.append(row)
+    base = rows[0]["cpu_s_per_strain"]
+    for r in rows:
+        r["speedup_vs_explicit_cap"] = base / r["cpu_s_per_strain"]
+    out = dict(scene=REFERENCE, warmup=a.warmup, warmup_cpu_s=warm_cpu, strain=a.strain,
+               repeats=a.repeats, rows=rows, load_before=load0, load_after=os.getloadavg()[0],
+               date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+               command="python scripts/bench_springs.py " + " ".join(argv or []))
+    atomic_write_text(Path(a.out), json.dumps(out, indent=1))
+    print("| rule | CPU-s/strain | × vs explicit cap | steps/strain | factorisations/step | η_g |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['rule']} | {r['cpu_s_per_strain']:.1f} | {r['speedup_vs_explicit_cap']:.2f} | "
+              f"{r['steps_per_strain']:.0f} | {r['factors_per_step']:.2f} | {r['eta_g']:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
