@@ -1145,7 +1145,8 @@ condition (20 starts × 20 frames) × 5 noise draws = 2000 graphs, split 80/20 b
 train); one DeepGCN per σ_x and one on the mixture (each frame's level rotates over its 5
 draws).  The goal level 1e-2 and the mixture are trained for at most 40 epochs (patience 8),
 the other levels for at most 15 (patience 5) so that every level gets a model on two shared
-cores.  Test: the φ = 0.70 ... 0.80 test starts (seeds 1000-1003, disjoint from training),
+cores; those stopped at the cap while still improving (best epoch = the last), so their rows
+are lower bounds for this model.  Test: the φ = 0.70 ... 0.80 test starts (seeds 1000-1003, disjoint from training),
 80 graphs per φ, one fresh noise draw; a level's model at its own level, the mixture model at
 every level.  Baselines fitted on the same training split: `gap_fitted` (overlap thresholds
 per size pair by node MCC, per level), `features_mlp`; `gap_exact` and `majority`.
