@@ -322,6 +322,27 @@ def cmd_report(a):
         ax.grid(alpha=0.3)
         fig.tight_layout()
         fig.savefig(ROOT / "docs" / "figures" / "convergence_eta.png", dpi=120)
+        plt.close(fig)
+        # speed against error: CPU-s per strain against |eta_g / finest - 1| per setting
+        fig, ax = plt.subplots(figsize=(5.5, 4))
+        for scene in sorted({r["scene"] for r in rows}):
+            for integ in sorted({r["integrator"] for r in rows}):
+                sub = [r for r in rows if r["scene"] == scene and r["integrator"] == integ
+                       and r.get("eta_g_rel_to_finest") is not None and r["cpu_per_strain"]]
+                for r in sub:
+                    err = max(abs(r["eta_g_rel_to_finest"] - 1.0), 1e-3)
+                    cap = "none" if r["spring_dt_fraction"] is None else r["spring_dt_fraction"]
+                    ax.scatter(r["cpu_per_strain"], err, marker="o" if integ == "euler" else "s")
+                    ax.annotate(f"{scene} {integ}\ncap {cap} dm {r['disp_max']:g}",
+                                (r["cpu_per_strain"], err), fontsize=5)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("CPU-s per strain (shared machine)")
+        ax.set_ylabel(r"$|\eta_g/\eta_{g,\rm finest} - 1|$ (floor 1e-3)")
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(ROOT / "docs" / "figures" / "convergence_speed_error.png", dpi=120)
+        plt.close(fig)
     except ImportError:  # pragma: no cover
         pass
 

@@ -351,8 +351,11 @@ def sec_report(args):
          "against N, η_r against disp_max, rheology and hard-case tables were measured before "
          "the LF-DEM contact law (`contact_law`) and the spring time-step cap "
          "(`spring_dt_fraction`) became the defaults, i.e. with F_N = kn·overlap and dt set by "
-         "disp_max alone; the sections written by other scripts name their own settings.  "
-         "Converged rheology with the current defaults: [convergence.md](convergence.md).",
+         "disp_max alone, with explicit springs; the sections written by other scripts name "
+         "their own settings.  The current default integrates the sticking tangential springs "
+         "implicitly (`springs=\"auto\"` with Euler): its speed against the explicit rules is "
+         "in the section 'Implicit springs on the reference scene'.  Converged rheology: "
+         "[convergence.md](convergence.md).",
          ""]
     ref = _load("reference")
     if ref:
