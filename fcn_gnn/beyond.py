@@ -818,24 +818,32 @@ def figure(study: str, rows, out: Path) -> Path:
             ax.grid(alpha=0.3)
         axes[0][0].legend(fontsize=7)
         path = out / "mcc_vs_delta_strain.png"
-    else:
-        fig, ax = plt.subplots(figsize=(4.5, 3.6))
-        for inputs in sorted({r["inputs"] for r in ok}):
-            for m in _MODELS[study]:
-                if m != "deepgcn" and inputs != "paper":
-                    continue
-                pts = sorted((r["test"]["n_particles"], r["accuracy"]) for r in ok
-                             if r["model"] == m and r["inputs"] == inputs)
-                if pts:
-                    x, y = zip(*pts, strict=True)
-                    ax.plot(x, y, "-" if inputs == "paper" else "--", marker="o", ms=3,
-                            color=colours[m], label=m + (f" ({inputs})" if m == "deepgcn"
-                                                         else ""))
-        ax.set_xscale("log")
-        ax.set_xlabel("N (test)")
-        ax.set_ylabel("accuracy")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+    else:  # accuracy, and the error rate 1 - accuracy on a log scale (0 is left out)
+        fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.6))
+        sizes = sorted({r["test"]["n_particles"] for r in ok})
+        for k, ax in enumerate(axes):
+            for inputs in sorted({r["inputs"] for r in ok}):
+                for m in _MODELS[study]:
+                    if m != "deepgcn" and inputs != "paper":
+                        continue
+                    pts = sorted((r["test"]["n_particles"],
+                                  r["accuracy"] if k == 0 else 1.0 - r["accuracy"])
+                                 for r in ok if r["model"] == m and r["inputs"] == inputs)
+                    pts = [p for p in pts if k == 0 or p[1] > 0]
+                    if pts:
+                        x, y = zip(*pts, strict=True)
+                        ax.plot(x, y, "-" if inputs == "paper" else "--", marker="o", ms=3,
+                                color=colours[m], label=m + (
+                                    f" ({inputs})" if m == "deepgcn" else ""))
+            ax.set_xscale("log")
+            ax.set_xticks(sizes, [str(n) for n in sizes])
+            ax.minorticks_off()
+            ax.set_xlabel("N (test; trained at 400)")
+            ax.set_ylabel("accuracy" if k == 0 else "1 - accuracy")
+            if k == 1:
+                ax.set_yscale("log")
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=7)
         path = out / "accuracy_vs_n_particles.png"
     fig.tight_layout()
     from fcn_env.fileio import atomic_write
