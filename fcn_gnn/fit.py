@@ -138,17 +138,16 @@ def run_epoch(model, graphs, device, loss_fn, optimizer=None, batch_size=16, see
     return tot_loss / max(tot_nodes, 1), float(torch.cat(accs).mean()) if accs else math.nan
 
 
-@torch.no_grad()
-def predict_graphs(model, graphs, device, batch_size=32):
-    """List of (N_g,) bool numpy predictions, one per graph, in order."""
+def predict_graphs(model, graphs, device, batch_size=8):
+    """List of (N_g,) bool numpy predictions, one per graph, in order (the predictor's
+    concatenation batching, :func:`fcn_gnn.predict.concat_logits`: about 2x PyG's collation
+    on a CPU, docs/training.md)."""
+    from fcn_gnn.predict import concat_logits
+
     model.eval()
-    out = []
-    for batch in _loader(graphs, batch_size, shuffle=False):
-        batch = batch.to(device)
-        p = (model(batch.x, batch.edge_index, batch.edge_attr) > 0).cpu().numpy()
-        ptr = batch.ptr.cpu().numpy()
-        out.extend(p[ptr[i]:ptr[i + 1]] for i in range(batch.num_graphs))
-    return out
+    if torch.device(device).type == "cpu":  # on a CPU batches beyond 8 graphs are slower
+        batch_size = min(int(batch_size), 8)
+    return [lg > 0.0 for lg in concat_logits(model, graphs, device, batch_size)]
 
 
 class EarlyStopping:

@@ -312,30 +312,37 @@ class FCNPredictor:
         return self.logits(positions, radii, box, shift) > 0.0
 
     def logits_graphs(self, graphs, batch_size: int = 8) -> list[np.ndarray]:
-        """Logits of many graphs (``Data`` with ``x``, ``edge_index``, ``edge_attr``), batched
-        by concatenation (no PyG collation of other attributes): one (N_g,) array each.
-        Small batches are fastest on a CPU (the tensors of a few N = 400 graphs stay in cache:
-        docs/benchmarks_training.md)."""
-        import torch
-
-        out = []
-        graphs = list(graphs)
-        with torch.inference_mode():
-            for s in range(0, len(graphs), int(batch_size)):
-                chunk = graphs[s:s + int(batch_size)]
-                sizes = [int(g.x.shape[0]) for g in chunk]
-                offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-                x = torch.cat([g.x for g in chunk])
-                ei = torch.cat([g.edge_index + int(o) for g, o in zip(chunk, offsets,
-                                                                      strict=True)], 1)
-                ea = torch.cat([g.edge_attr for g in chunk])
-                lg = self.model(x.to(self.device), ei.to(self.device), ea.to(self.device))
-                out.extend(np.split(lg.double().cpu().numpy(), np.cumsum(sizes)[:-1]))
-        return out
+        """Logits of many graphs (``Data`` with ``x``, ``edge_index``, ``edge_attr``), one
+        (N_g,) array each (:func:`concat_logits`)."""
+        return concat_logits(self.model, graphs, self.device, batch_size)
 
     def predict_graphs(self, graphs, batch_size: int = 8) -> list[np.ndarray]:
         """(N_g,) bool labels of many prebuilt graphs (see :meth:`logits_graphs`)."""
         return [lg > 0.0 for lg in self.logits_graphs(graphs, batch_size)]
+
+
+def concat_logits(model, graphs, device, batch_size: int = 8) -> list[np.ndarray]:
+    """Logits of ``model`` (in eval mode) on many graphs, batched by concatenating only
+    ``x``, ``edge_index`` (offset) and ``edge_attr`` (no PyG collation of other attributes),
+    under ``torch.inference_mode``: one (N_g,) float64 array per graph, in order.  Small
+    batches are fastest on a CPU (the tensors of a few N = 400 graphs stay in cache:
+    docs/benchmarks_training.md).  The trainer's evaluation and :class:`FCNPredictor` use it."""
+    import torch
+
+    out = []
+    graphs = list(graphs)
+    with torch.inference_mode():
+        for s in range(0, len(graphs), int(batch_size)):
+            chunk = graphs[s:s + int(batch_size)]
+            sizes = [int(g.x.shape[0]) for g in chunk]
+            offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+            x = torch.cat([g.x for g in chunk])
+            ei = torch.cat([g.edge_index + int(o) for g, o in zip(chunk, offsets, strict=True)],
+                           1)
+            ea = torch.cat([g.edge_attr for g in chunk])
+            lg = model(x.to(device), ei.to(device), ea.to(device))
+            out.extend(np.split(lg.double().cpu().numpy(), np.cumsum(sizes)[:-1]))
+    return out
 
 
 # ---------------------------------------------------------------------------- files
