@@ -32,17 +32,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scripts"))
 
 
-def _rate(fn, n, min_s=2.0):
-    fn()
-    reps, t0, c0 = 0, time.perf_counter(), time.process_time()
-    while True:
-        fn()
-        reps += 1
-        dt = time.perf_counter() - t0
-        if dt >= min_s:
-            return {"wall": reps * n / dt, "cpu": reps * n / (time.process_time() - c0)}
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--model", default=str(ROOT / "results/phi_sigma/models/"
@@ -50,6 +39,7 @@ def main(argv=None):
     ap.add_argument("--cache", default=os.environ.get("FCN_CACHE", str(ROOT / "data/cache")))
     ap.add_argument("--out", default=str(ROOT / "docs" / "bench" / "inference.json"))
     a = ap.parse_args(argv)
+    from bench_train import _rate  # the same repeat-for-2-s rate as the training benchmark
     from torch_geometric.loader import DataLoader
 
     from fcn_env.fileio import atomic_write_text
