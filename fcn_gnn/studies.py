@@ -12,10 +12,13 @@ follows from it: changing a value below orphans the data sampled so far.
 
 Protocol (paper scale, DESIGN.md section 6 and the paper-studies issue):
 
-* N = 400, bidisperse 1 : 1.4, LF-DEM contact law, ``disp_max = 2e-3`` without the spring
-  time-step cap (``spring_dt_fraction=None``): the labels' statistics (FCN fraction, Z_mu) do not
-  move against the converged setting, while eta_r is biased low (docs/convergence.md), so the
-  studies' rheology panels are labelled as such; steady state after a warm-up strain of 1, a frame every 0.05 of strain.
+* N = 400, bidisperse 1 : 1.4, LF-DEM contact law, ``disp_max = 2e-3`` with explicit springs
+  and without the spring time-step cap (``springs="explicit"``, ``spring_dt_fraction=None``: the
+  old rule, which the cache predates).  Against converged dynamics (docs/convergence.md) at
+  phi = 0.76, sigma/sigma0 = 10 it is 3-4 % richer in frictional contacts (FCN fraction 0.748 vs
+  0.720, Z_mu 1.75 vs 1.67) and eta_r is 22 % low (115 vs 147), so the studies' rheology panels
+  are labelled as such; the labels stay exact for their configurations.  Steady state after a
+  warm-up strain of 1, a frame every 0.05 of strain.
 * ``phi_sigma``: CLM (F0 = 1), mu_s = 0.5, mu_r = 0; train at phi = 0.70 and 0.80, each at
   sigma/sigma0 = 5, 10, 50, 100; test at phi = 0.70 ... 0.80 at the training stress.
 * ``mu_s``: rate-independent (F0 = 0), sigma/sigma0 = 10; train at mu_s = 0.01 at phi = 0.70,
