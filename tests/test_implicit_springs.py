@@ -186,3 +186,27 @@ def test_bad_springs_values_name_the_field():
     assert not SimConfig(springs="explicit").implicit_springs
     with pytest.raises(ConfigError, match="springs.*integrator='euler'"):
         SimConfig(springs="implicit", integrator="predictor_corrector")
+
+
+def test_step_never_exceeds_the_assumed_step_and_follows_the_ladder():
+    """Every step of an implicit run is at most the step h its solve assumed (1e-15 relative),
+    and h moves by whole rungs of SPRING_H_RATIO (up by one rung, or down to the rung just
+    above the free step): next_spring_h against its definition."""
+    from fcn_env.integrators import SPRING_H_RATIO, next_spring_h
+
+    q = SPRING_H_RATIO
+    assert next_spring_h(1.0, 2.0, 0.5) == pytest.approx(q)  # one rung up at most
+    assert next_spring_h(1.0, 1.05, 0.5) == 1.0  # inside the rung: unchanged
+    h = next_spring_h(1.0, 0.3, 0.5)  # down to the rung just above 0.3
+    assert h >= 0.3 and h / q < 0.3 and np.log(h / 0.5) / np.log(q) == pytest.approx(
+        round(np.log(h / 0.5) / np.log(q)), abs=1e-9)
+    sim = Simulator(SimConfig(n_particles=60, phi=0.78, stress=10.0, seed=4, springs="implicit",
+                              spring_dt_fraction=None))
+    grew = shrank = 0
+    for _ in range(400):
+        h = sim._spring_h
+        dt = sim.step()
+        assert dt <= h * (1 + 1e-15)
+        grew += sim._spring_h > h
+        shrank += sim._spring_h < h
+    assert grew > 0 and shrank > 0  # the ladder is exercised both ways
