@@ -205,7 +205,8 @@ def cmd_run(a):
         print(f"[{k}/{len(todo)}] {r['scene']} {r['integrator']} dm={r['disp_max']:g} "
               f"cap={r.get('spring_dt_fraction')} "
               f"seed={r['seed']}: eta_g={r['eta_g']} Z_mu={r['Z_mu']} jammed={r['jammed']} "
-              f"{r['cpu_per_strain']:.1f} CPU-s/strain, spring-bound {r['spring_bound_fraction']:.2f}",
+              f"{r['cpu_per_strain'] or float('nan'):.1f} CPU-s/strain, "
+              f"spring-bound {r['spring_bound_fraction'] or 0.0:.2f}",
               flush=True)
 
 
