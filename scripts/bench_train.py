@@ -14,8 +14,9 @@ Every configuration is trained in this call by the trainer's own loop
 validation loss, checkpoints every epoch) on the same graphs, so their times compare within
 the run.  Inference is measured three ways on the test graphs:
 
-* ``fcn_gnn.fit.predict_graphs``: the trainer's evaluation (PyG ``DataLoader`` collation of
-  every graph attribute, batch 64, ``torch.no_grad``);
+* ``fcn_gnn.fit.predict_graphs``: the trainer's evaluation (concatenation of the three tensors
+  the model reads, at most 8 graphs per batch on a CPU; ``scripts/bench_inference.py`` compares
+  it with PyG collation);
 * :meth:`fcn_gnn.FCNPredictor.predict_graphs`: concatenation of the three tensors the model
   reads, batch 8, ``torch.inference_mode``, with 1 and 2 torch threads;
 * :meth:`fcn_gnn.FCNPredictor.predict` from positions (graph building included), one
@@ -286,8 +287,8 @@ def markdown(meta, results) -> str:
         "Per wall second, and in brackets per CPU second of the process (all its threads): "
         "the bracket is the steadier number on this shared machine.",
         "",
-        "| config | trainer `predict_graphs` (PyG collation, batch 64) | `FCNPredictor."
-        "predict_graphs` 1 thread | 2 threads | `FCNPredictor.predict` from positions "
+        "| config | trainer `predict_graphs` (concatenation, ≤ 8 graphs per batch on a CPU) | "
+        "`FCNPredictor.predict_graphs` 1 thread | 2 threads | `FCNPredictor.predict` from positions "
         "(graph building included) |",
         "|---|---|---|---|---|",
     ]
