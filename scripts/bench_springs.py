@@ -69,8 +69,12 @@ def main(argv=None):
     ap.add_argument("--warmup", type=float, default=1.0)
     ap.add_argument("--strain", type=float, default=0.3)
     ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--phi", type=float, default=REFERENCE["phi"],
+                    help="area fraction (default the reference scene's)")
+    ap.add_argument("--seed", type=int, default=REFERENCE["seed"], help="packing seed")
     ap.add_argument("--out", default=str(ROOT / "docs" / "bench" / "springs.json"))
     a = ap.parse_args(argv)
+    REFERENCE.update(phi=a.phi, seed=a.seed)
     load0 = os.getloadavg()[0]
     warm = Simulator(SimConfig(**REFERENCE, disp_max=1e-3))
     c0 = time.process_time()
@@ -82,6 +86,8 @@ def main(argv=None):
         for label, ov in RULES.items():
             runs[label].append(shear(state, ov, a.strain))
             print(label, runs[label][-1], flush=True)
+    if warm.jammed:
+        print("warning: the warm-up shear-jammed; the rates below are of a jammed sample")
     rows = []
     for label, rs in runs.items():
         row = {"rule": label, **RULES[label], "runs": rs}
@@ -91,7 +97,8 @@ def main(argv=None):
     base = rows[0]["cpu_s_per_strain"]
     for r in rows:
         r["speedup_vs_explicit_cap"] = base / r["cpu_s_per_strain"]
-    out = dict(scene=REFERENCE, warmup=a.warmup, warmup_cpu_s=warm_cpu, strain=a.strain,
+    out = dict(scene=REFERENCE, warmup=a.warmup, warmup_cpu_s=warm_cpu,
+               warmup_jammed=bool(warm.jammed), strain=a.strain,
                repeats=a.repeats, rows=rows, load_before=load0, load_after=os.getloadavg()[0],
                date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                command="python scripts/bench_springs.py " + " ".join(argv or []))
