@@ -298,14 +298,13 @@ def implicit_tangential_stiffness(radii, pairs, dx, dy, r, state, kt, lfdem, h, 
 
 
 @njit(cache=True)
-def implicit_tangential_forces(radii, pairs, dx, dy, r, state, kt, lfdem, h, U, rate, df):
-    """The implicit part ``-h kt ks v_t`` of the tangential force of every sticking contact
-    (scalar along t, on i) for velocities ``U`` at shear rate ``rate``, written to ``df`` (m,);
-    returns its virial ``sum dx (x) df t`` (2x2; stress -sym/V)."""
+def implicit_tangential_virial(radii, pairs, dx, dy, r, state, kt, lfdem, h, U, rate):
+    """Virial ``sum dx (x) f t`` (2x2; stress -sym/V) of the implicit part
+    ``f = -h kt ks v_t`` of the tangential force (on i) of every sticking contact, for
+    velocities ``U`` at shear rate ``rate``."""
     g = np.empty(6)
     S = np.zeros((2, 2))
     for p in range(pairs.shape[0]):
-        df[p] = 0.0
         if state[p] != 2:
             continue
         i = pairs[p, 0]
@@ -315,7 +314,6 @@ def implicit_tangential_forces(radii, pairs, dx, dy, r, state, kt, lfdem, h, U, 
         for a in range(3):
             v += g[a] * U[3 * i + a] + g[3 + a] * U[3 * j + a]
         f = -kt * ks * h * v
-        df[p] = f
         fx = f * g[0]
         fy = f * g[1]
         S[0, 0] += dx[p] * fx

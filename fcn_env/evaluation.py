@@ -137,15 +137,11 @@ def evaluate(model: ForceModel, pl, pos, strain, shift, xi, psi, solver, X0, tar
     sig_H = 1.0 / SIX_PI - 0.5 * (S_H[0, 1] + S_H[1, 0]) / V
     sig_C = -0.5 * (S_C[0, 1] + S_C[1, 0] + S_c[0, 1] + S_c[1, 0]) / V
     if implicit:  # the implicit part of the sticking springs' forces, per unit rate and at 0
-        df = np.empty(len(pairs))
-        for U_k, rate_k in ((U_H, 1.0), (U_C, 0.0)):
-            S_k = contacts.implicit_tangential_forces(radii, pairs, dx, dy, r, b.cstate,
-                                                      model.kt, model.lfdem, spring_h, U_k,
-                                                      rate_k, df)
-            if rate_k:
-                sig_H -= 0.5 * (S_k[0, 1] + S_k[1, 0]) / V
-            else:
-                sig_C -= 0.5 * (S_k[0, 1] + S_k[1, 0]) / V
+        args = (radii, pairs, dx, dy, r, b.cstate, model.kt, model.lfdem, spring_h)
+        S_kH = contacts.implicit_tangential_virial(*args, U_H, 1.0)
+        S_kC = contacts.implicit_tangential_virial(*args, U_C, 0.0)
+        sig_H -= 0.5 * (S_kH[0, 1] + S_kH[1, 0]) / V
+        sig_C -= 0.5 * (S_kC[0, 1] + S_kC[1, 0]) / V
     if model.stress_control:
         gd = (target_stress / SIX_PI - sig_C) / sig_H
     else:
