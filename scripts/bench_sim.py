@@ -347,8 +347,10 @@ def sec_report(args):
          "Regenerate with `python scripts/bench_sim.py all && python scripts/bench_sim.py report`.",
          "",
          "**Provenance.**  Each table below is only as current as its JSON in `docs/bench/` "
-         "(its `_meta` names date and command).  The reference scene, scenes, unused terms, cost "
-         "against N, η_r against disp_max, rheology and hard-case tables were measured before "
+         "(its `_meta` names date and command).  The reference scene's main table is measured "
+         "with the current defaults (implicit springs); its variants and the scenes, unused "
+         "terms, cost against N, η_r against disp_max, rheology and hard-case tables were "
+         "measured before "
          "the LF-DEM contact law (`contact_law`) and the spring time-step cap "
          "(`spring_dt_fraction`) became the defaults, i.e. with F_N = kn·overlap and dt set by "
          "disp_max alone, with explicit springs; the sections written by other scripts name "
