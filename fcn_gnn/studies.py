@@ -17,7 +17,10 @@ Protocol (paper scale, DESIGN.md section 6 and the paper-studies issue):
   old rule, which the cache predates).  Against converged dynamics (docs/convergence.md) at
   phi = 0.76, sigma/sigma0 = 10 it is 3-4 % richer in frictional contacts (FCN fraction 0.748 vs
   0.720, Z_mu 1.75 vs 1.67) and eta_r is 22 % low (115 vs 147), so the studies' rheology panels
-  are labelled as such; the labels stay exact for their configurations.  Steady state after a
+  are labelled as such; the labels stay exact for their configurations.  The studies sampled
+  later (``mu_s``, ``strain``) use the converged default instead (``CONVERGED``: implicit
+  tangential springs, disp_max 2e-3, eta_r within its standard error of the finest runs at
+  phi = 0.76).  Steady state after a
   warm-up strain of 1, a frame every 0.05 of strain.
 * ``phi_sigma``: CLM (F0 = 1), mu_s = 0.5, mu_r = 0; train at phi = 0.70 and 0.80, each at
   sigma/sigma0 = 5, 10, 50, 100; test at phi = 0.70 ... 0.80 at the training stress.
@@ -41,7 +44,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["BASE_SIM", "STEADY", "TRAIN_SEEDS", "TEST_SEEDS", "Condition", "Study", "STUDIES",
+__all__ = ["BASE_SIM", "CONVERGED", "STEADY", "TRAIN_SEEDS", "TEST_SEEDS", "Condition", "Study", "STUDIES",
            "check_disjoint"]
 
 #: SimConfig fields shared by every study condition (a condition overrides some of them)
@@ -50,6 +53,10 @@ __all__ = ["BASE_SIM", "STEADY", "TRAIN_SEEDS", "TEST_SEEDS", "Condition", "Stud
 BASE_SIM = dict(n_particles=400, size_ratio=1.4, stress=10.0, mu_s=0.5, mu_r=0.0,
                 critical_load=1.0, contact_law="lfdem", disp_max=2e-3, spring_dt_fraction=None,
                 springs="explicit")
+#: the simulator's default, converged time stepping (implicit tangential springs, the spring
+#: cap on sticking rolling springs only; docs/convergence.md): the studies sampled after the
+#: implicit springs landed (``mu_s``, ``strain``) use it
+CONVERGED = dict(springs="auto", spring_dt_fraction=1.0)
 #: steady-state sampling: n_frames per start after warmup_strain, one every frame_interval
 STEADY = dict(mode="steady", n_frames=20, warmup_strain=1.0, frame_interval=0.05,
               rheology_interval=0.01)
@@ -188,7 +195,7 @@ STUDIES = {
         groups=tuple(({"stress": s}, [{"phi": 0.70}, {"phi": 0.80}], _PHI_TEST)
                      for s in (10.0, 5.0, 50.0, 100.0))),
     "mu_s": Study(
-        "mu_s", "mu_s", base=dict(critical_load=0.0, mu_r=0.0),
+        "mu_s", "mu_s", base=dict(critical_load=0.0, mu_r=0.0, **CONVERGED),
         groups=(({"phi": 0.70}, [{"mu_s": 0.01}, {"mu_s": 10.0}], _MU_S_TEST),
                 ({"phi": 0.76}, [{"mu_s": 0.01}, {"mu_s": 10.0}], _MU_S_TEST),
                 ({"phi": 0.80}, [{"mu_s": 0.01}, {"mu_s": 0.5}], _MU_S_TEST))),
@@ -197,7 +204,8 @@ STUDIES = {
         groups=(({}, [{"mu_r": 0.0}, {"mu_r": 0.01}],
                  [{"mu_r": m} for m in (0.0, 0.01, 0.05, 0.1, 0.5)]),)),
     "strain": Study(
-        "strain", "strain", base=dict(critical_load=0.0, phi=0.76, mu_s=0.5, mu_r=0.0),
+        "strain", "strain", base=dict(critical_load=0.0, phi=0.76, mu_s=0.5, mu_r=0.0,
+                                      **CONVERGED),
         train_sampling=dict(mode="transient", n_frames=20, target_strain=0.04,
                             rheology_interval=0.01),
         test_sampling=dict(_STRAINS_TRANSIENT),

@@ -54,7 +54,7 @@ from fcn_gnn.studies import STUDIES, Condition, check_disjoint
 
 log = logging.getLogger("fcn_gnn.study")
 
-__all__ = ["StudyError", "run_study", "main", "INPUT_SETS", "job_done"]
+__all__ = ["StudyError", "run_study", "main", "INPUT_SETS", "job_done", "data_keys"]
 
 ROOT = Path(__file__).resolve().parents[1]
 INPUT_SETS = ("paper", "engineered")
@@ -165,14 +165,33 @@ def config_hash(cfg: dict) -> str:
     return hashlib.sha256(json.dumps(c, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def job_done(rows_path: Path, model_dir: Path, test_names, cfg_hash: str | None = None) -> bool:
+def data_keys(conditions) -> dict:
+    """``{condition name: cache key of its data}`` (:func:`fcn_gnn.sample.sampling_key`): what a
+    finished job records, so that a job whose data would now be sampled differently (another
+    time-step rule, another protocol) is run again rather than skipped."""
+    from fcn_gnn.sample import sampling_key
+
+    out = {}
+    for c in conditions:
+        samp = dict(c.sampling)
+        out[c.name] = sampling_key(c.sim_config(), samp.pop("mode"), samp.pop("n_frames"), **samp)
+    return out
+
+
+def job_done(rows_path: Path, model_dir: Path, test_names, cfg_hash: str | None = None,
+             keys: dict | None = None) -> bool:
     """A finished job: rows file readable, covering ``test_names``, made with the config of
-    hash ``cfg_hash`` (if given), and a model folder whose ``model.json`` and weights match the
-    recorded checksums."""
+    hash ``cfg_hash`` (if given) from the data of cache keys ``keys`` (if given: every listed
+    condition recorded with that key), and a model folder whose ``model.json`` and weights
+    match the recorded checksums."""
     try:
         rec = json.loads(Path(rows_path).read_text())
         if cfg_hash is not None and rec.get("config_hash") != cfg_hash:
             return False
+        if keys is not None:
+            have = rec.get("data_keys") or {}
+            if any(have.get(name) != k for name, k in keys.items()):
+                return False
         doc_path = Path(model_dir) / "model.json"
         if rec.get("model_json_sha256") != sha256_file(doc_path):
             return False
@@ -255,16 +274,26 @@ def _train_job(job: dict) -> dict:
     seed = int(cfg.seed)
     c1, w1 = time.process_time(), time.perf_counter()
     chash = config_hash(job["cfg"])
+    # the stamp covers the trainer config and the training data's cache key: a change of
+    # either drops the checkpoints and the model (never resume or reuse across them)
+    train_key = data_keys([train_c])[train_c.name]
+    stamp_val = f"{chash} {train_key}"
     stamp = run_dir / "config_hash"
-    if stamp.is_file() and stamp.read_text().strip() != chash:
+    try:  # a model from an earlier sitting (perhaps committed) records its training data
+        old_key = json.loads(rows_path.read_text()).get("data_keys", {}).get(train_c.name)
+    except (OSError, ValueError, AttributeError):
+        old_key = None
+    stale = stamp.is_file() and stamp.read_text().split() != stamp_val.split()
+    if stale or (old_key is not None and old_key != train_key):
         import shutil
 
-        log.warning("%s/%s: the trainer config changed since the last sitting (hash %s -> %s): "
-                    "training afresh", study, key, stamp.read_text().strip(), chash)
+        log.warning("%s/%s: the trainer config or the training data changed since the last "
+                    "sitting (%s -> %s): training afresh", study, key,
+                    stamp.read_text().strip() if stale else old_key, stamp_val)
         shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
         shutil.rmtree(model_dir, ignore_errors=True)
     run_dir.mkdir(parents=True, exist_ok=True)
-    stamp.write_text(chash + "\n")
+    stamp.write_text(stamp_val + "\n")
     if _model_complete(model_dir):  # trained in an earlier sitting: evaluate only
         from fcn_gnn.predict import FCNPredictor
 
@@ -331,7 +360,8 @@ def _train_job(job: dict) -> dict:
                     "training": {"cpu_s": train_cpu, "wall_s": train_wall},
                     "evaluation": {"cpu_s": eval_cpu, "wall_s": eval_wall},
                     "threads": int(job["threads"])},
-           "model_json_sha256": sha256_file(model_dir / "model.json"), "config_hash": chash}
+           "model_json_sha256": sha256_file(model_dir / "model.json"), "config_hash": chash,
+           "data_keys": data_keys([train_c, *tests])}
     _atomic_json(rows_path, rec)  # written last: marks the job finished
     log.info("%s/%s done: training %.0f CPU-s / %.0f s, evaluation %.0f CPU-s", study, key,
              train_cpu, train_wall, eval_cpu)
@@ -429,7 +459,8 @@ def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
                 key = f"{tc.name}__{i}"
                 mdir, rpath = out / "models" / key, out / "rows" / f"{key}.json"
                 plain = OmegaConf.to_container(cfgs[i], resolve=True)
-                if job_done(rpath, mdir, [c.name for c in tests_ok], config_hash(plain)):
+                if job_done(rpath, mdir, [c.name for c in tests_ok], config_hash(plain),
+                            data_keys([tc, *tests_ok])):
                     skipped.append(key)
                     log.info("%s/%s finished in an earlier sitting: skipped", name, key)
                     continue
