@@ -122,7 +122,29 @@ def test_changed_trainer_config_retrains_instead_of_skipping(tmp_path, cache):
     assert sorted(res["ran_jobs"]) == ["train_phi0.74__engineered", "train_phi0.7__engineered"]
     rec = json.loads((tmp_path / "smoke/rows/train_phi0.7__engineered.json").read_text())
     assert rec["fit"]["epochs_run"] == 2 and rec["fit"]["resumed_from_epoch"] == 0
-    assert "trainer config changed" in (tmp_path / "smoke/study.log").read_text()
+    assert "trainer config or the training data changed" in (tmp_path / "smoke/study.log").read_text()
+
+
+def test_changed_sampling_retrains_even_from_a_committed_model(tmp_path, cache, monkeypatch):
+    """Data sampled another way (here another disp_max, as when the time-step rule changed) have
+    another cache key: the finished job is not skipped and its model is not reused, even with
+    the runs/ folder gone (a fresh checkout holds only the committed models and rows)."""
+    import shutil
+
+    kw = dict(cache_dir=cache, jobs=1, inputs=["engineered"], console=False, overrides=FAST)
+    run_study("smoke", tmp_path, **kw)
+    rows = tmp_path / "smoke/rows/train_phi0.7__engineered.json"
+    old = json.loads(rows.read_text())["data_keys"]
+    assert set(old) == {"train_phi0.7", "test_phi0.7", "test_phi0.74"}
+    smoke = STUDIES["smoke"]
+    monkeypatch.setitem(STUDIES, "smoke", dataclasses.replace(
+        smoke, base={**smoke.base, "disp_max": 1e-3}))
+    shutil.rmtree(tmp_path / "smoke/runs")
+    res = run_study("smoke", tmp_path, **kw)
+    assert sorted(res["ran_jobs"]) == ["train_phi0.74__engineered", "train_phi0.7__engineered"]
+    rec = json.loads(rows.read_text())
+    assert all(rec["data_keys"][k] != old[k] for k in old)
+    assert "reloaded" not in rec["fit"] and rec["fit"]["epochs_run"] == 3
 
 
 def test_interrupted_training_resumes_from_its_checkpoint(tmp_path, cache, monkeypatch):
