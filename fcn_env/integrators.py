@@ -73,9 +73,13 @@ def euler(sim, dt_limit=None, strain_goal=None):
     sim._X0[1] = ev.U_C
     dt_free = sim._timestep(ev, ev.vslip)
     if sim._implicit:  # never step further than the solve assumed
+        if sim._spring_h < dt_free:
+            sim._limit = "spring_h"
         dt_free, sim._spring_h = min(dt_free, sim._spring_h), next_spring_h(
             sim._spring_h, dt_free, sim._spring_h_min)
     dt = _limit_dt(sim, dt_free, ev.shear_rate, dt_limit, strain_goal)
+    if dt < dt_free:
+        sim._limit = "goal"
     b = pl.buf
     contacts.advance_springs(b.cstate, pl.xi, pl.psi, b.slip, b.roll, dt, sim.use_slide,
                              sim.use_roll)

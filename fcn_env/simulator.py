@@ -150,6 +150,13 @@ class Simulator:
         self._jam_t0 = 0.0  # start (time, strain) of the current jamming window
         self._jam_g0 = 0.0
         self.steps = 0
+        #: steps per binding time-step limit since construction (diagnostics, not checkpointed):
+        #: "disp_max" (fastest particle or the shear rate), "disp_max_slip" (fastest sliding
+        #: contact), "normal_mode" (explicit normal springs' stability), "spring_cap" (explicit
+        #: tangential or rolling springs), "spring_h" (implicit springs: the step the solve
+        #: assumed), "goal" (landing on a requested time or strain)
+        self.step_limits: dict[str, int] = {}
+        self._limit = "disp_max"
         self.timings = dict.fromkeys(
             ("neighbors", "contacts", "assembly", "solve", "stress", "integrate"), 0.0)
         self.solver = ResistanceSolver(config.solver, config.refactor_iters, config.solver_rtol)
@@ -342,7 +349,17 @@ class Simulator:
         cap = self._dt_spring
         if self._rolling_cap_only and not self._rolling_spring_sticks():
             cap = np.inf  # every rolling spring at its cap: a constant torque, no stiff mode
-        return min(cfg.disp_max / max(scale, floor), self._dt_stable, cap)
+        dt = min(cfg.disp_max / max(scale, floor), self._dt_stable, cap)
+        # which limit binds (diagnostics: Simulator.step_limits)
+        if dt == cap:
+            self._limit = "spring_cap"
+        elif dt == self._dt_stable:
+            self._limit = "normal_mode"
+        elif scale == vslip and vslip > max(vmax, floor):
+            self._limit = "disp_max_slip"
+        else:
+            self._limit = "disp_max"
+        return dt
 
     def _rolling_spring_sticks(self) -> bool:
         """Whether some frictional contact's rolling spring is stretched and below its Coulomb
@@ -366,6 +383,7 @@ class Simulator:
         cfg = self.config
         ev, dt = self._integrate(self, dt_limit, strain_goal)
         self.steps += 1
+        self.step_limits[self._limit] = self.step_limits.get(self._limit, 0) + 1
         self.shear_rate = ev.shear_rate
         # shear jamming: over a window of time long enough to shear by jam_strain at the
         # threshold rate jam_rate * stress, the mean shear rate stayed below that threshold.

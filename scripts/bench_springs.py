@@ -61,7 +61,9 @@ def shear(state, overrides, strain):
     steps = sim.steps - n0
     return dict(cpu_s_per_strain=cpu / dg, steps_per_strain=steps / dg,
                 factors_per_step=(sim.solver.n_factor - f0) / max(steps, 1),
-                eta_g=sim.target_stress * (sim.time - t0) / dg)
+                eta_g=sim.target_stress * (sim.time - t0) / dg,
+                # share of the steps each time-step limit bound (Simulator.step_limits)
+                step_limits={k: v / max(steps, 1) for k, v in sorted(sim.step_limits.items())})
 
 
 def main(argv=None):
@@ -72,6 +74,8 @@ def main(argv=None):
     ap.add_argument("--phi", type=float, default=REFERENCE["phi"],
                     help="area fraction (default the reference scene's)")
     ap.add_argument("--seed", type=int, default=REFERENCE["seed"], help="packing seed")
+    ap.add_argument("--only", default=None,
+                    help="regular expression: run only the rules whose label matches")
     ap.add_argument("--out", default=str(ROOT / "docs" / "bench" / "springs.json"))
     a = ap.parse_args(argv)
     REFERENCE.update(phi=a.phi, seed=a.seed)
@@ -81,16 +85,19 @@ def main(argv=None):
     warm.advance(strain=a.warmup)
     warm_cpu = time.process_time() - c0
     state = warm.state_dict()
-    runs = {k: [] for k in RULES}
+    import re
+
+    rules = {k: v for k, v in RULES.items() if a.only is None or re.search(a.only, k)}
+    runs = {k: [] for k in rules}
     for _ in range(a.repeats):
-        for label, ov in RULES.items():
+        for label, ov in rules.items():
             runs[label].append(shear(state, ov, a.strain))
             print(label, runs[label][-1], flush=True)
     if warm.jammed:
         print("warning: the warm-up shear-jammed; the rates below are of a jammed sample")
     rows = []
     for label, rs in runs.items():
-        row = {"rule": label, **RULES[label], "runs": rs}
+        row = {"rule": label, **rules[label], "runs": rs}
         for key in ("cpu_s_per_strain", "steps_per_strain", "factors_per_step", "eta_g"):
             row[key] = float(np.median([r[key] for r in rs]))
         rows.append(row)

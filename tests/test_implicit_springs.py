@@ -210,3 +210,26 @@ def test_step_never_exceeds_the_assumed_step_and_follows_the_ladder():
         grew += sim._spring_h > h
         shrank += sim._spring_h < h
     assert grew > 0 and shrank > 0  # the ladder is exercised both ways
+
+
+def test_step_limits_name_the_binding_limit(sheared_state):
+    """Simulator.step_limits counts each step under the limit that set its dt: with the explicit
+    spring cap at phi = 0.78 the cap binds most steps; with implicit springs (mu_r = 0) the cap
+    never binds; every step is counted once, and the last step of advance(strain=...) lands on
+    the goal."""
+    def run(**kw):
+        base = dict(n_particles=100, phi=0.78, stress=10.0, seed=3, mu_s=0.5, critical_load=1.0)
+        sim = Simulator(SimConfig(**base, disp_max=2e-3, **kw))
+        sim.load_state_dict({**sheared_state, "simulator": {
+            **sheared_state["simulator"], "config": json.dumps(sim.config.to_dict())}})
+        sim.advance(strain=0.01)
+        return sim, sim.steps - sheared_state["simulator"]["steps"]
+
+    cap, n_cap = run(springs="explicit", spring_dt_fraction=1.0)
+    imp, n_imp = run(springs="implicit")
+    assert sum(cap.step_limits.values()) == n_cap and sum(imp.step_limits.values()) == n_imp
+    assert cap.step_limits.get("spring_cap", 0) > 0.5 * n_cap
+    assert "spring_cap" not in imp.step_limits
+    assert imp.step_limits.get("goal", 0) >= 1
+    assert set(imp.step_limits) <= {"disp_max", "disp_max_slip", "normal_mode", "spring_h",
+                                    "goal"}
