@@ -61,6 +61,23 @@ DISP_MAX = (4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4)
 SEEDS = (11, 12, 13)
 
 
+#: what the runs near jamming show (their numbers are in the table above; the step-limit
+#: measurements in docs/benchmarks.md, python scripts/bench_step_limits.py)
+NEAR_JAMMING = (
+    "**Near jamming (φ = 0.80).**  At σ/σ0 = 10 two of three starts shear-jam under every "
+    "converged scheme and at every disp_max tried (which starts jam changes with the step: the "
+    "dynamics are chaotic), so at N = 400 a steady η_r exists only for the start that keeps "
+    "flowing, and the table's η_g there is one start's value, without an error bar.  At σ/σ0 = "
+    "100 all three starts jam.  The old uncapped rule keeps every start flowing: coarse steps "
+    "fluidise the sample.  With implicit springs the step near jamming is set by the slip speed "
+    "of sliding contacts (`Simulator.step_limits`: the slip limit and the implicit step's rung "
+    "bind more than 95 % of the steps, the fastest particle the rest), and that speed grows with the "
+    "step: halving disp_max from 2e-3 to 5e-4 cuts the CPU time per strain instead of doubling "
+    "it (docs/benchmarks.md, `python scripts/bench_step_limits.py`, and the CPU-s/strain "
+    "column above).  Near jamming use disp_max = 5e-4: it is the cheapest of the values tried "
+    "there and the finest.  The default (2e-3) is converged at φ = 0.76.")
+
+
 def run_path(scene, integrator, dm, seed, frac=None) -> Path:
     cap = "" if frac is None else f"_cap{frac:g}"
     return OUT / f"{scene}_{integrator}_dm{dm:g}{cap}_seed{seed}.json"
@@ -298,6 +315,7 @@ def cmd_report(a):
             f"{f(r['sliding_fraction'], r['sliding_fraction_se'])} | "
             f"{r.get('eta_g_rel_to_finest', float('nan')):.3f} | "
             f"{r['spring_bound_fraction'] or 0:.2f} | {f(r['cpu_per_strain'], None, '{:.1f}')} |")
+    lines += ["", NEAR_JAMMING]
     (ROOT / "docs" / "convergence.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     try:
