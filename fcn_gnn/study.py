@@ -349,8 +349,11 @@ def _train_job(job: dict) -> dict:
             rows.append(r)
         rheo[c.name] = {"role": "test", "params": c.params(param), "jammed": bool(jammed),
                         "jammed_starts": n_j, "starts": n, **rheology_by_start(g)}
-    rheo[train_c.name] = {"role": "train", "params": tp, "jammed": False,
-                          **rheology_by_start(graphs)}
+    # a training condition trains on the frames its starts reached before any shear-jammed;
+    # how many jammed is recorded as for a test condition
+    t_jam, t_nj, t_n = _jammed(train_paths)
+    rheo[train_c.name] = {"role": "train", "params": tp, "jammed": bool(t_jam),
+                          "jammed_starts": t_nj, "starts": t_n, **rheology_by_start(graphs)}
     eval_cpu, eval_wall = time.process_time() - c2, time.perf_counter() - w2
     rec = {"study": study, "train": train_c.name, "inputs": inputs,
            "model_config": job["model_config"],
