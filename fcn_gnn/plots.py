@@ -239,6 +239,7 @@ def study_rheology(rheology: dict, param: str, groups, path) -> Path:
     Figs. 3, 5, 7, 9); jammed conditions as open markers."""
     fig, axes = _figure(12.0, 3.5, 3)
     groups = list(groups) or [("all", {})]
+    any_jam = False
     for gi, (lab, fixed) in enumerate(groups):
         pts = {}
         for e in rheology.values():
@@ -258,9 +259,11 @@ def study_rheology(rheology: dict, param: str, groups, path) -> Path:
                         yerr=[e.get(f"{key}_err") or 0.0 for _, e in sel], marker="o",
                         capsize=3, color=f"C{gi}", label=lab)
             jam = [(x, e[key]) for x, e in sel if e.get("jammed")]
-            if jam:
+            if jam:  # labelled once, in the first panel's legend
+                first = key == "eta_r" and not any_jam
                 ax.scatter(*zip(*jam, strict=True), s=80, facecolors="none", edgecolors="r",
-                           zorder=3)
+                           zorder=3, label="≥ half the starts jammed" if first else None)
+                any_jam = any_jam or first
             _xscale(ax, xs)
             ax.set_xlabel(param)
             ax.set_ylabel(label)
