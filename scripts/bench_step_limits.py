@@ -117,8 +117,8 @@ def main(argv=None):
         runs += [(dm, False) for dm in (5e-4, 1e-3, 2e-3)]
     for dm, slip in runs:
         rows.append(shear(state, dm, a.strain, slip))
-        print({k: (round(v, 4) if isinstance(v, float) else v) for k, v in rows[-1].items()},
-              flush=True)
+        print({k: (float(f"{v:.4g}") if isinstance(v, float) else v)
+               for k, v in rows[-1].items()}, flush=True)
     out = dict(scene=SCENE, warm=warm, strain=a.strain, rows=rows, load_before=load0,
                load_after=os.getloadavg()[0],
                date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
