@@ -74,8 +74,10 @@ NEAR_JAMMING = (
     "bind more than 95 % of the steps, the fastest particle the rest), and that speed grows with the "
     "step: halving disp_max from 2e-3 to 5e-4 cuts the CPU time per strain instead of doubling "
     "it (docs/benchmarks.md, `python scripts/bench_step_limits.py`, and the CPU-s/strain "
-    "column above).  Near jamming use disp_max = 5e-4: it is the cheapest of the values tried "
-    "there and the finest.  The default (2e-3) is converged at φ = 0.76.")
+    "column above).  Near jamming use disp_max = 5e-4: the cheapest of the values tried there "
+    "(2.5e-4 costs more again) and, over one window from one state, within 4 % of 2.5e-4 in "
+    "η_g where 1e-3 and 2e-3 are 18-21 % below it.  The default (2e-3) is converged at "
+    "φ = 0.76.")
 
 
 def run_path(scene, integrator, dm, seed, frac=None) -> Path:
