@@ -255,6 +255,13 @@ def _train_job(job: dict) -> dict:
     train_paths = _paths(train_c, job["cache_dir"], True)
     graphs = _graphs(train_c, train_paths, load_kw)
     if len(graphs) < 2:
+        t_jam, t_nj, t_n = _jammed(train_paths)
+        if t_n and t_nj == t_n:  # every start shear-jammed: a result to report, not an error
+            log.warning("%s/%s: all %d starts of training condition %s shear-jammed (%d "
+                        "frames): no model", study, key, t_n, train_c.name, len(graphs))
+            return {"untrainable": {"train": train_c.name, "inputs": inputs,
+                                    "jammed_starts": t_nj, "starts": t_n,
+                                    "frames": len(graphs)}}
         raise StudyError(f"{study}: training condition {train_c.name} has {len(graphs)} frames "
                          f"(its runs shear-jammed?): cannot train")
     tr, va = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,
@@ -478,8 +485,7 @@ def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
         log.info("%d training jobs (%d at a time, %d torch threads each)", len(todo),
                  min(jobs, len(todo)), threads)
         if jobs == 1 or len(todo) == 1:
-            for j in todo:
-                _train_job(j)
+            results = [_train_job(j) for j in todo]
         else:
             import warnings
 
@@ -487,8 +493,13 @@ def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
 
             with warnings.catch_warnings():  # loky's note on workers it recycles: noise here
                 warnings.filterwarnings("ignore", message="A worker stopped while some jobs")
-                Parallel(n_jobs=min(jobs, len(todo)))(delayed(_train_job)(j) for j in todo)
+                results = Parallel(n_jobs=min(jobs, len(todo)))(
+                    delayed(_train_job)(j) for j in todo)
+    else:
+        results = []
     jobs_wall = time.perf_counter() - t0
+    # training conditions whose every start shear-jammed: no model, reported in cost.json
+    untrainable = [r["untrainable"] for r in results if isinstance(r, dict) and "untrainable" in r]
 
     # ---- report (every finished job of the study, this sitting's and earlier ones)
     summary = write_outputs(name, out)
@@ -496,11 +507,12 @@ def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
                "wall_s": time.perf_counter() - t_start,
                "runner_cpu_s": time.process_time() - c_start, "sampling": samp,
                "jobs_run": [j["key"] for j in todo], "jobs_skipped": skipped,
+               "untrainable": untrainable,
                "jobs_wall_s": jobs_wall, "jobs": jobs, "threads": threads}
     cost = _write_cost(name, out, sitting, cache_dir)
     log.info("study %s: %d rows in %s (%.0f s this sitting)", name, len(summary),
              out / "summary.json", sitting["wall_s"])
-    return {"rows": summary, "cost": cost, "skipped_jobs": skipped,
+    return {"rows": summary, "cost": cost, "skipped_jobs": skipped, "untrainable": untrainable,
             "ran_jobs": [j["key"] for j in todo], "missing_data": missing}
 
 

@@ -332,3 +332,32 @@ def test_strain_test_conditions_select_their_frames_from_shared_runs(tmp_path):
     np.testing.assert_allclose([g.strain.item() for g in gb], [0.03, 0.04, 0.05] * 2, atol=1e-9)
     assert len({int(g.packing_seed.item()) for g in gb}) == 2  # two independent starts
     assert study_mod._jammed(pa) == (False, 0, 2)
+
+
+def test_training_condition_whose_starts_all_jammed_is_reported(tmp_path, cache, monkeypatch):
+    """A training condition whose every start shear-jammed before its first frame has no
+    model: the runner reports it (result and cost.json) and finishes the other jobs."""
+    real_graphs, real_jammed = study_mod._graphs, study_mod._jammed
+    monkeypatch.setattr(study_mod, "_graphs", lambda c, p, kw: [] if c.name == "train_phi0.74"
+                        else real_graphs(c, p, kw))
+
+    def jammed(paths):
+        # the training condition's runs: every start jammed
+        return (True, len(paths), len(paths)) if jam_paths == list(map(str, paths)) \
+            else real_jammed(paths)
+
+    c = next(c for c in STUDIES["smoke"].conditions() if c.name == "train_phi0.74")
+    from fcn_gnn.sample import run_path
+
+    samp = dict(c.sampling)
+    mode, n = samp.pop("mode"), samp.pop("n_frames")
+    jam_paths = [str(run_path(cache, c.sim_config(), mode, n, s, **samp)) for s in c.seeds]
+    monkeypatch.setattr(study_mod, "_jammed", jammed)
+    res = run_study("smoke", tmp_path, cache, jobs=1, inputs=["paper"], overrides=FAST,
+                    console=False)
+    assert res["untrainable"] == [{"train": "train_phi0.74", "inputs": "paper",
+                                   "jammed_starts": 4, "starts": 4, "frames": 0}]
+    assert {r["train"]["phi"] for r in res["rows"]} == {0.7}  # the other job finished
+    cost = json.loads((tmp_path / "smoke" / "cost.json").read_text())
+    assert cost["sittings"][-1]["untrainable"] == res["untrainable"]
+    assert "shear-jammed" in (tmp_path / "smoke" / "study.log").read_text()
