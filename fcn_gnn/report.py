@@ -283,6 +283,16 @@ def write_studies_doc(results_dir: Path, doc_path: Path, studies) -> Path:
                 parts.append(f"| simulation CPU of the study's data (run files' metadata) | "
                              f"{c['data_cpu_s']:.0f} | – |")
             parts.append("")
+            # training conditions without a model: every start shear-jammed (latest sitting
+            # that tried them)
+            unt = {}
+            for sit in c.get("sittings", []):
+                for u in sit.get("untrainable", []):
+                    unt[u["train"]] = u
+            for u in unt.values():
+                parts.append(f"Training condition `{u['train']}`: all {u['starts']} starts "
+                             f"shear-jammed ({u['frames']} frames), so it has no model and no "
+                             "rows.\n")
     bench = results_dir / "bench_parallel.json"
     if bench.is_file():
         b = json.loads(bench.read_text())
