@@ -101,6 +101,13 @@ class Condition:
             out["noise_sigma"] = float(self.sampling["noise_sigma"])
         return out
 
+    def data_key(self) -> str:
+        """Cache key of the condition's data (:func:`fcn_gnn.sample.sampling_key`)."""
+        from fcn_gnn.sample import sampling_key
+
+        samp = dict(self.sampling)
+        return sampling_key(self.sim_config(), samp.pop("mode"), samp.pop("n_frames"), **samp)
+
     def sim_config(self, seed: int = 0):
         from fcn_env import SimConfig
 
@@ -246,12 +253,9 @@ def sample_conditions(conditions, cache_dir, workers: int = 2, log=print) -> lis
     ``[(condition name, seed, path, CPU seconds)]``; cached runs cost ~0 CPU seconds."""
     from joblib import Parallel, delayed
 
-    from fcn_gnn.sample import sampling_key
-
     jobs, seen = [], set()
     for c in conditions:  # conditions that share their data (same cache key) share the jobs
-        samp = dict(c.sampling)
-        key = sampling_key(c.sim_config(), samp.pop("mode"), samp.pop("n_frames"), **samp)
+        key = c.data_key()
         for s in c.seeds:
             if (key, s) not in seen:
                 seen.add((key, s))

@@ -169,13 +169,7 @@ def data_keys(conditions) -> dict:
     """``{condition name: cache key of its data}`` (:func:`fcn_gnn.sample.sampling_key`): what a
     finished job records, so that a job whose data would now be sampled differently (another
     time-step rule, another protocol) is run again rather than skipped."""
-    from fcn_gnn.sample import sampling_key
-
-    out = {}
-    for c in conditions:
-        samp = dict(c.sampling)
-        out[c.name] = sampling_key(c.sim_config(), samp.pop("mode"), samp.pop("n_frames"), **samp)
-    return out
+    return {c.name: c.data_key() for c in conditions}
 
 
 def job_done(rows_path: Path, model_dir: Path, test_names, cfg_hash: str | None = None,

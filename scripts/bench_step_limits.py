@@ -34,9 +34,11 @@ from fcn_env import SimConfig, Simulator  # noqa: E402
 from fcn_env.fileio import atomic_write_text  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENE = dict(n_particles=400, phi=0.80, stress=10.0, mu_s=0.5, mu_r=0.0, critical_load=1.0,
-             kn=10_000.0, kt_ratio=0.5, lub_delta=1e-3, lub_max_gap=0.5, integrator="euler",
-             seed=12)
+sys.path.insert(0, str(ROOT / "scripts"))
+from bench_springs import REFERENCE  # noqa: E402
+
+#: bench_springs' reference scene at phi = 0.80, packing seed 12
+SCENE = {**REFERENCE, "phi": 0.80, "seed": 12}
 
 
 def warm_state(warmup: float, cache: Path) -> tuple[dict, dict]:
