@@ -12,16 +12,14 @@ follows from it: changing a value below orphans the data sampled so far.
 
 Protocol (paper scale, DESIGN.md section 6 and the paper-studies issue):
 
-* N = 400, bidisperse 1 : 1.4, LF-DEM contact law, ``disp_max = 2e-3`` with explicit springs
-  and without the spring time-step cap (``springs="explicit"``, ``spring_dt_fraction=None``: the
-  old rule, which the cache predates).  Against converged dynamics (docs/convergence.md) at
-  phi = 0.76, sigma/sigma0 = 10 it is 3-4 % richer in frictional contacts (FCN fraction 0.748 vs
-  0.720, Z_mu 1.75 vs 1.67) and eta_r is 22 % low (115 vs 147), so the studies' rheology panels
-  are labelled as such; the labels stay exact for their configurations.  The studies sampled
-  later (``mu_s``, ``strain``) use the converged default instead (``CONVERGED``: implicit
-  tangential springs, disp_max 2e-3, eta_r within its standard error of the finest runs at
-  phi = 0.76).  Steady state after a
-  warm-up strain of 1, a frame every 0.05 of strain.
+* N = 400, bidisperse 1 : 1.4, LF-DEM contact law, the simulator's converged default time
+  stepping (``CONVERGED``: implicit tangential springs, ``disp_max = 2e-3``; eta_r within its
+  standard error of the finest runs at phi = 0.76, docs/convergence.md).  Until 2026-12-15
+  ``phi_sigma`` and ``mu_r`` were sampled with the old rule (explicit springs without the
+  spring time-step cap), 3-4 % richer in frictional contacts and with eta_r 22 % low at
+  phi = 0.76, sigma/sigma0 = 10; their data now carry other cache keys, so the runner samples
+  and trains them again (a finished job records the keys of its data).  Steady state after a warm-up strain of 1,
+  a frame every 0.05 of strain.
 * ``phi_sigma``: CLM (F0 = 1), mu_s = 0.5, mu_r = 0; train at phi = 0.70 and 0.80, each at
   sigma/sigma0 = 5, 10, 50, 100; test at phi = 0.70 ... 0.80 at the training stress.
 * ``mu_s``: rate-independent (F0 = 0), sigma/sigma0 = 10; train at mu_s = 0.01 at phi = 0.70,
@@ -47,16 +45,12 @@ from dataclasses import dataclass, field
 __all__ = ["BASE_SIM", "CONVERGED", "STEADY", "TRAIN_SEEDS", "TEST_SEEDS", "Condition", "Study", "STUDIES",
            "check_disjoint"]
 
-#: SimConfig fields shared by every study condition (a condition overrides some of them)
-#: (springs="explicit" is the legacy value: it hashes as if absent, so the cache keys of the data
-#: sampled before the implicit springs existed stay valid)
-BASE_SIM = dict(n_particles=400, size_ratio=1.4, stress=10.0, mu_s=0.5, mu_r=0.0,
-                critical_load=1.0, contact_law="lfdem", disp_max=2e-3, spring_dt_fraction=None,
-                springs="explicit")
 #: the simulator's default, converged time stepping (implicit tangential springs, the spring
-#: cap on sticking rolling springs only; docs/convergence.md): the studies sampled after the
-#: implicit springs landed (``mu_s``, ``strain``) use it
+#: cap on sticking rolling springs only; docs/convergence.md)
 CONVERGED = dict(springs="auto", spring_dt_fraction=1.0)
+#: SimConfig fields shared by every study condition (a condition overrides some of them)
+BASE_SIM = dict(n_particles=400, size_ratio=1.4, stress=10.0, mu_s=0.5, mu_r=0.0,
+                critical_load=1.0, contact_law="lfdem", disp_max=2e-3, **CONVERGED)
 #: steady-state sampling: n_frames per start after warmup_strain, one every frame_interval
 STEADY = dict(mode="steady", n_frames=20, warmup_strain=1.0, frame_interval=0.05,
               rheology_interval=0.01)
@@ -202,7 +196,7 @@ STUDIES = {
         groups=tuple(({"stress": s}, [{"phi": 0.70}, {"phi": 0.80}], _PHI_TEST)
                      for s in (10.0, 5.0, 50.0, 100.0))),
     "mu_s": Study(
-        "mu_s", "mu_s", base=dict(critical_load=0.0, mu_r=0.0, **CONVERGED),
+        "mu_s", "mu_s", base=dict(critical_load=0.0, mu_r=0.0),
         groups=(({"phi": 0.70}, [{"mu_s": 0.01}, {"mu_s": 10.0}], _MU_S_TEST),
                 ({"phi": 0.76}, [{"mu_s": 0.01}, {"mu_s": 10.0}], _MU_S_TEST),
                 ({"phi": 0.80}, [{"mu_s": 0.01}, {"mu_s": 0.5}], _MU_S_TEST))),
@@ -211,8 +205,7 @@ STUDIES = {
         groups=(({}, [{"mu_r": 0.0}, {"mu_r": 0.01}],
                  [{"mu_r": m} for m in (0.0, 0.01, 0.05, 0.1, 0.5)]),)),
     "strain": Study(
-        "strain", "strain", base=dict(critical_load=0.0, phi=0.76, mu_s=0.5, mu_r=0.0,
-                                      **CONVERGED),
+        "strain", "strain", base=dict(critical_load=0.0, phi=0.76, mu_s=0.5, mu_r=0.0),
         train_sampling=dict(mode="transient", n_frames=20, target_strain=0.04,
                             rheology_interval=0.01),
         test_sampling=dict(_STRAINS_TRANSIENT),

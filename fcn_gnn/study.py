@@ -253,6 +253,11 @@ def _train_job(job: dict) -> dict:
         if t_n and t_nj == t_n:  # every start shear-jammed: a result to report, not an error
             log.warning("%s/%s: all %d starts of training condition %s shear-jammed (%d "
                         "frames): no model", study, key, t_n, train_c.name, len(graphs))
+            import shutil
+
+            # a model and rows of an earlier sampling of this condition are stale now
+            rows_path.unlink(missing_ok=True)
+            shutil.rmtree(model_dir, ignore_errors=True)
             return {"untrainable": {"train": train_c.name, "inputs": inputs,
                                     "jammed_starts": t_nj, "starts": t_n,
                                     "frames": len(graphs)}}
@@ -511,15 +516,24 @@ def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
 
 
 def _records(name: str, out: Path) -> list:
-    """Rows files of the jobs the study defines now, in the study's order."""
+    """Rows files of the jobs the study defines now, in the study's order; a job whose
+    training data were sampled under another definition (its recorded cache key is not the
+    condition's key now: another time-step rule, another protocol) is left out until the
+    runner has done it again, so a summary never mixes two sampling rules."""
     study = STUDIES[name]
     recs = []
     for _, trains, _ in study.group_conditions():
         for tc in trains:
             for i in INPUT_SETS:
                 p = out / "rows" / f"{tc.name}__{i}.json"
-                if p.is_file():
-                    recs.append(json.loads(p.read_text()))
+                if not p.is_file():
+                    continue
+                rec = json.loads(p.read_text())
+                if (rec.get("data_keys") or {}).get(tc.name) != tc.data_key():
+                    log.info("%s: rows of %s__%s are from data of another sampling: left out "
+                             "of the summary until the job runs again", name, tc.name, i)
+                    continue
+                recs.append(rec)
     return recs
 
 
