@@ -584,6 +584,28 @@ def _done(job) -> bool:
 
 
 # ---------------------------------------------------------------------------- the studies
+def _data_keys(obj) -> list:
+    """Sorted ``condition name=cache key`` of every :class:`~fcn_gnn.studies.Condition` in a
+    job's arguments (nested dicts, lists, tuples): part of the job's hash, so a job whose data
+    would now be sampled differently (another time-step rule, another protocol) runs again."""
+    from fcn_gnn.studies import Condition
+
+    found = set()
+
+    def walk(o):
+        if isinstance(o, Condition):
+            found.add(f"{o.name}={o.data_key()}")
+        elif isinstance(o, dict):
+            for v in o.values():
+                walk(v)
+        elif isinstance(o, (list, tuple)):
+            for v in o:
+                walk(v)
+
+    walk(obj)
+    return sorted(found)
+
+
 def _jobs(study, scale, out, cache_dir, overrides=()) -> list:
     from fcn_gnn.study import config_hash
 
@@ -600,7 +622,8 @@ def _jobs(study, scale, out, cache_dir, overrides=()) -> list:
                      "run_dir": str(out / "runs" / key),
                      "rows_path": str(out / "rows" / f"{key}.json"),
                      "hash": config_hash({**c, "_job": {k: str(v) for k, v in kw.items()
-                                                        if k != "spec"}})})
+                                                        if k != "spec"},
+                                          "_data": _data_keys(kw)})})
 
     if study in ("noise", "edges"):
         sp = specs.spec("noise", scale)

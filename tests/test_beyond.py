@@ -261,3 +261,29 @@ def test_doc_is_generated_from_the_summaries(smoke, tmp_path):
     assert f"| 0.01 | {r['prevalence']:.3f} |" in doc and f"{r['mcc']:.3f} [{lo:.3f}, {hi:.3f}]" in doc
     assert "mcc_vs_noise.png" in doc and "| N | simulator CPU-s per unit strain" in doc
     assert "Not run yet" not in doc
+
+
+def test_changed_sampling_of_a_spec_condition_reruns_the_job(tmp_path, monkeypatch):
+    """The job hash covers the cache keys of the data a job reads: another time-step rule for
+    the noise study's training condition gives every noise job a new hash (it runs again),
+    while an unchanged spec gives the same hashes."""
+    import dataclasses
+
+    from fcn_gnn import beyond_specs
+
+    def hashes():
+        return {j["key"]: j["hash"] for j in beyond._jobs("noise", "smoke", tmp_path, tmp_path)}
+
+    before = hashes()
+    assert hashes() == before
+    real = beyond_specs.spec
+
+    def changed(study, scale="full"):
+        sp = dict(real(study, scale))
+        sp["train"] = dataclasses.replace(sp["train"], sim={**sp["train"].sim, "disp_max": 1e-3})
+        return sp
+
+    monkeypatch.setattr(beyond_specs, "spec", changed)
+    after = hashes()
+    assert after.keys() == before.keys()
+    assert all(after[k] != before[k] for k in before)
