@@ -105,35 +105,56 @@ def _set_rng_state(st: dict) -> None:
         torch.cuda.set_rng_state_all(st["cuda"])
 
 
-def _loader(graphs, batch_size, shuffle, seed=0):
-    from torch_geometric.loader import DataLoader
-
-    gen = torch.Generator()
-    gen.manual_seed(int(seed))
-    return DataLoader(list(graphs), batch_size=batch_size, shuffle=shuffle, generator=gen)
+def _batches(graphs, batch_size, shuffle, seed=0):
+    """Mini-batches of ``graphs`` as ``(x, edge_index, edge_attr, y, batch, num_graphs)``,
+    made by concatenating only the tensors the loop reads (``edge_index`` offset by the nodes
+    before it; ``batch`` = graph index of every node).  The order is that of PyG's
+    ``DataLoader(shuffle=shuffle, generator=torch.Generator().manual_seed(seed))`` (its base
+    seed, then one ``torch.randperm`` per epoch; a test compares the two), so the model sees the same batches as it would through
+    PyG's collation, which also copies every other attribute of every graph (~5 % of an
+    epoch at N = 400) and is not needed here."""
+    graphs = list(graphs)
+    n = len(graphs)
+    if shuffle:
+        gen = torch.Generator()
+        gen.manual_seed(int(seed))
+        # torch's DataLoader first draws its workers' base seed from the generator
+        torch.empty((), dtype=torch.int64).random_(generator=gen)
+        order = torch.randperm(n, generator=gen).tolist()
+    else:
+        order = list(range(n))
+    for s in range(0, n, int(batch_size)):
+        chunk = [graphs[i] for i in order[s:s + int(batch_size)]]
+        sizes = torch.tensor([int(g.x.shape[0]) for g in chunk])
+        offsets = torch.cumsum(sizes, 0) - sizes
+        x = torch.cat([g.x for g in chunk])
+        ei = torch.cat([g.edge_index + int(o) for g, o in zip(chunk, offsets, strict=True)], 1)
+        ea = torch.cat([g.edge_attr for g in chunk])
+        y = torch.cat([g.y for g in chunk])
+        yield x, ei, ea, y, torch.repeat_interleave(torch.arange(len(chunk)), sizes), len(chunk)
 
 
 def run_epoch(model, graphs, device, loss_fn, optimizer=None, batch_size=16, seed=0):
-    """One pass; trains when ``optimizer`` is given.  Returns (mean loss per node, accuracy)."""
+    """One pass; trains when ``optimizer`` is given (batches in a fresh order drawn from
+    ``seed``).  Returns (mean loss per node, mean accuracy per graph)."""
     train = optimizer is not None
     model.train(train)
     tot_loss, tot_nodes, accs = 0.0, 0, []
-    for batch in _loader(graphs, batch_size, shuffle=train, seed=seed):
-        batch = batch.to(device)
+    for x, ei, ea, y, bvec, n_g in _batches(graphs, batch_size, shuffle=train, seed=seed):
+        x, ei, ea, y, bvec = (t.to(device) for t in (x, ei, ea, y, bvec))
         with torch.set_grad_enabled(train):
-            logits = model(batch.x, batch.edge_index, batch.edge_attr)
-            loss = loss_fn(logits, batch.y)
+            logits = model(x, ei, ea)
+            loss = loss_fn(logits, y)
             if train:
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 optimizer.step()
-        n = batch.y.numel()
+        n = y.numel()
         tot_loss += float(loss.detach()) * n
         tot_nodes += n
-        correct = ((logits.detach() > 0).float() == batch.y).float()
-        per_graph = torch.zeros(batch.num_graphs, device=device).index_add_(
-            0, batch.batch, correct)
-        counts = torch.bincount(batch.batch, minlength=batch.num_graphs).clamp_min(1)
+        correct = ((logits.detach() > 0).float() == y).float()
+        per_graph = torch.zeros(n_g, device=device).index_add_(0, bvec, correct)
+        counts = torch.bincount(bvec, minlength=n_g).clamp_min(1)
         accs.append((per_graph / counts).cpu())
     return tot_loss / max(tot_nodes, 1), float(torch.cat(accs).mean()) if accs else math.nan
 

@@ -89,7 +89,7 @@ class TrainerConfig:
     optimizer: dict[str, Any] = field(
         default_factory=lambda: {"_target_": "torch.optim.Adam", "lr": 0.005})
     batch_size: int = 16
-    eval_batch_size: int = 64
+    eval_batch_size: int = 8
     device: str = "auto"
     deterministic: bool = True
     num_threads: int | None = None

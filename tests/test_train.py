@@ -335,3 +335,37 @@ def test_inference_predictions_match_checkpoint(tmp_path, cache):
     assert m["accuracy"] == pytest.approx(
         res["metrics"]["conditions"]["val"]["models"]["deepgcn"]["accuracy"])
     assert np.isfinite(res["inference_graphs_per_s"])
+
+
+def test_loop_batches_equal_pyg_collation():
+    """The loop's own batching (``fcn_gnn.fit._batches``) gives, batch by batch, the tensors
+    and the graph order PyG's DataLoader gives with the same generator seed (graphs of
+    different sizes, shuffled and in order)."""
+    from torch_geometric.data import Data
+    from torch_geometric.loader import DataLoader
+
+    from fcn_gnn.fit import _batches
+
+    rng = np.random.default_rng(3)
+    graphs = []
+    for k in range(11):
+        n, e = 5 + k, 7 + 2 * k
+        graphs.append(Data(x=torch.tensor(rng.random((n, 2)), dtype=torch.float32),
+                           edge_index=torch.tensor(rng.integers(0, n, (2, e))),
+                           edge_attr=torch.tensor(rng.random((e, 3)), dtype=torch.float32),
+                           y=torch.tensor(rng.random(n) > 0.5, dtype=torch.float32),
+                           tag=torch.tensor([k])))
+    for shuffle, seed in ((True, 5), (True, 6), (False, 0)):
+        gen = torch.Generator()
+        gen.manual_seed(seed)
+        ref = list(DataLoader(graphs, batch_size=4, shuffle=shuffle, generator=gen))
+        got = list(_batches(graphs, 4, shuffle, seed))
+        assert len(got) == len(ref) == 3
+        for (x, ei, ea, y, bvec, n_g), b in zip(got, ref, strict=True):
+            assert n_g == b.num_graphs
+            for mine, theirs in ((x, b.x), (ei, b.edge_index), (ea, b.edge_attr), (y, b.y),
+                                 (bvec, b.batch)):
+                assert torch.equal(mine, theirs)
+    orders = [[int(t) for t in b.tag] for b in DataLoader(graphs, 4, shuffle=True,
+                                                          generator=torch.Generator())]
+    assert sorted(sum(orders, [])) == list(range(11))

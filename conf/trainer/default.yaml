@@ -6,7 +6,7 @@ optimizer:
   lr: 0.005
   weight_decay: 0.0
 batch_size: 16
-eval_batch_size: 64
+eval_batch_size: 8     # validation and evaluation batches: small ones are fastest on a CPU (docs/benchmarks_training.md)
 device: auto          # auto | cpu | cuda | cuda:N
 deterministic: true
 num_threads: null     # torch.set_num_threads; null = torch default
