@@ -213,14 +213,13 @@ resumes from its last checkpoint.  Options: `--group LABEL` (one group at a time
 trainer overrides (`trainer.max_epochs=100`); `python -m fcn_gnn.study --help`.
 
 Protocol (fcn_gnn/studies.py): N = 400, bidisperse 1 : 1.4, LF-DEM contact law,
-disp_max = 2e-3.  Time stepping: `mu_s` and `strain` use the simulator's converged default
-(implicit tangential springs, `CONVERGED`: η_r at φ = 0.76, σ/σ0 = 10 within its standard
-error of the finest runs, docs/convergence.md).  `phi_sigma` and `mu_r` were sampled earlier
-with explicit springs and without the spring time-step cap (`springs="explicit"`,
-`spring_dt_fraction=None`: the old rule).  At φ = 0.76, σ/σ0 = 10 that rule is 3-4 % richer in
-frictional contacts than converged dynamics (FCN fraction 0.748 vs 0.720, Z_μ 1.75 vs 1.67) and
-its η_r is 22 % low (115 vs 147), so those two studies' rheology figures are biased low near
-jamming; their labels stay exact for their configurations.  400 training graphs per condition (20 starts x 20 frames; steady state after
+disp_max = 2e-3, the simulator's converged default time stepping (implicit tangential springs,
+`CONVERGED`: η_r at φ = 0.76, σ/σ0 = 10 within its standard error of the finest runs,
+docs/convergence.md).  `phi_sigma` and `mu_r` were first sampled with the old rule (explicit
+springs without the spring time-step cap: 3-4 % richer in frictional contacts at φ = 0.76,
+σ/σ0 = 10, η_r 22 % low) and were sampled and trained again under the converged default on
+2026-12-15; a finished job records the cache keys of its data, and rows of data sampled under
+another rule are left out of the summaries.  400 training graphs per condition (20 starts x 20 frames; steady state after
 a strain of 1, a frame every 0.05), split 320 / 80 by start; 80 test graphs per condition from
 4 other starts (seeds 1000-1003; `check_disjoint` refuses a test start that shares a packing
 with a training start).  Strain study: training frames from independent starts sheared from

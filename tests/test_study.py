@@ -128,7 +128,8 @@ def test_changed_trainer_config_retrains_instead_of_skipping(tmp_path, cache):
 def test_changed_sampling_retrains_even_from_a_committed_model(tmp_path, cache, monkeypatch):
     """Data sampled another way (here another disp_max, as when the time-step rule changed) have
     another cache key: the finished job is not skipped and its model is not reused, even with
-    the runs/ folder gone (a fresh checkout holds only the committed models and rows)."""
+    the runs/ folder gone (a fresh checkout holds only the committed models and rows); until
+    it runs again its rows are left out of the summary."""
     import shutil
 
     kw = dict(cache_dir=cache, jobs=1, inputs=["engineered"], console=False, overrides=FAST)
@@ -139,6 +140,11 @@ def test_changed_sampling_retrains_even_from_a_committed_model(tmp_path, cache, 
     smoke = STUDIES["smoke"]
     monkeypatch.setitem(STUDIES, "smoke", dataclasses.replace(
         smoke, base={**smoke.base, "disp_max": 1e-3}))
+    # until the jobs run again, their rows (data of the other sampling) are out of the summary
+    from fcn_gnn.study import write_outputs
+
+    assert write_outputs("smoke", tmp_path / "smoke") == []
+    assert json.loads((tmp_path / "smoke/summary.json").read_text()) == []
     shutil.rmtree(tmp_path / "smoke/runs")
     res = run_study("smoke", tmp_path, **kw)
     assert sorted(res["ran_jobs"]) == ["train_phi0.74__engineered", "train_phi0.7__engineered"]
