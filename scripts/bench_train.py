@@ -52,7 +52,24 @@ CONFIGS = {
                   ["+inputs=paper", "model=deepgcn_gap", "model.hidden=64"]),
     "paper_gap_h32": ("the paper's inputs, model=deepgcn_gap (hidden 32; recommended)",
                       ["+inputs=paper", "model=deepgcn_gap", "model.hidden=32"]),
+    "paper_gap_h32_pygloop": (
+        "as paper_gap_h32 with the loop before 2026-12-15: batches by PyG's DataLoader "
+        "collation, validation batches of 64 (same batches and weights updates)",
+        ["+inputs=paper", "model=deepgcn_gap", "model.hidden=32", "trainer.eval_batch_size=64"]),
 }
+#: configurations trained through PyG's DataLoader collation (the loop's earlier batching)
+PYG_LOOP = {"paper_gap_h32_pygloop"}
+
+
+def _pyg_batches(graphs, batch_size, shuffle, seed=0):
+    """The batches of ``fcn_gnn.fit._batches`` made by PyG's DataLoader collation."""
+    from torch_geometric.loader import DataLoader
+
+    gen = torch.Generator()
+    gen.manual_seed(int(seed))
+    for b in DataLoader(list(graphs), batch_size=int(batch_size), shuffle=shuffle,
+                        generator=gen):
+        yield b.x, b.edge_index, b.edge_attr, b.y, b.batch, b.num_graphs
 
 
 def compose(overrides):
@@ -122,10 +139,18 @@ def bench_config(name, overrides, graphs_by_inputs, test_name, args, max_epochs)
     if model.standardize:
         model.fit_scaler(train)
     out_dir = Path(args.run_dir) / name
-    c0 = time.process_time()
-    info = fit(model, train, val, cfg.trainer, out_dir, 0, torch.device("cpu"),
-               json.dumps(OmegaConf.to_container(cfg, resolve=True)))
-    train_cpu = time.process_time() - c0
+    import fcn_gnn.fit as fit_mod
+
+    own_batches = fit_mod._batches
+    if name in PYG_LOOP:
+        fit_mod._batches = _pyg_batches
+    try:
+        c0 = time.process_time()
+        info = fit(model, train, val, cfg.trainer, out_dir, 0, torch.device("cpu"),
+                   json.dumps(OmegaConf.to_container(cfg, resolve=True)))
+        train_cpu = time.process_time() - c0
+    finally:
+        fit_mod._batches = own_batches
     model.eval()
     pred = FCNPredictor(model, gkw)
     labels = [g.y.numpy() > 0.5 for g in test]
