@@ -1159,7 +1159,11 @@ graph, averaged over graphs, with its 95 % bootstrap interval.
 On clean simulator output the geometric rule (`gap_exact`: F_N = kn·ā·overlap > F0) is exact,
 so a network is worth running only where the rule fails; these studies are such places.
 Data: N = 400, φ and σ/σ0 as stated, μs = 0.5, LF-DEM contact law, the paper studies'
-sampling (fcn_gnn/studies.py); the DeepGCN is the paper-input model `conf/model/deepgcn_gap`
+sampling (fcn_gnn/studies.py) as it was when these results were made: the old time-step rule
+(explicit springs without the spring time-step cap, 3-4 % richer in frictional contacts at
+φ = 0.76 than the converged default the paper studies now use).  A job's hash covers the cache
+keys of the data it reads, so the next run of a study samples and trains it again under the
+converged default (at φ = 0.80 many starts then shear-jam at N = 400); the DeepGCN is the paper-input model `conf/model/deepgcn_gap`
 (32 channels, gap computed inside the model, gap_scale 1e-4 a).  The non-graph learner
 `features_mlp` (fcn_gnn/features.py) is an MLP on hand-made neighbourhood features (sorted gaps
 to the 8 nearest neighbours, their radii and orientations sin 2θ / cos 2θ, neighbour counts
