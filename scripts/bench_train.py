@@ -266,7 +266,8 @@ def main():
                        f"{torch.__version__}, no GPU",
             "load_before": load0[0], "load_after": load1[0],
             "train_seeds": seeds_used[0], "test": test_spec, "test_seeds": seeds_used[1],
-            "graph_building_s": t_graphs, "sim_wall_s_per_strain": wall_strain,
+            "json": os.path.relpath(args.json, ROOT), "graph_building_s": t_graphs,
+            "sim_wall_s_per_strain": wall_strain,
             "sim_cpu_s_per_strain": cpu_strain}
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps({"meta": meta, "configs": results}, indent=1) + "\n")
@@ -281,7 +282,8 @@ def markdown(meta, results) -> str:
         f"Command: `{meta['command']}` ({meta['date']}). Machine: {meta['machine']}; shared "
         f"with other jobs (1-minute load {meta['load_before']:.1f} before, "
         f"{meta['load_after']:.1f} after, on 2 cores), so compare rows of this run with each "
-        "other rather than with other runs. All JSON: `docs/bench/bench_train.json`.",
+        "other rather than with other runs. All JSON: "
+        f"`{meta.get('json', 'docs/bench/bench_train.json')}`.",
         "",
         "Data: the `phi_sigma` study's runs (N = 400, phi = 0.70, sigma/sigma0 = 10, CLM, "
         f"mu_s = 0.5), starts {meta['train_seeds'][0]}-{meta['train_seeds'][-1]} x 20 frames "
