@@ -106,13 +106,15 @@ def _set_rng_state(st: dict) -> None:
 
 
 def _batches(graphs, batch_size, shuffle, seed=0):
-    """Mini-batches of ``graphs`` as ``(x, edge_index, edge_attr, y, batch, num_graphs)``,
-    made by concatenating only the tensors the loop reads (``edge_index`` offset by the nodes
-    before it; ``batch`` = graph index of every node).  The order is that of PyG's
+    """Mini-batches of ``graphs`` as ``(x, edge_index, edge_attr, y, batch, num_graphs)``:
+    the tensors the loop reads, concatenated (:func:`fcn_gnn.predict.concat_graphs`), with
+    ``batch`` the graph index of every node.  The order is that of PyG's
     ``DataLoader(shuffle=shuffle, generator=torch.Generator().manual_seed(seed))`` (its base
-    seed, then one ``torch.randperm`` per epoch; a test compares the two), so the model sees the same batches as it would through
-    PyG's collation, which also copies every other attribute of every graph (~5 % of an
-    epoch at N = 400) and is not needed here."""
+    seed, then one ``torch.randperm`` per epoch; a test compares the two), so the model sees
+    the batches PyG's collation would give it; that collation also copies every other
+    attribute of every graph (~5 % of an epoch at N = 400), which the loop does not read."""
+    from fcn_gnn.predict import concat_graphs
+
     graphs = list(graphs)
     n = len(graphs)
     if shuffle:
@@ -125,12 +127,9 @@ def _batches(graphs, batch_size, shuffle, seed=0):
         order = list(range(n))
     for s in range(0, n, int(batch_size)):
         chunk = [graphs[i] for i in order[s:s + int(batch_size)]]
-        sizes = torch.tensor([int(g.x.shape[0]) for g in chunk])
-        offsets = torch.cumsum(sizes, 0) - sizes
-        x = torch.cat([g.x for g in chunk])
-        ei = torch.cat([g.edge_index + int(o) for g, o in zip(chunk, offsets, strict=True)], 1)
-        ea = torch.cat([g.edge_attr for g in chunk])
+        x, ei, ea = concat_graphs(chunk)
         y = torch.cat([g.y for g in chunk])
+        sizes = torch.tensor([int(g.x.shape[0]) for g in chunk])
         yield x, ei, ea, y, torch.repeat_interleave(torch.arange(len(chunk)), sizes), len(chunk)
 
 

@@ -321,6 +321,20 @@ class FCNPredictor:
         return [lg > 0.0 for lg in self.logits_graphs(graphs, batch_size)]
 
 
+def concat_graphs(graphs) -> tuple:
+    """``(x, edge_index, edge_attr)`` of several graphs as one: the three tensors the model
+    reads, concatenated, with each graph's ``edge_index`` offset by the nodes before it (no
+    PyG collation of the other attributes).  The trainer's loop and :func:`concat_logits`
+    batch with it."""
+    import torch
+
+    x = torch.cat([g.x for g in graphs])
+    offsets = np.concatenate([[0], np.cumsum([int(g.x.shape[0]) for g in graphs])[:-1]])
+    ei = torch.cat([g.edge_index + int(o) for g, o in zip(graphs, offsets, strict=True)], 1)
+    ea = torch.cat([g.edge_attr for g in graphs])
+    return x, ei, ea
+
+
 def concat_logits(model, graphs, device, batch_size: int = 8) -> list[np.ndarray]:
     """Logits of ``model`` (in eval mode) on many graphs, batched by concatenating only
     ``x``, ``edge_index`` (offset) and ``edge_attr`` (no PyG collation of other attributes),
@@ -335,11 +349,7 @@ def concat_logits(model, graphs, device, batch_size: int = 8) -> list[np.ndarray
         for s in range(0, len(graphs), int(batch_size)):
             chunk = graphs[s:s + int(batch_size)]
             sizes = [int(g.x.shape[0]) for g in chunk]
-            offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-            x = torch.cat([g.x for g in chunk])
-            ei = torch.cat([g.edge_index + int(o) for g, o in zip(chunk, offsets, strict=True)],
-                           1)
-            ea = torch.cat([g.edge_attr for g in chunk])
+            x, ei, ea = concat_graphs(chunk)
             lg = model(x.to(device), ei.to(device), ea.to(device))
             out.extend(np.split(lg.double().cpu().numpy(), np.cumsum(sizes)[:-1]))
     return out

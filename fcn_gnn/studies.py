@@ -18,8 +18,8 @@ Protocol (paper scale, DESIGN.md section 6 and the paper-studies issue):
   ``phi_sigma`` and ``mu_r`` were sampled with the old rule (explicit springs without the
   spring time-step cap), 3-4 % richer in frictional contacts and with eta_r 22 % low at
   phi = 0.76, sigma/sigma0 = 10; their data now carry other cache keys, so the runner samples
-  and trains them again (a finished job records the keys of its data).  Steady state after a warm-up strain of 1,
-  a frame every 0.05 of strain.
+  and trains them again (a finished job records the keys of its data).  Steady state after a
+  warm-up strain of 1, a frame every 0.05 of strain.
 * ``phi_sigma``: CLM (F0 = 1), mu_s = 0.5, mu_r = 0; train at phi = 0.70 and 0.80, each at
   sigma/sigma0 = 5, 10, 50, 100; test at phi = 0.70 ... 0.80 at the training stress.
 * ``mu_s``: rate-independent (F0 = 0), sigma/sigma0 = 10; train at mu_s = 0.01 at phi = 0.70,
