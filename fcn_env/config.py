@@ -45,7 +45,7 @@ PHI_MAX = 0.84
 #: simulator behaves as it did before the field existed.  A stored config that lacks such a
 #: field was made with that value (:meth:`SimConfig.from_stored`), and a config holding it
 #: hashes as if the field did not exist (fcn_gnn.sample cache keys).
-LEGACY_VALUES = {"spring_dt_fraction": None, "springs": "explicit"}
+LEGACY_VALUES = {"spring_dt_fraction": None, "springs": "explicit", "rolling_springs": "explicit"}
 
 #: contact laws of :mod:`fcn_env.contacts`
 CONTACT_LAWS = ("lfdem", "unscaled")
@@ -155,6 +155,13 @@ class SimConfig:
     #: integrator="euler".  "explicit": forward Euler on every spring stretch.  "auto"
     #: (default): implicit with Euler, explicit with the predictor-corrector (``implicit_springs``)
     springs: str = "auto"
+    #: the rolling springs of frictional contacts below their rolling cap: "implicit"
+    #: (linearised backward Euler inside the solve, as the tangential springs; stable at any
+    #: step, so spring_dt_fraction no longer caps the step for them), "explicit" (forward Euler,
+    #: the step capped at spring_dt_fraction of their relaxation time), or "auto" (default:
+    #: implicit where the tangential springs are, ``implicit_springs``).  Needs
+    #: integrator="euler" when "implicit".  Irrelevant (and left out of dataset keys) at mu_r = 0
+    rolling_springs: str = "auto"
     #: "euler" or "predictor_corrector"
     integrator: str = "euler"
     #: seed of the initial packing
@@ -234,6 +241,12 @@ class SimConfig:
             raise _bad("springs", self.springs, "must be 'auto', 'explicit' or 'implicit'")
         if self.springs == "implicit" and self.integrator != "euler":
             raise _bad("springs", self.springs,
+                       f"'implicit' needs integrator='euler' (got {self.integrator!r})")
+        if self.rolling_springs not in ("auto", "explicit", "implicit"):
+            raise _bad("rolling_springs", self.rolling_springs,
+                       "must be 'auto', 'explicit' or 'implicit'")
+        if self.rolling_springs == "implicit" and self.integrator != "euler":
+            raise _bad("rolling_springs", self.rolling_springs,
                        f"'implicit' needs integrator='euler' (got {self.integrator!r})")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise _bad("seed", self.seed, "must be a non-negative integer")
@@ -324,6 +337,13 @@ class SimConfig:
         "implicit", or "auto" with the Euler integrator)."""
         return self.springs == "implicit" or (self.springs == "auto"
                                                and self.integrator == "euler")
+
+    @property
+    def implicit_rolling(self) -> bool:
+        """Whether the rolling springs below their cap are integrated implicitly
+        (``rolling_springs``: "implicit", or "auto" where :attr:`implicit_springs` holds)."""
+        return self.rolling_springs == "implicit" or (self.rolling_springs == "auto"
+                                                       and self.implicit_springs)
 
     @classmethod
     def from_stored(cls, d: dict) -> SimConfig:

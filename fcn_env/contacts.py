@@ -321,3 +321,55 @@ def implicit_tangential_virial(radii, pairs, dx, dy, r, state, kt, lfdem, h, U, 
         S[1, 0] += dy[p] * fx
         S[1, 1] += dy[p] * fy
     return S
+
+
+# ---------------------------------------------------------------- implicit rolling springs
+# The same linearised backward Euler for the rolling springs of frictional contacts below their
+# rolling cap (state >= 2, roll_cap 0, stretched).  Over a step h the scalar rolling stretch along t grows
+# by h a_ij (Omega_j - Omega_i) (the ambient rotation cancels: no strain forcing), and the
+# quasi-force f = kr ks (psi_t + h a_ij (Omega_j - Omega_i)) gives the torques l_i f on i and
+# -l_j f on j.  Moved to the left-hand side, its implicit part is
+#     c [[l_i, -l_i], [-l_j, l_j]] on (Omega_i, Omega_j),   c = h kr ks a_ij,
+# symmetric only for equal levers (the unscaled law, or equal radii).  The factorised SPD solve
+# needs a symmetric matrix, so the step uses the mean lever lbar = (l_i + l_j)/2 for both
+# torques of the increment, c lbar e e^T with e = (1, -1): a linearly implicit Euler step with an
+# approximate Jacobian (a W-method), first-order consistent like the exact one and exact for
+# equal levers.  For an isolated pair with isotropic rotational drag it gives the exact relative
+# rotation (e^T diag(l) e = 2 lbar); it differs from the exact linearisation by the net torque
+# c (l_i - l_j)/2 (Omega_i - Omega_j) of LF-DEM's unequal levers, of order h
+# (tests/test_implicit_rolling.py compares both with a dense solve of the exact linearisation).
+
+
+@njit(cache=True, inline="always")
+def _rolling_implicit(state, roll_cap, psi, p):
+    """Whether pair p's rolling spring is treated implicitly: frictional, below its cap and
+    stretched.  A new spring (zero stretch, zero force) takes its first step explicitly, so an
+    inert mu_r, whose every stretched spring is at its cap, never adds stiffness to the solve."""
+    return state[p] >= 2 and roll_cap[p] == 0 and (psi[p, 0] != 0.0 or psi[p, 1] != 0.0)
+
+
+@njit(cache=True)
+def implicit_rolling_stiffness(radii, pairs, state, roll_cap, psi, kr, lfdem, h, indptr, loc_ii,
+                               loc_ij, loc_ji, data):
+    """Add ``h kr ks a_ij lbar e e^T`` of every implicit rolling spring (:func:`_rolling_implicit`)
+    to the rotational entries of R (CSC ``data``; levers as in :func:`contact_forces`).
+    Returns the number of springs treated implicitly."""
+    count = 0
+    for p in range(pairs.shape[0]):
+        if not _rolling_implicit(state, roll_cap, psi, p):
+            continue
+        count += 1
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        ai = radii[i]
+        aj = radii[j]
+        aij = 2.0 * ai * aj / (ai + aj)
+        if lfdem:
+            v = kr * h * 0.5 * (ai + aj) * aij * 0.5 * (ai + aj)  # ks = lbar = abar
+        else:
+            v = kr * h * aij * aij  # ks = 1, l_i = l_j = a_ij
+        data[indptr[3 * i + 2] + loc_ii[i] + 2] += v
+        data[indptr[3 * j + 2] + loc_ii[j] + 2] += v
+        data[indptr[3 * i + 2] + loc_ij[p] + 2] -= v  # row j, column i
+        data[indptr[3 * j + 2] + loc_ji[p] + 2] -= v  # row i, column j
+    return count

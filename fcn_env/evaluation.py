@@ -50,6 +50,9 @@ class ForceModel:
     lub_max_gap: float
     stress_control: bool
     max_overlap_abort: float
+    #: which springs an evaluation with ``spring_h`` > 0 treats implicitly
+    implicit_slide: bool = False
+    implicit_roll: bool = False
 
     @classmethod
     def from_config(cls, config, radii, box):
@@ -60,7 +63,9 @@ class ForceModel:
                    use_roll=config.mu_r > 0.0, lfdem=config.contact_law == "lfdem",
                    lub_delta=config.lub_delta, lub_max_gap=config.lub_max_gap,
                    stress_control=config.control == "stress",
-                   max_overlap_abort=config.max_overlap_abort)
+                   max_overlap_abort=config.max_overlap_abort,
+                   implicit_slide=config.implicit_springs and config.mu_s > 0.0,
+                   implicit_roll=config.implicit_rolling and config.mu_r > 0.0)
 
 
 @dataclass
@@ -102,7 +107,11 @@ def evaluate(model: ForceModel, pl, pos, strain, shift, xi, psi, solver, X0, tar
     of that length (linearised backward Euler, :func:`fcn_env.contacts.
     implicit_tangential_stiffness`): their force is ``-k (xi + h v_t)`` with the slip rate v_t
     of the solved velocities, in the solve and in both stresses, so stress control still meets
-    the target.  0 (default) is the explicit force ``-k xi``.
+    the target.  0 (default) is the explicit force ``-k xi``.  Likewise the rolling springs below
+    their cap (``model.implicit_roll``; :func:`fcn_env.contacts.implicit_rolling_stiffness`):
+    torques only, so they enter the velocities and no stress term (the increment uses the
+    pair's mean lever on both particles: a symmetric approximate Jacobian, see the contacts
+    module).
     """
     b = pl.buf
     pairs = pl.pairs
@@ -117,11 +126,15 @@ def evaluate(model: ForceModel, pl, pos, strain, shift, xi, psi, solver, X0, tar
     t1 = _cpu()
     hydro.assemble(radii, pairs, dx, dy, r, model.lub_delta, model.lub_max_gap,
                    pl.indptr, pl.loc_ii, pl.loc_ij, pl.loc_ji, b.data, b.F_E, b.coef)
-    implicit = spring_h > 0.0 and model.use_slide
+    implicit = spring_h > 0.0 and model.implicit_slide
     if implicit:
         contacts.implicit_tangential_stiffness(
             radii, pairs, dx, dy, r, b.cstate, model.kt, model.lfdem, spring_h, pl.indptr,
             pl.loc_ii, pl.loc_ij, pl.loc_ji, b.data, b.F_E)
+    if spring_h > 0.0 and model.implicit_roll:
+        contacts.implicit_rolling_stiffness(
+            radii, pairs, b.cstate, b.rcap, psi, model.kr, model.lfdem, spring_h, pl.indptr,
+            pl.loc_ii, pl.loc_ij, pl.loc_ji, b.data)
     t2 = _cpu()
     B = np.empty((2, 3 * len(radii)))
     B[0] = b.F_E

@@ -187,10 +187,13 @@ class Simulator:
             taus.append((aeff**2 / (config.lub_delta * abar) + aeff)
                         / config.pair_stiffness(ai, aj))
         self._dt_stable = 0.5 * min(taus)
-        self._implicit = config.implicit_springs and self.use_slide
+        # implicit springs (tangential, rolling or both): the solve assumes a step _spring_h
+        self._implicit = self.model.implicit_slide or self.model.implicit_roll
         self._dt_spring = self._spring_time_cap()
         # with implicit tangential springs the cap guards the explicit rolling springs only
-        self._rolling_cap_only = self._implicit and self.use_roll and np.isfinite(self._dt_spring)
+        self._rolling_cap_only = (self.model.implicit_slide and self.use_roll
+                                  and not self.model.implicit_roll
+                                  and np.isfinite(self._dt_spring))
         # implicit springs: the step length h the next solve assumes (a step never exceeds it;
         # it follows the steps taken, growing by at most SPRING_H_GROWTH per step)
         self._spring_h = self._spring_h_min = self._initial_spring_h()
@@ -223,14 +226,19 @@ class Simulator:
 
     def _initial_spring_h(self):
         """The step the first implicit solve assumes, and the base rung of the ladder of
-        assumed steps (fcn_env.integrators.next_spring_h): tau_t, within the normal-mode limit;
-        0 for explicit springs."""
-        return min(self._spring_taus()[0], self._dt_stable) if self._implicit else 0.0
+        assumed steps (fcn_env.integrators.next_spring_h): the shortest relaxation time of an
+        implicit spring (tau_t, tau_r), within the normal-mode limit; 0 for explicit springs."""
+        if not self._implicit:
+            return 0.0
+        tau_t, tau_r = self._spring_taus()
+        tau = min(tau_t if self.model.implicit_slide else np.inf,
+                  tau_r if self.model.implicit_roll else np.inf)
+        return min(tau, self._dt_stable)
 
     def _spring_time_cap(self):
         """``spring_dt_fraction`` times the shortest relaxation time of an explicit spring
-        (:meth:`_spring_taus`; with ``springs="implicit"`` the tangential springs are not
-        explicit and only the rolling ones count).  Explicit Euler is stable for dt < 2 tau; at
+        (:meth:`_spring_taus`; implicit tangential or rolling springs, ``springs`` /
+        ``rolling_springs``, do not count).  Explicit Euler is stable for dt < 2 tau; at
         the edge the velocities of sticking contacts oscillate, dt = disp_max/v stays pinned
         there whatever disp_max is, and the spurious slip fluidises dense samples
         (docs/convergence.md).  Returns inf when the cap is off or no explicit spring exists.
@@ -238,8 +246,10 @@ class Simulator:
         if self.config.spring_dt_fraction is None:
             return np.inf
         tau_t, tau_r = self._spring_taus()
-        if self._implicit:
+        if self.model.implicit_slide:
             tau_t = np.inf
+        if self.model.implicit_roll:
+            tau_r = np.inf
         tau = min(tau_t, tau_r)
         return float(self.config.spring_dt_fraction * tau) if np.isfinite(tau) else np.inf
 

@@ -251,12 +251,19 @@ def sampling_key(sim_config: SimConfig, mode: str, n_frames: int, **mode_kwargs)
 #: as if the field did not exist, so data sampled before the field was added keep their key.
 KEY_LEGACY_VALUES: dict = LEGACY_VALUES
 
+#: SimConfig fields that do nothing in some configs, with the test that says so: a config where
+#: the field is inert hashes as if the field did not exist (no rolling springs at mu_r = 0)
+KEY_INERT_FIELDS: dict = {"rolling_springs": lambda c: c["mu_r"] == 0.0}
+
 
 def _key_content(cfg: SimConfig, spec: SamplingSpec) -> dict:
     c = cfg.to_dict()
     c.pop("seed")
     for name, legacy in KEY_LEGACY_VALUES.items():
         if name in c and c[name] == legacy:
+            c.pop(name)
+    for name, inert in KEY_INERT_FIELDS.items():
+        if name in c and inert(c):
             c.pop(name)
     return {"config": c, "sampling": spec.relevant(), "fcn_env_version": fcn_env.__version__,
             "format_version": FORMAT_VERSION}

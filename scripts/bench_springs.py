@@ -1,4 +1,4 @@
-"""Explicit against implicit tangential springs on the reference scene, measured in one run.
+"""Explicit against implicit springs (tangential, or rolling), measured in one run.
 
 The reference scene of ``scripts/bench_sim.py`` (N = 400, phi = 0.76, sigma/sigma0 = 10,
 mu_s = 0.5, CLM, kn = 1e4, seed 1) is warmed by ``--warmup`` strain with the default springs and
@@ -9,12 +9,17 @@ saved; from that one state every rule shears ``--strain``, ``--repeats`` times i
 * ``explicit, no cap``: the old rule (dt from disp_max alone; biased near jamming);
 * ``implicit``: ``springs="implicit"`` (the new default with Euler) at several disp_max.
 
-Writes ``docs/bench/springs.json`` and prints a Markdown table (CPU-s per strain, steps per
+``--scene rolling`` does the same for the rolling springs where they matter most: the mu_r
+study's hardest condition (N = 400, phi = 0.70, sigma/sigma0 = 10, mu_s = mu_r = 0.5, CLM,
+automatic kn, seed 1; tangential springs implicit throughout), rules ``ROLLING_RULES``.
+
+Writes ``docs/bench/springs.json`` (``springs_rolling.json``) and prints a Markdown table (CPU-s per strain, steps per
 strain, factorisations per step, eta_g over the window).  eta_g of one short window from one
 state is not a converged viscosity (docs/convergence.md has those): it shows that the rules
 follow the same trajectory statistics over the window.
 
     OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench_springs.py
+    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench_springs.py --scene rolling
 """
 
 from __future__ import annotations
@@ -46,6 +51,17 @@ RULES = {
     "implicit, disp_max 1e-3": dict(springs="implicit", disp_max=1e-3),
     "implicit, disp_max 2e-3": dict(springs="implicit", disp_max=2e-3),
 }
+#: the rolling scene: the mu_r study's mu_r = 0.5 condition (fcn_gnn.studies)
+ROLLING = dict(n_particles=400, phi=0.70, stress=10.0, mu_s=0.5, mu_r=0.5, critical_load=1.0,
+               seed=1)
+ROLLING_RULES = {
+    "explicit rolling, cap 1.0, disp_max 2e-3": dict(rolling_springs="explicit",
+                                                     spring_dt_fraction=1.0, disp_max=2e-3),
+    "explicit rolling, cap 0.5, disp_max 1e-3": dict(rolling_springs="explicit",
+                                                     spring_dt_fraction=0.5, disp_max=1e-3),
+    "implicit rolling, disp_max 2e-3": dict(rolling_springs="implicit", disp_max=2e-3),
+    "implicit rolling, disp_max 1e-3": dict(rolling_springs="implicit", disp_max=1e-3),
+}
 
 
 def shear(state, overrides, strain):
@@ -68,19 +84,29 @@ def shear(state, overrides, strain):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scene", choices=("reference", "rolling"), default="reference")
     ap.add_argument("--warmup", type=float, default=1.0)
     ap.add_argument("--strain", type=float, default=0.3)
     ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--phi", type=float, default=REFERENCE["phi"],
-                    help="area fraction (default the reference scene's)")
-    ap.add_argument("--seed", type=int, default=REFERENCE["seed"], help="packing seed")
+    ap.add_argument("--phi", type=float, default=None, help="area fraction (default the scene's)")
+    ap.add_argument("--seed", type=int, default=None, help="packing seed (default the scene's)")
     ap.add_argument("--only", default=None,
                     help="regular expression: run only the rules whose label matches")
-    ap.add_argument("--out", default=str(ROOT / "docs" / "bench" / "springs.json"))
+    ap.add_argument("--out", default=None,
+                    help="JSON (default docs/bench/springs.json, springs_rolling.json)")
     a = ap.parse_args(argv)
-    REFERENCE.update(phi=a.phi, seed=a.seed)
+    rolling = a.scene == "rolling"
+    if rolling:
+        REFERENCE.clear()
+        REFERENCE.update(ROLLING)
+        RULES.clear()
+        RULES.update(ROLLING_RULES)
+    REFERENCE.update({k: v for k, v in (("phi", a.phi), ("seed", a.seed)) if v is not None})
+    out_path = Path(a.out or ROOT / "docs" / "bench" / ("springs_rolling.json" if rolling
+                                                        else "springs.json"))
     load0 = os.getloadavg()[0]
-    warm = Simulator(SimConfig(**REFERENCE, disp_max=1e-3))
+    # the warm-up: the simulator's defaults for the rolling scene, disp_max 1e-3 for the other
+    warm = Simulator(SimConfig(**REFERENCE, **({} if rolling else dict(disp_max=1e-3))))
     c0 = time.process_time()
     warm.advance(strain=a.warmup)
     warm_cpu = time.process_time() - c0
@@ -109,7 +135,8 @@ def main(argv=None):
                repeats=a.repeats, rows=rows, load_before=load0, load_after=os.getloadavg()[0],
                date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                command="python scripts/bench_springs.py " + " ".join(argv or []))
-    atomic_write_text(Path(a.out), json.dumps(out, indent=1))
+    atomic_write_text(out_path, json.dumps(out, indent=1))
+    print(f"wrote {out_path}")
     print("| rule | CPU-s/strain | × vs explicit cap | steps/strain | factorisations/step | η_g |")
     print("|---|---|---|---|---|---|")
     for r in rows:

@@ -164,10 +164,11 @@ def test_time_step_convergence_against_fine_explicit(sheared_state):
         (ref.steps - sheared_state["simulator"]["steps"]) / 5
 
 
-def test_checkpoint_continuation_is_bit_identical(tmp_path):
+@pytest.mark.parametrize("kw", [dict(springs="implicit", spring_dt_fraction=None),
+                                dict(mu_s=0.0, mu_r=0.5)])  # implicit rolling springs alone
+def test_checkpoint_continuation_is_bit_identical(tmp_path, kw):
     """Implicit springs carry the step the next solve assumes in the checkpoint."""
-    cfg = SimConfig(n_particles=60, phi=0.78, stress=10.0, seed=2, springs="implicit",
-                    spring_dt_fraction=None)
+    cfg = SimConfig(n_particles=60, phi=0.78, stress=10.0, seed=2, **kw)
     a = Simulator(cfg)
     a.advance(strain=0.03)
     a.save(tmp_path / "ck.h5")

@@ -21,6 +21,7 @@ lub_max_gap: 0.5
 disp_max: 0.002
 spring_dt_fraction: 1.0
 springs: auto
+rolling_springs: auto
 integrator: euler
 aspect: 1.0
 skin: 0.4
