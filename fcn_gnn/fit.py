@@ -224,6 +224,10 @@ def fit(model, train_graphs, val_graphs, tcfg, out_dir: Path, seed: int, device,
     ckpt_dir = out_dir / "checkpoints"
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     optimizer = instantiate(tcfg.optimizer, _partial_=True)(model.parameters())
+    scheduler = None
+    if getattr(tcfg, "scheduler", None):  # {} or absent: constant learning rate
+        scheduler = instantiate(tcfg.scheduler, _partial_=True)(optimizer)
+    on_plateau = isinstance(scheduler, torch.optim.lr_scheduler.ReduceLROnPlateau)
     pos_weight = None if tcfg.pos_weight is None else torch.tensor(float(tcfg.pos_weight),
                                                                    device=device)
     loss_fn = torch.nn.BCEWithLogitsLoss(pos_weight=pos_weight)
@@ -240,6 +244,13 @@ def fit(model, train_graphs, val_graphs, tcfg, out_dir: Path, seed: int, device,
         ck = load_checkpoint(resume, map_location=device)
         model.load_state_dict(ck["model"])
         optimizer.load_state_dict(ck["optimizer"])
+        if (scheduler is None) != (ck.get("scheduler") is None):
+            raise TrainConfigError(
+                f"trainer.resume={str(resume)!r}: the checkpoint was written "
+                f"{'without' if ck.get('scheduler') is None else 'with'} a trainer.scheduler "
+                f"and this run has {'none' if scheduler is None else 'one'}")
+        if scheduler is not None:
+            scheduler.load_state_dict(ck["scheduler"])
         stopper.load_state_dict(ck["stopper"])
         best_state = ck["best_model"]
         history = ck["history"]
@@ -272,6 +283,8 @@ def fit(model, train_graphs, val_graphs, tcfg, out_dir: Path, seed: int, device,
                "val_loss": va_loss, "val_accuracy": va_acc,
                "lr": optimizer.param_groups[0]["lr"], "epoch_time_s": time.perf_counter() - te,
                "best": int(improved)}
+        if scheduler is not None:  # the row keeps the rate this epoch trained with
+            scheduler.step(va_loss) if on_plateau else scheduler.step()
         history.append(row)
         with open(hist_path, "a", newline="") as f:
             csv.DictWriter(f, HISTORY_FIELDS).writerow(row)
@@ -284,6 +297,7 @@ def fit(model, train_graphs, val_graphs, tcfg, out_dir: Path, seed: int, device,
         if tcfg.checkpoint_every and (epoch + 1) % int(tcfg.checkpoint_every) == 0:
             atomic_save({"format": CHECKPOINT_FORMAT, "model": model.state_dict(),
                          "optimizer": optimizer.state_dict(), "stopper": stopper.state_dict(),
+                         "scheduler": None if scheduler is None else scheduler.state_dict(),
                          "best_model": best_state, "history": history, "epoch": epoch,
                          "rng": _rng_state(), "hparams": hparams, "config_json": config_json},
                         ckpt_dir / "last.pt")

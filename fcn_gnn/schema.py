@@ -88,6 +88,12 @@ class TrainerConfig:
     min_delta: float = 0.0
     optimizer: dict[str, Any] = field(
         default_factory=lambda: {"_target_": "torch.optim.Adam", "lr": 0.005})
+    #: learning-rate schedule: {} (constant rate), or a ``_target_`` node of a
+    #: ``torch.optim.lr_scheduler`` class built on the optimizer and stepped once per epoch
+    #: (``ReduceLROnPlateau`` on the validation loss), e.g.
+    #: ``++trainer.scheduler={_target_:torch.optim.lr_scheduler.CosineAnnealingLR,T_max:40}``
+    #: (``++``: the keys of a schedule are not in the schema)
+    scheduler: dict[str, Any] = field(default_factory=dict)
     batch_size: int = 16
     eval_batch_size: int = 8
     device: str = "auto"
@@ -190,6 +196,10 @@ def _check_values(cfg: DictConfig) -> None:
         raise TrainConfigError("model._target_ is missing (e.g. fcn_gnn.model.DeepGCN)")
     if "_target_" not in t.optimizer:
         raise TrainConfigError("trainer.optimizer._target_ is missing (e.g. torch.optim.Adam)")
+    if t.scheduler and "_target_" not in t.scheduler:
+        raise TrainConfigError(f"trainer.scheduler={_plain(t.scheduler)!r} has no _target_ "
+                               "(e.g. torch.optim.lr_scheduler.CosineAnnealingLR); {} keeps the "
+                               "learning rate constant")
     from fcn_gnn.baselines import BASELINES
 
     for b in cfg.baselines:

@@ -155,6 +155,11 @@ _HASH_IGNORED = {"trainer": ("progress", "resume", "tensorboard", "num_threads",
                              "eval_batch_size"), "<root>": ("output_dir", "plots", "notes")}
 
 
+#: trainer keys added after models were committed, with the value that trains as before: a
+#: config holding that value hashes as if the key did not exist
+_HASH_INERT_DEFAULTS = {"trainer": {"scheduler": {}}}
+
+
 def config_hash(cfg: dict) -> str:
     """SHA-256 of a job's trainer config (a plain dict) without :data:`_HASH_IGNORED`."""
     c = json.loads(json.dumps(cfg))
@@ -162,6 +167,9 @@ def config_hash(cfg: dict) -> str:
         c.pop(k, None)
     for k in _HASH_IGNORED["trainer"]:
         c.get("trainer", {}).pop(k, None)
+    for k, v in _HASH_INERT_DEFAULTS["trainer"].items():  # added later: old hashes hold
+        if k in c.get("trainer", {}) and c["trainer"][k] == v:
+            c["trainer"].pop(k)
     return hashlib.sha256(json.dumps(c, sort_keys=True).encode()).hexdigest()[:16]
 
 

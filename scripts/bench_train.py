@@ -56,6 +56,15 @@ CONFIGS = {
         "as paper_gap_h32 with the loop before 2026-12-15: batches by PyG's DataLoader "
         "collation, validation batches of 64 (same batches and weights updates)",
         ["+inputs=paper", "model=deepgcn_gap", "model.hidden=32", "trainer.eval_batch_size=64"]),
+    "paper_gap_h32_cosine40": (
+        "as paper_gap_h32 with a cosine learning-rate schedule over at most 40 epochs",
+        ["+inputs=paper", "model=deepgcn_gap", "model.hidden=32", "trainer.max_epochs=40",
+         "++trainer.scheduler={_target_:torch.optim.lr_scheduler.CosineAnnealingLR,T_max:40}"]),
+    "paper_gap_h32_cosine30_lr1e-2": (
+        "as paper_gap_h32 with lr 1e-2 and a cosine schedule over at most 30 epochs",
+        ["+inputs=paper", "model=deepgcn_gap", "model.hidden=32", "trainer.max_epochs=30",
+         "trainer.optimizer.lr=0.01",
+         "++trainer.scheduler={_target_:torch.optim.lr_scheduler.CosineAnnealingLR,T_max:30}"]),
 }
 #: configurations trained through PyG's DataLoader collation (the loop's earlier batching)
 PYG_LOOP = {"paper_gap_h32_pygloop"}
@@ -122,9 +131,11 @@ def bench_config(name, overrides, graphs_by_inputs, test_name, args, max_epochs)
     from fcn_gnn.predict import FCNPredictor
     from fcn_gnn.schema import graph_kwargs
 
-    cfg = compose([*overrides, "trainer.progress=false", "trainer.tensorboard=false",
-                   f"trainer.num_threads={args.threads}", f"trainer.max_epochs={max_epochs}",
-                   "trainer.max_time_s=null"])
+    # a configuration's own max_epochs (a schedule's length) wins over the script's cap
+    own = any(o.startswith("trainer.max_epochs=") for o in overrides)
+    cfg = compose(["trainer.progress=false", "trainer.tensorboard=false",
+                   f"trainer.num_threads={args.threads}", "trainer.max_time_s=null",
+                   *([] if own else [f"trainer.max_epochs={max_epochs}"]), *overrides])
     gkw = graph_kwargs(cfg)
     key = "engineered" if gkw["extra_edge_features"] else "paper"
     data = graphs_by_inputs[key]

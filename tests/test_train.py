@@ -151,22 +151,25 @@ def _tiny_quickstart(tmp_path, cache, extra=()):
     return shrink(cfg, tmp_path, cache)
 
 
-def test_resume_continues_bit_identically(tmp_path, cache):
-    full = _tiny_quickstart(tmp_path / "full", cache)
-    full.trainer.max_epochs = 4
-    full.trainer.patience = 100
-    full.plots = False
-    r_full = train(full)
-    part = _tiny_quickstart(tmp_path / "part", cache)
-    part.trainer.patience = 100
-    part.trainer.max_epochs = 2
-    part.plots = False
-    train(part)
-    resumed = _tiny_quickstart(tmp_path / "part", cache)
-    resumed.trainer.patience = 100
-    resumed.trainer.max_epochs = 4
+COSINE4 = {"_target_": "torch.optim.lr_scheduler.CosineAnnealingLR", "T_max": 4}
+
+
+@pytest.mark.parametrize("sched", [{}, COSINE4], ids=["constant_lr", "cosine"])
+def test_resume_continues_bit_identically(tmp_path, cache, sched):
+    """A run stopped after 2 of 4 epochs and resumed equals the uninterrupted run (weights,
+    losses, metrics, and with a schedule the learning rates it trained with)."""
+    def cfg_of(where, epochs):
+        c = _tiny_quickstart(tmp_path / where, cache)
+        c.trainer.max_epochs = epochs
+        c.trainer.patience = 100
+        c.trainer.scheduler = sched
+        c.plots = False
+        return c
+
+    r_full = train(cfg_of("full", 4))
+    train(cfg_of("part", 2))
+    resumed = cfg_of("part", 4)
     resumed.trainer.resume = "auto"
-    resumed.plots = False
     r_res = train(resumed)
     a = torch.load(tmp_path / "full/checkpoints/last.pt", weights_only=True)
     b = torch.load(tmp_path / "part/checkpoints/last.pt", weights_only=True)
@@ -177,6 +180,47 @@ def test_resume_continues_bit_identically(tmp_path, cache):
     assert r_full["metrics"]["conditions"] == r_res["metrics"]["conditions"]
     hist = list(csv.DictReader(open(tmp_path / "part/history.csv")))
     assert [int(h["epoch"]) for h in hist] == [0, 1, 2, 3]
+    lrs = [float(h["lr"]) for h in hist]
+    assert lrs == [h["lr"] for h in a["history"]]
+    if not sched:
+        assert len(set(lrs)) == 1
+    else:  # cosine over 4 epochs: lr_k = lr_0 (1 + cos(pi k / 4)) / 2
+        np.testing.assert_allclose(lrs, [lrs[0] * (1 + np.cos(np.pi * k / 4)) / 2
+                                         for k in range(4)], rtol=1e-9)
+
+
+def test_resume_refuses_a_changed_schedule(tmp_path, cache):
+    cfg = _tiny_quickstart(tmp_path / "run", cache)
+    cfg.trainer.max_epochs = 1
+    cfg.plots = False
+    train(cfg)
+    cfg = _tiny_quickstart(tmp_path / "run", cache)
+    cfg.trainer.max_epochs = 2
+    cfg.trainer.scheduler = COSINE4
+    cfg.trainer.resume = "auto"
+    cfg.plots = False
+    with pytest.raises(TrainConfigError, match="without a trainer.scheduler"):
+        train(cfg)
+
+
+def test_constant_lr_keeps_committed_config_hashes(tmp_path, cache):
+    """trainer.scheduler was added after the studies' models were committed: {} (constant rate)
+    hashes as if the key did not exist, a schedule changes the hash; a schedule is given on the
+    command line as a Hydra dict, and one without _target_ is refused."""
+    from fcn_gnn.study import config_hash
+
+    base = {"trainer": {"max_epochs": 300, "optimizer": {"_target_": "torch.optim.Adam"}}}
+    h0 = config_hash(base)
+    assert config_hash({"trainer": {**base["trainer"], "scheduler": {}}}) == h0
+    assert config_hash({"trainer": {**base["trainer"], "scheduler": COSINE4}}) != h0
+    cfg = _tiny_quickstart(tmp_path, cache, [
+        "++trainer.scheduler={_target_:torch.optim.lr_scheduler.CosineAnnealingLR,T_max:4}"])
+    assert OmegaConf.to_container(cfg.trainer.scheduler) == COSINE4
+    from fcn_gnn.schema import validate
+
+    assert validate(cfg).trainer.scheduler.T_max == 4
+    with pytest.raises(TrainConfigError, match="trainer.scheduler=.*no _target_"):
+        validate(_tiny_quickstart(tmp_path, cache, ["++trainer.scheduler={T_max:4}"]))
 
 
 def test_same_seed_same_result_other_seed_differs(tmp_path, cache):
@@ -369,3 +413,20 @@ def test_loop_batches_equal_pyg_collation():
     orders = [[int(t) for t in b.tag] for b in DataLoader(graphs, 4, shuffle=True,
                                                           generator=torch.Generator())]
     assert sorted(sum(orders, [])) == list(range(11))
+
+
+def test_fast_trainer_is_the_benchmarked_schedule():
+    """conf/trainer/fast.yaml composes to the trainer node that scripts/bench_train.py measured
+    as paper_gap_h32_cosine30_lr1e-2 (docs/benchmarks_training_schedule.md)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_train",
+                                                  ROOT / "scripts" / "bench_train.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    measured = [o for o in bench.CONFIGS["paper_gap_h32_cosine30_lr1e-2"][1]
+                if o.startswith(("trainer.", "++trainer."))]
+    a = compose_cfg(["trainer=fast"]).trainer
+    b = compose_cfg(measured).trainer
+    assert OmegaConf.to_container(a, resolve=True) == OmegaConf.to_container(b, resolve=True)
+    assert a.scheduler.T_max == a.max_epochs == 30

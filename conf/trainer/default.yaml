@@ -5,6 +5,7 @@ optimizer:
   _target_: torch.optim.Adam
   lr: 0.005
   weight_decay: 0.0
+scheduler: {}         # constant lr; or a torch.optim.lr_scheduler node stepped per epoch, e.g. {_target_: torch.optim.lr_scheduler.CosineAnnealingLR, T_max: 40}
 batch_size: 16
 eval_batch_size: 8     # validation and evaluation batches: small ones are fastest on a CPU (docs/benchmarks_training.md)
 device: auto          # auto | cpu | cuda | cuda:N
