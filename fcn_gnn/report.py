@@ -218,8 +218,10 @@ disp_max = 2e-3, the simulator's converged default time stepping (implicit tange
 docs/convergence.md).  `phi_sigma` and `mu_r` were first sampled with the old rule (explicit
 springs without the spring time-step cap: 3-4 % richer in frictional contacts at φ = 0.76,
 σ/σ0 = 10, η_r 22 % low) and were sampled and trained again under the converged default on
-2026-12-15; a finished job records the cache keys of its data, and rows of data sampled under
-another rule are left out of the summaries.  400 training graphs per condition (20 starts x 20 frames; steady state after
+2026-12-15; `mu_r`'s μr > 0 conditions once more the same day, when the rolling springs became
+implicit too (`SimConfig.rolling_springs`, docs/benchmarks.md: the capped explicit ones had made
+the μr = 0.5 runs 3× dearer at the same viscosity); a finished job records the cache keys of its
+data, and rows of data sampled under another rule are left out of the summaries.  400 training graphs per condition (20 starts x 20 frames; steady state after
 a strain of 1, a frame every 0.05), split 320 / 80 by start; 80 test graphs per condition from
 4 other starts (seeds 1000-1003; `check_disjoint` refuses a test start that shares a packing
 with a training start).  Strain study: training frames from independent starts sheared from

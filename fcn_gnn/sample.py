@@ -256,17 +256,23 @@ KEY_LEGACY_VALUES: dict = LEGACY_VALUES
 KEY_INERT_FIELDS: dict = {"rolling_springs": lambda c: c["mu_r"] == 0.0}
 
 
-def _key_content(cfg: SimConfig, spec: SamplingSpec) -> dict:
+def _config_content(cfg: SimConfig, keep_seed: bool = False) -> dict:
+    """The config as the cache sees it: without fields at their legacy value or inert here."""
     c = cfg.to_dict()
-    c.pop("seed")
+    if not keep_seed:
+        c.pop("seed")
     for name, legacy in KEY_LEGACY_VALUES.items():
         if name in c and c[name] == legacy:
             c.pop(name)
     for name, inert in KEY_INERT_FIELDS.items():
         if name in c and inert(c):
             c.pop(name)
-    return {"config": c, "sampling": spec.relevant(), "fcn_env_version": fcn_env.__version__,
-            "format_version": FORMAT_VERSION}
+    return c
+
+
+def _key_content(cfg: SimConfig, spec: SamplingSpec) -> dict:
+    return {"config": _config_content(cfg), "sampling": spec.relevant(),
+            "fcn_env_version": fcn_env.__version__, "format_version": FORMAT_VERSION}
 
 
 def run_path(cache_dir, sim_config: SimConfig, mode: str, n_frames: int, seed: int,
@@ -306,7 +312,8 @@ class _Checkpointer:
             log.warning("ignoring unusable checkpoint: %s", e)
             return None
         meta = run.attrs["meta"]
-        if run.config != cfg or meta.get("sampling") != spec.relevant():
+        if (_config_content(run.config, keep_seed=True) != _config_content(cfg, keep_seed=True)
+                or meta.get("sampling") != spec.relevant()):
             log.warning("%s: checkpoint of another config; starting afresh", self.partial)
             return None
         sim = None
@@ -649,7 +656,9 @@ def _locked(path: Path):
 def _check_cached(path: Path, cfg: SimConfig, spec: SamplingSpec, verify: str) -> None:
     run = read_run(path, frames=(verify == "full"))
     meta = run.attrs.get("meta", {})
-    if run.config != cfg:
+    # equal as the cache key sees them: a field that is inert here (rolling_springs at
+    # mu_r = 0) or that the file predates at its legacy value does not make it foreign
+    if _config_content(run.config, keep_seed=True) != _config_content(cfg, keep_seed=True):
         raise DatasetError(f"{path}: holds config {run.config}, expected {cfg} (a foreign file "
                            "in the cache directory?)")
     if meta.get("sampling") != spec.relevant():

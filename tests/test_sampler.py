@@ -445,3 +445,32 @@ def test_run_file_predating_a_field_reads_back_with_its_legacy_value(tmp_path):
     mtime = path.stat().st_mtime_ns
     assert ensure_dataset(cfg, "steady", 2, [0], tmp_path, **kw) == [path]
     assert path.stat().st_mtime_ns == mtime  # reused, not resampled
+
+
+def test_run_file_predating_an_inert_field_is_reused(tmp_path):
+    """A mu_r = 0 run written before SimConfig.rolling_springs existed reads back with the legacy
+    "explicit", which differs from today's "auto" but does nothing without rolling springs: the
+    cache reuses it (same key, same config as the cache sees it) instead of calling it foreign."""
+    import h5py
+
+    from fcn_gnn.io import read_run
+    from fcn_gnn.sample import ensure_dataset
+
+    cfg = SimConfig(n_particles=24, phi=0.6, stress=10.0, mu_r=0.0)
+    assert cfg.rolling_springs == "auto"
+    kw = dict(progress=False, warmup_strain=0.02, frame_interval=0.01, rheology_interval=0.01)
+    (path,) = ensure_dataset(cfg, "steady", 2, [0], tmp_path, **kw)
+    with h5py.File(path, "r+") as f:
+        d = json.loads(f.attrs["config_json"])
+        del d["rolling_springs"]
+        f.attrs["config_json"] = json.dumps(d, sort_keys=True)
+        if "rolling_springs" in f.attrs:
+            del f.attrs["rolling_springs"]
+    assert read_run(path).config.rolling_springs == "explicit"
+    mtime = path.stat().st_mtime_ns
+    assert ensure_dataset(cfg, "steady", 2, [0], tmp_path, **kw) == [path]
+    assert path.stat().st_mtime_ns == mtime
+    # with rolling springs the field matters: such a file would be foreign
+    assert (sampling_key(cfg.replace(mu_r=0.1), "steady", 2, **STEADY)
+            != sampling_key(cfg.replace(mu_r=0.1, rolling_springs="explicit"), "steady", 2,
+                            **STEADY))
