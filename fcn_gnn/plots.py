@@ -218,10 +218,15 @@ def study_accuracy(rows, param: str, groups, path) -> Path:
                         ax.plot(*zip(*pts, strict=True), color=col, ls=_DASH[model], lw=1,
                                 label=f"{model}, train {label}")
                 ax.axvline(float(tr[param]), color=col, lw=0.6, alpha=0.4)
-            for x in sorted({float(r["test"][param]) for r in sub if r["jammed"]}):
+            jammed_x = sorted({float(r["test"][param]) for r in sub if r["jammed"]})
+            for x in jammed_x:
                 ax.annotate("J", (x, 0.0), xycoords=("data", "axes fraction"), ha="center",
                             va="bottom", color="r")
             _xscale(ax, xs_all)
+            if jammed_x and ax.get_xscale() == "linear":  # keep the J marks inside the panel
+                lo, hi = ax.get_xlim()
+                pad = 0.05 * (max(xs_all) - min(xs_all) or 1.0)
+                ax.set_xlim(min(lo, min(jammed_x) - pad), max(hi, max(jammed_x) + pad))
             ax.set_xlabel(f"test {param}")
             ax.set_ylabel("accuracy")
             ax.set_title(f"inputs={inp}, {lab}", fontsize=9)

@@ -183,6 +183,11 @@ def study_figures(rows, rheology: dict, out_dir: Path, param: str, groups) -> li
 
     out_dir = Path(out_dir)
     paths = []
+    try:  # panels in the order of their fixed values (sigma/sigma0 = 5, 10, 50, 100)
+        groups = sorted(groups, key=lambda g: tuple(sorted((k, float(v))
+                                                           for k, v in g[1].items())))
+    except (TypeError, ValueError):
+        pass
     if rows:
         paths.append(study_accuracy(rows, param, groups, out_dir / f"accuracy_vs_{param}.png"))
     if rheology:
