@@ -275,9 +275,22 @@ def _cfg(scale, extra=()):
     return OmegaConf.to_container(cfg, resolve=True)
 
 
-def _train(cfg_plain, graphs, run_dir, model_dir, meta):
-    """Train (resume, or reload a complete folder) a DeepGCN on ``graphs``; returns
-    ``(model, fit info, n_train, cpu_s, wall_s)``."""
+def _reusable(model_dir: Path, chash: str, data_key: str) -> bool:
+    """A complete model folder trained with config hash ``chash`` on data of cache key
+    ``data_key`` (both recorded in its meta; a folder without them predates the record)."""
+    from fcn_gnn.study import _model_complete
+
+    if not _model_complete(model_dir):
+        return False
+    meta = json.loads((Path(model_dir) / "model.json").read_text()).get("meta", {})
+    return meta.get("config_hash") == chash and meta.get("data_key") == data_key
+
+
+def _train(cfg_plain, graphs, run_dir, model_dir, meta, data_key: str):
+    """Train (resume, or reload a complete folder made with this config from data of cache key
+    ``data_key``) a DeepGCN on ``graphs``; returns ``(model, fit info, n_train, cpu_s,
+    wall_s)``.  A folder or checkpoints of another config or other data are discarded, so a
+    resampled condition is trained again."""
     import torch
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
@@ -286,7 +299,7 @@ def _train(cfg_plain, graphs, run_dir, model_dir, meta):
     from fcn_gnn.fit import fit, seed_everything
     from fcn_gnn.predict import FCNPredictor, save_model
     from fcn_gnn.schema import graph_kwargs, validate
-    from fcn_gnn.study import _model_complete, config_hash
+    from fcn_gnn.study import config_hash
 
     cfg = validate(OmegaConf.create(cfg_plain))
     c0, w0 = time.process_time(), time.perf_counter()
@@ -294,17 +307,17 @@ def _train(cfg_plain, graphs, run_dir, model_dir, meta):
                              cfg.data.split_by)
     run_dir, model_dir = Path(run_dir), Path(model_dir)
     chash = config_hash(cfg_plain)
-    stamp = run_dir / "config_hash"
-    if stamp.is_file() and stamp.read_text().strip() != chash:
-        import shutil
-
-        shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
-        shutil.rmtree(model_dir, ignore_errors=True)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    stamp.write_text(chash + "\n")
-    if _model_complete(model_dir):
+    stamp, stamp_val = run_dir / "config_hash", f"{chash} {data_key}"
+    if _reusable(model_dir, chash, data_key):
         return (FCNPredictor.load(model_dir).model, {"reloaded": True}, len(tr),
                 time.process_time() - c0, time.perf_counter() - w0)
+    import shutil
+
+    shutil.rmtree(model_dir, ignore_errors=True)  # of another config or other data
+    if stamp.is_file() and stamp.read_text().strip() != stamp_val:
+        shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    stamp.write_text(stamp_val + "\n")
     seed_everything(int(cfg.seed), bool(cfg.trainer.deterministic))
     model = instantiate(cfg.model, node_dim=int(tr[0].x.shape[1]),
                         edge_dim=int(tr[0].edge_attr.shape[1]))
@@ -316,7 +329,8 @@ def _train(cfg_plain, graphs, run_dir, model_dir, meta):
                json.dumps(cfg_plain))
     info = {k: v for k, v in info.items() if k != "history"}
     save_model(model_dir, model, graph_kwargs=graph_kwargs(cfg),
-               meta={**meta, "n_train_graphs": len(tr), "n_val_graphs": len(va),
+               meta={**meta, "config_hash": chash, "data_key": data_key,
+                     "n_train_graphs": len(tr), "n_val_graphs": len(va),
                      "best_epoch": info["best_epoch"], "epochs_run": info["epochs_run"]})
     return model, info, len(tr), time.process_time() - c0, time.perf_counter() - w0
 
@@ -356,7 +370,8 @@ def _job_noise(job) -> dict:
     model, info, n_tr, t_cpu, t_wall = _train(
         job["cfg"], graphs, job["run_dir"], job["model_dir"],
         {"study": "noise", "train_condition": sp["train"].name,
-         "train": _params(sp["train"], noise_sigma=train_sigma), "noise_draws": sp["draws"]})
+         "train": _params(sp["train"], noise_sigma=train_sigma), "noise_draws": sp["draws"]},
+        sp["train"].data_key())
     c2 = time.process_time()
     cfg = OmegaConf.create(job["cfg"])
     tr, _ = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,
@@ -453,7 +468,7 @@ def _job_future(job) -> dict:
     model, info, n_tr, t_cpu, t_wall = _train(
         job["cfg"], graphs, job["run_dir"], job["model_dir"],
         {"study": "future", "train_condition": train_c.name, "delta_strain": dg,
-         "train": _params(train_c, delta_strain=dg)})
+         "train": _params(train_c, delta_strain=dg)}, train_c.data_key())
     c2 = time.process_time()
     cfg = OmegaConf.create(job["cfg"])
     tr, _ = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,
@@ -510,7 +525,7 @@ def _job_size(job) -> dict:
     if job.get("train_model"):  # smoke scale: a tiny model of our own
         graphs = _graphs(sp["train"], cache)[0]
         _train(job["cfg"], graphs, job["run_dir"], job["model_dir"],
-               {"study": "size", "train_condition": sp["train"].name})
+               {"study": "size", "train_condition": sp["train"].name}, sp["train"].data_key())
     pred = FCNPredictor.load(job["model_dir"])
     gkw = dict(pred.graph_kwargs)
     inputs = pred.meta.get("inputs", "paper")
@@ -580,6 +595,11 @@ def _done(job) -> bool:
         from fcn_gnn.study import job_done
 
         return job_done(job["rows_path"], job["model_dir"], [], job["hash"])
+    if job.get("model_dir"):  # another study's model: done only with that very model
+        from fcn_env.fileio import sha256_file
+
+        mj = Path(job["model_dir"]) / "model.json"
+        return mj.is_file() and rec.get("model_json_sha256") == sha256_file(mj)
     return True
 
 

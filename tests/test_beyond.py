@@ -287,3 +287,42 @@ def test_changed_sampling_of_a_spec_condition_reruns_the_job(tmp_path, monkeypat
     after = hashes()
     assert after.keys() == before.keys()
     assert all(after[k] != before[k] for k in before)
+
+
+def test_resampled_training_data_retrain_the_model_and_rerun_its_users(smoke, tmp_path,
+                                                                      monkeypatch):
+    """A finished model folder is reused only with the config and the data it was trained on
+    (meta config_hash, data_key): when the noise study's training condition is sampled
+    differently its models are trained again, not reloaded, and the edge jobs that read a noise
+    model run again because that model changed."""
+    import dataclasses
+    import shutil
+
+    from fcn_gnn import beyond_specs
+
+    results, cache, _ = smoke
+    out = tmp_path / "results"
+    for s in ("noise", "edges"):
+        shutil.copytree(results / s, out / s)
+    mdir = out / "noise" / "models"
+    before = {p.parent.name: json.loads(p.read_text()) for p in mdir.glob("*/model.json")}
+    assert before and all(m["meta"]["data_key"] for m in before.values())
+    real = beyond_specs.spec
+
+    def changed(study, scale="full"):
+        sp = dict(real(study, scale))
+        sp["train"] = dataclasses.replace(sp["train"], sim={**sp["train"].sim, "disp_max": 1e-3})
+        return sp
+
+    monkeypatch.setattr(beyond_specs, "spec", changed)
+    res = beyond.run("noise", "smoke", out, cache, jobs=1, console=False)
+    assert sorted(res["ran"]) == sorted(before)
+    for name, old in before.items():
+        new = json.loads((mdir / name / "model.json").read_text())
+        assert new["meta"]["data_key"] != old["meta"]["data_key"]
+        assert new["meta"]["data_key"] == changed("noise", "smoke")["train"].data_key()
+        assert new["created_utc"] != old["created_utc"]  # trained again, not reloaded
+    monkeypatch.setattr(beyond_specs, "spec", real)
+    # the edge jobs read the noise models, which changed: they run again
+    again = beyond.run("edges", "smoke", out, cache, jobs=1, console=False)
+    assert again["ran"] and not again["skipped"]
