@@ -1040,6 +1040,14 @@ def _findings(study: str, rows) -> list:
     return out
 
 
+def _model_data_key(model_dir: Path):
+    """The cache key of a model folder's training data (its meta), None if not recorded."""
+    try:
+        return json.loads((Path(model_dir) / "model.json").read_text())["meta"].get("data_key")
+    except (OSError, ValueError, KeyError):
+        return None
+
+
 def _variant_lines(d: Path, rows) -> list:
     """The DeepGCN of a variant (``results/noise/variants/NAME/noise/``, trained with other
     model settings on the same graphs) beside the default one, per test condition."""
@@ -1061,6 +1069,14 @@ def _variant_lines(d: Path, rows) -> list:
                         if mk[0][k] != mk[1].get(k)]
             except (OSError, ValueError, KeyError):
                 over = [name]
+        cmd = (f"`python -m fcn_gnn.beyond noise --results results/noise/variants/{name} "
+               f"--only '{rec['key']}$' {' '.join(over)}`")
+        dk = _model_data_key(summ.parent / "models" / rec["key"])
+        if dk is None or dk != _model_data_key(d / "models" / rec["key"]):
+            out.append(f"Variant `{name}` ({', '.join(over) or name}): trained on data of "
+                       "another sampling than the default model (made before the study was "
+                       f"resampled), so not compared here; to compare, rerun {cmd}.\n")
+            continue
         out.append(f"Variant `{name}` ({', '.join(over)}; command: `python -m fcn_gnn.beyond "
                    f"noise --results results/noise/variants/{name} --only "
                    f"'{rec['key']}$' {' '.join(over)}`), DeepGCN against the default one "
@@ -1179,11 +1195,14 @@ graph, averaged over graphs, with its 95 % bootstrap interval.
 On clean simulator output the geometric rule (`gap_exact`: F_N = kn·ā·overlap > F0) is exact,
 so a network is worth running only where the rule fails; these studies are such places.
 Data: N = 400, φ and σ/σ0 as stated, μs = 0.5, LF-DEM contact law, the paper studies'
-sampling (fcn_gnn/studies.py) as it was when these results were made: the old time-step rule
-(explicit springs without the spring time-step cap, 3-4 % richer in frictional contacts at
-φ = 0.76 than the converged default the paper studies now use).  A job's hash covers the cache
-keys of the data it reads, so the next run of a study samples and trains it again under the
-converged default (at φ = 0.80 many starts then shear-jam at N = 400); the DeepGCN is the paper-input model `conf/model/deepgcn_gap`
+sampling (fcn_gnn/studies.py) with the simulator's converged default time stepping (resampled
+and retrained on 2026-12-15; the first results, made with the old explicit uncapped rule, are
+in git history).  A job's hash covers the cache keys of the data it reads and a model records
+the key of its training data, so a study whose data would now be sampled differently is
+trained again.  At φ = 0.80, σ/σ0 = 10 a quarter of the training starts and 2 of the 4 test
+starts shear-jam at N = 400 under converged steps: the φ = 0.80 test condition is reported as
+jammed, and the training sets hold the frames of the starts that flowed
+(`n_train_graphs` in the rows).  The DeepGCN is the paper-input model `conf/model/deepgcn_gap`
 (32 channels, gap computed inside the model, gap_scale 1e-4 a).  The non-graph learner
 `features_mlp` (fcn_gnn/features.py) is an MLP on hand-made neighbourhood features (sorted gaps
 to the 8 nearest neighbours, their radii and orientations sin 2θ / cos 2θ, neighbour counts
@@ -1195,9 +1214,9 @@ tree library among its dependencies.
 
 _DOC_STUDY = {
     "noise": """Gaussian noise σ_x on both coordinates of every position (radii known), labels
-from the clean simulation.  Training: the 400 frames of phi_sigma's φ = 0.80, σ/σ0 = 10
-condition (20 starts × 20 frames) × 5 noise draws = 2000 graphs, split 80/20 by start (1600
-train); one DeepGCN per σ_x and one on the mixture (each frame's level rotates over its 5
+from the clean simulation.  Training: the frames of phi_sigma's φ = 0.80, σ/σ0 = 10
+condition (20 starts × up to 20 frames; starts that shear-jam end early) × 5 noise draws,
+split 80/20 by start (1300 training and 400 validation graphs on the converged data); one DeepGCN per σ_x and one on the mixture (each frame's level rotates over its 5
 draws).  The goal level 1e-2 and the mixture are trained for at most 40 epochs (patience 8),
 the other levels for at most 15 (patience 5) so that every level gets a model on two shared
 cores; those stopped at the cap while still improving (best epoch = the last), so their rows
