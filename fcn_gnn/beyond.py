@@ -455,6 +455,10 @@ def _future_pairs(graphs, k):
     return out
 
 
+#: the future study's baselines (model names of its rows beside "deepgcn")
+_FUTURE_BASELINES = ("persistence", "rule_now", "majority", "features_mlp")
+
+
 def _job_future(job) -> dict:
     from omegaconf import OmegaConf
 
@@ -465,6 +469,18 @@ def _job_future(job) -> dict:
     dg = float(job["delta_strain"])
     c0, w0 = time.process_time(), time.perf_counter()
     graphs = _future_pairs(_graphs(train_c, job["cache_dir"])[0], k)
+    tp = _params(train_c, delta_strain=dg)
+    if not graphs:  # every training start shear-jammed before two frames k apart
+        import shutil
+
+        shutil.rmtree(job["model_dir"], ignore_errors=True)  # a model of earlier data
+        rows = [_row(tp, _params(c, delta_strain=dg), m, None, c.sim["n_particles"], 0, True,
+                     None, "node")
+                for c in tests for m in ("deepgcn", *_FUTURE_BASELINES)]
+        log.warning("future/%s: no training pairs (every start of %s shear-jammed): "
+                    "untrainable, rows reported as jammed", job["key"], train_c.name)
+        return {"rows": rows, "fit": {"untrainable": True},
+                "cost": {"wall_s": time.perf_counter() - w0}}
     model, info, n_tr, t_cpu, t_wall = _train(
         job["cfg"], graphs, job["run_dir"], job["model_dir"],
         {"study": "future", "train_condition": train_c.name, "delta_strain": dg,
@@ -478,7 +494,6 @@ def _job_future(job) -> dict:
             "majority": make_baselines(["majority"], tr)["majority"],
             "features_mlp": FeatureMLP("node").fit(graphs)}
     rows = []
-    tp = _params(train_c, delta_strain=dg)
     for c in tests:
         raw, jammed = _graphs(c, job["cache_dir"])
         g = _future_pairs(raw, k)
@@ -594,6 +609,8 @@ def _done(job) -> bool:
     if job.get("own_model"):
         from fcn_gnn.study import job_done
 
+        if rec.get("fit", {}).get("untrainable"):  # no model to check: its rows say why
+            return True
         return job_done(job["rows_path"], job["model_dir"], [], job["hash"])
     if job.get("model_dir"):  # another study's model: done only with that very model
         from fcn_env.fileio import sha256_file

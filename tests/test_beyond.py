@@ -326,3 +326,31 @@ def test_resampled_training_data_retrain_the_model_and_rerun_its_users(smoke, tm
     # the edge jobs read the noise models, which changed: they run again
     again = beyond.run("edges", "smoke", out, cache, jobs=1, console=False)
     assert again["ran"] and not again["skipped"]
+
+
+def test_future_job_whose_training_starts_all_jam_is_reported_untrainable(smoke, tmp_path,
+                                                                         monkeypatch):
+    """A future-strain training condition without two frames k apart in any start (every start
+    shear-jammed early) gets no model; its rows say jammed for every test and model, and a
+    rerun counts the job as done."""
+    results, cache, _ = smoke
+    jobs = beyond._jobs("future", "smoke", tmp_path, cache)
+    job = jobs[0]
+    real = beyond._graphs
+
+    def no_training_frames(cond, cache_dir, *a, **kw):
+        if cond.name == job["train"].name:
+            return [], True
+        return real(cond, cache_dir, *a, **kw)
+
+    monkeypatch.setattr(beyond, "_graphs", no_training_frames)
+    rec = beyond._job_future(job)
+    assert rec["fit"] == {"untrainable": True}
+    assert rec["rows"] and all(r["jammed"] and r["accuracy"] is None for r in rec["rows"])
+    assert {r["model"] for r in rec["rows"]} == {"deepgcn", *beyond._FUTURE_BASELINES}
+    rec.update({"config_hash": job["hash"]})
+    from pathlib import Path
+
+    Path(job["rows_path"]).parent.mkdir(parents=True, exist_ok=True)
+    Path(job["rows_path"]).write_text(json.dumps(rec))
+    assert beyond._done(job)
