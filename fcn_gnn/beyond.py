@@ -455,10 +455,6 @@ def _future_pairs(graphs, k):
     return out
 
 
-#: the future study's baselines (model names of its rows beside "deepgcn")
-_FUTURE_BASELINES = ("persistence", "rule_now", "majority", "features_mlp")
-
-
 def _job_future(job) -> dict:
     from omegaconf import OmegaConf
 
@@ -474,11 +470,16 @@ def _job_future(job) -> dict:
         import shutil
 
         shutil.rmtree(job["model_dir"], ignore_errors=True)  # a model of earlier data
-        rows = [_row(tp, _params(c, delta_strain=dg), m, None, c.sim["n_particles"], 0, True,
-                     None, "node")
-                for c in tests for m in ("deepgcn", *_FUTURE_BASELINES)]
+        rows = []  # no model and no fitted baseline; persistence needs no training
+        for c in tests:
+            raw, jammed = _graphs(c, job["cache_dir"])
+            g = _future_pairs(raw, k)
+            met = (None if (jammed or not g)
+                   else _metrics_node([_Persistence().predict(x) for x in g], g))
+            rows.append(_row(tp, _params(c, delta_strain=dg), "persistence", met,
+                             c.sim["n_particles"], 0, jammed or not g, None, "node"))
         log.warning("future/%s: no training pairs (every start of %s shear-jammed): "
-                    "untrainable, rows reported as jammed", job["key"], train_c.name)
+                    "untrainable, only persistence is evaluated", job["key"], train_c.name)
         return {"rows": rows, "fit": {"untrainable": True},
                 "cost": {"wall_s": time.perf_counter() - w0}}
     model, info, n_tr, t_cpu, t_wall = _train(

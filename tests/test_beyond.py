@@ -331,8 +331,8 @@ def test_resampled_training_data_retrain_the_model_and_rerun_its_users(smoke, tm
 def test_future_job_whose_training_starts_all_jam_is_reported_untrainable(smoke, tmp_path,
                                                                          monkeypatch):
     """A future-strain training condition without two frames k apart in any start (every start
-    shear-jammed early) gets no model; its rows say jammed for every test and model, and a
-    rerun counts the job as done."""
+    shear-jammed early) gets no model and no fitted baseline; persistence, which needs no
+    training, is evaluated on the tests, and a rerun counts the job as done."""
     results, cache, _ = smoke
     jobs = beyond._jobs("future", "smoke", tmp_path, cache)
     job = jobs[0]
@@ -346,8 +346,10 @@ def test_future_job_whose_training_starts_all_jam_is_reported_untrainable(smoke,
     monkeypatch.setattr(beyond, "_graphs", no_training_frames)
     rec = beyond._job_future(job)
     assert rec["fit"] == {"untrainable": True}
-    assert rec["rows"] and all(r["jammed"] and r["accuracy"] is None for r in rec["rows"])
-    assert {r["model"] for r in rec["rows"]} == {"deepgcn", *beyond._FUTURE_BASELINES}
+    assert rec["rows"] and {r["model"] for r in rec["rows"]} == {"persistence"}
+    assert all(r["accuracy"] is not None or r["jammed"] for r in rec["rows"])
+    assert any(r["accuracy"] is not None for r in rec["rows"])  # the smoke tests flow
+    assert all(r["n_train_graphs"] == 0 for r in rec["rows"])
     rec.update({"config_hash": job["hash"]})
     from pathlib import Path
 
