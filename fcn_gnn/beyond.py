@@ -275,15 +275,22 @@ def _cfg(scale, extra=()):
     return OmegaConf.to_container(cfg, resolve=True)
 
 
+def _model_meta(model_dir: Path) -> dict:
+    """The ``meta`` of a model folder's ``model.json`` ({} if unreadable)."""
+    try:
+        return json.loads((Path(model_dir) / "model.json").read_text()).get("meta", {})
+    except (OSError, ValueError, AttributeError):
+        return {}
+
+
 def _reusable(model_dir: Path, chash: str, data_key: str) -> bool:
     """A complete model folder trained with config hash ``chash`` on data of cache key
     ``data_key`` (both recorded in its meta; a folder without them predates the record)."""
     from fcn_gnn.study import _model_complete
 
-    if not _model_complete(model_dir):
-        return False
-    meta = json.loads((Path(model_dir) / "model.json").read_text()).get("meta", {})
-    return meta.get("config_hash") == chash and meta.get("data_key") == data_key
+    meta = _model_meta(model_dir)
+    return (_model_complete(model_dir) and meta.get("config_hash") == chash
+            and meta.get("data_key") == data_key)
 
 
 def _train(cfg_plain, graphs, run_dir, model_dir, meta, data_key: str):
@@ -1058,14 +1065,6 @@ def _findings(study: str, rows) -> list:
     return out
 
 
-def _model_data_key(model_dir: Path):
-    """The cache key of a model folder's training data (its meta), None if not recorded."""
-    try:
-        return json.loads((Path(model_dir) / "model.json").read_text())["meta"].get("data_key")
-    except (OSError, ValueError, KeyError):
-        return None
-
-
 def _variant_lines(d: Path, rows) -> list:
     """The DeepGCN of a variant (``results/noise/variants/NAME/noise/``, trained with other
     model settings on the same graphs) beside the default one, per test condition."""
@@ -1089,16 +1088,14 @@ def _variant_lines(d: Path, rows) -> list:
                 over = [name]
         cmd = (f"`python -m fcn_gnn.beyond noise --results results/noise/variants/{name} "
                f"--only '{rec['key']}$' {' '.join(over)}`")
-        dk = _model_data_key(summ.parent / "models" / rec["key"])
-        if dk is None or dk != _model_data_key(d / "models" / rec["key"]):
+        dk = _model_meta(summ.parent / "models" / rec["key"]).get("data_key")
+        if dk is None or dk != _model_meta(d / "models" / rec["key"]).get("data_key"):
             out.append(f"Variant `{name}` ({', '.join(over) or name}): trained on data of "
                        "another sampling than the default model (made before the study was "
                        f"resampled), so not compared here; to compare, rerun {cmd}.\n")
             continue
-        out.append(f"Variant `{name}` ({', '.join(over)}; command: `python -m fcn_gnn.beyond "
-                   f"noise --results results/noise/variants/{name} --only "
-                   f"'{rec['key']}$' {' '.join(over)}`), DeepGCN against the default one "
-                   "(MCC [95 % interval] / accuracy):\n")
+        out.append(f"Variant `{name}` ({', '.join(over)}; command: {cmd}), DeepGCN against "
+                   "the default one (MCC [95 % interval] / accuracy):\n")
         out.append("| train σ_x | test φ | test σ_x | default | variant |\n|---|---|---|---|---|")
         for v in sorted(vrows, key=lambda r: r["test"]["phi"]):
             base = next((r for r in rows if r["model"] == "deepgcn" and r["train"] == v["train"]

@@ -270,6 +270,12 @@ def _config_content(cfg: SimConfig, keep_seed: bool = False) -> dict:
     return c
 
 
+def _same_config(a: SimConfig, b: SimConfig) -> bool:
+    """Equal as the cache sees them (seed included): a field inert here or at the legacy value
+    of a file that predates it makes no difference."""
+    return _config_content(a, keep_seed=True) == _config_content(b, keep_seed=True)
+
+
 def _key_content(cfg: SimConfig, spec: SamplingSpec) -> dict:
     return {"config": _config_content(cfg), "sampling": spec.relevant(),
             "fcn_env_version": fcn_env.__version__, "format_version": FORMAT_VERSION}
@@ -312,8 +318,7 @@ class _Checkpointer:
             log.warning("ignoring unusable checkpoint: %s", e)
             return None
         meta = run.attrs["meta"]
-        if (_config_content(run.config, keep_seed=True) != _config_content(cfg, keep_seed=True)
-                or meta.get("sampling") != spec.relevant()):
+        if not _same_config(run.config, cfg) or meta.get("sampling") != spec.relevant():
             log.warning("%s: checkpoint of another config; starting afresh", self.partial)
             return None
         sim = None
@@ -656,9 +661,7 @@ def _locked(path: Path):
 def _check_cached(path: Path, cfg: SimConfig, spec: SamplingSpec, verify: str) -> None:
     run = read_run(path, frames=(verify == "full"))
     meta = run.attrs.get("meta", {})
-    # equal as the cache key sees them: a field that is inert here (rolling_springs at
-    # mu_r = 0) or that the file predates at its legacy value does not make it foreign
-    if _config_content(run.config, keep_seed=True) != _config_content(cfg, keep_seed=True):
+    if not _same_config(run.config, cfg):  # e.g. rolling_springs at mu_r = 0 is inert
         raise DatasetError(f"{path}: holds config {run.config}, expected {cfg} (a foreign file "
                            "in the cache directory?)")
     if meta.get("sampling") != spec.relevant():

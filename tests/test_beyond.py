@@ -263,12 +263,22 @@ def test_doc_is_generated_from_the_summaries(smoke, tmp_path):
     assert "Not run yet" not in doc
 
 
+def _resampled_spec(real):
+    """``beyond_specs.spec`` with the training condition sampled differently (disp_max 1e-3)."""
+    import dataclasses
+
+    def changed(study, scale="full"):
+        sp = dict(real(study, scale))
+        sp["train"] = dataclasses.replace(sp["train"], sim={**sp["train"].sim, "disp_max": 1e-3})
+        return sp
+
+    return changed
+
+
 def test_changed_sampling_of_a_spec_condition_reruns_the_job(tmp_path, monkeypatch):
     """The job hash covers the cache keys of the data a job reads: another time-step rule for
     the noise study's training condition gives every noise job a new hash (it runs again),
     while an unchanged spec gives the same hashes."""
-    import dataclasses
-
     from fcn_gnn import beyond_specs
 
     def hashes():
@@ -277,12 +287,7 @@ def test_changed_sampling_of_a_spec_condition_reruns_the_job(tmp_path, monkeypat
     before = hashes()
     assert hashes() == before
     real = beyond_specs.spec
-
-    def changed(study, scale="full"):
-        sp = dict(real(study, scale))
-        sp["train"] = dataclasses.replace(sp["train"], sim={**sp["train"].sim, "disp_max": 1e-3})
-        return sp
-
+    changed = _resampled_spec(real)
     monkeypatch.setattr(beyond_specs, "spec", changed)
     after = hashes()
     assert after.keys() == before.keys()
@@ -295,7 +300,6 @@ def test_resampled_training_data_retrain_the_model_and_rerun_its_users(smoke, tm
     (meta config_hash, data_key): when the noise study's training condition is sampled
     differently its models are trained again, not reloaded, and the edge jobs that read a noise
     model run again because that model changed."""
-    import dataclasses
     import shutil
 
     from fcn_gnn import beyond_specs
@@ -308,12 +312,7 @@ def test_resampled_training_data_retrain_the_model_and_rerun_its_users(smoke, tm
     before = {p.parent.name: json.loads(p.read_text()) for p in mdir.glob("*/model.json")}
     assert before and all(m["meta"]["data_key"] for m in before.values())
     real = beyond_specs.spec
-
-    def changed(study, scale="full"):
-        sp = dict(real(study, scale))
-        sp["train"] = dataclasses.replace(sp["train"], sim={**sp["train"].sim, "disp_max": 1e-3})
-        return sp
-
+    changed = _resampled_spec(real)
     monkeypatch.setattr(beyond_specs, "spec", changed)
     res = beyond.run("noise", "smoke", out, cache, jobs=1, console=False)
     assert sorted(res["ran"]) == sorted(before)
