@@ -64,8 +64,8 @@ ROLLING_RULES = {
 }
 
 
-def shear(state, overrides, strain):
-    sim = Simulator(SimConfig(**REFERENCE, **overrides))
+def shear(scene, state, overrides, strain):
+    sim = Simulator(SimConfig(**scene, **overrides))
     st = {**state, "simulator": {**state["simulator"],
                                  "config": json.dumps(sim.config.to_dict())}}
     sim.load_state_dict(st)
@@ -96,28 +96,25 @@ def main(argv=None):
                     help="JSON (default docs/bench/springs.json, springs_rolling.json)")
     a = ap.parse_args(argv)
     rolling = a.scene == "rolling"
-    if rolling:
-        REFERENCE.clear()
-        REFERENCE.update(ROLLING)
-        RULES.clear()
-        RULES.update(ROLLING_RULES)
-    REFERENCE.update({k: v for k, v in (("phi", a.phi), ("seed", a.seed)) if v is not None})
+    scene = dict(ROLLING if rolling else REFERENCE)
+    scene.update({k: v for k, v in (("phi", a.phi), ("seed", a.seed)) if v is not None})
     out_path = Path(a.out or ROOT / "docs" / "bench" / ("springs_rolling.json" if rolling
                                                         else "springs.json"))
     load0 = os.getloadavg()[0]
     # the warm-up: the simulator's defaults for the rolling scene, disp_max 1e-3 for the other
-    warm = Simulator(SimConfig(**REFERENCE, **({} if rolling else dict(disp_max=1e-3))))
+    warm = Simulator(SimConfig(**scene, **({} if rolling else dict(disp_max=1e-3))))
     c0 = time.process_time()
     warm.advance(strain=a.warmup)
     warm_cpu = time.process_time() - c0
     state = warm.state_dict()
     import re
 
-    rules = {k: v for k, v in RULES.items() if a.only is None or re.search(a.only, k)}
+    rules = {k: v for k, v in (ROLLING_RULES if rolling else RULES).items()
+             if a.only is None or re.search(a.only, k)}
     runs = {k: [] for k in rules}
     for _ in range(a.repeats):
         for label, ov in rules.items():
-            runs[label].append(shear(state, ov, a.strain))
+            runs[label].append(shear(scene, state, ov, a.strain))
             print(label, runs[label][-1], flush=True)
     if warm.jammed:
         print("warning: the warm-up shear-jammed; the rates below are of a jammed sample")
@@ -130,7 +127,7 @@ def main(argv=None):
     base = rows[0]["cpu_s_per_strain"]
     for r in rows:
         r["speedup_vs_explicit_cap"] = base / r["cpu_s_per_strain"]
-    out = dict(scene=REFERENCE, warmup=a.warmup, warmup_cpu_s=warm_cpu,
+    out = dict(scene=scene, warmup=a.warmup, warmup_cpu_s=warm_cpu,
                warmup_jammed=bool(warm.jammed), strain=a.strain,
                repeats=a.repeats, rows=rows, load_before=load0, load_after=os.getloadavg()[0],
                date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
