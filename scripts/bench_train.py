@@ -299,8 +299,9 @@ def markdown(meta, results) -> str:
         "Data: the `phi_sigma` study's runs (N = 400, phi = 0.70, sigma/sigma0 = 10, CLM, "
         f"mu_s = 0.5), starts {meta['train_seeds'][0]}-{meta['train_seeds'][-1]} x 20 frames "
         f"split 320 / 80 by start; test `{meta['test']}` (starts {meta['test_seeds']}). "
-        "Training: the trainer's loop `fcn_gnn.fit.fit` (Adam lr 5e-3, batch as listed, "
-        "early stopping patience 15 on validation loss, a checkpoint every epoch), CPU.",
+        "Training: the trainer's loop `fcn_gnn.fit.fit` (Adam lr 5e-3 at a constant "
+        "rate unless the config's description says otherwise, batch as listed, early stopping "
+        "patience 15 on validation loss, a checkpoint every epoch), CPU.",
         "",
         "## Training",
         "",
