@@ -210,12 +210,19 @@ def _job(scene, integrator, dm, seed, frac, warmup, window, block):
     return res
 
 
+def _fracs(given, integrator):
+    """The spring_dt_fraction values to run for one integrator (None = no cap)."""
+    if given is None:
+        given = ["none"] if integrator == "euler_implicit" else ["1.0"]
+    return [None if f == "none" else float(f) for f in given]
+
+
 def cmd_run(a):
     from joblib import Parallel, delayed
 
-    fracs = [None if f == "none" else float(f) for f in a.spring_dt_fraction]
     jobs = [(sc, integ, dm, seed, fr) for sc in a.scenes for integ in a.integrators
-            for fr in fracs for dm in a.disp_max for seed in a.seeds]
+            for fr in _fracs(a.spring_dt_fraction, integ) for dm in a.disp_max
+            for seed in a.seeds]
     todo = [j for j in jobs if not run_path(*j[:4], j[4]).exists()]
     print(f"{len(jobs)} runs, {len(jobs) - len(todo)} done, {len(todo)} to go", flush=True)
     gen = Parallel(n_jobs=a.workers, return_as="generator")(
@@ -382,8 +389,10 @@ def main(argv=None):
                          "tangential springs by linearised backward Euler)")
     ap.add_argument("--disp-max", nargs="+", type=float, default=list(DISP_MAX))
     ap.add_argument("--seeds", nargs="+", type=int, default=list(SEEDS))
-    ap.add_argument("--spring-dt-fraction", nargs="+", default=["1.0"],
-                    help="values of SimConfig.spring_dt_fraction ('none': no spring time cap)")
+    ap.add_argument("--spring-dt-fraction", nargs="+", default=None,
+                    help="values of SimConfig.spring_dt_fraction ('none': no spring time cap); "
+                         "default: 'none' for euler_implicit (its springs are not capped, and "
+                         "its committed runs are filed under 'none'), 1.0 for the others")
     ap.add_argument("--warmup", type=float, default=1.0)
     ap.add_argument("--window", type=float, default=2.0)
     ap.add_argument("--block", type=float, default=0.5)
