@@ -12,8 +12,8 @@ missing is sampled (:mod:`fcn_gnn.beyond_specs` says which conditions each study
 ``noise``
     Gaussian noise sigma_x (:data:`~fcn_gnn.beyond_specs.NOISE_LEVELS`, units of a) on the
     positions, labels of the clean simulation.  Training: the 400 frames of ``phi_sigma``'s
-    phi = 0.80, sigma/sigma0 = 10 condition, ``draws`` (5) noise draws each = 2000 graphs,
-    split 80/20 by start; one DeepGCN (paper inputs, ``conf/model/deepgcn_gap``) per level and
+    phi = 0.80, sigma/sigma0 = 10 condition, ``draws`` (8) noise draws each (2720 graphs from
+    the 340 frames that flow), split 80/20 by start; one DeepGCN (paper inputs, ``conf/model/deepgcn_gap``) per level and
     one on the mixture (a frame's level rotates over the draws).  Test: the phi = 0.70 ... 0.80
     test starts (seeds 1000-1003, disjoint from training), one draw each, at the model's level
     (the mixture model at every level).  Models: ``deepgcn``, ``gap_exact`` (the simulator's
@@ -1230,9 +1230,9 @@ tree library among its dependencies.
 _DOC_STUDY = {
     "noise": """Gaussian noise σ_x on both coordinates of every position (radii known), labels
 from the clean simulation.  Training: the frames of phi_sigma's φ = 0.80, σ/σ0 = 10
-condition (20 starts × up to 20 frames; starts that shear-jam end early) × 5 noise draws,
-split 80/20 by start (1300 training and 400 validation graphs on the converged data); one DeepGCN per σ_x and one on the mixture (each frame's level rotates over its 5
-draws).  The goal level 1e-2 and the mixture are trained for at most 40 epochs (patience 8),
+condition (20 starts × up to 20 frames; starts that shear-jam end early) × 8 noise draws,
+split 80/20 by start (2080 training and 640 validation graphs on the converged data); one
+DeepGCN per σ_x and one on the mixture (each frame's level rotates over its 8 draws).  The goal level 1e-2 and the mixture are trained for at most 40 epochs (patience 8),
 the other levels for at most 15 (patience 5) so that every level gets a model on two shared
 cores; those stopped at the cap while still improving (best epoch = the last), so their rows
 are lower bounds for this model.  Test: the φ = 0.70 ... 0.80 test starts (seeds 1000-1003, disjoint from training),

@@ -42,7 +42,9 @@ def spec(study: str, scale: str = "full") -> dict:
         if scale == "full":
             tr, te = _phi_sigma_stress(10.0)
             train = [c for c in tr if c.sim["phi"] == 0.80][0]
-            return {"train": train, "tests": te, "draws": 5, "levels": NOISE_LEVELS}
+            # 8 draws: the issue asks for >= 2000 training graphs; the frames that flow
+            # (18 of 20 starts at the converged default, 340 frames) x 5 gave 1700 in all.
+            return {"train": train, "tests": te, "draws": 8, "levels": NOISE_LEVELS}
         sm = STUDIES["smoke"].group_conditions()[0]
         return {"train": sm[1][0], "tests": sm[2], "draws": 2, "levels": (1e-3, 1e-2)}
     if study == "future":
