@@ -354,6 +354,13 @@ def _level_key(level) -> str:
 
 
 # ---------------------------------------------------------------------------- jobs
+def _noise_data_key(sp) -> str:
+    """Identity of a noise model's training data: the frames' cache key and the draws made of
+    them (another number of draws, or other levels for the mixture, is other data)."""
+    levels = ",".join(f"{x:g}" for x in sp["levels"])
+    return f"{sp['train'].data_key()}|draws={sp['draws']}|levels={levels}"
+
+
 def _job_noise(job) -> dict:
     """One DeepGCN (and the baselines) trained at one noise level (or the mixture)."""
     from omegaconf import OmegaConf
@@ -378,7 +385,7 @@ def _job_noise(job) -> dict:
         job["cfg"], graphs, job["run_dir"], job["model_dir"],
         {"study": "noise", "train_condition": sp["train"].name,
          "train": _params(sp["train"], noise_sigma=train_sigma), "noise_draws": sp["draws"]},
-        sp["train"].data_key())
+        _noise_data_key(sp))
     c2 = time.process_time()
     cfg = OmegaConf.create(job["cfg"])
     tr, _ = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,
@@ -661,6 +668,9 @@ def _jobs(study, scale, out, cache_dir, overrides=()) -> list:
     jobs = []
 
     def add(key, own_model=True, model_dir=None, cfg_extra=(), **kw):
+        # the hash covers kw (but the spec, which is large) and the cache keys of every
+        # condition in kw: a spec parameter a job depends on (e.g. the noise draws) goes in
+        # kw by name
         c = _cfg(scale, [*extra, *cfg_extra]) if cfg_extra else cfg
         jobs.append({**base, **kw, "cfg": c, "key": key, "own_model": own_model,
                      "model_dir": str(model_dir or out / "models" / key),
@@ -679,7 +689,8 @@ def _jobs(study, scale, out, cache_dir, overrides=()) -> list:
             for lev in [order[0], "mix", *order[1:]]:
                 short = scale == "full" and lev not in ("mix", order[0])
                 add(f"train_phi{sp['train'].sim['phi']:g}_noise{_level_key(lev)}", spec=sp,
-                    level=lev, cfg_extra=SHORT_TRAINING if short else ())
+                    level=lev, cfg_extra=SHORT_TRAINING if short else (), draws=sp["draws"],
+                    levels=tuple(lv))
         else:
             nmodels = out.parent / "noise" / "models"
             clean = (ROOT / "results/phi_sigma/models/train_phi0.8_stress10__paper"
@@ -690,7 +701,7 @@ def _jobs(study, scale, out, cache_dir, overrides=()) -> list:
             for lev in [0.0, *sorted(lv, key=lambda s: abs(np.log10(s) + 2.0))]:
                 node = clean if lev == 0.0 else mix
                 add(f"edges_noise{lev:g}", own_model=False, model_dir=node, spec=sp,
-                    level=lev, node_model=str(node))
+                    level=lev, node_model=str(node), draws=sp["draws"], levels=tuple(lv))
     elif study == "future":
         for stress, by_d in specs.spec("future", scale)["by_stress"].items():
             for dg, (tr, te, k) in sorted(by_d.items()):

@@ -294,6 +294,27 @@ def test_changed_sampling_of_a_spec_condition_reruns_the_job(tmp_path, monkeypat
     assert all(after[k] != before[k] for k in before)
 
 
+def test_more_noise_draws_rerun_the_noise_and_edge_jobs(tmp_path, monkeypatch):
+    """The number of noise draws per training frame is part of the noise and edge jobs' hash
+    and of the noise models' data key, so a finished model made from fewer draws is neither
+    counted done nor reused."""
+    from fcn_gnn import beyond_specs
+
+    real = beyond_specs.spec
+
+    def hashes():
+        return {j["key"]: j["hash"] for s in ("noise", "edges")
+                for j in beyond._jobs(s, "smoke", tmp_path, tmp_path)}
+
+    before, key_before = hashes(), beyond._noise_data_key(real("noise", "smoke"))
+    monkeypatch.setattr(beyond_specs, "spec",
+                        lambda study, scale="full": {**real(study, scale), "draws": 3})
+    after = hashes()
+    assert after.keys() == before.keys() and all(after[k] != before[k] for k in before)
+    key_after = beyond._noise_data_key(beyond_specs.spec("noise", "smoke"))
+    assert key_after != key_before and "draws=3" in key_after
+
+
 def test_resampled_training_data_retrain_the_model_and_rerun_its_users(smoke, tmp_path,
                                                                       monkeypatch):
     """A finished model folder is reused only with the config and the data it was trained on
@@ -319,7 +340,7 @@ def test_resampled_training_data_retrain_the_model_and_rerun_its_users(smoke, tm
     for name, old in before.items():
         new = json.loads((mdir / name / "model.json").read_text())
         assert new["meta"]["data_key"] != old["meta"]["data_key"]
-        assert new["meta"]["data_key"] == changed("noise", "smoke")["train"].data_key()
+        assert new["meta"]["data_key"] == beyond._noise_data_key(changed("noise", "smoke"))
         assert new["created_utc"] != old["created_utc"]  # trained again, not reloaded
     monkeypatch.setattr(beyond_specs, "spec", real)
     # the edge jobs read the noise models, which changed: they run again
