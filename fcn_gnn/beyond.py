@@ -1243,10 +1243,13 @@ _DOC_STUDY = {
 from the clean simulation.  Training: the frames of phi_sigma's φ = 0.80, σ/σ0 = 10
 condition (20 starts × up to 20 frames; starts that shear-jam end early) × 8 noise draws,
 split 80/20 by start (2080 training and 640 validation graphs on the converged data); one
-DeepGCN per σ_x and one on the mixture (each frame's level rotates over its 8 draws).  The goal level 1e-2 and the mixture are trained for at most 40 epochs (patience 8),
-the other levels for at most 15 (patience 5) so that every level gets a model on two shared
-cores; those stopped at the cap while still improving (best epoch = the last), so their rows
-are lower bounds for this model.  Test: the φ = 0.70 ... 0.80 test starts (seeds 1000-1003, disjoint from training),
+DeepGCN per σ_x and one on the mixture (each frame's level rotates over its 8 draws).  The
+goal level 1e-2 and the mixture are trained for at most 40 epochs (patience 8), the other
+levels for at most 15 (patience 5) so that every level gets a model on two shared cores;
+their best epochs lie at or near that cap (see the cost table), so their rows are lower
+bounds for this model.  With 5 draws (1300 training graphs) the goal level's model scored
+the same within the intervals (MCC 0.610 against 0.606 at φ = 0.78): more noise draws of the
+same frames no longer help.  Test: the φ = 0.70 ... 0.80 test starts (seeds 1000-1003, disjoint from training),
 80 graphs per φ, one fresh noise draw; a level's model at its own level, the mixture model at
 every level.  Baselines fitted on the same training split: `gap_fitted` (overlap thresholds
 per size pair by node MCC, per level), `features_mlp`; `gap_exact` and `majority`.
