@@ -480,44 +480,39 @@ def _job_future(job) -> dict:
     c0, w0 = time.process_time(), time.perf_counter()
     graphs = _future_pairs(_graphs(train_c, job["cache_dir"])[0], k)
     tp = _params(train_c, delta_strain=dg)
-    if not graphs:  # every training start shear-jammed before two frames k apart
+    base = {"persistence": _Persistence()}  # needs no training
+    if graphs:
+        model, info, n_tr, t_cpu, t_wall = _train(
+            job["cfg"], graphs, job["run_dir"], job["model_dir"],
+            {"study": "future", "train_condition": train_c.name, "delta_strain": dg,
+             "train": tp}, train_c.data_key())
+        c2 = time.process_time()
+        cfg = OmegaConf.create(job["cfg"])
+        tr, _ = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,
+                                cfg.data.split_by)
+        base.update({"rule_now": make_baselines(["gap_exact"], tr)["gap_exact"],
+                     "majority": make_baselines(["majority"], tr)["majority"],
+                     "features_mlp": FeatureMLP("node").fit(graphs)})
+        mdir = _rel(job["model_dir"])
+    else:  # every training start shear-jammed before two frames k apart
         import shutil
 
         shutil.rmtree(job["model_dir"], ignore_errors=True)  # a model of earlier data
-        rows = []  # no model and no fitted baseline; persistence needs no training
-        for c in tests:
-            raw, jammed = _graphs(c, job["cache_dir"])
-            g = _future_pairs(raw, k)
-            met = (None if (jammed or not g)
-                   else _metrics_node([_Persistence().predict(x) for x in g], g))
-            rows.append(_row(tp, _params(c, delta_strain=dg), "persistence", met,
-                             c.sim["n_particles"], 0, jammed or not g, None, "node"))
+        model, info, n_tr, mdir = None, {"untrainable": True}, 0, None
         log.warning("future/%s: no training pairs (every start of %s shear-jammed): "
                     "untrainable, only persistence is evaluated", job["key"], train_c.name)
-        return {"rows": rows, "fit": {"untrainable": True},
-                "cost": {"wall_s": time.perf_counter() - w0}}
-    model, info, n_tr, t_cpu, t_wall = _train(
-        job["cfg"], graphs, job["run_dir"], job["model_dir"],
-        {"study": "future", "train_condition": train_c.name, "delta_strain": dg,
-         "train": _params(train_c, delta_strain=dg)}, train_c.data_key())
-    c2 = time.process_time()
-    cfg = OmegaConf.create(job["cfg"])
-    tr, _ = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,
-                            cfg.data.split_by)
-    base = {"persistence": _Persistence(),
-            "rule_now": make_baselines(["gap_exact"], tr)["gap_exact"],
-            "majority": make_baselines(["majority"], tr)["majority"],
-            "features_mlp": FeatureMLP("node").fit(graphs)}
     rows = []
     for c in tests:
         raw, jammed = _graphs(c, job["cache_dir"])
         g = _future_pairs(raw, k)
-        preds = {"deepgcn": _predict(model, g) if g else None}
+        preds = {} if model is None else {"deepgcn": _predict(model, g) if g else None}
         preds.update({n: [b.predict(x) for x in g] for n, b in base.items()})
         for m, p in preds.items():
             met = None if (jammed or not g) else _metrics_node(p, g)
             rows.append(_row(tp, _params(c, delta_strain=dg), m, met, c.sim["n_particles"],
-                             n_tr, jammed or not g, _rel(job["model_dir"]), "node"))
+                             n_tr, jammed or not g, mdir, "node"))
+    if model is None:
+        return {"rows": rows, "fit": info, "cost": {"wall_s": time.perf_counter() - w0}}
     cost = {"training_cpu_s": t_cpu, "training_wall_s": t_wall,
             "graphs_cpu_s": c2 - c0 - t_cpu, "evaluation_cpu_s": time.process_time() - c2,
             "wall_s": time.perf_counter() - w0}
