@@ -77,8 +77,12 @@ NEAR_JAMMING = (
     "`python scripts/bench_convergence.py run --scenes phi0.80_s10 --integrators euler_implicit "
     "--disp-max 5e-4 --n-particles 1600 --out docs/bench/convergence_n1600`; "
     "[convergence_n1600.md](convergence_n1600.md)), and their η_g over the window is the "
-    "steady value at φ = 0.80 (the N = 400 survivors sit above it).  At σ/σ0 = 100 all three starts jam "
-    "within the warm-up at N = 400.  The old uncapped rule keeps every start flowing: coarse "
+    "steady value at φ = 0.80 (the N = 400 survivors sit above it).  At σ/σ0 = 100 every start "
+    "shear-jams within the warm-up, at both sizes: 3 of 3 by γ = 0.33 at N = 400 (disp_max "
+    "2e-3) and 3 of 3 by γ = 0.62 at N = 1600 (disp_max 5e-4, median 0.38; same command with "
+    "`--scenes phi0.80_s100`), with Z_μ = 2.82 at jam at both sizes.  This scene has no "
+    "steady viscosity to converge to: it lies beyond shear jamming, where the paper calls it "
+    "'nearly shear-jammed' with Z_μ ≈ 3.  The old uncapped rule keeps every start flowing: coarse "
     "steps fluidise the sample.  With implicit springs the step near jamming is set by the slip "
     "speed of sliding contacts (`Simulator.step_limits`: the slip limit and the implicit "
     "step's rung bind more than 95 % of the steps, the fastest particle the rest), and that "
@@ -255,11 +259,15 @@ def _mean_se(v):
     return float(v.mean()), se, int(v.size)
 
 
-def _jam_text(strains) -> str:
+def _jam_text(strains, z_mu=()) -> str:
+    """Median (range) of the strains at jam, and the mean Z_μ at jam where it was measured."""
     if not strains:
         return "–"
     med = float(np.median(strains))
-    return f"{med:.2f}" if len(strains) == 1 else f"{med:.2f} ({min(strains):.2f}–{max(strains):.2f})"
+    txt = f"{med:.2f}" if len(strains) == 1 else f"{med:.2f} ({min(strains):.2f}–{max(strains):.2f})"
+    if len(z_mu):
+        txt += f"; Z_μ {np.mean(z_mu):.2f}" + (f" ({len(z_mu)})" if len(z_mu) < len(strains) else "")
+    return txt
 
 
 def cmd_report(a):
@@ -282,7 +290,13 @@ def cmd_report(a):
                    n_starts=len(rs),
                    jammed=sum(bool(r["jammed"]) for r in rs),
                    # strain (warm-up included) at which each jammed start jammed
-                   jam_strains=jam_at)
+                   jam_strains=jam_at,
+                   # Z_mu of the starts that jammed in the warm-up: their window is the state
+                   # at jam (a start that jammed later averaged Z_mu over its flowing part)
+                   # (runs of the first version jammed without recording Z_mu)
+                   jam_Z_mu=[float(r["Z_mu"]) for r in rs if r["jammed"]
+                             and r.get("Z_mu") is not None
+                             and r.get("strain_measured", 1.0) < 1e-3])
         flowing = [r for r in rs if not r["jammed"]]
         for key in ("eta_g", "eta_t", "Z", "Z_mu", "prevalence", "sliding_fraction",
                     "cpu_per_strain",
@@ -335,7 +349,8 @@ def cmd_report(a):
              "block).  CPU-s/strain is the process's CPU time; runs made while the 2-core "
              "machine was shared (the first sitting ran at load 3–14) cost more per step than "
              "on an idle one.  'γ at jam': the strain (warm-up included) at which the jammed "
-             "starts jammed, median and range.", "",
+             "starts jammed, median and range, and the mean Z_μ at jam of the starts that "
+             "jammed within the warm-up (their count in brackets where not all did).", "",
              "| scene | integrator | spring cap | disp_max | starts (jammed) | γ at jam | η_g | η_t "
              "| Z | Z_μ | FCN fraction | sliding | η_g / finest | spring | CPU-s/strain |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -350,7 +365,7 @@ def cmd_report(a):
             f"| {r['scene']} | {r['integrator']} | "
             f"{'none' if r['spring_dt_fraction'] is None else r['spring_dt_fraction']} | "
             f"{r['disp_max']:g} | {r['n_starts']} "
-            f"({r['jammed']}) | {_jam_text(r['jam_strains'])} | {f(r['eta_g'], r['eta_g_se'])} | {f(r['eta_t'], r['eta_t_se'])} "
+            f"({r['jammed']}) | {_jam_text(r['jam_strains'], r['jam_Z_mu'])} | {f(r['eta_g'], r['eta_g_se'])} | {f(r['eta_t'], r['eta_t_se'])} "
             f"| {f(r['Z'], r['Z_se'])} | {f(r['Z_mu'], r['Z_mu_se'])} | "
             f"{f(r['prevalence'], r['prevalence_se'])} | "
             f"{f(r['sliding_fraction'], r['sliding_fraction_se'])} | "
