@@ -74,6 +74,22 @@ def wrap_positions(pos, Lx, Ly, shift):
             pos[i, 1] -= Ly
 
 
+def half_turn(pos, box, shift) -> np.ndarray:
+    """Positions rotated by 180 degrees about the origin, wrapped back into the box (a new
+    float64 array).
+
+    The half-turn ``r -> -r`` maps simple shear ``u = shear_rate * y * x_hat`` onto itself and
+    a Lees-Edwards box with offset ``shift`` onto one with the same offset (the image above,
+    at ``+shift``, becomes the image below, at ``-shift``), so the rotated configuration is
+    another state of the same flow: pair gaps are unchanged and every separation changes
+    sign.  Labels that depend on the state alone (frictional contacts, the FCN) are carried
+    over unchanged, particle by particle.
+    """
+    out = -np.array(pos, dtype=np.float64, copy=True).reshape(-1, 2)
+    wrap_positions(out, float(box[0]), float(box[1]), float(shift))
+    return out
+
+
 def box_for(radii: np.ndarray, phi: float, aspect: float = 1.0) -> tuple[float, float]:
     """Box (Lx, Ly) holding disks of the given radii at area fraction phi, Ly = aspect * Lx."""
     area = float(np.pi * np.sum(radii**2))

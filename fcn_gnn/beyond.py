@@ -1163,6 +1163,8 @@ def write_doc(results_dir="results", doc_path="docs/beyond.md") -> Path:
         parts += _findings(study, rows)
         if study == "noise":
             parts += _variant_lines(d, rows)
+            if (d / "half_turn.md").is_file():  # scripts/noise_half_turn.py
+                parts += ["### Half-turn averaging\n", (d / "half_turn.md").read_text()]
         if study in ("noise", "edges"):
             phis = sorted({r["test"]["phi"] for r in rows}, reverse=True)
             if len(phis) > 3:  # the training phi, the middle and the far end

@@ -27,8 +27,8 @@ file.
 
 Positions file of the command line
 ----------------------------------
-``python -m fcn_gnn.predict MODEL_DIR POSITIONS_FILE [--out FILE]`` reads a ``.npz`` or
-``.h5``/``.hdf5`` file with arrays ``positions`` (N, 2), ``radii`` (N,), ``box`` (2,) =
+``python -m fcn_gnn.predict MODEL_DIR POSITIONS_FILE [--out FILE] [--symmetrize]`` reads a
+``.npz`` or ``.h5``/``.hdf5`` file with arrays ``positions`` (N, 2), ``radii`` (N,), ``box`` (2,) =
 (Lx, Ly) and optionally ``shift`` (scalar, the Lees-Edwards offset of the image above the box;
 default 0).  Several configurations of the same N may be stacked: ``positions`` (F, N, 2),
 ``radii`` (N,) or (F, N), ``box`` (2,) or (F, 2), ``shift`` scalar or (F,).  It writes
@@ -294,8 +294,22 @@ class FCNPredictor:
         """``(x, edge_index, edge_attr)`` of a configuration, as in training."""
         return build_inputs(positions, radii, box, shift, **self.graph_kwargs)
 
-    def logits(self, positions, radii, box, shift=0.0) -> np.ndarray:
-        """(N,) float logits of one configuration."""
+    def logits(self, positions, radii, box, shift=0.0, symmetrize: bool = False) -> np.ndarray:
+        """(N,) float logits of one configuration.
+
+        ``symmetrize=True`` averages them with the logits of the half-turned configuration
+        (:func:`fcn_env.geometry.half_turn`, particle by particle): simple shear is invariant
+        under the half-turn, so the true labels are too, but the model is not (its edge
+        features carry the signed separation).  Costs two evaluations; on the noise study's
+        test graphs it adds 0.000-0.012 MCC (results/noise/half_turn.md)."""
+        lg = self._logits(positions, radii, box, shift)
+        if symmetrize:
+            from fcn_env.geometry import half_turn
+
+            lg = 0.5 * (lg + self._logits(half_turn(positions, box, shift), radii, box, shift))
+        return lg
+
+    def _logits(self, positions, radii, box, shift) -> np.ndarray:
         import torch
 
         x, ei, ea = self.inputs(positions, radii, box, shift)
@@ -303,22 +317,47 @@ class FCNPredictor:
             out = self.model(x.to(self.device), ei.to(self.device), ea.to(self.device))
         return out.double().cpu().numpy()
 
-    def predict_proba(self, positions, radii, box, shift=0.0) -> np.ndarray:
+    def predict_proba(self, positions, radii, box, shift=0.0,
+                      symmetrize: bool = False) -> np.ndarray:
         """(N,) float64 probability that each particle has a frictional contact."""
-        return 1.0 / (1.0 + np.exp(-self.logits(positions, radii, box, shift)))
+        return 1.0 / (1.0 + np.exp(-self.logits(positions, radii, box, shift, symmetrize)))
 
-    def predict(self, positions, radii, box, shift=0.0) -> np.ndarray:
+    def predict(self, positions, radii, box, shift=0.0, symmetrize: bool = False) -> np.ndarray:
         """(N,) bool node labels (probability > 0.5)."""
-        return self.logits(positions, radii, box, shift) > 0.0
+        return self.logits(positions, radii, box, shift, symmetrize) > 0.0
 
-    def logits_graphs(self, graphs, batch_size: int = 8) -> list[np.ndarray]:
+    def logits_graphs(self, graphs, batch_size: int = 8,
+                      symmetrize: bool = False) -> list[np.ndarray]:
         """Logits of many graphs (``Data`` with ``x``, ``edge_index``, ``edge_attr``), one
-        (N_g,) array each (:func:`concat_logits`)."""
-        return concat_logits(self.model, graphs, self.device, batch_size)
+        (N_g,) array each (:func:`concat_logits`).  ``symmetrize`` as in :meth:`logits`: the
+        graphs must then carry ``pos``, ``radius``, ``box`` and ``shift`` (the dataset's do),
+        from which the half-turned graphs are built with this model's graph settings."""
+        graphs = list(graphs)
+        out = concat_logits(self.model, graphs, self.device, batch_size)
+        if not symmetrize:
+            return out
+        from types import SimpleNamespace
 
-    def predict_graphs(self, graphs, batch_size: int = 8) -> list[np.ndarray]:
+        from fcn_env.geometry import half_turn
+
+        turned = []
+        for k, g in enumerate(graphs):
+            missing = [a for a in ("pos", "radius", "box", "shift") if getattr(g, a, None) is None]
+            if missing:
+                raise ValueError(f"logits_graphs(symmetrize=True): graph {k} has no {missing} "
+                                 "(needed to build its half-turned graph)")
+            box = np.asarray(g.box, dtype=np.float64).reshape(2)
+            shift = float(np.asarray(g.shift, dtype=np.float64).reshape(-1)[0])
+            x, ei, ea = self.inputs(half_turn(np.asarray(g.pos), box, shift),
+                                    np.asarray(g.radius), box, shift)
+            turned.append(SimpleNamespace(x=x, edge_index=ei, edge_attr=ea))
+        back = concat_logits(self.model, turned, self.device, batch_size)
+        return [0.5 * (a + b) for a, b in zip(out, back, strict=True)]
+
+    def predict_graphs(self, graphs, batch_size: int = 8,
+                       symmetrize: bool = False) -> list[np.ndarray]:
         """(N_g,) bool labels of many prebuilt graphs (see :meth:`logits_graphs`)."""
-        return [lg > 0.0 for lg in self.logits_graphs(graphs, batch_size)]
+        return [lg > 0.0 for lg in self.logits_graphs(graphs, batch_size, symmetrize)]
 
 
 def concat_graphs(graphs) -> tuple:
@@ -442,6 +481,10 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None,
                     help="output .npz or .h5 (default: <positions_file stem>.fcn.npz)")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--symmetrize", action="store_true",
+                    help="average each configuration's logits with those of its half-turn "
+                         "(a symmetry of simple shear; twice the cost, up to +0.012 MCC on "
+                         "noisy positions)")
     args = ap.parse_args(argv)
     inp = Path(args.positions_file)
     out = Path(args.out) if args.out else inp.with_name(inp.stem + ".fcn.npz")
@@ -451,7 +494,7 @@ def main(argv=None) -> int:
         probs, labels = [], []
         for k in range(len(data["positions"])):
             lg = pred.logits(data["positions"][k], data["radii"][k], data["box"][k],
-                             float(data["shift"][k]))
+                             float(data["shift"][k]), symmetrize=args.symmetrize)
             probs.append((1.0 / (1.0 + np.exp(-lg))).astype(np.float32))
             labels.append(lg > 0.0)
         probs_a, labels_a = np.stack(probs), np.stack(labels)

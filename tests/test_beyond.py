@@ -4,6 +4,7 @@ the edge-level and future-strain baselines against hand checks, the size study's
 resume, errors; and the hand-made features (fcn_gnn.features) against brute force."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -261,6 +262,32 @@ def test_doc_is_generated_from_the_summaries(smoke, tmp_path):
     assert f"| 0.01 | {r['prevalence']:.3f} |" in doc and f"{r['mcc']:.3f} [{lo:.3f}, {hi:.3f}]" in doc
     assert "mcc_vs_noise.png" in doc and "| N | simulator CPU-s per unit strain" in doc
     assert "Not run yet" not in doc
+    # scripts/noise_half_turn.py's table, where present, goes under the noise study
+    extra = results / "noise" / "half_turn.md"
+    extra.write_text("| model | test φ |\n")
+    try:
+        doc = beyond.write_doc(results, tmp_path / "docs" / "beyond.md").read_text()
+    finally:
+        extra.unlink()
+    assert doc.index("### Half-turn averaging") < doc.index("## edges")
+
+
+def test_half_turn_paired_bootstrap():
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "noise_half_turn.py"
+    spec = importlib.util.spec_from_file_location("noise_half_turn", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    rng = np.random.default_rng(2)
+    labels = [rng.random(80) < 0.6 for _ in range(40)]
+    noisy = [np.where(rng.random(80) < 0.25, ~t, t) for t in labels]
+    same = mod.paired(labels, noisy, noisy)
+    assert same["delta"] == 0.0 and same["delta_ci"] == [0.0, 0.0]
+    assert same["mcc_plain"] == pytest.approx(beyond._metrics(labels, noisy)["mcc"])
+    better = [np.where(rng.random(80) < 0.1, ~t, t) for t in labels]
+    r = mod.paired(labels, noisy, better)
+    assert r["delta"] > 0 and 0 < r["delta_ci"][0] < r["delta"] < r["delta_ci"][1]
 
 
 def _resampled_spec(real):

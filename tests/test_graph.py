@@ -163,3 +163,34 @@ def test_to_pyg():
     np.testing.assert_array_equal(d.y.numpy(), y)
     assert d.strain == 0.5
     d.validate(raise_on_error=True)
+
+
+@pytest.mark.parametrize("shift_frac", [0.0, 0.37, 0.91])
+def test_half_turn_keeps_every_pair_and_flips_its_separation(shift_frac):
+    """The half-turn of a Lees-Edwards configuration (same shift) has the same pairs at the
+    same distances with the separations reversed, checked against the brute-force search
+    (which applies the Lees-Edwards offset to the pairs across the boundary)."""
+    from fcn_env.geometry import half_turn
+
+    pos, radii, box, shift = _random_config(n=60, phi=0.7, seed=7, shift_frac=shift_frac)
+    turned = half_turn(pos, box, shift)
+    assert np.all((turned >= 0) & (turned < np.asarray(box)))
+    ref, dx, dy, r = pairs_reference(pos, radii, box, shift, 0.5)
+    ref_t, dx_t, dy_t, r_t = pairs_reference(turned, radii, box, shift, 0.5)
+    assert len(ref) > 20 and _as_set(ref) == _as_set(ref_t)
+    k = {p: i for i, p in enumerate(map(tuple, ref_t.tolist()))}
+    o = np.array([k[tuple(p)] for p in ref.tolist()])
+    np.testing.assert_allclose(r_t[o], r, rtol=1e-12)
+    np.testing.assert_allclose(dx_t[o], -dx, atol=1e-9)
+    np.testing.assert_allclose(dy_t[o], -dy, atol=1e-9)
+    # twice is the identity (up to wrapping round-off)
+    np.testing.assert_allclose(half_turn(turned, box, shift), pos, atol=1e-9)
+
+
+def test_half_turn_pair_across_the_boundary():
+    from fcn_env.geometry import half_turn
+
+    shift = 4.7
+    pos, radii, box = _crossing_config(shift)
+    turned = half_turn(pos, box, shift)
+    assert (0, 1) in _as_set(pairs_reference(turned, radii, box, shift, 0.5)[0])

@@ -130,6 +130,13 @@ def test_cli_labels_a_positions_file(tmp_path):
     assert lab.shape == (2, 60)
     np.testing.assert_array_equal(lab[1], pred.predict(fr2.positions, fr2.radii, fr2.box,
                                                        shift=fr2.shift))
+    assert main([str(tmp_path / "m"), str(tmp_path / "two.npz"), "--out",
+                 str(tmp_path / "sym.npz"), "--symmetrize"]) == 0
+    with np.load(tmp_path / "sym.npz") as z:
+        np.testing.assert_allclose(
+            z["probabilities"][1], pred.predict_proba(fr2.positions, fr2.radii, fr2.box,
+                                                      shift=fr2.shift, symmetrize=True),
+            rtol=1e-5)
     # a file without radii: a clear error and exit status 2
     np.savez(tmp_path / "bad.npz", positions=fr.positions, box=fr.box)
     assert main([str(tmp_path / "m"), str(tmp_path / "bad.npz")]) == 2
@@ -194,3 +201,30 @@ def test_unknown_format_version_and_missing_files(tmp_path):
         FCNPredictor.load(tmp_path / "m")
     with pytest.raises(ModelFolderError, match="no such model folder"):
         FCNPredictor.load(tmp_path / "nowhere")
+
+
+def test_symmetrize_averages_the_half_turned_configuration(tmp_path):
+    """``symmetrize=True`` is the mean of the logits of the configuration and of its
+    half-turn (a consistency check: it is built that way), so it is the same for both; the
+    plain model is not half-turn invariant, and the batched path agrees with one at a time."""
+    from fcn_env.geometry import half_turn
+
+    save_model(tmp_path / "m", _model(), graph_kwargs=GRAPH, meta={})
+    pred = FCNPredictor.load(tmp_path / "m")
+    fr = _frame(seed=3)
+    args = (fr.radii, fr.box, fr.shift)
+    turned = half_turn(fr.positions, fr.box, fr.shift)
+    plain, plain_t = pred.logits(fr.positions, *args), pred.logits(turned, *args)
+    assert np.abs(plain - plain_t).max() > 1e-3  # signed edge features: not invariant
+    sym = pred.logits(fr.positions, *args, symmetrize=True)
+    np.testing.assert_allclose(sym, 0.5 * (plain + plain_t), rtol=1e-12)
+    np.testing.assert_allclose(pred.logits(turned, *args, symmetrize=True), sym, atol=1e-5)
+    np.testing.assert_array_equal(pred.predict(fr.positions, *args, symmetrize=True), sym > 0)
+    g = frame_to_data(fr, SimConfig(n_particles=60), **{k: v for k, v in GRAPH.items()
+                                                        if k != "extra_edge_features"},
+                      extra_edge_features=tuple(GRAPH["extra_edge_features"]))
+    got = pred.logits_graphs([g, g], symmetrize=True)
+    np.testing.assert_allclose(got[1], sym, atol=1e-5)
+    g.pos = None
+    with pytest.raises(ValueError, match="graph 0 has no \\['pos'\\]"):
+        pred.logits_graphs([g], symmetrize=True)
