@@ -299,7 +299,8 @@ def sec_hard(args):
         t = time.process_time()
         sim = Simulator(cfg)
         mean_ov, max_ov = [], []
-        res = {"changes": ch, "kn": cfg.kn_value}
+        res = {"changes": ch, "kn": cfg.kn_value, "strain_target": args.strain,
+               "disp_max": cfg.disp_max, "springs": cfg.springs}
         try:
             while sim.strain < args.strain - 1e-9:
                 r = sim.advance(strain=min(0.1, args.strain - sim.strain))
@@ -561,7 +562,16 @@ def sec_report(args):
         L += ["", f"![rheology](figures/{rname}.png)", ""]
     hd = _load("hard")
     if hd:
-        L += ["## Hard cases", "", "N = 400, 2 strain units each (`python scripts/bench_sim.py hard`).",
+        targets = sorted({v.get("strain_target", 2.0) for v in hd.values()})
+        dms = sorted({v.get("disp_max", 2e-3) for v in hd.values()})
+        settings = (f"current defaults (disp_max {', '.join(f'{d:g}' for d in dms)}, springs "
+                    f"{', '.join(sorted({str(v['springs']) for v in hd.values()}))})"
+                    if all("springs" in v for v in hd.values()) else
+                    "the step rule of the time (see Provenance)")
+        L += ["## Hard cases", "",
+              f"N = 400, up to {' / '.join(f'{t:g}' for t in targets)} strain units each, "
+              f"seed 4, {settings}; a run stops when it shear-jams "
+              "(`python scripts/bench_sim.py hard --strain 2`).",
               "", "| case | kn | outcome | strain | mean overlap | max overlap | η_r (last) | CPU s |",
               "|---|---|---|---|---|---|---|---|"]
         for name, v in hd.items():
