@@ -1264,8 +1264,10 @@ test graphs.  Sticking against sliding is not separated here.
 γ + Δγ (steady state).  Δγ = 0.05 and 0.2 from the cached steady runs (a frame every 0.05:
 frame f with the labels of frame f + 1 or f + 4; training φ = 0.80, 20 starts; test the 4 test
 starts at φ = 0.76 and 0.80); Δγ = 0.01 from a condition sampled for it with a frame every
-0.01 (4 training starts × 30 frames at φ = 0.80, 2 test starts at φ = 0.76 and 0.80, what the
-CPU allowed).  One DeepGCN (paper inputs, at most 40 epochs) per (σ/σ0, Δγ).  Baselines:
+0.01 (4 training starts × 30 frames at the training φ, 2 test starts at φ = 0.76 and 0.80, what
+the CPU allowed).  At σ/σ0 = 100 every φ = 0.80 start shear-jams under converged steps
+(docs/convergence.md), so the models of that stress are trained at φ = 0.70 (phi_sigma's other
+training φ) and tested at 0.76: a transfer in φ as well as in strain.  One DeepGCN (paper inputs, at most 40 epochs) per (σ/σ0, Δγ).  Baselines:
 `persistence` (today's labels, i.e. knowing the FCN now), `rule_now` (the exact rule on today's
 positions: equal to persistence on clean data), `features_mlp`, `majority`.
 """,

@@ -52,18 +52,24 @@ def spec(study: str, scale: str = "full") -> dict:
             out = {}
             for stress in (10.0, 100.0):
                 tr, te = _phi_sigma_stress(stress)
+                # at sigma/sigma0 = 100 every phi = 0.80 start shear-jams at N = 400 under
+                # converged steps (docs/convergence.md), leaving nothing to train on: train on
+                # phi_sigma's other training phi, 0.70, and test at 0.76 (and 0.80, jammed)
+                phi_tr = 0.80 if stress == 10.0 else 0.70
+                train = [c for c in tr if c.sim["phi"] == phi_tr][0]
                 s01 = Study("future001", "phi", base=dict(critical_load=1.0, mu_s=0.5,
                                                           mu_r=0.0),
                             train_sampling=dict(_STEADY_001), test_sampling=dict(_STEADY_001),
                             train_seeds=tuple(range(4)), test_seeds=(1000, 1001),
                             groups=(({"stress": stress},
-                                     [{"phi": 0.80, "_label": f"phi0.8_stress{stress:g}_every0.01"}],
+                                     [{"phi": phi_tr,
+                                       "_label": f"phi{phi_tr:g}_stress{stress:g}_every0.01"}],
                                      [{"phi": p, "_label": f"phi{p:g}_stress{stress:g}_every0.01"}
                                       for p in (0.76, 0.80)]),))
                 (_, tr01, te01), = s01.group_conditions()
                 out[stress] = {
-                    0.05: (tr[-1], [c for c in te if c.sim["phi"] in (0.76, 0.80)], 1),
-                    0.2: (tr[-1], [c for c in te if c.sim["phi"] in (0.76, 0.80)], 4),
+                    0.05: (train, [c for c in te if c.sim["phi"] in (0.76, 0.80)], 1),
+                    0.2: (train, [c for c in te if c.sim["phi"] in (0.76, 0.80)], 4),
                     0.01: (tr01[0], te01, 1)}
             return {"by_stress": out}
         sm = Study("future_smoke", "phi", base=dict(n_particles=40, critical_load=1.0,
