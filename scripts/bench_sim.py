@@ -350,14 +350,15 @@ def sec_report(args):
          "**Provenance.**  Each table below is only as current as its JSON in `docs/bench/` "
          "(its `_meta` names date and command).  The reference scene's main table is measured "
          "with the current defaults (implicit springs); its variants and the scenes, unused "
-         "terms, cost against N, η_r against disp_max, rheology and hard-case tables were "
+         "terms, cost against N, η_r against disp_max and rheology tables were "
          "measured before "
          "the LF-DEM contact law (`contact_law`) and the spring time-step cap "
          "(`spring_dt_fraction`) became the defaults, i.e. with F_N = kn·overlap and dt set by "
          "disp_max alone, with explicit springs; the sections written by other scripts name "
          "their own settings.  The current default integrates the sticking tangential springs "
          "implicitly (`springs=\"auto\"` with Euler): its speed against the explicit rules is "
-         "in the section 'Implicit springs on the reference scene'.  Converged rheology: "
+         "in the section 'Implicit springs on the reference scene'.  The hard cases were "
+         "rerun with the current defaults on 2026-12-17.  Converged rheology: "
          "[convergence.md](convergence.md).",
          ""]
     ref = _load("reference")
