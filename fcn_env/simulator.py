@@ -649,7 +649,7 @@ _CHECKPOINT_NAMES = {
 }
 #: names added to a piece after its format was fixed: read when present (an older checkpoint
 #: lacks them and its checksum covers the rest; load_state_dict supplies the default)
-_OPTIONAL_CHECKPOINT_NAMES = {"simulator": ("spring_h",)}
+_OPTIONAL_CHECKPOINT_NAMES = {"simulator": ("spring_h",), "solver": ("backoff", "direct_left")}
 
 
 def stored_state(f) -> tuple[dict, list]:

@@ -147,9 +147,20 @@ class ResistanceSolver:
     """Solves R X = B for the simulator's resistance matrix, reusing factorisations.
 
     Call :meth:`set_pattern` when the sparsity pattern changes, then :meth:`solve` with the
-    current values every step.  Counters (``n_factor``, ``n_solve``, ``cg_iters``) feed the
-    benchmarks.
+    current values every step.  Counters (``n_factor``, ``n_solve``, ``cg_iters``,
+    ``cg_failures``) feed the benchmarks.
+
+    Policy of ``mode="auto"``: preconditioned CG with the last factor; a solve that needs more
+    than ``refactor_iters`` iterations has the next matrix factored afresh; a CG that does not
+    converge within ``3 * refactor_iters`` iterations is replaced by a direct solve, and the
+    next solves go straight to the factorisation, for 1, 2, 4, ... (at most
+    :attr:`MAX_BACKOFF`) solves after consecutive failures, back to CG after a success.
+    Where the stale factor never suffices (stiff springs, whose implicit term changes with
+    every step), CG's failed iterations are thus not paid at every step.
     """
+
+    #: longest run of direct solves after consecutive CG failures
+    MAX_BACKOFF = 32
 
     def __init__(self, mode: str = "auto", refactor_iters: int = 8, rtol: float = 1e-8):
         if mode not in ("auto", "direct"):
@@ -163,9 +174,12 @@ class ResistanceSolver:
         self._factor = None
         self.factor_data = None  # matrix values of the current factor (saved in checkpoints)
         self._refactor_next = False
+        self._backoff = 0  # length of the last run of direct solves after a CG failure
+        self._direct_left = 0  # direct solves left in the current run
         self.n_factor = 0
         self.n_solve = 0
         self.cg_iters = 0
+        self.cg_failures = 0
         self.factor_time = 0.0  # CPU seconds spent in factorisations (symbolic + numeric)
 
     def set_pattern(self, indptr, indices):
@@ -177,10 +191,12 @@ class ResistanceSolver:
         self._refactor_next = False
 
     def state_dict(self) -> dict:
-        """``factor_data`` (matrix values of the current factor, empty if none) and
-        ``refactor_next``; with the pattern this restores the solver bit for bit."""
+        """``factor_data`` (matrix values of the current factor, empty if none),
+        ``refactor_next`` and the failure back-off (``backoff``, ``direct_left``); with the
+        pattern this restores the solver bit for bit."""
         fd = np.zeros(0) if self.factor_data is None else self.factor_data.copy()
-        return {"factor_data": fd, "refactor_next": bool(self._refactor_next)}
+        return {"factor_data": fd, "refactor_next": bool(self._refactor_next),
+                "backoff": int(self._backoff), "direct_left": int(self._direct_left)}
 
     def load_state_dict(self, state: dict) -> None:
         """Restore :meth:`state_dict` on the current pattern (call :meth:`set_pattern` first).
@@ -193,6 +209,9 @@ class ResistanceSolver:
                                  f"{self.indices.shape[0]} entries) or non-finite values")
             self.factorize(fd)
         self._refactor_next = bool(state["refactor_next"])
+        # checkpoints written before the back-off existed lack it: none pending
+        self._backoff = int(state.get("backoff", 0))
+        self._direct_left = int(state.get("direct_left", 0))
 
     def _csc(self, data):
         n = len(self.indptr) - 1
@@ -228,8 +247,10 @@ class ResistanceSolver:
         Bt = np.ascontiguousarray(np.asarray(B, dtype=np.float64).T)
         Xt = np.zeros_like(Bt) if X0 is None else np.ascontiguousarray(np.asarray(X0).T)
         self.n_solve += 1
-        if self.mode == "direct" or self._factor is None or self._refactor_next:
+        if (self.mode == "direct" or self._factor is None or self._refactor_next
+                or self._direct_left > 0):
             self._refactor_next = False
+            self._direct_left = max(self._direct_left - 1, 0)
             self.factorize(data)
             self._direct(Bt, Xt)
             return np.ascontiguousarray(Xt.T)
@@ -237,9 +258,13 @@ class ResistanceSolver:
         it = _pcg2(self.indptr, self.indices, data, Lp, Li, Lx, D, perm, Bt, Xt, self.rtol,
                    3 * self.refactor_iters)
         if it < 0:
+            self.cg_failures += 1
+            self._backoff = min(max(2 * self._backoff, 1), self.MAX_BACKOFF)
+            self._direct_left = self._backoff
             self.factorize(data)
             self._direct(Bt, Xt)
             return np.ascontiguousarray(Xt.T)
+        self._backoff = 0
         self.cg_iters += it
         # the stale factor has stopped paying: factor the next matrix afresh
         if it > self.refactor_iters:

@@ -66,6 +66,52 @@ def test_auto_solver_residual_and_error_bound_every_solve():
     assert worst["factor"] < 1e-10
 
 
+def test_auto_solver_backs_off_after_cg_failures():
+    """With ten-fold stiff springs the implicit spring term changes the matrix every step
+    so much that the reused factor no longer preconditions (CG fails within 3 x
+    refactor_iters iterations); after a failure the solver goes straight to the
+    factorisation for 1, 2, 4, ... solves (at most MAX_BACKOFF) and tries CG again after
+    them.  Checked on every solve of a short run: each result solves its own system (relative
+    residual <= solver_rtol), failed CG attempts are followed by runs of direct solves, far
+    fewer CG attempts are made than solves, and the back-off survives state_dict()."""
+    from fcn_env.solver import ResistanceSolver
+
+    sim = Simulator(SimConfig(n_particles=100, phi=0.76, stress=10.0, seed=3,
+                              kn=10 * SimConfig(stress=10.0).kn_value))
+    sim.advance(strain=0.3)
+    solver, rtol = sim.solver, sim.config.solver_rtol
+    orig = solver.solve
+    log = []
+
+    def checked(data, B, X0=None):
+        before = (solver.n_factor, solver.cg_failures, solver.cg_iters)
+        X = orig(data, B, X0)
+        A = solver._csc(data)
+        for c in range(2):
+            bn = np.linalg.norm(B[c])
+            if bn:
+                assert np.linalg.norm(A @ X[c] - B[c]) / bn <= rtol
+        failed = solver.cg_failures > before[1]
+        cg_ok = solver.n_factor == before[0]
+        log.append("F" if failed else ("c" if cg_ok else "d"))
+        return X
+
+    solver.solve = checked
+    sim.advance(strain=0.02)
+    seq = "".join(log)
+    assert seq.count("F") >= 3, seq  # the scene does defeat the stale factor
+    # after every failure the next solve is direct (no CG attempt right after a failure)
+    assert "FF" not in seq and "Fc" not in seq, seq
+    attempts = seq.count("F") + seq.count("c")
+    assert attempts < 0.5 * len(seq), seq
+    assert solver._backoff <= ResistanceSolver.MAX_BACKOFF
+    st = solver.state_dict()
+    fresh = ResistanceSolver("auto", sim.config.refactor_iters, rtol)
+    fresh.set_pattern(solver.indptr, solver.indices)
+    fresh.load_state_dict(st)
+    assert (fresh._backoff, fresh._direct_left) == (solver._backoff, solver._direct_left)
+
+
 @pytest.mark.slow
 def test_auto_and_direct_give_the_same_rheology():
     """Same packing, solver 'auto' against 'direct', N = 100, phi = 0.76, sigma/sigma0 = 10,
