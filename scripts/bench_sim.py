@@ -571,7 +571,8 @@ def sec_report(args):
                     "the step rule of the time (see Provenance)")
         L += ["## Hard cases", "",
               f"N = 400, up to {' / '.join(f'{t:g}' for t in targets)} strain units each, "
-              f"seed 4, {settings}; a run stops when it shear-jams "
+              f"seed 4, {settings}; a run stops when it shear-jams, and its η_r is then "
+              "not given (the shear rate has fallen to ~0) "
               "(`python scripts/bench_sim.py hard --strain 2`).",
               "", "| case | kn | outcome | strain | mean overlap | max overlap | η_r (last) | CPU s |",
               "|---|---|---|---|---|---|---|---|"]
@@ -580,7 +581,10 @@ def sec_report(args):
                 L.append(f"| {name} | {v['kn']:g} | stopped: {v['error'][:90]} | | | | | {v['cpu_s']:.0f} |")
                 continue
             outcome = "shear-jammed" if v["jammed"] else "flows"
-            L.append(f"| {name} | {v['kn']:g} | {outcome} | {v['strain']:.2f} | {v['mean_overlap_mean']:.1e} | {v['max_overlap_max']:.1e} | {fmt(v['eta_r_last'])} | {v['cpu_s']:.0f} |")
+            # a jammed run stops where the shear rate has fallen to ~0 (either sign): its last
+            # sigma / shear rate is no viscosity
+            eta = "–" if v["jammed"] else fmt(v["eta_r_last"])
+            L.append(f"| {name} | {v['kn']:g} | {outcome} | {v['strain']:.2f} | {v['mean_overlap_mean']:.1e} | {v['max_overlap_max']:.1e} | {eta} | {v['cpu_s']:.0f} |")
         L.append("")
     # the sampler's and the trainer's benchmark pages (written by their own scripts) are
     # embedded so that all measured numbers are on this page, one heading level down
