@@ -312,6 +312,10 @@ def _train(cfg_plain, graphs, run_dir, model_dir, meta, data_key: str):
     c0, w0 = time.process_time(), time.perf_counter()
     tr, va = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,
                              cfg.data.split_by)
+    if cfg.data.half_turn_augment:
+        from fcn_gnn.datamodule import augment_half_turn
+
+        tr = augment_half_turn(tr, graph_kwargs(cfg))
     run_dir, model_dir = Path(run_dir), Path(model_dir)
     chash = config_hash(cfg_plain)
     stamp, stamp_val = run_dir / "config_hash", f"{chash} {data_key}"
@@ -1250,6 +1254,10 @@ same frames no longer help.  Test: the φ = 0.70 ... 0.80 test starts (seeds 100
 80 graphs per φ, one fresh noise draw; a level's model at its own level, the mixture model at
 every level.  Baselines fitted on the same training split: `gap_fitted` (overlap thresholds
 per size pair by node MCC, per level), `features_mlp`; `gap_exact` and `majority`.
+The half-turn r → −r is a symmetry of simple shear: `data.half_turn_augment=true` (an override
+of this command) adds the half-turn of every training graph, and `symmetrize=True` averages a
+saved model over both orientations at prediction (measured below); the augmentation has not been
+trained at full scale yet.
 """,
     "edges": """Every pair within the lubrication range (each undirected pair once) is labelled
 frictional (sticking or sliding) or not; the pair rule `gap_exact`, `gap_fitted` (one overlap

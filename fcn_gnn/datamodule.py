@@ -8,12 +8,18 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fcn_gnn.dataset import DatasetConfigError, FCNDataset, split_train_val
+from fcn_gnn.dataset import DatasetConfigError, FCNDataset, half_turn_data, split_train_val
 from fcn_gnn.schema import TrainConfigError, build_conditions, graph_kwargs
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RunData", "load_run_data"]
+__all__ = ["RunData", "augment_half_turn", "load_run_data"]
+
+
+def augment_half_turn(train, gkw: dict) -> list:
+    """``train`` followed by the half-turn of each of its graphs (``data.half_turn_augment``)."""
+    train = list(train)
+    return train + [half_turn_data(g, **gkw) for g in train]
 
 
 @dataclass
@@ -39,6 +45,8 @@ def load_run_data(cfg) -> RunData:
     try:
         full = FCNDataset.from_spec(train_spec, cache, **gkw)
         train, val = split_train_val(full, d.val_fraction, d.split_seed, d.split_by)
+        if d.half_turn_augment:
+            train = augment_half_turn(train, graph_kwargs(cfg))
         out = RunData(train_spec, train, val)
         for s in test_specs:
             ds = FCNDataset.from_spec(s, cache, allow_empty=True, **gkw)

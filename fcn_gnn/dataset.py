@@ -40,6 +40,7 @@ __all__ = [
     "DatasetConfigError",
     "FCNDataset",
     "frame_to_data",
+    "half_turn_data",
     "split_train_val",
 ]
 
@@ -243,6 +244,44 @@ class FCNDataset(torch.utils.data.Dataset):
                              edge_features=edge_features, max_gap=max_gap,
                              max_frames=spec.n_frames, extra_edge_features=extra_edge_features,
                              overlap_scale=overlap_scale, allow_empty=allow_empty)
+
+
+#: attributes of a frame's graph that the half-turn rebuilds; every other one is copied
+_TURNED = ("x", "edge_index", "edge_attr", "edge_y", "pos", "overlap")
+
+
+def half_turn_data(g: Data, *, node_features: str = "radius", edge_features: str = "paper",
+                   max_gap: float = 0.5, extra_edge_features=(),
+                   overlap_scale: float = 1e-3) -> Data:
+    """The graph of ``g``'s configuration turned by 180 degrees
+    (:func:`fcn_env.geometry.half_turn`), built with the same graph settings.
+
+    Simple shear is invariant under the half-turn, so the labels carry over particle by
+    particle (``y`` and the contact list ``fcn_pairs``/``fcn_states`` are kept; ``edge_y`` is
+    looked up again for the new links).  ``g`` must carry ``pos``, ``radius``, ``box`` and
+    ``shift`` (every graph of :func:`frame_to_data` does); its positions are used as they are
+    (noisy ones included), and all other attributes are copied.  Used by
+    ``data.half_turn_augment`` to double the training split for free."""
+    from fcn_env.geometry import half_turn
+
+    missing = [a for a in ("pos", "radius", "box", "shift", "fcn_pairs", "fcn_states")
+               if getattr(g, a, None) is None]
+    if missing:
+        raise ValueError(f"half_turn_data: the graph has no {missing}")
+    box = np.asarray(g.box, dtype=np.float64).reshape(2)
+    shift = float(np.asarray(g.shift, dtype=np.float64).reshape(-1)[0])
+    pos = half_turn(np.asarray(g.pos, dtype=np.float64), box, shift)
+    radii = np.asarray(g.radius, dtype=np.float64)
+    obs, overlap = _graph.build_features(
+        pos, radii, box, shift, max_gap=max_gap, node_features=node_features,
+        edge_features=edge_features, extra_edge_features=tuple(extra_edge_features),
+        overlap_scale=overlap_scale)
+    noisy = float(np.asarray(getattr(g, "noise_sigma", 0.0)).reshape(-1)[0]) > 0
+    ey = np.asarray(_graph.edge_labels(obs.edge_links, np.asarray(g.fcn_pairs).reshape(-1, 2),
+                                       np.asarray(g.fcn_states).reshape(-1),
+                                       missing="ignore" if noisy else "raise"))
+    keep = {k: v for k, v in g.to_dict().items() if k not in _TURNED}
+    return _graph.to_pyg(obs, edge_y=ey.astype(np.float32), pos=pos, overlap=overlap, **keep)
 
 
 def split_train_val(dataset: FCNDataset, val_fraction: float = 0.2, seed: int = 0,

@@ -74,6 +74,9 @@ class DataConfig:
     split_by: str = "run"
     split_seed: int = 0
     noise_seed: int = 0
+    #: add the half-turn of every training graph (fcn_gnn.dataset.half_turn_data; a symmetry
+    #: of simple shear: the labels carry over) to the training split, not to validation
+    half_turn_augment: bool = False
     test_seed_offset: int = 1000
     sim: dict[str, Any] = field(default_factory=dict)
     sampling: SamplingConfig = field(default_factory=SamplingConfig)

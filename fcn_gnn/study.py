@@ -155,9 +155,9 @@ _HASH_IGNORED = {"trainer": ("progress", "resume", "tensorboard", "num_threads",
                              "eval_batch_size"), "<root>": ("output_dir", "plots", "notes")}
 
 
-#: trainer keys added after models were committed, with the value that trains as before: a
-#: config holding that value hashes as if the key did not exist
-_HASH_INERT_DEFAULTS = {"trainer": {"scheduler": {}}}
+#: keys added after models were committed, by section, with the value that trains as before:
+#: a config holding that value hashes as if the key did not exist
+_HASH_INERT_DEFAULTS = {"trainer": {"scheduler": {}}, "data": {"half_turn_augment": False}}
 
 
 def config_hash(cfg: dict) -> str:
@@ -167,9 +167,10 @@ def config_hash(cfg: dict) -> str:
         c.pop(k, None)
     for k in _HASH_IGNORED["trainer"]:
         c.get("trainer", {}).pop(k, None)
-    for k, v in _HASH_INERT_DEFAULTS["trainer"].items():  # added later: old hashes hold
-        if k in c.get("trainer", {}) and c["trainer"][k] == v:
-            c["trainer"].pop(k)
+    for section, inert in _HASH_INERT_DEFAULTS.items():  # added later: old hashes hold
+        for k, v in inert.items():
+            if k in c.get(section, {}) and c[section][k] == v:
+                c[section].pop(k)
     return hashlib.sha256(json.dumps(c, sort_keys=True).encode()).hexdigest()[:16]
 
 

@@ -167,3 +167,36 @@ def test_make_baselines_names_and_errors():
     assert list(bs) == ["gap_exact", "gap_fitted", "majority"]
     with pytest.raises(ValueError, match="unknown baseline 'nope'.*allowed"):
         make_baselines(["nope"], graphs)
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.02])
+def test_half_turn_data_keeps_labels_pairs_and_gaps(noise):
+    """The half-turned graph (data.half_turn_augment) has the same particles and labels, the
+    same pairs at the same distances with reversed separations, the same edge labels per pair
+    (looked up again), and the exact rule finds the same labels on it (clean data)."""
+    from fcn_gnn.dataset import half_turn_data
+
+    rng = np.random.default_rng(4)
+    fr = synthetic_frame(rng, n=60, phi=0.6)
+    cfg = SimConfig(n_particles=60)
+    g = frame_to_data(fr, cfg, noise_sigma=noise, rng=np.random.default_rng(1),
+                      edge_features="paper+gap")
+    h = half_turn_data(g, edge_features="paper+gap")
+    assert torch.equal(h.y, g.y) and torch.equal(h.radius, g.radius)
+    assert float(h.noise_sigma) == float(g.noise_sigma) and float(h.phi) == float(g.phi)
+
+    def by_pair(d):
+        ei = d.edge_index.numpy().T
+        return {(int(a), int(b)): (d.edge_attr[k].numpy(), float(d.edge_y[k]))
+                for k, (a, b) in enumerate(ei)}
+
+    a, b = by_pair(g), by_pair(h)
+    assert a.keys() == b.keys() and len(a) > 50
+    for p, (fa, ya) in a.items():
+        fb, yb = b[p]
+        np.testing.assert_allclose(fb[[0, 5]], fa[[0, 5]], atol=1e-5)  # r, gap
+        np.testing.assert_allclose(fb[1:5], -fa[1:5], atol=1e-5)  # dx, dy, sin, cos
+        assert ya == yb
+    if noise == 0.0:
+        rule = make_baselines(["gap_exact"], [g])["gap_exact"]
+        np.testing.assert_array_equal(rule.predict(h), rule.predict(g))

@@ -430,3 +430,27 @@ def test_fast_trainer_is_the_benchmarked_schedule():
     b = compose_cfg(measured).trainer
     assert OmegaConf.to_container(a, resolve=True) == OmegaConf.to_container(b, resolve=True)
     assert a.scheduler.T_max == a.max_epochs == 30
+
+
+def test_half_turn_augment_doubles_the_training_split_only(tmp_path, cache):
+    """data.half_turn_augment adds the half-turn of every training graph (same labels) and
+    leaves validation and test graphs alone; the default keeps committed config hashes."""
+    from fcn_gnn.datamodule import load_run_data
+    from fcn_gnn.schema import validate
+    from fcn_gnn.study import config_hash
+
+    base = load_run_data(validate(_tiny_quickstart(tmp_path, cache)))
+    aug = load_run_data(validate(_tiny_quickstart(tmp_path, cache,
+                                                  ["data.half_turn_augment=true"])))
+    n = len(base.train)
+    assert n > 0 and len(aug.train) == 2 * n and len(aug.val) == len(base.val)
+    assert [len(g) for _, g in aug.tests] == [len(g) for _, g in base.tests]
+    for g, h in zip(aug.train[:n], aug.train[n:], strict=True):
+        assert torch.equal(g.y, h.y) and g.edge_index.shape == h.edge_index.shape
+        assert not torch.equal(g.edge_attr, h.edge_attr)  # signed features: a new graph
+    plain = OmegaConf.to_container(_tiny_quickstart(tmp_path, cache))
+    plain["data"].pop("half_turn_augment", None)
+    assert config_hash(OmegaConf.to_container(_tiny_quickstart(tmp_path, cache))) == \
+        config_hash(plain)
+    on = OmegaConf.to_container(_tiny_quickstart(tmp_path, cache, ["data.half_turn_augment=true"]))
+    assert config_hash(on) != config_hash(plain)
