@@ -237,17 +237,28 @@ def _row(train_p, test_p, model, m, n_particles, n_train, jammed, model_dir, lev
     return r
 
 
+def confusion_by_graph(labels, preds) -> np.ndarray:
+    """(G, 4) float ``(tp, fp, tn, fn)`` of each graph's labels and predictions."""
+    from fcn_gnn.metrics import confusion
+
+    return np.array([confusion(t, p) for t, p in zip(labels, preds, strict=True)], dtype=float)
+
+
+def pooled_mcc(counts) -> np.ndarray:
+    """MCC of summed confusion counts ``(..., 4)`` (0 where undefined), vectorised over the
+    leading axes (e.g. bootstrap resamples)."""
+    tp, fp, tn, fn = (counts[..., k] for k in range(4))
+    den = np.sqrt((tp + fp) * (tp + fn) * (tn + fp) * (tn + fn))
+    return np.where(den > 0, (tp * tn - fp * fn) / np.where(den > 0, den, 1.0), 0.0)
+
+
 def mcc_interval(labels, preds, n_boot: int = 2000, seed: int = 0) -> list:
     """95 % percentile-bootstrap interval of the pooled MCC over graphs (the graphs resampled
     with replacement, their confusion counts summed; seeded like the accuracy's)."""
-    from fcn_gnn.metrics import confusion
-
-    c = np.array([confusion(t, p) for t, p in zip(labels, preds, strict=True)], dtype=float)
+    c = confusion_by_graph(labels, preds)
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(c), size=(int(n_boot), len(c)))
-    tp, fp, tn, fn = (c[:, k][idx].sum(1) for k in range(4))
-    den = np.sqrt((tp + fp) * (tp + fn) * (tn + fp) * (tn + fn))
-    m = np.where(den > 0, (tp * tn - fp * fn) / np.where(den > 0, den, 1.0), 0.0)
+    m = pooled_mcc(c[idx].sum(1))
     return [float(np.quantile(m, 0.025)), float(np.quantile(m, 0.975))]
 
 

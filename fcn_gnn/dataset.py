@@ -41,6 +41,7 @@ __all__ = [
     "FCNDataset",
     "frame_to_data",
     "half_turn_data",
+    "half_turned_configuration",
     "split_train_val",
 ]
 
@@ -250,6 +251,22 @@ class FCNDataset(torch.utils.data.Dataset):
 _TURNED = ("x", "edge_index", "edge_attr", "edge_y", "pos", "overlap")
 
 
+def half_turned_configuration(g, where: str = "the graph", extra=()) -> tuple:
+    """``(positions, radii, box, shift)`` of graph ``g``'s configuration after the half-turn
+    (:func:`fcn_env.geometry.half_turn`); ``g`` must carry ``pos``, ``radius``, ``box``,
+    ``shift`` and the attributes ``extra``, else a ValueError says ``where`` lacks which."""
+    from fcn_env.geometry import half_turn
+
+    missing = [a for a in ("pos", "radius", "box", "shift", *extra)
+               if getattr(g, a, None) is None]
+    if missing:
+        raise ValueError(f"{where} has no {missing} (needed to build its half-turned graph)")
+    box = np.asarray(g.box, dtype=np.float64).reshape(2)
+    shift = float(np.asarray(g.shift, dtype=np.float64).reshape(-1)[0])
+    pos = half_turn(np.asarray(g.pos, dtype=np.float64), box, shift)
+    return pos, np.asarray(g.radius, dtype=np.float64), box, shift
+
+
 def half_turn_data(g: Data, *, node_features: str = "radius", edge_features: str = "paper",
                    max_gap: float = 0.5, extra_edge_features=(),
                    overlap_scale: float = 1e-3) -> Data:
@@ -262,16 +279,8 @@ def half_turn_data(g: Data, *, node_features: str = "radius", edge_features: str
     ``shift`` (every graph of :func:`frame_to_data` does); its positions are used as they are
     (noisy ones included), and all other attributes are copied.  Used by
     ``data.half_turn_augment`` to double the training split for free."""
-    from fcn_env.geometry import half_turn
-
-    missing = [a for a in ("pos", "radius", "box", "shift", "fcn_pairs", "fcn_states")
-               if getattr(g, a, None) is None]
-    if missing:
-        raise ValueError(f"half_turn_data: the graph has no {missing}")
-    box = np.asarray(g.box, dtype=np.float64).reshape(2)
-    shift = float(np.asarray(g.shift, dtype=np.float64).reshape(-1)[0])
-    pos = half_turn(np.asarray(g.pos, dtype=np.float64), box, shift)
-    radii = np.asarray(g.radius, dtype=np.float64)
+    pos, radii, box, shift = half_turned_configuration(
+        g, "half_turn_data: the graph", extra=("fcn_pairs", "fcn_states"))
     obs, overlap = _graph.build_features(
         pos, radii, box, shift, max_gap=max_gap, node_features=node_features,
         edge_features=edge_features, extra_edge_features=tuple(extra_edge_features),

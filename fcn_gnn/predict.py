@@ -338,18 +338,12 @@ class FCNPredictor:
             return out
         from types import SimpleNamespace
 
-        from fcn_env.geometry import half_turn
+        from fcn_gnn.dataset import half_turned_configuration
 
         turned = []
         for k, g in enumerate(graphs):
-            missing = [a for a in ("pos", "radius", "box", "shift") if getattr(g, a, None) is None]
-            if missing:
-                raise ValueError(f"logits_graphs(symmetrize=True): graph {k} has no {missing} "
-                                 "(needed to build its half-turned graph)")
-            box = np.asarray(g.box, dtype=np.float64).reshape(2)
-            shift = float(np.asarray(g.shift, dtype=np.float64).reshape(-1)[0])
-            x, ei, ea = self.inputs(half_turn(np.asarray(g.pos), box, shift),
-                                    np.asarray(g.radius), box, shift)
+            x, ei, ea = self.inputs(*half_turned_configuration(
+                g, f"logits_graphs(symmetrize=True): graph {k}"))
             turned.append(SimpleNamespace(x=x, edge_index=ei, edge_attr=ea))
         back = concat_logits(self.model, turned, self.device, batch_size)
         return [0.5 * (a + b) for a, b in zip(out, back, strict=True)]

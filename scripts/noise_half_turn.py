@@ -29,28 +29,18 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def _counts(labels, preds):
-    from fcn_gnn.metrics import confusion
-
-    return np.array([confusion(t, p) for t, p in zip(labels, preds, strict=True)], dtype=float)
-
-
-def _mcc(c):
-    tp, fp, tn, fn = (c[..., k] for k in range(4))
-    den = np.sqrt((tp + fp) * (tp + fn) * (tn + fp) * (tn + fn))
-    return np.where(den > 0, (tp * tn - fp * fn) / np.where(den > 0, den, 1.0), 0.0)
-
-
 def paired(labels, plain, sym, n_boot=2000, seed=0) -> dict:
     """Pooled MCC of both predictions, their 95 % intervals and that of the difference, from
     one bootstrap over graphs."""
-    a, b = _counts(labels, plain), _counts(labels, sym)
+    from fcn_gnn.beyond import confusion_by_graph, pooled_mcc
+
+    a, b = confusion_by_graph(labels, plain), confusion_by_graph(labels, sym)
     idx = np.random.default_rng(seed).integers(0, len(a), size=(n_boot, len(a)))
-    ma, mb = _mcc(a[idx].sum(1)), _mcc(b[idx].sum(1))
+    ma, mb = pooled_mcc(a[idx].sum(1)), pooled_mcc(b[idx].sum(1))
     q = lambda v: [float(np.quantile(v, 0.025)), float(np.quantile(v, 0.975))]  # noqa: E731
-    return {"mcc_plain": float(_mcc(a.sum(0))), "mcc_plain_ci": q(ma),
-            "mcc_half_turn": float(_mcc(b.sum(0))), "mcc_half_turn_ci": q(mb),
-            "delta": float(_mcc(b.sum(0)) - _mcc(a.sum(0))), "delta_ci": q(mb - ma)}
+    pa, pb = float(pooled_mcc(a.sum(0))), float(pooled_mcc(b.sum(0)))
+    return {"mcc_plain": pa, "mcc_plain_ci": q(ma), "mcc_half_turn": pb,
+            "mcc_half_turn_ci": q(mb), "delta": pb - pa, "delta_ci": q(mb - ma)}
 
 
 def models(res: Path) -> list:
@@ -74,7 +64,7 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
     from fcn_gnn.beyond import TEST_NOISE_SEED, _graphs
-    from fcn_gnn.beyond_specs import NOISE_LEVELS, spec
+    from fcn_gnn.beyond_specs import spec
     from fcn_gnn.predict import FCNPredictor
 
     res = Path(a.results)
@@ -89,9 +79,8 @@ def main(argv=None) -> int:
         cond = tests[round(phi, 2)]
         for name, lev, d in models(res):
             pred = FCNPredictor.load(d)
-            for test_lev in (NOISE_LEVELS if lev == "mix" else [lev]):
-                if lev == "mix" and test_lev != 0.01:
-                    continue
+            # the mixture model at the goal level, every other model at its own level
+            for test_lev in ([0.01] if lev == "mix" else [lev]):
                 g, jammed = _graphs(cond, cache, test_lev, TEST_NOISE_SEED)
                 if jammed or not g:
                     continue
