@@ -1,4 +1,5 @@
-"""Studies beyond the paper: ``python -m fcn_gnn.beyond {noise,edges,future,size} [options]``.
+"""Studies beyond the paper: ``python -m fcn_gnn.beyond {noise,edges,sliding,future,size}
+[options]``.
 
 Each study writes ``results/<study>/`` like the paper studies (:mod:`fcn_gnn.study`):
 ``summary.json`` / ``.csv`` / ``.md`` (rows with the paper studies' keys plus ``level``),
@@ -29,6 +30,12 @@ missing is sampled (:mod:`fcn_gnn.beyond_specs` says which conditions each study
     ``deepgcn``: the same pair MLP given also the node logits of both endpoints from the noise
     study's mixture DeepGCN (clean: ``phi_sigma``'s phi = 0.80 paper model); its
     ``model_dir`` is that DeepGCN's folder; the pair head itself is not saved.
+``sliding``
+    Of the pairs in frictional contact in the clean simulation (that are edges of the noisy
+    graph), label = the contact slides (state 3) rather than sticks (2); rows carry
+    ``edge_target = "sliding"``.  No geometric rule decides this, even on clean positions.
+    Same data, levels and node models as ``edges``; models ``gap_fitted`` (a contact slides
+    below its size pair's overlap threshold), ``majority``, ``features_mlp``, ``deepgcn``.
 ``future``
     From the configuration at strain gamma predict the node labels at gamma + delta_strain:
     delta_strain = 0.05 and 0.2 from the cached steady runs (a frame every 0.05), 0.01 from a
@@ -58,14 +65,16 @@ from pathlib import Path
 import numpy as np
 
 from fcn_gnn import beyond_specs as specs
-from fcn_gnn.features import FeatureMLP, edge_labels_of, pair_index
+from fcn_gnn.features import FeatureMLP, pair_index, pair_target
 from fcn_gnn.metrics import binary_metrics, mcc_from_counts
 
 log = logging.getLogger("fcn_gnn.study.beyond")
 
 __all__ = ["STUDY_NAMES", "EdgeRule", "EdgeFitted", "EdgeMajority", "run", "main"]
 
-STUDY_NAMES = ("noise", "edges", "future", "size")
+STUDY_NAMES = ("noise", "edges", "sliding", "future", "size")
+#: the studies that read the noise study's conditions and node models
+_PAIR_STUDIES = ("edges", "sliding")
 ROOT = Path(__file__).resolve().parents[1]
 #: trainer overrides of the DeepGCNs trained here (the noise study's 2000 graphs per model
 #: make an epoch 5x longer than a paper study's; the cap is part of the job's config hash)
@@ -110,29 +119,46 @@ class EdgeRule:
 
 
 class EdgeMajority:
-    """The training pairs' majority class for every pair."""
+    """The training pairs' majority class for every pair (of the pair ``target``,
+    :func:`fcn_gnn.features.pair_target`)."""
 
     name = "majority"
 
+    def __init__(self, target: str = "frictional"):
+        self.target = target
+
     def fit(self, graphs):
-        y = np.concatenate([edge_labels_of(g) for g in graphs])
+        y = np.concatenate([pair_target(g, self.target)[1] for g in graphs])
         self.label = bool(2 * int(y.sum()) > y.size)
         return self
 
     def predict(self, g) -> np.ndarray:
-        return np.full(len(pair_index(g)), self.label, dtype=bool)
+        return np.full(len(pair_target(g, self.target)[0]), self.label, dtype=bool)
 
 
 class EdgeFitted:
     """One overlap threshold per size-pair class, fitted on the training pairs by pair MCC
-    (coordinate descent over the classes, exact over every candidate cut); per noise level."""
+    (coordinate descent over the classes, exact over every candidate cut); per noise level.
+    ``target="frictional"``: a pair is frictional above its threshold; ``"sliding"`` (the
+    frictional contacts only): a contact slides below it (a weaker normal force caps the
+    tangential one lower)."""
 
     name = "gap_fitted"
+
+    def __init__(self, target: str = "frictional"):
+        self.target = target
+        self._sign = 1.0 if target == "frictional" else -1.0
+
+    def _rows(self, g):
+        return pair_target(g, self.target)
+
+    def _x(self, g):
+        return self._sign * _np(g.overlap)[pair_index(g)][self._rows(g)[0]]
 
     def _classes(self, g):
         from fcn_gnn.baselines import GapFitted
 
-        return GapFitted._edge_class(self._gf, g)[pair_index(g)]
+        return GapFitted._edge_class(self._gf, g)[pair_index(g)][self._rows(g)[0]]
 
     def fit(self, graphs):
         from fcn_gnn.baselines import GapFitted, _scalar
@@ -144,9 +170,9 @@ class EdgeFitted:
         self.thresholds = {}
         for s in sorted({_scalar(g, "noise_sigma") for g in graphs}):
             sub = [g for g in graphs if _scalar(g, "noise_sigma") == s]
-            ov = np.concatenate([_np(g.overlap)[pair_index(g)] for g in sub])
+            ov = np.concatenate([self._x(g) for g in sub])
             cl = np.concatenate([self._classes(g) for g in sub])
-            y = np.concatenate([edge_labels_of(g) for g in sub])
+            y = np.concatenate([self._rows(g)[1] for g in sub])
             self.thresholds[s] = self._fit(ov, cl, y, self._gf.n_classes)
         return self
 
@@ -188,7 +214,7 @@ class EdgeFitted:
 
         s = _scalar(g, "noise_sigma")
         thr = self.thresholds[min(self.thresholds, key=lambda x: abs(x - s))]
-        return _np(g.overlap)[pair_index(g)] > thr[self._classes(g)]
+        return self._x(g) > thr[self._classes(g)]
 
 
 class _Persistence:
@@ -272,8 +298,8 @@ def _metrics_node(preds, graphs):
     return _metrics([_np(g.y) > 0.5 for g in graphs], preds)
 
 
-def _metrics_edge(preds, graphs):
-    return _metrics([edge_labels_of(g) for g in graphs], preds)
+def _metrics_edge(preds, graphs, target="frictional"):
+    return _metrics([pair_target(g, target)[1] for g in graphs], preds)
 
 
 def _cfg(scale, extra=()):
@@ -425,13 +451,16 @@ def _job_noise(job) -> dict:
 
 
 def _job_edges(job) -> dict:
-    """Pair-level models at one noise level (0 = clean)."""
+    """Pair-level models at one noise level (0 = clean) of the pair target ``job["target"]``
+    (the edges study: frictional or not; the sliding study: sliding or sticking, of the
+    frictional contacts)."""
     from omegaconf import OmegaConf
 
     from fcn_gnn.dataset import split_train_val
     from fcn_gnn.predict import FCNPredictor
 
     sp, cache, level = job["spec"], job["cache_dir"], float(job["level"])
+    target = job.get("target", "frictional")
     c0, w0 = time.process_time(), time.perf_counter()
     node = FCNPredictor.load(job["node_model"])
     graphs = _graphs(sp["train"], cache, level, 0)[0]
@@ -446,10 +475,12 @@ def _job_edges(job) -> dict:
             cache_logits[key] = node.logits_graphs([g])[0]
         return cache_logits[key]
 
-    models = {"gap_exact": EdgeRule().fit(tr), "gap_fitted": EdgeFitted().fit(tr),
-              "majority": EdgeMajority().fit(tr),
-              "features_mlp": FeatureMLP("edge").fit(graphs),
-              "deepgcn": FeatureMLP("edge", node_extra=node_logits).fit(graphs)}
+    models = {"gap_exact": EdgeRule()} if target == "frictional" else {}
+    models.update({"gap_fitted": EdgeFitted(target), "majority": EdgeMajority(target),
+                   "features_mlp": FeatureMLP("edge", target=target),
+                   "deepgcn": FeatureMLP("edge", node_extra=node_logits, target=target)})
+    for k, m in models.items():  # the MLPs split off their own validation starts
+        m.fit(graphs if k in ("features_mlp", "deepgcn") else tr)
     fit_cpu = time.process_time() - c0
     c2 = time.process_time()
     rows = []
@@ -457,9 +488,12 @@ def _job_edges(job) -> dict:
     for c in sp["tests"]:
         g, jammed = _graphs(c, cache, level, TEST_NOISE_SEED)
         for m, b in models.items():
-            met = None if (jammed or not g) else _metrics_edge([b.predict(x) for x in g], g)
+            met = (None if (jammed or not g)
+                   else _metrics_edge([b.predict(x) for x in g], g, target))
             rows.append(_row(tp, _params(c, noise_sigma=level), m, met, c.sim["n_particles"],
                              len(tr), jammed or not g, _rel(job["node_model"]), "edge"))
+            if target != "frictional":
+                rows[-1]["edge_target"] = target
         cache_logits.clear()
     cost = {"fit_cpu_s": fit_cpu, "evaluation_cpu_s": time.process_time() - c2,
             "wall_s": time.perf_counter() - w0}
@@ -598,7 +632,8 @@ def _job_size(job) -> dict:
     return {"rows": rows, "cost": {"wall_s": time.perf_counter() - w0, "per_size": per_size}}
 
 
-_JOBS = {"noise": _job_noise, "edges": _job_edges, "future": _job_future, "size": _job_size}
+_JOBS = {"noise": _job_noise, "edges": _job_edges, "sliding": _job_edges,
+         "future": _job_future, "size": _job_size}
 
 
 def _run_job(job) -> dict:
@@ -690,7 +725,7 @@ def _jobs(study, scale, out, cache_dir, overrides=()) -> list:
                                                         if k != "spec"},
                                           "_data": _data_keys(kw)})})
 
-    if study in ("noise", "edges"):
+    if study in ("noise", *_PAIR_STUDIES):
         sp = specs.spec("noise", scale)
         lv = list(sp["levels"])
         if study == "noise":
@@ -710,8 +745,9 @@ def _jobs(study, scale, out, cache_dir, overrides=()) -> list:
             # clean, then the goal level 1e-2, then outwards (as the noise study)
             for lev in [0.0, *sorted(lv, key=lambda s: abs(np.log10(s) + 2.0))]:
                 node = clean if lev == 0.0 else mix
-                add(f"edges_noise{lev:g}", own_model=False, model_dir=node, spec=sp,
-                    level=lev, node_model=str(node), draws=sp["draws"], levels=tuple(lv))
+                kw = {} if study == "edges" else {"target": "sliding"}
+                add(f"{study}_noise{lev:g}", own_model=False, model_dir=node, spec=sp,
+                    level=lev, node_model=str(node), draws=sp["draws"], levels=tuple(lv), **kw)
     elif study == "future":
         for stress, by_d in specs.spec("future", scale)["by_stress"].items():
             for dg, (tr, te, k) in sorted(by_d.items()):
@@ -751,7 +787,7 @@ def run(study: str, scale: str = "full", results_dir="results", cache_dir=None,
     t0, c0 = time.perf_counter(), time.process_time()
     from fcn_gnn.studies import check_disjoint
 
-    check_disjoint(specs.sampled_conditions(study if study != "edges" else "noise", scale))
+    check_disjoint(specs.sampled_conditions(_data_study(study), scale))
     todo, skipped, missing = [], [], []
     for j in _jobs(study, scale, out, cache_dir, overrides):
         if only is not None and not re.search(only, j["key"]):
@@ -759,9 +795,9 @@ def run(study: str, scale: str = "full", results_dir="results", cache_dir=None,
         if _done(j):
             skipped.append(j["key"])
             continue
-        if study == "edges" and not (Path(j["node_model"]) / "model.json").is_file():
-            log.warning("edges/%s: node model %s not trained yet (run the noise study): "
-                        "skipped", j["key"], j["node_model"])
+        if study in _PAIR_STUDIES and not (Path(j["node_model"]) / "model.json").is_file():
+            log.warning("%s/%s: node model %s not trained yet (run the noise study): "
+                        "skipped", study, j["key"], j["node_model"])
             missing.append(j["key"])
             continue
         todo.append(j)
@@ -785,6 +821,11 @@ def run(study: str, scale: str = "full", results_dir="results", cache_dir=None,
             "missing": missing}
 
 
+def _data_study(study: str) -> str:
+    """The study whose conditions ``study`` reads (the pair studies read the noise study's)."""
+    return "noise" if study in _PAIR_STUDIES else study
+
+
 def _records(out: Path) -> list:
     return [json.loads(p.read_text()) for p in sorted((out / "rows").glob("*.json"))]
 
@@ -792,10 +833,12 @@ def _records(out: Path) -> list:
 # ---------------------------------------------------------------------------- reports
 _SHOW = {"noise": (("noise_sigma",), ("phi", "noise_sigma")),
          "edges": (("noise_sigma",), ("phi", "noise_sigma")),
+         "sliding": (("noise_sigma",), ("phi", "noise_sigma")),
          "future": (("stress", "delta_strain"), ("phi", "stress", "delta_strain")),
          "size": ((), ("n_particles",))}
 _MODELS = {"noise": ["deepgcn", "features_mlp", "gap_fitted", "gap_exact", "majority"],
            "edges": ["deepgcn", "features_mlp", "gap_fitted", "gap_exact", "majority"],
+           "sliding": ["deepgcn", "features_mlp", "gap_fitted", "majority"],
            "future": ["deepgcn", "persistence", "rule_now", "features_mlp", "majority"],
            "size": ["deepgcn", "gap_exact", "gap_fitted", "majority"]}
 
@@ -843,9 +886,10 @@ def write_outputs(study: str, out: Path, scale: str, cache_dir) -> list:
     from fcn_gnn import report
 
     rows = [r for rec in _records(out) for r in rec["rows"]]
-    param = {"noise": "noise_sigma", "edges": "noise_sigma", "future": "delta_strain",
-             "size": "n_particles"}[study]
-    report.write_summary(rows, out, param, extra_keys=_EXTRA_KEYS,
+    param = {"noise": "noise_sigma", "edges": "noise_sigma", "sliding": "noise_sigma",
+             "future": "delta_strain", "size": "n_particles"}[study]
+    extra = (*_EXTRA_KEYS, "edge_target") if study == "sliding" else _EXTRA_KEYS
+    report.write_summary(rows, out, param, extra_keys=extra,
                          markdown=markdown(study, rows) if rows else "no rows yet\n")
     if rows:
         figure(study, rows, out)
@@ -863,7 +907,7 @@ def figure(study: str, rows, out: Path) -> Path:
 
     ok = [r for r in rows if r["mcc"] is not None]
     colours = {m: f"C{i}" for i, m in enumerate(_MODELS[study])}
-    if study in ("noise", "edges"):
+    if study in ("noise", *_PAIR_STUDIES):
         phis = sorted({r["test"]["phi"] for r in ok})
         phis = [p for p in phis if round(p, 2) in (0.70, 0.76, 0.80)] or phis
         fig, axes = plt.subplots(1, len(phis), figsize=(4.2 * len(phis), 3.6), squeeze=False)
@@ -874,18 +918,24 @@ def figure(study: str, rows, out: Path) -> Path:
                                  if r["model"] == m and r["test"]["phi"] == phi
                                  and isinstance(r["train"]["noise_sigma"], list) == mix
                                  and r["test"]["noise_sigma"] > 0)
+                    clean = [r["mcc"] for r in ok if r["model"] == m and r["test"]["phi"] == phi
+                             and not mix and r["test"]["noise_sigma"] == 0]
+                    if clean and study == "sliding":  # clean inputs: a marker at the left edge
+                        ax.axhline(clean[0], color=colours[m], lw=0.8, alpha=0.5)
                     if pts:
                         x, y = zip(*pts, strict=True)
                         ax.plot(x, y, ls, marker="o", ms=3, color=colours[m],
                                 label=m + (" (mixture)" if mix else ""))
             ax.set_xscale("log")
             ax.set_xlabel(r"$\sigma_x / a$")
-            ax.set_ylabel(f"MCC ({rows[0]['level']} level)")
+            ax.set_ylabel("MCC (sliding | frictional contact)" if study == "sliding"
+                          else f"MCC ({rows[0]['level']} level)")
             ax.set_title(f"test $\\phi$ = {phi:g}")
             ax.set_ylim(-0.05, 1.02)
             ax.grid(alpha=0.3)
         axes[0][0].legend(fontsize=7)
-        path = out / ("mcc_vs_noise.png" if study == "noise" else "edge_mcc_vs_noise.png")
+        path = out / {"noise": "mcc_vs_noise.png", "edges": "edge_mcc_vs_noise.png",
+                      "sliding": "sliding_mcc_vs_noise.png"}[study]
     elif study == "future":
         panels = sorted({(r["test"]["phi"], r["test"]["stress"]) for r in ok})
         fig, axes = plt.subplots(1, max(len(panels), 1), figsize=(4.2 * max(len(panels), 1),
@@ -963,7 +1013,7 @@ def _write_cost(study, out, sitting, cache_dir, scale) -> dict:
     from fcn_gnn.io import read_run
     from fcn_gnn.study import _paths
 
-    for c in specs.sampled_conditions(study if study != "edges" else "noise", scale):
+    for c in specs.sampled_conditions(_data_study(study), scale):
         # a condition counts once all its runs are in the cache (nothing is sampled here)
         for p in set(_paths(c, cache_dir, False) or ()) - seen:
             seen.add(p)
@@ -1063,6 +1113,17 @@ def _findings(study: str, rows) -> list:
                        + (f"; the issue's goal MCC ≥ 0.8 is {'met' if best['mcc'] >= 0.8 else 'not met'}"
                           if study == "noise" else "") + ".")
         return [" ".join(out) + "\n"] if out else []
+    if study == "sliding":
+        for phi in sorted({r["test"]["phi"] for r in pick("deepgcn", noise_sigma=0.0)}):
+            at = {m: pick(m, phi=phi, noise_sigma=0.0) for m in _MODELS[study]}
+            if not at["deepgcn"]:
+                continue
+            d = at["deepgcn"][0]
+            out.append(f"Clean positions, test φ = {phi:g} (sliding fraction "
+                       f"{d['prevalence']:.3f}): " + ", ".join(
+                           f"{m} {v[0]['mcc']:.3f} [{v[0]['mcc_ci'][0]:.3f}, "
+                           f"{v[0]['mcc_ci'][1]:.3f}]" for m, v in at.items() if v) + ".")
+        return [" ".join(out) + "\n"] if out else []
     if study == "future":
         wins, ties, losses = [], [], []
         for r in pick("deepgcn"):
@@ -1155,7 +1216,7 @@ def _cost_lines(d: Path) -> list:
 
 
 def write_doc(results_dir="results", doc_path="docs/beyond.md") -> Path:
-    """``docs/beyond.md`` from ``results/{noise,edges,future,size}/`` (tables never typed)."""
+    """``docs/beyond.md`` from ``results/{noise,edges,sliding,future,size}/`` (tables never typed)."""
     from fcn_gnn.report import atomic_text
 
     results_dir, doc_path = Path(results_dir), Path(doc_path)
@@ -1180,7 +1241,7 @@ def write_doc(results_dir="results", doc_path="docs/beyond.md") -> Path:
             parts += _variant_lines(d, rows)
             if (d / "half_turn.md").is_file():  # scripts/noise_half_turn.py
                 parts += ["### Half-turn averaging\n", (d / "half_turn.md").read_text()]
-        if study in ("noise", "edges"):
+        if study in ("noise", *_PAIR_STUDIES):
             phis = sorted({r["test"]["phi"] for r in rows}, reverse=True)
             if len(phis) > 3:  # the training phi, the middle and the far end
                 phis = [p for p in phis if round(p, 2) in (0.70, 0.76, 0.80)]
@@ -1209,8 +1270,8 @@ def write_doc(results_dir="results", doc_path="docs/beyond.md") -> Path:
                 parts.append("")
             except (OSError, ValueError, KeyError):
                 pass
-        for fig in ("mcc_vs_noise.png", "edge_mcc_vs_noise.png", "mcc_vs_delta_strain.png",
-                    "accuracy_vs_n_particles.png"):
+        for fig in ("mcc_vs_noise.png", "edge_mcc_vs_noise.png", "sliding_mcc_vs_noise.png",
+                    "mcc_vs_delta_strain.png", "accuracy_vs_n_particles.png"):
             if (d / fig).is_file():
                 parts.append(f"![{fig}]({os.path.relpath(d / fig, doc_path.parent)})\n")
         parts += _cost_lines(d)
@@ -1220,7 +1281,7 @@ def write_doc(results_dir="results", doc_path="docs/beyond.md") -> Path:
 
 _DOC_HEAD = """# Beyond the paper: noisy positions, edges, the FCN a strain later, system size
 
-Generated by `python -m fcn_gnn.beyond docs` from `results/{noise,edges,future,size}/`
+Generated by `python -m fcn_gnn.beyond docs` from `results/{noise,edges,sliding,future,size}/`
 (`summary.json`, `cost.json`); do not edit the tables by hand.  Each study is one command,
 `python -m fcn_gnn.beyond STUDY` (resumable: finished jobs are skipped, interrupted trainings
 resume from their checkpoint; `--only REGEX` runs some jobs, `--jobs N` in parallel, `--scale
@@ -1277,7 +1338,21 @@ threshold per size pair fitted by pair MCC), `majority` (never frictional), `fea
 from the noise study's mixture DeepGCN (clean: phi_sigma's φ = 0.80 paper model); its
 `model_dir` is that node model (the small pair head is refitted by the command, not saved).
 Training: the noise study's 400 training frames at the level (first noise draw); test: its
-test graphs.  Sticking against sliding is not separated here.
+test graphs.  Sticking against sliding: the `sliding` study.
+""",
+    "sliding": """Of the pairs in frictional contact in the clean simulation, which slide
+(|F_t| = μs F_N, state 3) and which stick (state 2)?  The geometric rule says nothing here:
+the tangential spring carries the history of the contact, so even clean positions leave the
+answer to statistics of the neighbourhood; this is a place where a learner is needed on clean
+data.  The pairs scored are the frictional contacts of the clean simulation that are edges of
+the (noisy) graph (given the FCN, which of its contacts slide: with noisy inputs the FCN itself
+must come from a model, so those rows are an upper bound for a two-stage prediction).  Same
+graphs, splits and node models as the `edges` study (clean and every σ_x).  Models:
+`gap_fitted` (one overlap threshold per size pair, a contact slides below it: a weaker normal
+force caps the tangential one lower; fitted by MCC), `majority` (sticking), `features_mlp`
+(pair features) and `deepgcn` (the same pair MLP given the node logits of both ends from the
+noise study's node DeepGCN, as in `edges`).  Rows carry `edge_target` = `sliding`;
+prevalence = the fraction sliding.
 """,
     "future": """From the positions at strain γ predict which particles are in the FCN at
 γ + Δγ (steady state).  Δγ = 0.05 and 0.2 from the cached steady runs (a frame every 0.05:

@@ -18,6 +18,11 @@ of the two endpoints' node features (symmetric in ``i, j``), then optional per-n
 the two endpoints (sum, absolute difference, min, max; the edge study passes the node logits
 of a DeepGCN there).
 
+Pair targets (:data:`EDGE_TARGETS`, :func:`pair_target`): ``"frictional"`` labels every pair
+(in frictional contact, sticking or sliding, or not); ``"sliding"`` labels only the pairs in
+frictional contact in the clean simulation (sliding = 1, sticking = 0): given the FCN, which of
+its contacts slide.
+
 :class:`FeatureMLP` is a multilayer perceptron on either set (``level="node"`` or ``"edge"``),
 inputs standardised with the training set's statistics, BCE loss, Adam, early stopping on a
 validation split by independent start (like the DeepGCN's), seeded.
@@ -29,8 +34,8 @@ import time
 
 import numpy as np
 
-__all__ = ["K", "COUNT_THRESHOLDS", "N_NODE_FEATURES", "FeatureMLP", "edge_features",
-           "node_features", "pair_index"]
+__all__ = ["K", "COUNT_THRESHOLDS", "EDGE_TARGETS", "N_NODE_FEATURES", "FeatureMLP",
+           "edge_features", "node_features", "pair_index", "pair_states_of", "pair_target"]
 
 #: nearest neighbours per particle in the node features
 K = 8
@@ -39,6 +44,8 @@ COUNT_THRESHOLDS = (-1e-2, -3e-3, -1e-3, -3e-4, -1e-4, 0.0, 1e-3, 1e-2)
 _PER_NEIGHBOUR = 5
 N_NODE_FEATURES = 1 + K * _PER_NEIGHBOUR + len(COUNT_THRESHOLDS) + 1
 _PAD_GAP = 0.5
+#: what a pair-level learner predicts (module docstring)
+EDGE_TARGETS = ("frictional", "sliding")
 
 
 def _np(t):
@@ -113,6 +120,32 @@ def edge_labels_of(g) -> np.ndarray:
     return _np(g.edge_y)[pair_index(g)] > 0.5
 
 
+def pair_states_of(g) -> np.ndarray:
+    """(pairs,) int8 contact state of the undirected pairs in :func:`pair_index` order, from the
+    clean simulation's ``fcn_pairs`` / ``fcn_states`` (0 none, 1 frictionless, 2 sticking,
+    3 sliding; a contact whose pair is not an edge of a noisy graph is dropped)."""
+    from fcn_env.graph import edge_contact_states
+
+    links = _np(g.edge_index).T
+    st = edge_contact_states(links, _np(g.fcn_pairs).reshape(-1, 2),
+                             _np(g.fcn_states).reshape(-1), missing="ignore")
+    return np.asarray(st)[pair_index(g)]
+
+
+def pair_target(g, target: str = "frictional"):
+    """``(rows, labels)`` of a pair target: ``rows`` = positions in :func:`pair_index` order of
+    the pairs the target is defined on (all of them, or the frictional contacts for
+    ``"sliding"``), ``labels`` bool of those rows."""
+    if target == "frictional":
+        y = edge_labels_of(g)
+        return np.arange(len(y)), y
+    if target == "sliding":
+        st = pair_states_of(g)
+        rows = np.flatnonzero(st >= 2)
+        return rows, st[rows] == 3
+    raise ValueError(f"pair target={target!r} is invalid: allowed {list(EDGE_TARGETS)}")
+
+
 class FeatureMLP:
     """MLP on hand-made per-particle (``level="node"``) or per-pair (``"edge"``) features.
 
@@ -120,6 +153,8 @@ class FeatureMLP:
         level: ``"node"`` (labels ``y``) or ``"edge"`` (labels of the pairs, ``edge_y``).
         node_extra: for ``level="edge"``, a callable graph -> (N,) per-node extras appended
             to the pair features (None: none).
+        target: for ``level="edge"``, the pair target (:data:`EDGE_TARGETS`); with
+            ``"sliding"`` rows and predictions cover only the pairs :func:`pair_target` keeps.
         hidden, layers: width and hidden layers of the MLP.
         max_epochs, patience, lr, batch_size: Adam with early stopping on validation loss.
         max_rows: training rows kept (a seeded random subset beyond it).
@@ -132,9 +167,13 @@ class FeatureMLP:
     def __init__(self, level: str = "node", node_extra=None, hidden: int = 64, layers: int = 2,
                  max_epochs: int = 60, patience: int = 6, lr: float = 3e-3,
                  batch_size: int = 2048, max_rows: int = 600_000, val_fraction: float = 0.2,
-                 seed: int = 0):
+                 seed: int = 0, target: str = "frictional"):
         if level not in ("node", "edge"):
             raise ValueError(f"FeatureMLP level={level!r} is invalid: allowed ['node', 'edge']")
+        if target not in EDGE_TARGETS or (level == "node" and target != "frictional"):
+            raise ValueError(f"FeatureMLP target={target!r} is invalid: allowed "
+                             f"{list(EDGE_TARGETS) if level == 'edge' else ['frictional']} "
+                             f"at level={level!r}")
         for nm, v in (("hidden", hidden), ("layers", layers), ("max_epochs", max_epochs),
                       ("patience", patience), ("batch_size", batch_size),
                       ("max_rows", max_rows)):
@@ -143,7 +182,7 @@ class FeatureMLP:
         if not 0.0 < float(val_fraction) < 1.0:
             raise ValueError(f"FeatureMLP val_fraction={val_fraction!r} is invalid: must lie "
                              "in (0, 1)")
-        self.level, self.node_extra = level, node_extra
+        self.level, self.node_extra, self.target = level, node_extra, target
         self.hidden, self.layers = int(hidden), int(layers)
         self.max_epochs, self.patience, self.lr = int(max_epochs), int(patience), float(lr)
         self.batch_size, self.max_rows = int(batch_size), int(max_rows)
@@ -156,10 +195,11 @@ class FeatureMLP:
         if self.level == "node":
             return node_features(g)
         extra = None if self.node_extra is None else self.node_extra(g)
-        return edge_features(g, extra)
+        f = edge_features(g, extra)
+        return f if self.target == "frictional" else f[pair_target(g, self.target)[0]]
 
     def labels(self, g) -> np.ndarray:
-        return (_np(g.y) > 0.5) if self.level == "node" else edge_labels_of(g)
+        return (_np(g.y) > 0.5) if self.level == "node" else pair_target(g, self.target)[1]
 
     def _stack(self, graphs):
         xs = [self.features(g) for g in graphs]
@@ -242,5 +282,6 @@ class FeatureMLP:
             return self.net(torch.as_tensor(x)).squeeze(-1).double().numpy()
 
     def predict(self, g) -> np.ndarray:
-        """(N,) bool node labels, or (pairs,) bool pair labels in :func:`pair_index` order."""
+        """(N,) bool node labels, or bool pair labels in :func:`pair_index` order (of the
+        pairs :func:`pair_target` keeps)."""
         return self.logits(g) > 0.0

@@ -30,11 +30,12 @@ torch.set_num_threads(1)
 
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
-    """The four studies at smoke scale, in dependency order (edges needs noise's models)."""
+    """The five studies at smoke scale, in dependency order (edges and sliding need noise's
+    models)."""
     cache = tmp_path_factory.mktemp("beyond_cache")
     results = tmp_path_factory.mktemp("beyond_results")
     res = {s: beyond.run(s, "smoke", results, cache, jobs=1, console=False)
-           for s in ("noise", "edges", "future", "size")}
+           for s in ("noise", "edges", "sliding", "future", "size")}
     return results, cache, res
 
 
@@ -42,9 +43,9 @@ def _rows(results, study):
     return json.loads((results / study / "summary.json").read_text())
 
 
-def _check_keys(r):
+def _check_keys(r, extra=()):
     want = set(SUMMARY_KEYS) - ({"model_dir"} if r["model"] != "deepgcn" else set())
-    assert set(r) == want | {"level", "mcc_ci"}, r
+    assert set(r) == want | {"level", "mcc_ci", *extra}, r
     if r["mcc"] is not None:
         lo, hi = r["mcc_ci"]
         assert -1.0 <= lo <= hi <= 1.0
@@ -136,6 +137,56 @@ def test_edge_baselines_against_hand_counts(smoke):
     assert not maj.label and not maj.predict(g).any()
 
 
+def test_sliding_study_rows_score_the_frictional_contacts(smoke):
+    results, cache, _ = smoke
+    rows = _rows(results, "sliding")
+    assert {r["model"] for r in rows} == {"deepgcn", "features_mlp", "gap_fitted", "majority"}
+    for r in rows:
+        _check_keys(r, extra=("edge_target",))
+        assert r["level"] == "edge" and r["edge_target"] == "sliding"
+    # prevalence = sliding fraction of the clean simulation's frictional contacts (hand count)
+    sp = spec("noise", "smoke")
+    cond = sp["tests"][0]
+    graphs, _ = beyond._graphs(cond, cache, 0.0, beyond.TEST_NOISE_SEED)
+    st = np.concatenate([g.fcn_states.numpy() for g in graphs])
+    r = next(r for r in rows if r["model"] == "majority" and r["test"]["noise_sigma"] == 0
+             and r["test"]["phi"] == cond.sim["phi"])
+    assert r["prevalence"] == pytest.approx(np.sum(st == 3) / np.sum(st >= 2), abs=1e-12)
+    assert r["n_graphs"] == len(graphs)
+    assert (results / "sliding" / "sliding_mcc_vs_noise.png").is_file()
+    header = (results / "sliding" / "summary.csv").read_text().splitlines()[0].split(",")
+    assert "edge_target" in header
+
+
+def test_pair_target_sliding_against_the_contact_list(smoke):
+    from fcn_gnn.features import pair_states_of, pair_target
+
+    _, cache, _ = smoke
+    graphs, _ = beyond._graphs(spec("noise", "smoke")["train"], cache)
+    g = graphs[0]
+    rows, y = pair_target(g, "sliding")
+    ei = g.edge_index.numpy()[:, pair_index(g)]
+    states = {tuple(sorted(map(int, pq))): int(s)
+              for pq, s in zip(g.fcn_pairs.numpy().reshape(-1, 2), g.fcn_states.numpy(),
+                               strict=True)}
+    want = [k for k in range(ei.shape[1]) if states.get((int(ei[0, k]), int(ei[1, k])), 0) >= 2]
+    assert rows.tolist() == want
+    assert y.tolist() == [states[(int(ei[0, k]), int(ei[1, k]))] == 3 for k in want]
+    assert np.array_equal(pair_states_of(g) >= 2, edge_labels_of(g))
+    # the fitted threshold predicts sliding below it; majority = sticking when most stick
+    fitted = beyond.EdgeFitted("sliding").fit(graphs)
+    assert fitted.predict(g).shape == y.shape
+    maj = beyond.EdgeMajority("sliding").fit(graphs)
+    all_y = np.concatenate([pair_target(x, "sliding")[1] for x in graphs])
+    assert maj.label == bool(2 * all_y.sum() > all_y.size)
+    mlp = FeatureMLP("edge", target="sliding", max_epochs=2).fit(graphs)
+    assert mlp.predict(g).shape == y.shape
+    with pytest.raises(ValueError, match="pair target='slip' is invalid"):
+        pair_target(g, "slip")
+    with pytest.raises(ValueError, match="target='sliding' is invalid"):
+        FeatureMLP("node", target="sliding")
+
+
 def test_future_study_pairs_and_baselines(smoke):
     results, cache, _ = smoke
     rows = _rows(results, "future")
@@ -180,7 +231,7 @@ def test_size_study_rows_and_costs(smoke):
 def test_rerun_skips_every_finished_job(smoke):
     results, cache, res = smoke
     before = {s: (results / s / "summary.json").read_text() for s in res}
-    for s in ("noise", "edges", "future", "size"):
+    for s in ("noise", "edges", "sliding", "future", "size"):
         again = beyond.run(s, "smoke", results, cache, jobs=1, console=False)
         assert again["ran"] == [] and sorted(again["skipped"]) == sorted(res[s]["ran"])
         assert (results / s / "summary.json").read_text() == before[s]
