@@ -715,15 +715,16 @@ def _jobs(study, scale, out, cache_dir, overrides=()) -> list:
     def add(key, own_model=True, model_dir=None, cfg_extra=(), **kw):
         # the hash covers kw (but the spec, which is large) and the cache keys of every
         # condition in kw: a spec parameter a job depends on (e.g. the noise draws) goes in
-        # kw by name
+        # kw by name; a Path in kw enters relative to the repository (the same job in another
+        # checkout has the same hash)
         c = _cfg(scale, [*extra, *cfg_extra]) if cfg_extra else cfg
         jobs.append({**base, **kw, "cfg": c, "key": key, "own_model": own_model,
                      "model_dir": str(model_dir or out / "models" / key),
                      "run_dir": str(out / "runs" / key),
                      "rows_path": str(out / "rows" / f"{key}.json"),
-                     "hash": config_hash({**c, "_job": {k: str(v) for k, v in kw.items()
-                                                        if k != "spec"},
-                                          "_data": _data_keys(kw)})})
+                     "hash": config_hash({**c, "_job": {
+                         k: _rel(v) if isinstance(v, Path) else str(v)
+                         for k, v in kw.items() if k != "spec"}, "_data": _data_keys(kw)})})
 
     if study in ("noise", *_PAIR_STUDIES):
         sp = specs.spec("noise", scale)
@@ -747,7 +748,8 @@ def _jobs(study, scale, out, cache_dir, overrides=()) -> list:
                 node = clean if lev == 0.0 else mix
                 kw = {} if study == "edges" else {"target": "sliding"}
                 add(f"{study}_noise{lev:g}", own_model=False, model_dir=node, spec=sp,
-                    level=lev, node_model=str(node), draws=sp["draws"], levels=tuple(lv), **kw)
+                    level=lev, node_model=Path(node), draws=sp["draws"], levels=tuple(lv),
+                    **kw)
     elif study == "future":
         for stress, by_d in specs.spec("future", scale)["by_stress"].items():
             for dg, (tr, te, k) in sorted(by_d.items()):

@@ -372,6 +372,23 @@ def test_changed_sampling_of_a_spec_condition_reruns_the_job(tmp_path, monkeypat
     assert all(after[k] != before[k] for k in before)
 
 
+def test_pair_job_hashes_do_not_depend_on_how_the_results_path_is_spelled(tmp_path,
+                                                                         monkeypatch):
+    """The node model's path enters the edge and sliding jobs' hash relative to the
+    repository: the results folder given relative or absolute gives the same hashes (before,
+    an absolute path made a finished job run again from another checkout)."""
+    monkeypatch.chdir(tmp_path)
+
+    def hashes(s, out):
+        return {j["key"]: j["hash"] for j in beyond._jobs(s, "smoke", out, tmp_path)}
+
+    for s in ("edges", "sliding"):
+        rel = hashes(s, Path("r") / s)
+        assert rel == hashes(s, tmp_path / "r" / s) and len(rel) == 3
+        other = hashes(s, tmp_path / "q" / s)  # other node models: other jobs
+        assert other.keys() == rel.keys() and all(other[k] != rel[k] for k in rel)
+
+
 def test_more_noise_draws_rerun_the_noise_and_edge_jobs(tmp_path, monkeypatch):
     """The number of noise draws per training frame is part of the noise and edge jobs' hash
     and of the noise models' data key, so a finished model made from fewer draws is neither
