@@ -320,13 +320,14 @@ def _model_meta(model_dir: Path) -> dict:
         return {}
 
 
-def _reusable(model_dir: Path, chash: str, data_key: str) -> bool:
-    """A complete model folder trained with config hash ``chash`` on data of cache key
-    ``data_key`` (both recorded in its meta; a folder without them predates the record)."""
-    from fcn_gnn.study import _model_complete
+def _reusable(model_dir: Path, chash, data_key: str) -> bool:
+    """A complete model folder trained with config hash ``chash`` (a str or the tuple of
+    :func:`fcn_gnn.study.config_hashes`) on data of cache key ``data_key`` (both recorded in
+    its meta; a folder without them predates the record)."""
+    from fcn_gnn.study import _hash_in, _model_complete
 
     meta = _model_meta(model_dir)
-    return (_model_complete(model_dir) and meta.get("config_hash") == chash
+    return (_model_complete(model_dir) and _hash_in(meta.get("config_hash"), chash)
             and meta.get("data_key") == data_key)
 
 
@@ -343,7 +344,7 @@ def _train(cfg_plain, graphs, run_dir, model_dir, meta, data_key: str):
     from fcn_gnn.fit import fit, seed_everything
     from fcn_gnn.predict import FCNPredictor, save_model
     from fcn_gnn.schema import graph_kwargs, validate
-    from fcn_gnn.study import config_hash
+    from fcn_gnn.study import config_hashes
 
     cfg = validate(OmegaConf.create(cfg_plain))
     c0, w0 = time.process_time(), time.perf_counter()
@@ -354,15 +355,15 @@ def _train(cfg_plain, graphs, run_dir, model_dir, meta, data_key: str):
 
         tr = augment_half_turn(tr, graph_kwargs(cfg))
     run_dir, model_dir = Path(run_dir), Path(model_dir)
-    chash = config_hash(cfg_plain)
+    chash, legacy = config_hashes(cfg_plain)
     stamp, stamp_val = run_dir / "config_hash", f"{chash} {data_key}"
-    if _reusable(model_dir, chash, data_key):
+    if _reusable(model_dir, (chash, legacy), data_key):
         return (FCNPredictor.load(model_dir).model, {"reloaded": True}, len(tr),
                 time.process_time() - c0, time.perf_counter() - w0)
     import shutil
 
     shutil.rmtree(model_dir, ignore_errors=True)  # of another config or other data
-    if stamp.is_file() and stamp.read_text().strip() != stamp_val:
+    if stamp.is_file() and stamp.read_text().strip() not in (stamp_val, f"{legacy} {data_key}"):
         shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
     run_dir.mkdir(parents=True, exist_ok=True)
     stamp.write_text(stamp_val + "\n")
@@ -664,14 +665,15 @@ def _done(job) -> bool:
         rec = json.loads(Path(job["rows_path"]).read_text())
     except (OSError, ValueError):
         return False
-    if rec.get("config_hash") != job["hash"]:
+    if rec.get("config_hash") not in (job["hash"], job["legacy_hash"]):
         return False
     if job.get("own_model"):
         from fcn_gnn.study import job_done
 
         if rec.get("fit", {}).get("untrainable"):  # no model to check: its rows say why
             return True
-        return job_done(job["rows_path"], job["model_dir"], [], job["hash"])
+        return job_done(job["rows_path"], job["model_dir"], [],
+                        (job["hash"], job["legacy_hash"]))
     if job.get("model_dir"):  # another study's model: done only with that very model
         from fcn_env.fileio import sha256_file
 
@@ -718,13 +720,14 @@ def _jobs(study, scale, out, cache_dir, overrides=()) -> list:
         # kw by name; a Path in kw enters relative to the repository (the same job in another
         # checkout has the same hash)
         c = _cfg(scale, [*extra, *cfg_extra]) if cfg_extra else cfg
+        hashed = {**c, "_job": {k: _rel(v) if isinstance(v, Path) else str(v)
+                                for k, v in kw.items() if k != "spec"}, "_data": _data_keys(kw)}
         jobs.append({**base, **kw, "cfg": c, "key": key, "own_model": own_model,
                      "model_dir": str(model_dir or out / "models" / key),
                      "run_dir": str(out / "runs" / key),
                      "rows_path": str(out / "rows" / f"{key}.json"),
-                     "hash": config_hash({**c, "_job": {
-                         k: _rel(v) if isinstance(v, Path) else str(v)
-                         for k, v in kw.items() if k != "spec"}, "_data": _data_keys(kw)})})
+                     "hash": config_hash(hashed),
+                     "legacy_hash": config_hash(hashed, legacy=True)})
 
     if study in ("noise", *_PAIR_STUDIES):
         sp = specs.spec("noise", scale)

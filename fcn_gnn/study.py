@@ -160,9 +160,21 @@ _HASH_IGNORED = {"trainer": ("progress", "resume", "tensorboard", "num_threads",
 _HASH_INERT_DEFAULTS = {"trainer": {"scheduler": {}}, "data": {"half_turn_augment": False}}
 
 
-def config_hash(cfg: dict) -> str:
-    """SHA-256 of a job's trainer config (a plain dict) without :data:`_HASH_IGNORED`."""
+#: where the data lie, not what they are (their identity is the jobs' data keys): left out of
+#: the hash, so that moving the cache (``$FCN_CACHE``) reruns nothing
+_HASH_LOCATIONS = {"data": ("cache_dir",)}
+
+
+def config_hash(cfg: dict, legacy: bool = False) -> str:
+    """SHA-256 of a job's trainer config (a plain dict) without :data:`_HASH_IGNORED` and
+    :data:`_HASH_LOCATIONS`.  ``legacy=True``: the hash of records made before the locations
+    were left out (they hold the cache path of their sitting; :func:`config_hashes`)."""
     c = json.loads(json.dumps(cfg))
+    if not legacy:
+        for section, keys in _HASH_LOCATIONS.items():
+            for k in keys:
+                if isinstance(c.get(section), dict):
+                    c[section].pop(k, None)
     for k in _HASH_IGNORED["<root>"]:
         c.pop(k, None)
     for k in _HASH_IGNORED["trainer"]:
@@ -174,6 +186,16 @@ def config_hash(cfg: dict) -> str:
     return hashlib.sha256(json.dumps(c, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def config_hashes(cfg: dict) -> tuple:
+    """``(hash, legacy hash)`` of a config: a record holding either was made with it (the
+    legacy one only under the cache path of that record's sitting)."""
+    return config_hash(cfg), config_hash(cfg, legacy=True)
+
+
+def _hash_in(recorded, wanted) -> bool:
+    return recorded in ((wanted,) if isinstance(wanted, str) else tuple(wanted))
+
+
 def data_keys(conditions) -> dict:
     """``{condition name: cache key of its data}`` (:func:`fcn_gnn.sample.sampling_key`): what a
     finished job records, so that a job whose data would now be sampled differently (another
@@ -181,15 +203,15 @@ def data_keys(conditions) -> dict:
     return {c.name: c.data_key() for c in conditions}
 
 
-def job_done(rows_path: Path, model_dir: Path, test_names, cfg_hash: str | None = None,
+def job_done(rows_path: Path, model_dir: Path, test_names, cfg_hash=None,
              keys: dict | None = None) -> bool:
     """A finished job: rows file readable, covering ``test_names``, made with the config of
-    hash ``cfg_hash`` (if given) from the data of cache keys ``keys`` (if given: every listed
-    condition recorded with that key), and a model folder whose ``model.json`` and weights
-    match the recorded checksums."""
+    hash ``cfg_hash`` (if given; a str or the tuple of :func:`config_hashes`) from the data of
+    cache keys ``keys`` (if given: every listed condition recorded with that key), and a model
+    folder whose ``model.json`` and weights match the recorded checksums."""
     try:
         rec = json.loads(Path(rows_path).read_text())
-        if cfg_hash is not None and rec.get("config_hash") != cfg_hash:
+        if cfg_hash is not None and not _hash_in(rec.get("config_hash"), cfg_hash):
             return False
         if keys is not None:
             have = rec.get("data_keys") or {}
@@ -288,7 +310,7 @@ def _train_job(job: dict) -> dict:
     device = pick_device(str(tcfg.device))
     seed = int(cfg.seed)
     c1, w1 = time.process_time(), time.perf_counter()
-    chash = config_hash(job["cfg"])
+    chash, legacy = config_hashes(job["cfg"])
     # the stamp covers the trainer config and the training data's cache key: a change of
     # either drops the checkpoints and the model (never resume or reuse across them)
     train_key = data_keys([train_c])[train_c.name]
@@ -298,7 +320,8 @@ def _train_job(job: dict) -> dict:
         old_key = json.loads(rows_path.read_text()).get("data_keys", {}).get(train_c.name)
     except (OSError, ValueError, AttributeError):
         old_key = None
-    stale = stamp.is_file() and stamp.read_text().split() != stamp_val.split()
+    stale = stamp.is_file() and stamp.read_text().split() not in (
+        stamp_val.split(), [legacy, train_key])
     if stale or (old_key is not None and old_key != train_key):
         import shutil
 
@@ -477,7 +500,7 @@ def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
                 key = f"{tc.name}__{i}"
                 mdir, rpath = out / "models" / key, out / "rows" / f"{key}.json"
                 plain = OmegaConf.to_container(cfgs[i], resolve=True)
-                if job_done(rpath, mdir, [c.name for c in tests_ok], config_hash(plain),
+                if job_done(rpath, mdir, [c.name for c in tests_ok], config_hashes(plain),
                             data_keys([tc, *tests_ok])):
                     skipped.append(key)
                     log.info("%s/%s finished in an earlier sitting: skipped", name, key)

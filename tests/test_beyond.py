@@ -389,6 +389,71 @@ def test_pair_job_hashes_do_not_depend_on_how_the_results_path_is_spelled(tmp_pa
         assert other.keys() == rel.keys() and all(other[k] != rel[k] for k in rel)
 
 
+def test_job_hashes_leave_the_cache_path_out(tmp_path, monkeypatch):
+    """Moving the cache ($FCN_CACHE, data.cache_dir) reruns nothing: the hash leaves it out,
+    the legacy hash (records made before) keeps it."""
+    def jobs(cache):
+        monkeypatch.setenv("FCN_CACHE", cache)
+        return {j["key"]: (j["hash"], j["legacy_hash"], j["cfg"]["data"]["cache_dir"])
+                for j in beyond._jobs("noise", "smoke", tmp_path / "noise", tmp_path)}
+
+    a, b = jobs("/somewhere/cache"), jobs("/elsewhere/cache")
+    assert {k: v[2] for k, v in a.items()} != {k: v[2] for k, v in b.items()}
+    assert {k: v[0] for k, v in a.items()} == {k: v[0] for k, v in b.items()}
+    assert all(a[k][1] != b[k][1] and a[k][0] != a[k][1] for k in a)
+
+
+def test_rehash_script_restamps_legacy_records(smoke, tmp_path, monkeypatch):
+    """scripts/rehash_records.py turns records stamped with the legacy hash (rows, model
+    metas, and the checksums of the model.json files that change) back into finished jobs
+    under the new hash, wherever the cache lies."""
+    import importlib.util
+    import shutil
+
+    from fcn_env.fileio import sha256_file
+    from fcn_gnn.study import config_hashes
+
+    results, cache, _ = smoke
+    out = tmp_path / "results"
+    for s in ("noise", "edges"):
+        shutil.copytree(results / s, out / s)
+    monkeypatch.setenv("FCN_CACHE", str(cache))
+    jobs = beyond._jobs("noise", "smoke", out / "noise", cache)
+    assert all(beyond._done(j) for j in jobs)
+    for j in jobs:  # what a record of the legacy hashing looks like
+        rows, mj = Path(j["rows_path"]), Path(j["model_dir"]) / "model.json"
+        rec, doc = json.loads(rows.read_text()), json.loads(mj.read_text())
+        rec["config_hash"] = j["legacy_hash"]
+        doc["meta"]["config_hash"] = config_hashes(j["cfg"])[1]
+        mj.write_text(json.dumps(doc, indent=2) + "\n")
+        rec["model_json_sha256"] = sha256_file(mj)
+        rows.write_text(json.dumps(rec))
+    mix = next(Path(j["model_dir"]) for j in jobs if j["level"] == "mix") / "model.json"
+    for rows in (out / "edges" / "rows").glob("*.json"):  # edges name the mixture model
+        rec = json.loads(rows.read_text())
+        if "noise0" not in rows.stem or rows.stem == "edges_noise0":
+            continue
+        rec["model_json_sha256"] = sha256_file(mix)
+        rows.write_text(json.dumps(rec))
+    monkeypatch.setenv("FCN_CACHE", "/another/cache")  # the legacy hashes no longer match
+    assert not any(beyond._done(j) for j in beyond._jobs("noise", "smoke", out / "noise",
+                                                          cache))
+    monkeypatch.setenv("FCN_CACHE", str(cache))
+    spec_ = importlib.util.spec_from_file_location(
+        "rehash_records", Path(__file__).resolve().parents[1] / "scripts/rehash_records.py")
+    mod = importlib.util.module_from_spec(spec_)
+    spec_.loader.exec_module(mod)
+    assert mod.main(["--results", str(out), "--scale", "smoke"]) == 0
+    monkeypatch.setenv("FCN_CACHE", "/another/cache")
+    moved = beyond._jobs("noise", "smoke", out / "noise", cache)
+    assert all(beyond._done(j) for j in moved)
+    for j in moved:
+        meta = json.loads((Path(j["model_dir"]) / "model.json").read_text())["meta"]
+        assert meta["config_hash"] == config_hashes(j["cfg"])[0]
+    for rows in (out / "edges" / "rows").glob("edges_noise0.*.json"):
+        assert json.loads(rows.read_text())["model_json_sha256"] == sha256_file(mix)
+
+
 def test_more_noise_draws_rerun_the_noise_and_edge_jobs(tmp_path, monkeypatch):
     """The number of noise draws per training frame is part of the noise and edge jobs' hash
     and of the noise models' data key, so a finished model made from fewer draws is neither
