@@ -417,17 +417,21 @@ def _job_noise(job) -> dict:
     for d in range(sp["draws"]):
         sig = levels[d % len(levels):] + levels[:d % len(levels)] if level == "mix" else level
         graphs += _graphs(sp["train"], cache, sig, d)[0]
-    tests = {}
-    for lev in (levels if level == "mix" else [level]):
-        for c in sp["tests"]:
-            tests[(c.name, lev)] = (c, *_graphs(c, cache, lev, TEST_NOISE_SEED))
     data_cpu = time.process_time() - c0
     train_sigma = levels if level == "mix" else float(level)
+    # trained before the test data are read: a test condition still being sampled (by another
+    # process: the cache's locks serialise) does not hold the training up
     model, info, n_tr, t_cpu, t_wall = _train(
         job["cfg"], graphs, job["run_dir"], job["model_dir"],
         {"study": "noise", "train_condition": sp["train"].name,
          "train": _params(sp["train"], noise_sigma=train_sigma), "noise_draws": sp["draws"]},
         _noise_data_key(sp))
+    c1 = time.process_time()
+    tests = {}
+    for lev in (levels if level == "mix" else [level]):
+        for c in sp["tests"]:
+            tests[(c.name, lev)] = (c, *_graphs(c, cache, lev, TEST_NOISE_SEED))
+    data_cpu += time.process_time() - c1
     c2 = time.process_time()
     cfg = OmegaConf.create(job["cfg"])
     tr, _ = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,
@@ -1333,8 +1337,8 @@ every level.  Baselines fitted on the same training split: `gap_fitted` (overlap
 per size pair by node MCC, per level), `features_mlp`; `gap_exact` and `majority`.
 The half-turn r → −r is a symmetry of simple shear: `data.half_turn_augment=true` (an override
 of this command) adds the half-turn of every training graph, and `symmetrize=True` averages a
-saved model over both orientations at prediction (measured below); the augmentation has not been
-trained at full scale yet.
+saved model over both orientations at prediction (measured below); the variants whose names end
+in `_halfturn` are trained with the augmentation (twice the training graphs per epoch).
 """,
     "edges": """Every pair within the lubrication range (each undirected pair once) is labelled
 frictional (sticking or sliding) or not; the pair rule `gap_exact`, `gap_fitted` (one overlap
