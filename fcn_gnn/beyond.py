@@ -939,7 +939,8 @@ def figure(study: str, rows, out: Path) -> Path:
             ax.set_xlabel(r"$\sigma_x / a$")
             ax.set_ylabel("MCC (sliding | frictional contact)" if study == "sliding"
                           else f"MCC ({rows[0]['level']} level)")
-            ax.set_title(f"test $\\phi$ = {phi:g}")
+            ax.set_title(f"test $\\phi$ = {phi:g}" + (" (thin lines: clean positions)"
+                                                       if study == "sliding" else ""))
             ax.set_ylim(-0.05, 1.02)
             ax.grid(alpha=0.3)
         axes[0][0].legend(fontsize=7)
@@ -1310,7 +1311,14 @@ the key of its training data, so a study whose data would now be sampled differe
 trained again.  At φ = 0.80, σ/σ0 = 10 a quarter of the training starts and 2 of the 4 test
 starts shear-jam at N = 400 under converged steps: the φ = 0.80 test condition is reported as
 jammed, and the training sets hold the frames of the starts that flowed
-(`n_train_graphs` in the rows).  The DeepGCN is the paper-input model `conf/model/deepgcn_gap`
+(`n_train_graphs` in the rows).  Resampling on 2026-12-17 (a fresh machine, same cache keys)
+with the simulator's CG back-off after failed solves (2026-12-16: it changes which solve path
+is taken, within the solver tolerance) gave other chaotic trajectories at φ = 0.80: 5 of 20
+training starts jam (324 frames against 340) and 1 of the 4 test starts, so the φ = 0.80 test
+condition flows.  The `edges` and `sliding` studies and the `_halfturn` variants below were
+run on that sampling (the φ = 0.70 and 0.78 test starts in the cache date from 2026-12-16 and
+reproduce the 2026-12-15 rows exactly); the noise
+study's default models and rows, and the other variants, on the 2026-12-15 one.  The DeepGCN is the paper-input model `conf/model/deepgcn_gap`
 (32 channels, gap computed inside the model, gap_scale 1e-4 a).  The non-graph learner
 `features_mlp` (fcn_gnn/features.py) is an MLP on hand-made neighbourhood features (sorted gaps
 to the 8 nearest neighbours, their radii and orientations sin 2θ / cos 2θ, neighbour counts
