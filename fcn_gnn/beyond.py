@@ -1315,9 +1315,11 @@ jammed, and the training sets hold the frames of the starts that flowed
 with the simulator's CG back-off after failed solves (2026-12-16: it changes which solve path
 is taken, within the solver tolerance) gave other chaotic trajectories at φ = 0.80: 5 of 20
 training starts jam (324 frames against 340) and 1 of the 4 test starts, so the φ = 0.80 test
-condition flows.  The `edges` and `sliding` studies and the `_halfturn` variants below were
-run on that sampling (the φ = 0.70 and 0.78 test starts in the cache date from 2026-12-16 and
-reproduce the 2026-12-15 rows exactly); the noise
+condition flows; the resampled φ = 0.72–0.76 test starts give the same `gap_exact` rows to the
+last digit.  The `edges` and `sliding` studies and the `_halfturn` variants below were run on
+that sampling (the φ = 0.70 and 0.78 test starts in the cache date from 2026-12-16 and
+reproduce the 2026-12-15 rows exactly); rerun on it, the edge study's MCCs moved by at most
+0.022 (mean −0.002 for the DeepGCN pair head) from the 2026-12-15 ones; the noise
 study's default models and rows, and the other variants, on the 2026-12-15 one.  The DeepGCN is the paper-input model `conf/model/deepgcn_gap`
 (32 channels, gap computed inside the model, gap_scale 1e-4 a).  The non-graph learner
 `features_mlp` (fcn_gnn/features.py) is an MLP on hand-made neighbourhood features (sorted gaps
