@@ -149,16 +149,14 @@ class EdgeFitted:
         self.target = target
         self._sign = 1.0 if target == "frictional" else -1.0
 
-    def _rows(self, g):
-        return pair_target(g, self.target)
-
-    def _x(self, g):
-        return self._sign * _np(g.overlap)[pair_index(g)][self._rows(g)[0]]
-
-    def _classes(self, g):
+    def _pairs(self, g):
+        """``(signed overlap, size-pair class, label)`` of the target's pairs (one
+        :func:`~fcn_gnn.features.pair_target` lookup)."""
         from fcn_gnn.baselines import GapFitted
 
-        return GapFitted._edge_class(self._gf, g)[pair_index(g)][self._rows(g)[0]]
+        rows, y = pair_target(g, self.target)
+        p = pair_index(g)[rows]
+        return (self._sign * _np(g.overlap)[p], GapFitted._edge_class(self._gf, g)[p], y)
 
     def fit(self, graphs):
         from fcn_gnn.baselines import GapFitted, _scalar
@@ -170,9 +168,8 @@ class EdgeFitted:
         self.thresholds = {}
         for s in sorted({_scalar(g, "noise_sigma") for g in graphs}):
             sub = [g for g in graphs if _scalar(g, "noise_sigma") == s]
-            ov = np.concatenate([self._x(g) for g in sub])
-            cl = np.concatenate([self._classes(g) for g in sub])
-            y = np.concatenate([self._rows(g)[1] for g in sub])
+            ov, cl, y = (np.concatenate(a) for a in zip(*(self._pairs(g) for g in sub),
+                                                         strict=True))
             self.thresholds[s] = self._fit(ov, cl, y, self._gf.n_classes)
         return self
 
@@ -214,7 +211,8 @@ class EdgeFitted:
 
         s = _scalar(g, "noise_sigma")
         thr = self.thresholds[min(self.thresholds, key=lambda x: abs(x - s))]
-        return self._x(g) > thr[self._classes(g)]
+        ov, cl, _ = self._pairs(g)
+        return ov > thr[cl]
 
 
 class _Persistence:
@@ -922,15 +920,15 @@ def figure(study: str, rows, out: Path) -> Path:
         fig, axes = plt.subplots(1, len(phis), figsize=(4.2 * len(phis), 3.6), squeeze=False)
         for ax, phi in zip(axes[0], phis, strict=True):
             for m in _MODELS[study]:
+                clean = [r["mcc"] for r in ok if r["model"] == m and r["test"]["phi"] == phi
+                         and r["test"]["noise_sigma"] == 0]
+                if clean and study == "sliding":  # clean inputs (no place on the log axis)
+                    ax.axhline(clean[0], color=colours[m], lw=0.8, alpha=0.5)
                 for mix, ls in ((False, "-"), (True, ":")):
                     pts = sorted((r["test"]["noise_sigma"], r["mcc"]) for r in ok
                                  if r["model"] == m and r["test"]["phi"] == phi
                                  and isinstance(r["train"]["noise_sigma"], list) == mix
                                  and r["test"]["noise_sigma"] > 0)
-                    clean = [r["mcc"] for r in ok if r["model"] == m and r["test"]["phi"] == phi
-                             and not mix and r["test"]["noise_sigma"] == 0]
-                    if clean and study == "sliding":  # clean inputs: a marker at the left edge
-                        ax.axhline(clean[0], color=colours[m], lw=0.8, alpha=0.5)
                     if pts:
                         x, y = zip(*pts, strict=True)
                         ax.plot(x, y, ls, marker="o", ms=3, color=colours[m],

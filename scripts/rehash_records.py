@@ -22,7 +22,8 @@ from pathlib import Path
 
 
 def _paper_hashes(results: Path) -> dict:
-    """``{rows path: (new, legacy)}`` of the paper studies' jobs (default trainer configs)."""
+    """``{rows path: (new, legacy, None)}`` of the paper studies' jobs (default trainer
+    configs; their model metas hold no hash)."""
     from omegaconf import OmegaConf
 
     from fcn_gnn.studies import STUDIES
@@ -35,13 +36,13 @@ def _paper_hashes(results: Path) -> dict:
         h = config_hashes(OmegaConf.to_container(cfg, resolve=True))
         for name in STUDIES:
             for p in (results / name / "rows").glob(f"*__{i}.json"):
-                out[p] = h
+                out[p] = (*h, None)
     return out
 
 
 def _beyond_hashes(results: Path, scale: str = "full") -> dict:
-    """``{rows path: (new, legacy)}`` of the beyond studies' jobs, variants included (their
-    overrides are in their records)."""
+    """``{rows path: (new, legacy, trainer config)}`` of the beyond studies' jobs, variants
+    included (their overrides are in their records)."""
     from fcn_gnn import beyond
 
     out = {}
@@ -54,7 +55,7 @@ def _beyond_hashes(results: Path, scale: str = "full") -> dict:
             if not (root / study / "rows").is_dir():
                 continue
             for j in beyond._jobs(study, scale, root / study, Path("data/cache"), over):
-                out[Path(j["rows_path"])] = (j["hash"], j["legacy_hash"])
+                out[Path(j["rows_path"])] = (j["hash"], j["legacy_hash"], j["cfg"])
     return out
 
 
@@ -70,7 +71,7 @@ def main(argv=None) -> int:
     results = Path(a.results)
     hashes = {**_paper_hashes(results), **_beyond_hashes(results, a.scale)}
     restamped, current, unmatched = [], [], []
-    for rows, (new, legacy) in sorted(hashes.items()):
+    for rows, (new, legacy, _) in sorted(hashes.items()):
         if not rows.is_file():
             continue
         rec = json.loads(rows.read_text())
@@ -84,23 +85,18 @@ def main(argv=None) -> int:
         else:
             unmatched.append(rows)
     # model metas: beyond's own-model jobs record the hash of the trainer config alone
-    from fcn_gnn import beyond
     from fcn_gnn.study import config_hashes
 
     sha_map = {}
-    for rows in sorted(p for p in hashes if p.is_file()):
+    for rows, (_, _, cfg) in sorted(hashes.items()):
         mdir = rows.parents[1] / "models" / rows.stem
-        study = rows.parents[1].name
-        if "__" in rows.stem or not (mdir / "model.json").is_file():
+        if cfg is None or not (mdir / "model.json").is_file():
             continue  # a paper-study model (no hash in its meta) or another study's model
-        over = tuple(json.loads(rows.read_text()).get("overrides", []))
-        j = next((j for j in beyond._jobs(study, a.scale, rows.parents[1], Path("data/cache"),
-                                           over) if j["key"] == rows.stem), None)
         doc = json.loads((mdir / "model.json").read_text())
         meta = doc.get("meta", {})
-        if j is None or "config_hash" not in meta:
+        if "config_hash" not in meta:
             continue
-        new, legacy = config_hashes(j["cfg"])
+        new, legacy = config_hashes(cfg)
         if meta["config_hash"] != legacy or new == legacy:
             continue
         before = sha256_file(mdir / "model.json")
