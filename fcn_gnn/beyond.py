@@ -7,7 +7,8 @@ a figure, ``cost.json``, ``study.log``, ``rows/<job>.json`` (a finished job) and
 ``models/<job>/`` (loadable by :meth:`fcn_gnn.predict.FCNPredictor.load`); ``runs/`` holds
 checkpoints (not for git).  A job whose rows file exists, made with the same config, and whose
 model folder verifies is skipped on the next run; an interrupted training resumes from its
-last checkpoint.  Data come from the sample cache (``--cache-dir``, ``$FCN_CACHE``); what is
+last checkpoint; one process at a time per results folder (the lock of
+:func:`fcn_gnn.study.results_lock`).  Data come from the sample cache (``--cache-dir``, ``$FCN_CACHE``); what is
 missing is sampled (:mod:`fcn_gnn.beyond_specs` says which conditions each study reads).
 
 ``noise``
@@ -775,10 +776,10 @@ def run(study: str, scale: str = "full", results_dir="results", cache_dir=None,
     """Run (or complete) one study; returns ``{"rows", "ran", "skipped", "missing"}``.
     ``overrides``: trainer-config overrides (Hydra syntax) of the DeepGCNs trained, e.g.
     ``["model.gap_scale=0.01"]`` (they enter the jobs' config hash: give a variant its own
-    ``results_dir``)."""
-    import re
-
-    from fcn_gnn.study import StudyError, _setup_logging
+    ``results_dir``).  The results folder ``results_dir/study`` is locked for the whole run
+    (:func:`fcn_gnn.study.results_lock`): a second process on it stops at once with a
+    ``StudyError`` naming the folder and the holder's PID."""
+    from fcn_gnn.study import StudyError, results_lock
 
     if study not in STUDY_NAMES:
         raise StudyError(f"study {study!r} is unknown: allowed {list(STUDY_NAMES)}")
@@ -786,6 +787,16 @@ def run(study: str, scale: str = "full", results_dir="results", cache_dir=None,
         raise StudyError(f"--scale {scale!r} is invalid: allowed {list(specs.SCALES)}")
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise StudyError(f"jobs={jobs!r} is invalid: must be an integer >= 1")
+    with results_lock(Path(results_dir) / study):
+        return _run(study, scale, results_dir, cache_dir, jobs, only, overrides, console)
+
+
+def _run(study, scale, results_dir, cache_dir, jobs, only, overrides, console) -> dict:
+    """:func:`run` under the results folder's lock (arguments checked there)."""
+    import re
+
+    from fcn_gnn.study import _setup_logging
+
     cache_dir = Path(cache_dir or os.environ.get("FCN_CACHE", "data/cache"))
     out = Path(results_dir) / study
     (out / "runs").mkdir(parents=True, exist_ok=True)

@@ -6,8 +6,10 @@ writes ``history.csv``, TensorBoard events (optional) and ``checkpoints/{last,be
 Checkpoints hold only tensors, numbers, strings, lists and dicts, so they load with
 ``torch.load(weights_only=True)`` (no pickled code runs when a checkpoint is read): the
 random-number states are stored as tensors and plain numbers, the config as a JSON string.
-A checkpoint is written atomically (temporary file, then rename) with its SHA-256 beside it;
-resuming verifies it.  Resuming continues bit-identically (same weights, history and RNG).
+A checkpoint is written atomically (temporary file, then rename) with its SHA-256 beside it,
+the pair changing as one unit (:func:`atomic_save`: a kill at any point leaves the old or the
+new checkpoint loadable); resuming verifies it and first removes the temporary files of killed
+runs.  Resuming continues bit-identically (same weights, history and RNG).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from fcn_env.fileio import atomic_write, atomic_write_text, sha256_file
+from fcn_env.fileio import atomic_write, atomic_write_text, remove_stale_tmps, sha256_file
 from fcn_gnn.schema import TrainConfigError
 
 log = logging.getLogger(__name__)
@@ -59,20 +61,46 @@ def pick_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def _side(path: Path) -> Path:
+    """The checksum side file of a checkpoint: ``<path>.sha256``."""
+    return path.with_name(path.name + ".sha256")
+
+
+def _side_digests(side: Path) -> list[str]:
+    """The digests a side file lists (one per line; two while a save is being made)."""
+    return [ln.strip() for ln in side.read_text().splitlines() if ln.strip()]
+
+
 def atomic_save(obj, path: Path) -> None:
-    """``torch.save`` to a temporary name, then rename; writes ``<path>.sha256``."""
+    """``torch.save`` to a temporary name, then rename; ``<path>.sha256`` holds its SHA-256.
+
+    Checkpoint and side file change as one unit: the side file is first rewritten to list the
+    new digest and that of the checkpoint in place, then the checkpoint is renamed over
+    ``path``, then the side file is rewritten to the new digest alone (every step an atomic
+    rename).  A process killed at any point leaves a pair that :func:`load_checkpoint`
+    accepts: the old checkpoint or the new one (and at worst an orphan temporary file,
+    :func:`fcn_env.fileio.remove_stale_tmps`).
+    """
     path = Path(path)
+    side = _side(path)
     with atomic_write(path) as tmp:
         torch.save(obj, tmp)
         digest = sha256_file(tmp)
-    atomic_write_text(path.with_name(path.name + ".sha256"), digest + "\n")
+        keep = []  # the checkpoint in place, while it matches its side file (or has none)
+        if path.is_file():
+            current = sha256_file(path)
+            if not side.exists() or current in _side_digests(side):
+                keep = [current]
+        atomic_write_text(side, "\n".join([digest, *keep]) + "\n")
+    atomic_write_text(side, digest + "\n")
 
 
 def load_checkpoint(path: Path, map_location="cpu") -> dict:
-    """``torch.load(weights_only=True)`` after checking the SHA-256 side file (if present)."""
+    """``torch.load(weights_only=True)`` after checking the SHA-256 side file (if present): the
+    checkpoint's digest must be one the side file lists (:func:`atomic_save`)."""
     path = Path(path)
-    side = path.with_name(path.name + ".sha256")
-    if side.exists() and side.read_text().strip() != sha256_file(path):
+    side = _side(path)
+    if side.exists() and sha256_file(path) not in _side_digests(side):
         raise TrainConfigError(f"checkpoint {str(path)!r} does not match its checksum {side}: "
                                "damaged or half-written; delete it to start afresh")
     try:
@@ -223,6 +251,7 @@ def fit(model, train_graphs, val_graphs, tcfg, out_dir: Path, seed: int, device,
     out_dir = Path(out_dir)
     ckpt_dir = out_dir / "checkpoints"
     ckpt_dir.mkdir(parents=True, exist_ok=True)
+    remove_stale_tmps(ckpt_dir)  # checkpoints half-written by a killed run
     optimizer = instantiate(tcfg.optimizer, _partial_=True)(model.parameters())
     scheduler = None
     if getattr(tcfg, "scheduler", None):  # {} or absent: constant learning rate

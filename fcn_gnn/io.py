@@ -23,6 +23,19 @@ Group ``rheology``: 1D arrays of equal length (``strain``, ``shear_rate``, ``eta
 Datasets are gzip-compressed with the shuffle filter and carry Fletcher-32 checksums, so a
 damaged chunk is reported on read instead of returning wrong numbers.
 
+Whole-file check (files written since 2026-12; no change of ``FORMAT_VERSION``, so cache keys
+are unchanged): root attribute ``dataset_sha256`` is a JSON object with the SHA-256 of every
+dataset (``"frames/positions"``, ``"rheology/strain"``, ...: name, dtype, shape and values,
+:func:`fcn_env.fileio.array_checksum`) and ``header_sha256`` the SHA-256 of the root
+attributes ``format``, ``format_version``, ``n_frames``, ``complete``, ``config_json``,
+``meta_json`` and ``dataset_sha256`` (not ``fcn_env_version``, which the version check reads).
+Every read (:func:`read_header` too) checks ``header_sha256`` and that the file holds exactly
+the datasets listed; :func:`read_run` checks the digest of every dataset it reads (the frames
+unless ``frames=False``, the rheology always).  So a dataset rewritten by hand (its
+Fletcher-32 recomputed by HDF5) or an edited config is refused.  A file written before the
+record existed (no ``dataset_sha256``) is read with the per-chunk Fletcher-32 checks only and
+a warning that says so (once per file and process); regenerate it for the whole-file check.
+
 This module defines the format only: it converts, writes and reads, and never runs or
 observes a simulation (:func:`make_frame` turns a state and an observation someone else made
 into a :class:`Frame`; :func:`fcn_gnn.sample.frame_from_sim` observes a simulator).
@@ -36,7 +49,9 @@ file.
 
 from __future__ import annotations
 
+import hashlib
 import json
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -45,13 +60,19 @@ import numpy as np
 
 import fcn_env
 from fcn_env.config import ConfigError, SimConfig
-from fcn_env.fileio import atomic_write
+from fcn_env.fileio import array_checksum, atomic_write
 
 __all__ = ["FORMAT_VERSION", "FRAME_OBSERVATION_KEYS", "DatasetError", "IncompleteRunError",
            "Frame", "RunData", "make_frame", "read_run", "read_header", "write_run"]
 
 FORMAT_VERSION = 2  # 2: contact_law in the config (LF-DEM's abar-scaled springs by default)
 _FORMAT = "fcn-run"
+#: root attributes covered by ``header_sha256`` (module docstring), with their types
+_HEADER_FIELDS = {"format": str, "format_version": int, "n_frames": int, "complete": bool,
+                  "config_json": str, "meta_json": str, "dataset_sha256": str}
+
+log = logging.getLogger(__name__)
+_warned_legacy: set = set()
 
 
 class DatasetError(RuntimeError):
@@ -215,8 +236,80 @@ def write_run(path, config: SimConfig, frames: list[Frame], rheology: dict | Non
             gr = f.create_group("rheology")
             for k, v in rheology.items():
                 _ds(gr, k, np.asarray(v).reshape(-1))
+            f.attrs["dataset_sha256"] = json.dumps(
+                {k: _digest(k, ds[()]) for k, ds in _datasets(f).items()}, sort_keys=True)
             f.attrs["complete"] = bool(complete)
+            f.attrs["header_sha256"] = _header_digest(f.attrs)
     return path
+
+
+# ---------------------------------------------------------------------------- content hashes
+def _datasets(f) -> dict:
+    """``{"group/name": dataset}`` of every dataset in open file ``f``."""
+    out = {}
+
+    def visit(name, obj):  # returns None: visititems stops at the first other value
+        if isinstance(obj, h5py.Dataset):
+            out[name] = obj
+
+    f.visititems(visit)
+    return out
+
+
+def _digest(key: str, value) -> str:
+    """SHA-256 of one dataset's values under its name (dtype and shape included)."""
+    a = np.asarray(value)
+    if a.dtype.kind == "O":  # variable-length strings: their values, not pointers
+        return array_checksum([(key, repr(a.tolist()))])
+    return array_checksum([(key, a)])
+
+
+def _header_digest(attrs) -> str:
+    """SHA-256 of the root attributes :data:`_HEADER_FIELDS` (absent ones as null)."""
+    vals = {}
+    for k, typ in _HEADER_FIELDS.items():
+        v = attrs.get(k)
+        vals[k] = None if v is None else typ(_str(v) if typ is str else v)
+    return hashlib.sha256(json.dumps(vals, sort_keys=True).encode()).hexdigest()
+
+
+def _check_header(f, attrs: dict, path) -> dict | None:
+    """Verify ``header_sha256`` and that the file holds exactly the datasets listed in
+    ``dataset_sha256``; return that manifest (None for a file written before it existed)."""
+    if "dataset_sha256" not in attrs:
+        if str(path) not in _warned_legacy:
+            _warned_legacy.add(str(path))
+            log.warning("%s: written before run files carried content hashes: checked per "
+                        "chunk (Fletcher-32) only; regenerate it (delete it and run the "
+                        "sampler again) for the whole-file check", path)
+        return None
+    if attrs.get("header_sha256") != _header_digest(attrs):
+        raise DatasetError(f"{path}: root attributes (config_json, meta_json, n_frames, "
+                           "dataset_sha256, ...) do not match header_sha256: the file was "
+                           "modified or damaged; regenerate it (delete it and run the sampler "
+                           "again)")
+    try:
+        manifest = json.loads(attrs["dataset_sha256"])
+    except json.JSONDecodeError as e:
+        raise DatasetError(f"{path}: corrupt dataset_sha256 attribute ({e})") from e
+    have = set(_datasets(f))
+    if have != set(manifest):
+        raise DatasetError(f"{path}: datasets {sorted(have ^ set(manifest))} are not those "
+                           "recorded in dataset_sha256 (added or removed after writing); "
+                           "regenerate the file")
+    return manifest
+
+
+def _verify(manifest, prefix: str, arrays: dict, path) -> None:
+    """Each ``arrays[name]`` must have the digest ``manifest[prefix + name]``."""
+    if manifest is None:
+        return
+    for k, v in arrays.items():
+        key = f"{prefix}{k}"
+        if _digest(key, v) != manifest.get(key):
+            raise DatasetError(f"{path}: dataset {key} does not match its SHA-256 recorded in "
+                               "dataset_sha256 (changed after writing, or damaged): refusing "
+                               "it; regenerate the file (delete it and run the sampler again)")
 
 
 def _write_frames(g, frames):
@@ -276,13 +369,16 @@ def _str(v):
 
 
 def read_header(path) -> dict:
-    """Root attributes of a run file (cheap: no frames read); ``DatasetError`` if unreadable."""
+    """Root attributes of a run file (cheap: no dataset read; ``header_sha256`` and the list
+    of datasets are checked); ``DatasetError`` if unreadable or modified."""
     path = Path(path)
     if not path.exists():
         raise DatasetError(f"{path}: no such run file")
     try:
         with h5py.File(path, "r") as f:
-            return _header(f, path)
+            attrs = _header(f, path)
+            attrs.pop("_manifest")
+            return attrs
     except DatasetError:
         raise
     except Exception as e:  # h5py raises OSError for truncated/garbled files
@@ -295,6 +391,7 @@ def _header(f, path) -> dict:
     if attrs.get("format") != _FORMAT:
         raise DatasetError(f"{path}: not an fcn run file (format={attrs.get('format')!r}, "
                            f"expected {_FORMAT!r})")
+    attrs["_manifest"] = _check_header(f, attrs, path)
     try:
         attrs["meta"] = json.loads(attrs.get("meta_json", "{}"))
     except json.JSONDecodeError as e:
@@ -309,8 +406,9 @@ def read_run(path, allow_incomplete: bool = False, check_version: bool = True,
     Raises :class:`DatasetError` (naming the file and the problem) when the file is missing,
     not an HDF5 run file, corrupt (including checksum failures), incomplete (unless
     ``allow_incomplete``), written by another format version, or written by another
-    ``fcn_env`` version (unless ``check_version=False``).  ``frames=False`` skips the frames
-    (header, config and rheology only).
+    ``fcn_env`` version (unless ``check_version=False``), or changed since it was written
+    (``header_sha256``, and the ``dataset_sha256`` digest of every dataset read: module
+    docstring).  ``frames=False`` skips the frames (header, config and rheology only).
     """
     path = Path(path)
     if not path.exists():
@@ -318,6 +416,7 @@ def read_run(path, allow_incomplete: bool = False, check_version: bool = True,
     try:
         with h5py.File(path, "r") as f:
             attrs = _header(f, path)
+            manifest = attrs.pop("_manifest")
             if attrs.get("format_version") != FORMAT_VERSION:
                 raise DatasetError(
                     f"{path}: format_version={attrs.get('format_version')!r}, this reader "
@@ -335,11 +434,12 @@ def read_run(path, allow_incomplete: bool = False, check_version: bool = True,
                 config = SimConfig.from_stored(json.loads(attrs["config_json"]))
             except (KeyError, json.JSONDecodeError, ConfigError, TypeError) as e:
                 raise DatasetError(f"{path}: bad or missing config_json ({e})") from e
-            out_frames = _read_frames(f["frames"], path) if frames else []
+            out_frames = _read_frames(f["frames"], path, manifest) if frames else []
             if frames and len(out_frames) != int(attrs.get("n_frames", -1)):
                 raise DatasetError(f"{path}: n_frames={attrs.get('n_frames')} but "
                                    f"{len(out_frames)} frames stored")
             rheology = {k: f["rheology"][k][()] for k in f["rheology"]}
+            _verify(manifest, "rheology/", rheology, path)
             lengths = {len(v) for v in rheology.values()}
             if len(lengths) > 1:
                 raise DatasetError(f"{path}: rheology series have unequal lengths {lengths}")
@@ -350,10 +450,11 @@ def read_run(path, allow_incomplete: bool = False, check_version: bool = True,
     return RunData(config=config, attrs=attrs, frames=out_frames, rheology=rheology)
 
 
-def _read_frames(g, path) -> list[Frame]:
+def _read_frames(g, path, manifest=None) -> list[Frame]:
+    d = {k: g[k][()] for k in g}
+    _verify(manifest, "frames/", d, path)
     if "positions" not in g:
         return []
-    d = {k: g[k][()] for k in g}
     nf = d["positions"].shape[0]
     off = d["contact_offsets"]
     if off.shape != (nf + 1,) or off[0] != 0 or np.any(np.diff(off) < 0) \

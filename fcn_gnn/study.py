@@ -28,6 +28,13 @@ only for the trainer config it was made with (:func:`config_hash`, which ignores
 bars, threads, device and the like): after a change of config its checkpoints and model are
 dropped and it trains afresh, never resuming a checkpoint of another config.
 
+Lock: one process at a time per results folder.  The runner holds an exclusive lock on
+``results/<study>/runs/.study.lock`` (``fcntl.flock``, :func:`results_lock`) from start to end;
+a second study process on the same folder stops at once with an error naming the folder and
+the holder's PID (it does not wait).  The lock covers everything the runner writes there
+(rows, models, runs/ checkpoints and histories, summaries, figures, cost.json, study.log);
+under it, temporary files left by killed writers are removed.
+
 A test condition is reported ``jammed`` (metrics null) when at least half of its starts
 shear-jammed (``meta["jammed"]`` of steady runs, ``meta["jammed_starts"]`` otherwise).
 
@@ -39,6 +46,7 @@ the two ways to use both cores (docs/studies.md).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import json
 import logging
@@ -49,12 +57,13 @@ from pathlib import Path
 
 import numpy as np
 
-from fcn_env.fileio import sha256_file
+from fcn_env.fileio import FolderLockedError, folder_lock, remove_stale_tmps, sha256_file
 from fcn_gnn.studies import STUDIES, Condition, check_disjoint
 
 log = logging.getLogger("fcn_gnn.study")
 
-__all__ = ["StudyError", "run_study", "main", "INPUT_SETS", "job_done", "data_keys"]
+__all__ = ["StudyError", "run_study", "main", "INPUT_SETS", "job_done", "data_keys",
+           "results_lock", "RESULTS_LOCK"]
 
 ROOT = Path(__file__).resolve().parents[1]
 INPUT_SETS = ("paper", "engineered")
@@ -430,20 +439,58 @@ def _setup_logging(log_file, console=True):
         root.addHandler(sh)
 
 
+#: the lock file of a results folder, relative to it (in ``runs/``, which git ignores)
+RESULTS_LOCK = Path("runs") / ".study.lock"
+
+
+def _nested_results(folder: Path) -> bool:
+    """A results folder of its own inside another (e.g. ``noise/variants/<v>/noise``)."""
+    return (Path(folder) / RESULTS_LOCK).exists()
+
+
+@contextlib.contextmanager
+def results_lock(out):
+    """Hold the exclusive lock of results folder ``out`` (``out/runs/.study.lock``,
+    :func:`fcn_env.fileio.folder_lock`) for a study run; another process holding it is a
+    :class:`StudyError` naming the folder and its PID (no waiting).  Under the lock the
+    temporary files of killed writers are removed from ``out`` (nested results folders
+    excepted): no other study process writes there while it is held."""
+    out = Path(out)
+    try:
+        with folder_lock(out / RESULTS_LOCK, what=f"results folder {out}"):
+            gone = remove_stale_tmps(out, recursive=True, prune=_nested_results)
+            if gone:
+                log.info("%s: removed %d temporary files of killed writers", out, len(gone))
+            yield out
+    except FolderLockedError as e:
+        raise StudyError(str(e)) from None
+
+
 def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
               threads: int = 1, sample_workers: int = 2, inputs=INPUT_SETS, groups=None,
               sample: bool = True, overrides=(), console: bool = True,
               models: dict | None = None) -> dict:
     """Run (or complete) study ``name``; returns ``{"rows": [...], "cost": {...},
-    "skipped_jobs": [...], "ran_jobs": [...], "missing_data": [...]}`` (module docstring)."""
+    "skipped_jobs": [...], "ran_jobs": [...], "missing_data": [...]}`` (module docstring).
+
+    The results folder ``results_dir/name`` is locked for the whole run
+    (:func:`results_lock`): a second process on it stops at once with a :class:`StudyError`."""
     if name not in STUDIES:
         raise StudyError(f"study {name!r} is unknown: allowed {sorted(STUDIES)}")
     for opt, v in (("jobs", jobs), ("threads", threads), ("sample_workers", sample_workers)):
         if isinstance(v, bool) or not isinstance(v, int) or v < 1:
             raise StudyError(f"{opt}={v!r} is invalid: must be an integer >= 1")
+    # before anything runs or is written: a test sharing a packing is an error
+    check_disjoint(STUDIES[name].conditions())
+    with results_lock(Path(results_dir) / name):
+        return _run_study(name, results_dir, cache_dir, jobs, threads, sample_workers, inputs,
+                          groups, sample, overrides, console, models)
+
+
+def _run_study(name, results_dir, cache_dir, jobs, threads, sample_workers, inputs, groups,
+               sample, overrides, console, models) -> dict:
+    """:func:`run_study` under the results folder's lock (arguments checked there)."""
     study = STUDIES[name]
-    conds = study.conditions()
-    check_disjoint(conds)  # before anything runs: a test sharing a packing is an error
     cache_dir = Path(cache_dir or os.environ.get("FCN_CACHE", "data/cache"))
     out = Path(results_dir) / name
     out.mkdir(parents=True, exist_ok=True)

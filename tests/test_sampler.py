@@ -441,6 +441,8 @@ def test_run_file_predating_a_field_reads_back_with_its_legacy_value(tmp_path):
         f.attrs["config_json"] = json.dumps(d, sort_keys=True)
         if "spring_dt_fraction" in f.attrs:
             del f.attrs["spring_dt_fraction"]
+        for k in ("dataset_sha256", "header_sha256"):  # an earlier file has no content hashes
+            del f.attrs[k]
     assert read_run(path).config.spring_dt_fraction is None
     mtime = path.stat().st_mtime_ns
     assert ensure_dataset(cfg, "steady", 2, [0], tmp_path, **kw) == [path]
@@ -466,6 +468,8 @@ def test_run_file_predating_an_inert_field_is_reused(tmp_path):
         f.attrs["config_json"] = json.dumps(d, sort_keys=True)
         if "rolling_springs" in f.attrs:
             del f.attrs["rolling_springs"]
+        for k in ("dataset_sha256", "header_sha256"):  # an earlier file has no content hashes
+            del f.attrs[k]
     assert read_run(path).config.rolling_springs == "explicit"
     mtime = path.stat().st_mtime_ns
     assert ensure_dataset(cfg, "steady", 2, [0], tmp_path, **kw) == [path]

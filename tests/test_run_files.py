@@ -1,0 +1,144 @@
+"""Run files carry a whole-file check (issue 21, item 4): the SHA-256 of every dataset and of
+the header, verified on read, so a dataset rewritten by hand (HDF5 recomputes its Fletcher-32)
+or an edited config is refused, and a cache checked by header only does not pass damaged
+frames into a study.  Files written before the record existed read with a warning."""
+
+import json
+import logging
+
+import h5py
+import numpy as np
+import pytest
+
+from fcn_env import SimConfig
+from fcn_gnn.io import DatasetError, Frame, read_header, read_run, write_run
+
+CFG = SimConfig(n_particles=16, phi=0.6, stress=10.0)
+STEADY = dict(warmup_strain=0.02, frame_interval=0.01, rheology_interval=0.01)
+
+
+def _frames(n_frames=3, n=16, seed=0):
+    """Synthetic frames (random values of the right shapes): the format, not the physics."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(n_frames):
+        m = 5
+        pairs = np.sort(rng.choice(n, size=(m, 2), replace=False), axis=1)
+        out.append(Frame(positions=rng.random((n, 2)) * 8, radii=rng.choice([1.0, 1.4], n),
+                         angles=rng.random(n), box=np.array([8.0, 8.0]), shift=0.1 * k,
+                         strain=0.01 * k, shear_rate=0.3, stress=rng.random((2, 2)),
+                         contact_pairs=pairs, contact_states=rng.integers(1, 4, m).astype(np.int8),
+                         normal_forces=rng.random(m), tangential_forces=rng.random((m, 2)),
+                         node_labels=rng.integers(0, 2, n).astype(np.int8), time=0.1 * k,
+                         eta_r=12.0, packing_seed=7))
+    return out
+
+
+def _write(path):
+    return write_run(path, CFG, _frames(), {"strain": np.linspace(0, 0.03, 4),
+                                            "eta_r": np.arange(4.0)}, {"mode": "steady"})
+
+
+def _rewrite(path, name, fn):
+    """Replace dataset ``name`` by ``fn(values)`` with the writer's filters (so its Fletcher-32
+    checksums are valid), as a script editing the file would."""
+    with h5py.File(path, "r+") as f:
+        old = f[name][()]
+        del f[name]
+        f.create_dataset(name, data=fn(old), compression="gzip", shuffle=True,
+                         fletcher32=True, chunks=True)
+    with h5py.File(path, "r") as f:
+        assert f[name].fletcher32 and f[name][()].shape == old.shape  # reads without error
+
+
+def test_a_dataset_rewritten_with_valid_fletcher32_is_refused(tmp_path):
+    """node_labels flipped (or a rheology series changed) and stored with fresh per-chunk
+    checksums: the read that uses the dataset refuses it, naming the file and the dataset."""
+    p = _write(tmp_path / "run.h5")
+    assert read_run(p).frames[1].node_labels.dtype == np.int8
+    _rewrite(p, "frames/node_labels", lambda v: (1 - v).astype(np.int8))
+    with pytest.raises(DatasetError, match=r"run\.h5: dataset frames/node_labels does not "
+                                           r"match its SHA-256 recorded in dataset_sha256"):
+        read_run(p)
+    assert read_run(p, frames=False).frames == []  # the header and the rheology are intact
+
+    q = _write(tmp_path / "rheo.h5")
+    _rewrite(q, "rheology/eta_r", lambda v: v * 1.01)
+    with pytest.raises(DatasetError, match=r"rheo\.h5: dataset rheology/eta_r does not match"):
+        read_run(q, frames=False)
+
+
+@pytest.mark.parametrize("edit", ["config", "manifest", "added", "removed", "n_frames"])
+def test_the_header_check_sees_an_edited_config_manifest_or_dataset_list(tmp_path, edit):
+    """The cheap checks (read_header, read_run(frames=False): no frame read) refuse an edited
+    config_json, a dataset_sha256 rewritten to match a changed dataset, a dataset added or
+    removed, and an edited frame count."""
+    p = _write(tmp_path / "run.h5")
+    with h5py.File(p, "r+") as f:
+        if edit == "config":
+            cfg = json.loads(f.attrs["config_json"])
+            cfg["phi"] = 0.7
+            f.attrs["config_json"] = json.dumps(cfg, sort_keys=True)
+        elif edit == "manifest":
+            from fcn_env.fileio import array_checksum
+
+            labels = (1 - f["frames/node_labels"][()]).astype(np.int8)
+            del f["frames/node_labels"]
+            f.create_dataset("frames/node_labels", data=labels)
+            man = json.loads(f.attrs["dataset_sha256"])
+            man["frames/node_labels"] = array_checksum([("frames/node_labels", labels)])
+            f.attrs["dataset_sha256"] = json.dumps(man, sort_keys=True)
+        elif edit == "added":
+            f["rheology"].create_dataset("Z", data=np.zeros(4))
+        elif edit == "removed":
+            del f["rheology/eta_r"]
+        else:
+            f.attrs["n_frames"] = 2
+    want = (r"datasets \['rheology/(Z|eta_r)'\] are not those recorded" if edit in (
+        "added", "removed") else r"do not match header_sha256")
+    for read in (read_header, lambda q: read_run(q, frames=False), read_run):
+        with pytest.raises(DatasetError, match=rf"run\.h5: .*{want}"):
+            read(p)
+
+
+def test_a_cache_checked_by_header_does_not_pass_damaged_frames_into_a_study(tmp_path):
+    """The studies take their runs from ensure_dataset(verify="header") (fcn_gnn.study._paths)
+    and read the frames with FCNDataset.from_runs: a damaged node_labels passes the header
+    check but stops the frames' read; verify="full" refuses it at once, and
+    on_corrupt="regenerate" samples it again under the same cache key."""
+    from fcn_gnn.dataset import FCNDataset
+    from fcn_gnn.sample import ensure_dataset
+
+    kw = dict(progress=False, **STEADY)
+    (path,) = ensure_dataset(CFG, "steady", 2, [0], tmp_path, **kw)
+    good = read_run(path).frames
+    _rewrite(path, "frames/node_labels", lambda v: (1 - v).astype(np.int8))
+    assert ensure_dataset(CFG, "steady", 2, [0], tmp_path, verify="header", **kw) == [path]
+    with pytest.raises(DatasetError, match=r"seed_0\.h5: dataset frames/node_labels"):
+        FCNDataset.from_runs([path], name="train")
+    with pytest.raises(DatasetError, match=r"seed_0\.h5: dataset frames/node_labels"):
+        ensure_dataset(CFG, "steady", 2, [0], tmp_path, verify="full", **kw)
+    again = ensure_dataset(CFG, "steady", 2, [0], tmp_path, on_corrupt="regenerate", **kw)
+    assert again == [path] and path.with_name(path.name + ".corrupt").is_file()
+    for a, b in zip(read_run(path).frames, good, strict=True):
+        np.testing.assert_array_equal(a.node_labels, b.node_labels)
+    assert len(FCNDataset.from_runs([path], name="train")) == 2
+
+
+def test_a_run_file_without_content_hashes_reads_with_one_warning(tmp_path, caplog):
+    """A file written before the record existed (no dataset_sha256 / header_sha256: caches
+    made before 2026-12-18) keeps working, checked per chunk only, and says so once."""
+    p = _write(tmp_path / "old.h5")
+    ref = read_run(p)
+    with h5py.File(p, "r+") as f:
+        for k in ("dataset_sha256", "header_sha256"):
+            if k in f.attrs:
+                del f.attrs[k]
+    with caplog.at_level(logging.WARNING, logger="fcn_gnn.io"):
+        runs = [read_run(p), read_run(p, frames=False)]
+        read_header(p)
+    warned = [r.getMessage() for r in caplog.records if "content hashes" in r.getMessage()]
+    assert len(warned) == 1 and "old.h5" in warned[0] and "regenerate" in warned[0]
+    assert runs[0].config == ref.config and len(runs[0].frames) == 3
+    for a, b in zip(runs[0].frames, ref.frames, strict=True):
+        np.testing.assert_array_equal(a.node_labels, b.node_labels)
