@@ -81,7 +81,9 @@ def main(argv=None) -> int:
             eta = block_average(rh["strain"], rh["eta_r"], n_blocks=1)[0]
             obs = sim.observe()
             bar.update(args.strain / n_int)
-            tqdm.write(f"{sim.strain:8.3f} {eta:10.2f} {obs.Z:6.2f} {obs.Z_mu:6.2f} {r['steps']:7d}")
+            # a jammed interval has no steady viscosity (sigma / a rate that fell to ~0)
+            eta_text = f"{'jammed':>10}" if r["jammed"] else f"{eta:10.2f}"
+            tqdm.write(f"{sim.strain:8.3f} {eta_text} {obs.Z:6.2f} {obs.Z_mu:6.2f} {r['steps']:7d}")
             if r["jammed"]:
                 tqdm.write("shear-jammed: the shear rate stayed below "
                            f"{sim.config.jam_rate:g} x sigma; stopping")
@@ -96,9 +98,10 @@ def main(argv=None) -> int:
     if series and len(series["strain"]) > 1:
         start = series["strain"][0] + 0.5 * (series["strain"][-1] - series["strain"][0])
         st = steady_state(series, start_strain=start, n_blocks=5)
+        eta_text = ("none (shear-jammed)" if sim.jammed else
+                    f"{st['eta_r'][0]:.2f} ± {st['eta_r'][1]:.2f}")
         print(f"second half (strain > {start:.2f}), mean ± s.e. of 5 blocks: "
-              f"eta_r = {st['eta_r'][0]:.2f} ± {st['eta_r'][1]:.2f}, "
-              f"Z_mu = {st['Z_mu'][0]:.3f} ± {st['Z_mu'][1]:.3f}")
+              f"eta_r = {eta_text}, Z_mu = {st['Z_mu'][0]:.3f} ± {st['Z_mu'][1]:.3f}")
     if args.checkpoint:
         sim.save(args.checkpoint)
         print(f"checkpoint: {args.checkpoint}")

@@ -26,11 +26,12 @@ import contextvars
 import dataclasses
 import math
 import numbers
+import os
 from dataclasses import dataclass, fields
 
 import numpy as np
 
-__all__ = ["SimConfig", "ConfigError"]
+__all__ = ["SimConfig", "ConfigError", "as_real", "as_int", "machine_memory_bytes"]
 
 
 class ConfigError(ValueError):
@@ -49,6 +50,22 @@ LEGACY_VALUES = {"spring_dt_fraction": None, "springs": "explicit", "rolling_spr
 
 #: contact laws of :mod:`fcn_env.contacts`
 CONTACT_LAWS = ("lfdem", "unscaled")
+
+#: largest stress, shear rate, critical load, friction coefficient and spring constant accepted.
+#: Velocities and forces scale with these; their squares and sums over particles (norms, the
+#: adaptive step's speed) must stay finite in double precision (max ~1.8e308): 1e50 leaves room
+#: for products of six such quantities.  Beyond ~1e154 the squared speeds overflow and dt = 0.
+MAX_SCALE = 1e50
+
+#: a config whose steps cannot cover a unit strain (or, quiescent, a unit time) in fewer than
+#: this many steps is refused (:meth:`SimConfig.min_steps_per_unit`): at ~1 ms per step that
+#: is more than ten days of CPU for N = 400
+MAX_STEPS_PER_UNIT = 1e9
+
+#: a lower bound on the memory a simulation needs per particle (bytes): measured about 12 kB
+#: per particle at N = 3200 -> 12800 (peak RSS, phi = 0.76, three steps); the bound is a third
+#: of that, so only configs that cannot fit whatever the details are refused
+MIN_BYTES_PER_PARTICLE = 4096
 
 
 #: set while a config is made for disks in a given box (``Simulator.from_arrays``), whose box
@@ -70,7 +87,7 @@ def _bad(name, value, allowed):
     return ConfigError(f"SimConfig.{name}={value!r} is invalid: {allowed}")
 
 
-def _as_real(value):
+def as_real(value):
     """A Python float for any real number (numpy scalars included); None for non-numbers.
 
     Booleans are not numbers here.  A single-precision numpy value becomes the float its decimal
@@ -83,7 +100,16 @@ def _as_real(value):
     return float(value)
 
 
-def _as_int(value):
+def machine_memory_bytes() -> int | None:
+    """Physical memory of this machine in bytes (``os.sysconf``); None where it is unknown."""
+    try:
+        pages, size = os.sysconf("SC_PHYS_PAGES"), os.sysconf("SC_PAGE_SIZE")
+    except (AttributeError, ValueError, OSError):
+        return None
+    return int(pages) * int(size) if pages > 0 and size > 0 else None
+
+
+def as_int(value):
     """A Python int for any integer (numpy integers included); None for non-integers or bools."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
         return None
@@ -191,9 +217,9 @@ class SimConfig:
         for f in fields(self):
             v = getattr(self, f.name)
             if isinstance(v, np.generic) and not isinstance(v, np.bool_):
-                x = _as_int(v)
+                x = as_int(v)
                 if x is None:
-                    x = _as_real(v)
+                    x = as_real(v)
                 if x is not None:
                     object.__setattr__(self, f.name, x)
 
@@ -212,24 +238,32 @@ class SimConfig:
             raise _bad("n_particles", self.n_particles, "must be an integer >= 2")
         if self.n_particles < 2:
             raise _bad("n_particles", self.n_particles, "must be an integer >= 2")
+        self._check_memory()
         num("phi", 0.0, PHI_MAX, lo_open=True,
             allowed=f"area fraction must lie in (0, {PHI_MAX}] (random bidisperse disks jam near 0.84)")
         num("size_ratio", 1.0, 10.0, allowed="large/small radius ratio must lie in [1, 10]")
         if self.control not in ("stress", "rate"):
             raise _bad("control", self.control, "must be 'stress' or 'rate'")
-        num("stress", 0.0, lo_open=True, allowed="imposed stress sigma/sigma0 must be > 0")
-        num("shear_rate", 0.0, allowed="shear rate must be >= 0 (0 = quiescent fluid)")
-        num("mu_s", 0.0, allowed="sliding friction must be >= 0")
-        num("mu_r", 0.0, allowed="rolling friction must be >= 0")
-        num("critical_load", 0.0, allowed="critical load F0 must be >= 0 (0 = rate-independent)")
+        big = f"<= MAX_SCALE = {MAX_SCALE:g}"
+        num("stress", 0.0, MAX_SCALE, lo_open=True,
+            allowed=f"imposed stress sigma/sigma0 must be > 0 and {big}")
+        num("shear_rate", 0.0, MAX_SCALE,
+            allowed=f"shear rate must be >= 0 (0 = quiescent fluid) and {big}")
+        num("mu_s", 0.0, MAX_SCALE, allowed=f"sliding friction must be >= 0 and {big}")
+        num("mu_r", 0.0, MAX_SCALE, allowed=f"rolling friction must be >= 0 and {big}")
+        num("critical_load", 0.0, MAX_SCALE,
+            allowed=f"critical load F0 must be >= 0 (0 = rate-independent) and {big}")
         if self.contact_law not in CONTACT_LAWS:
             raise _bad("contact_law", self.contact_law, f"must be one of {list(CONTACT_LAWS)}")
         if self.kn is not None:
-            num("kn", 0.0, lo_open=True, allowed="spring constant must be > 0 (or None for automatic)")
+            num("kn", 0.0, MAX_SCALE, lo_open=True,
+                allowed=f"spring constant must be > 0 and {big} (or None for automatic)")
         num("kn_per_stress", 0.0, lo_open=True, allowed="must be > 0")
         num("kt_ratio", 0.0, lo_open=True, allowed="must be > 0")
         num("kr_ratio", 0.0, lo_open=True, allowed="must be > 0")
-        num("lub_delta", 0.0, 1.0, lo_open=True, allowed="regularisation must lie in (0, 1]")
+        num("lub_delta", 1.0 / MAX_SCALE, 1.0,
+            allowed=f"regularisation must lie in [1/MAX_SCALE = {1.0 / MAX_SCALE:g}, 1] (the "
+                    "squeeze resistance of touching disks ~ 1/lub_delta is a force scale too)")
         num("lub_max_gap", 0.0, 5.0, lo_open=True, allowed="reduced gap cutoff must lie in (0, 5]")
         num("disp_max", 0.0, 0.1, lo_open=True, allowed="displacement per step must lie in (0, 0.1] a")
         if self.spring_dt_fraction is not None:
@@ -261,8 +295,152 @@ class SimConfig:
                 or self.refactor_iters < 1:
             raise _bad("refactor_iters", self.refactor_iters, "must be an integer >= 1")
         num("solver_rtol", 0.0, 1e-3, lo_open=True, allowed="must lie in (0, 1e-3]")
+        self._check_derived()
         if not _GIVEN_BOX.get():
             self._check_box()
+
+    def _check_memory(self):
+        """Refuse an ``n_particles`` this machine cannot hold (:data:`MIN_BYTES_PER_PARTICLE`
+        bytes each, a lower bound, against :func:`machine_memory_bytes`)."""
+        mem = machine_memory_bytes()
+        need = self.n_particles * MIN_BYTES_PER_PARTICLE
+        if mem is not None and need > mem:
+            raise _bad("n_particles", self.n_particles,
+                       f"a simulation needs at least {MIN_BYTES_PER_PARTICLE} bytes per particle "
+                       f"({need / 2**30:.3g} GiB in all), more than this machine's "
+                       f"{mem / 2**30:.3g} GiB of memory; allowed: 2 <= n_particles <= "
+                       f"{mem // MIN_BYTES_PER_PARTICLE}")
+
+    def _check_derived(self):
+        """Quantities derived from several fields: spring constants, time scales and the number
+        of steps a unit strain takes must be finite and in range (a config that passes every
+        field check can still overflow, or crawl so slowly that ``advance`` never returns)."""
+        kn_from = ("kn" if self.kn is not None else
+                   f"kn_per_stress * max({'stress' if self.control == 'stress' else 'shear_rate'}"
+                   f", 1)")
+        for name, value in (("kn", self.kn_value), ("kt", self.kt_value), ("kr", self.kr_value)):
+            if not (math.isfinite(value) and 1.0 / MAX_SCALE <= value <= MAX_SCALE):
+                how = kn_from if name == "kn" else f"{name}_ratio * kn"
+                raise ConfigError(
+                    f"SimConfig: the spring constant {name} = {how} = {value:.6g} (kn_per_stress="
+                    f"{self.kn_per_stress!r}, stress={self.stress!r}, shear_rate="
+                    f"{self.shear_rate!r}, kn={self.kn!r}, kt_ratio={self.kt_ratio!r}, "
+                    f"kr_ratio={self.kr_ratio!r}) is out of range: allowed 1/MAX_SCALE = "
+                    f"{1.0 / MAX_SCALE:g} <= {name} <= MAX_SCALE = {MAX_SCALE:g}")
+        dt = self.normal_mode_step(1.0, max(1.0, self.size_ratio))
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ConfigError(
+                f"SimConfig: the normal-mode time step {dt!r} (relaxation of a contact: dashpot "
+                f"~ 1/lub_delta over kn; lub_delta={self.lub_delta!r}, kn={self.kn_value!r}) is "
+                "not a finite positive time")
+        steps, unit = self.min_steps_per_unit()
+        if not steps <= MAX_STEPS_PER_UNIT:
+            dt = self.largest_step()
+            raise ConfigError(
+                f"SimConfig: a unit {unit} would take at least {steps:.3g} steps (the step is at "
+                f"most {dt:.3g} time units: normal-mode and spring limits of kn={self.kn_value:g}, "
+                f"kt={self.kt_value:g}, kr={self.kr_value:g}; a step moves the strain by at most "
+                f"min(rate * dt, disp_max={self.disp_max!r}) with rate ~ "
+                f"{'stress' if self.control == 'stress' else 'shear_rate'}="
+                f"{self.stress if self.control == 'stress' else self.shear_rate!r}); allowed: at "
+                f"most MAX_STEPS_PER_UNIT = {MAX_STEPS_PER_UNIT:g} steps: raise the stress (or "
+                "shear rate) or lower the spring constants")
+        if self.control == "stress":
+            rate_c = self.jam_rate * self.stress
+            window = self.jam_strain / rate_c if rate_c > 0 else math.inf
+            if not math.isfinite(window):
+                raise ConfigError(
+                    f"SimConfig: the jamming window jam_strain / (jam_rate * stress) = "
+                    f"{self.jam_strain!r} / ({self.jam_rate!r} * {self.stress!r}) = {window!r} "
+                    "is not finite: allowed a finite time (lower jam_strain, raise jam_rate or "
+                    "stress)")
+
+    def min_steps_per_unit(self) -> tuple[float, str]:
+        """``(steps, unit)``: a lower bound on the steps a unit strain takes ("strain"), or a
+        unit time for a quiescent fluid under rate control ("time").
+
+        A step lasts at most :meth:`largest_step` and moves the strain by at most
+        ``min(rate * dt, disp_max)`` (the adaptive step keeps ``rate * dt <= disp_max``) with
+        ``rate`` the imposed rate, or the stress (the shear rate of free particles, eta_r = 1;
+        contacts and lubrication only slow the flow).
+        """
+        dt = self.largest_step()
+        rate = self.stress if self.control == "stress" else self.shear_rate
+        if rate > 0:
+            per_step = min(rate * dt, self.disp_max)
+            return (1.0 / per_step if per_step > 0 else math.inf), "strain"
+        return (1.0 / dt if dt > 0 else math.inf), "time"
+
+    def largest_step(self) -> float:
+        """Upper bound on one time step (time units) from the stiffness of the springs of a
+        bidisperse system (radii 1 and ``size_ratio``): :meth:`normal_mode_step` and
+        :meth:`spring_step_cap`."""
+        a_max = max(1.0, self.size_ratio)
+        return min(self.normal_mode_step(1.0, a_max), self.spring_step_cap(1.0, a_max))
+
+    def normal_mode_step(self, a_min, a_max) -> float:
+        """Largest step (time units) that explicit normal springs allow for radii in
+        ``[a_min, a_max]``: half the shortest relaxation time ``tau = (dashpot + drag) / k``
+        of a pair's normal mode (Euler is stable below 2 tau; half of tau keeps it monotone).
+
+        The frozen dashpot of a pair is ``aeff**2 / (lub_delta * abar)`` with
+        ``aeff = a_i a_j / (a_i + a_j)``; the extreme radii bound the pair types.
+        """
+        taus = []
+        for ai, aj in ((a_min, a_min), (a_min, a_max), (a_max, a_max)):
+            aeff, abar = ai * aj / (ai + aj), 0.5 * (ai + aj)
+            taus.append((aeff**2 / (self.lub_delta * abar) + aeff)
+                        / self.pair_stiffness(ai, aj))
+        return 0.5 * min(taus)
+
+    def spring_relaxation_times(self, a_min, a_max) -> tuple[float, float]:
+        """Shortest relaxation times ``(tau_t, tau_r)`` (time units) of a sticking tangential
+        and a rolling spring for radii in ``[a_min, a_max]`` (inf where that spring does not
+        exist: mu_s = 0, mu_r = 0).
+
+        A sticking tangential spring of stiffness ``kt * ks`` (``ks = abar`` under the LF-DEM
+        law, 1 unscaled) relaxes through the frozen tangential lubrication and the drag of its
+        particle, ``zeta_t = a_i (g_YA(lambda) log(1/delta) + 1)``, in
+        ``tau_t = zeta_t / (kt ks)``; a rolling spring through
+        ``zeta_r = 4/3 a_i^3 (g_YC(lambda) log(1/delta) + 1)`` with the rolling lever:
+        ``tau_r = zeta_r / (kr ks a_ij l_i)``.
+        """
+        from fcn_env import hydro
+
+        lfdem = self.contact_law == "lfdem"
+        kt, kr = self.kt_value, self.kr_value
+        log_d = np.log(1.0 / self.lub_delta)
+        tau_t, tau_r = np.inf, np.inf
+        for ai, aj in ((a_min, a_min), (a_min, a_max), (a_max, a_min), (a_max, a_max)):
+            lam = aj / ai
+            ks = 0.5 * (ai + aj) if lfdem else 1.0
+            if self.mu_s > 0.0:
+                tau_t = min(tau_t, ai * (hydro.g_ya(lam) * log_d + 1.0) / (kt * ks))
+            if self.mu_r > 0.0:
+                aij = 2.0 * ai * aj / (ai + aj)
+                lever = ai if lfdem else aij
+                tau_r = min(tau_r, 4.0 / 3.0 * ai**3 * (hydro.g_yc(lam) * log_d + 1.0)
+                            / (kr * ks * aij * lever))
+        return float(tau_t), float(tau_r)
+
+    def spring_step_cap(self, a_min, a_max) -> float:
+        """``spring_dt_fraction`` times the shortest relaxation time of an explicit spring
+        (:meth:`spring_relaxation_times`; implicit tangential or rolling springs,
+        :attr:`implicit_springs` / :attr:`implicit_rolling`, do not count).  Explicit Euler is
+        stable for dt < 2 tau; at the edge the velocities of sticking contacts oscillate,
+        dt = disp_max/v stays pinned there whatever disp_max is, and the spurious slip
+        fluidises dense samples (docs/convergence.md).  Returns inf when the cap is off or no
+        explicit spring exists.
+        """
+        if self.spring_dt_fraction is None:
+            return np.inf
+        tau_t, tau_r = self.spring_relaxation_times(a_min, a_max)
+        if self.implicit_springs and self.mu_s > 0.0:
+            tau_t = np.inf
+        if self.implicit_rolling and self.mu_r > 0.0:
+            tau_r = np.inf
+        tau = min(tau_t, tau_r)
+        return float(self.spring_dt_fraction * tau) if np.isfinite(tau) else np.inf
 
     def _check_box(self):
         """The box must be at least twice the pair-list range in x and y.
@@ -273,7 +451,9 @@ class SimConfig:
         from fcn_env.geometry import bidisperse_radii, box_for
 
         radii = bidisperse_radii(self.n_particles, self.size_ratio)
-        Lx, Ly = box_for(radii, self.phi, self.aspect)
+        Lx, Ly = (box_for(radii, self.phi, self.aspect) if self.phi * self.aspect > 0
+                  else (math.inf, math.inf))
+        self._check_cells(Lx, Ly)
         need = 2.0 * self.list_range
         if min(Lx, Ly) < need:
             raise ConfigError(
@@ -283,6 +463,24 @@ class SimConfig:
                 f"2 * {self.size_ratio:g} * (1 + lub_max_gap/2) + skin with lub_max_gap="
                 f"{self.lub_max_gap}, skin={self.skin}); use more particles, a lower phi, an "
                 f"aspect nearer 1, or a smaller lub_max_gap / skin")
+
+    def _check_cells(self, Lx, Ly):
+        """The neighbour search bins the box into cells no smaller than a large disk's diameter
+        (the packing generator's search): a dilute box of many cells must fit in memory
+        (8 bytes a cell, besides :data:`MIN_BYTES_PER_PARTICLE` a particle)."""
+        if not (math.isfinite(Lx) and math.isfinite(Ly)):
+            raise _bad("phi", self.phi, f"the box of {self.n_particles} disks at this area "
+                                        f"fraction (aspect={self.aspect}) is not finite")
+        width = 2.0 * max(1.0, self.size_ratio)
+        cells = math.floor(Lx / width) * math.floor(Ly / width)
+        mem = machine_memory_bytes()
+        need = 8 * cells + self.n_particles * MIN_BYTES_PER_PARTICLE
+        if mem is not None and need > mem:
+            raise _bad("phi", self.phi,
+                       f"{self.n_particles} disks at this area fraction fill a box {Lx:.4g} x "
+                       f"{Ly:.4g} a, whose {cells:.3g} neighbour cells need {need / 2**30:.3g} "
+                       f"GiB, more than this machine's {mem / 2**30:.3g} GiB of memory; use a "
+                       "larger phi")
 
     @property
     def list_range(self) -> float:

@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from fcn_env.config import ConfigError, SimConfig
+from fcn_env.config import ConfigError, SimConfig, as_real
 from fcn_env.graph import (
     EDGE_FEATURES,
     NODE_FEATURES,
@@ -28,6 +28,23 @@ __all__ = ["REWARDS", "ShearSuspensionEnv", "default_action_bounds"]
 _RAGGED_KEYS = ("edge_labels", "contact_state", "contact_pairs", "contact_states",
                 "normal_forces", "tangential_forces")
 _SIM_FIELDS = tuple(f.name for f in dataclasses.fields(SimConfig))
+#: SimConfig fields in which a checkpoint may differ from the env's config (reset option
+#: "checkpoint"): the packing seed (a checkpoint carries its own state) and knobs of cost only:
+#: the pair-list skin and the linear solver (its results agree to solver_rtol).  Every other
+#: field is physics (or the step rule, or the jamming criterion) and must match.
+CHECKPOINT_FREE_FIELDS = ("seed", "skin", "solver", "refactor_iters", "solver_rtol")
+_RESET_OPTIONS = ("checkpoint", "adopt_config", "state", "stress", "packing_seed")
+
+
+def _real(label, value, allowed, above=None, or_equal=False) -> float:
+    """``value`` as a finite Python float (numpy scalars included) greater than ``above`` (or
+    equal to it with ``or_equal``; None: any); else ValueError naming ``label``, the value and
+    what is ``allowed``."""
+    x = as_real(value)
+    if (x is None or not math.isfinite(x)
+            or (above is not None and not (x > above or (or_equal and x == above)))):
+        raise ValueError(f"{label}={value!r} is invalid: {allowed}")
+    return x
 
 
 def default_action_bounds(stress: float) -> tuple[float, float]:
@@ -101,7 +118,8 @@ class ShearSuspensionEnv(gym.Env):
     ## Info
 
     ``strain``, ``time``, ``shear_rate``, ``stress`` (2x2, :math:`\sigma/\sigma_0`),
-    ``target_stress``, ``eta_r``, ``Z``, ``Z_mu``, ``node_labels`` (N,) int8 (1 = particle
+    ``target_stress``, ``eta_r`` (NaN once the sample has jammed: it has no steady viscosity),
+    ``Z``, ``Z_mu``, ``node_labels`` (N,) int8 (1 = particle
     has a frictional contact), ``edge_labels`` (2m,) int8 aligned with ``edge_links``
     (1 = the pair is in frictional contact), ``contact_state`` (2m,) int8 aligned with
     ``edge_links`` (0 none, 1 frictionless, 2 sticking, 3 sliding), the simulator's
@@ -138,9 +156,16 @@ class ShearSuspensionEnv(gym.Env):
 
     ``reset`` builds a fresh random packing at ``phi``; its seed is drawn from
     ``self.np_random`` (so ``reset(seed=s)`` is reproducible).  ``options`` may carry
-    ``{"checkpoint": path}`` (a :meth:`fcn_env.Simulator.save` file, resumed bit-identically)
-    or ``{"state": s}`` with ``s`` an object or mapping with ``positions``, ``radii``,
-    ``box`` and optional ``angles`` and ``strain`` (or ``shift``), e.g. a ``SimState`` or an
+    ``{"checkpoint": path}`` (a :meth:`fcn_env.Simulator.save` file, resumed bit-identically
+    with its own config).  A checkpoint whose physics differs from the env's config is refused,
+    naming each differing field: every SimConfig field counts except
+    :data:`CHECKPOINT_FREE_FIELDS` (``seed``, which only picks the initial packing, and the
+    cost-only knobs ``skin``, ``solver``, ``refactor_iters``, ``solver_rtol``).
+    ``{"checkpoint": path, "adopt_config": True}`` takes the checkpoint's config instead and
+    rebuilds the action space (the constructor's bounds, else :func:`default_action_bounds` of
+    its ``stress``) and the observation space from it.  The checkpoint's target stress must lie
+    in the action space (or give ``stress``).  Or ``{"state": s}`` with ``s`` an object or
+    mapping with ``positions``, ``radii``, ``box`` and optional ``angles`` and ``strain`` (or ``shift``), e.g. a ``SimState`` or an
     ``fcn_gnn.io.Frame`` (contact spring stretches restart at zero: use a checkpoint for a
     bit-identical resume), or ``{"packing_seed": k}`` (an integer >= 0) to build the packing
     of ``SimConfig(seed=k)`` instead of a drawn one (the packing a direct
@@ -154,6 +179,8 @@ class ShearSuspensionEnv(gym.Env):
       stays below ``jam_rate * stress`` over ``jam_strain``), if ``terminate_on_jam``.
     * Truncation: ``max_strain`` reached (if set), or ``max_episode_steps`` through
       ``gymnasium.make`` (a ``TimeLimit`` wrapper).
+    * ``step`` after termination or a ``max_strain`` truncation raises
+      ``gymnasium.error.ResetNeeded``: call ``reset()`` (vector envs do so by themselves).
 
     ## Arguments
 
@@ -214,21 +241,10 @@ class ShearSuspensionEnv(gym.Env):
             raise ConfigError(
                 f"ShearSuspensionEnv: control={self.config.control!r} is not supported; the "
                 "action is the imposed stress, allowed: 'stress'")
-        if not (isinstance(strain_per_step, (int, float)) and math.isfinite(strain_per_step)
-                and strain_per_step > 0):
-            raise ValueError(f"strain_per_step={strain_per_step!r} is invalid: must be > 0")
-        self.strain_per_step = float(strain_per_step)
-        lo, hi = default_action_bounds(self.config.stress)
-        lo = lo if stress_low is None else float(stress_low)
-        hi = hi if stress_high is None else float(stress_high)
-        if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
-            raise ValueError(
-                f"stress_low={stress_low!r}, stress_high={stress_high!r} are invalid: need "
-                "finite 0 < stress_low < stress_high")
-        if not lo <= self.config.stress <= hi:
-            raise ValueError(
-                f"stress={self.config.stress!r} (the initial target) lies outside the action "
-                f"range [stress_low={lo}, stress_high={hi}]")
+        self.strain_per_step = _real("strain_per_step", strain_per_step, "must be a finite "
+                                     "number > 0 (the strain each step advances)", above=0.0)
+        self._bounds_given = (stress_low, stress_high)
+        lo, hi = self._action_bounds(self.config)
         if node_features not in NODE_FEATURES:
             raise ValueError(
                 f"node_features={node_features!r} is not supported; allowed: {sorted(NODE_FEATURES)}")
@@ -237,14 +253,11 @@ class ShearSuspensionEnv(gym.Env):
                 f"edge_features={edge_features!r} is not supported; allowed: {sorted(EDGE_FEATURES)}")
         self.node_features = node_features
         self.edge_features = edge_features
-        self.edge_max_gap = float(self.config.lub_max_gap if edge_max_gap is None else edge_max_gap)
-        if not (math.isfinite(self.edge_max_gap) and self.edge_max_gap > 0):
-            raise ValueError(f"edge_max_gap={edge_max_gap!r} is invalid: must be > 0")
-        if isinstance(obs_noise, bool) or not isinstance(obs_noise, (int, float, np.number)) \
-                or not (math.isfinite(obs_noise) and obs_noise >= 0):
-            raise ValueError(f"obs_noise={obs_noise!r} is invalid: must be a finite number >= 0 "
-                             "(standard deviation of the position noise, units of a)")
-        self.obs_noise = float(obs_noise)
+        self._edge_max_gap_given = edge_max_gap
+        self.edge_max_gap = self._edge_max_gap(self.config)
+        self.obs_noise = _real("obs_noise", obs_noise, "must be a finite number >= 0 (standard "
+                               "deviation of the position noise, units of a)", above=0.0,
+                               or_equal=True)
         if reward is None:
             reward = "zero"
         if isinstance(reward, str):
@@ -260,13 +273,12 @@ class ShearSuspensionEnv(gym.Env):
         else:
             raise ValueError(f"reward={reward!r} must be None, a task name {sorted(REWARDS)} "
                              "or a callable")
-        if not (math.isfinite(target_eta_r) and target_eta_r > 0):
-            raise ValueError(f"target_eta_r={target_eta_r!r} is invalid: must be > 0")
-        self.target_eta_r = float(target_eta_r)
+        self.target_eta_r = _real("target_eta_r", target_eta_r, "must be a finite number > 0 "
+                                  "(the relative viscosity the reward aims at)", above=0.0)
         self.terminate_on_jam = bool(terminate_on_jam)
-        if max_strain is not None and not (math.isfinite(max_strain) and max_strain > 0):
-            raise ValueError(f"max_strain={max_strain!r} is invalid: must be None or > 0")
-        self.max_strain = None if max_strain is None else float(max_strain)
+        self.max_strain = None if max_strain is None else _real(
+            "max_strain", max_strain, "must be None or a finite number > 0 (the strain that "
+            "truncates an episode)", above=0.0)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is not supported; allowed: "
                              f"{self.metadata['render_modes']} or None")
@@ -286,6 +298,37 @@ class ShearSuspensionEnv(gym.Env):
         self.predicted_labels = None
         self._obs = None
         self._last = None
+        #: why the episode ended ("terminated: ..." / "truncated: ..."), None while it runs
+        self._ended = None
+
+    def _action_bounds(self, cfg) -> tuple[float, float]:
+        """The action range ``(stress_low, stress_high)`` for ``cfg``: the bounds given to the
+        constructor, else :func:`default_action_bounds` of ``cfg.stress``; ValueError unless
+        ``0 < stress_low < stress_high`` (finite) hold ``cfg.stress``."""
+        stress_low, stress_high = self._bounds_given
+        lo, hi = default_action_bounds(cfg.stress)
+        need = "need finite numbers 0 < stress_low < stress_high"
+        if stress_low is not None:
+            lo = _real("stress_low", stress_low, need)
+        if stress_high is not None:
+            hi = _real("stress_high", stress_high, need)
+        if not 0 < lo < hi:
+            raise ValueError(
+                f"stress_low={stress_low!r}, stress_high={stress_high!r} are invalid: {need}")
+        if not lo <= cfg.stress <= hi:
+            raise ValueError(
+                f"stress={cfg.stress!r} (the initial target) lies outside the action "
+                f"range [stress_low={lo}, stress_high={hi}]")
+        return lo, hi
+
+    def _edge_max_gap(self, cfg) -> float:
+        """The graph's reduced-gap cut-off: the constructor's ``edge_max_gap``, else
+        ``cfg.lub_max_gap``; ValueError unless a finite number > 0."""
+        given = self._edge_max_gap_given
+        if given is None:
+            return float(cfg.lub_max_gap)
+        return _real("edge_max_gap", given, "must be None (the lubrication range lub_max_gap) or "
+                     "a finite number > 0", above=0.0)
 
     # ------------------------------------------------------------------ spaces
     def _make_observation_space(self) -> spaces.Graph:
@@ -318,47 +361,84 @@ class ShearSuspensionEnv(gym.Env):
         super().reset(seed=seed)
         from fcn_env.simulator import Simulator
 
-        options = dict(options or {})
-        allowed = {"checkpoint", "state", "stress", "packing_seed"}
-        if set(options) - allowed:
-            raise ValueError(f"reset options {sorted(set(options) - allowed)} are not "
-                             f"supported; allowed: {sorted(allowed)}")
-        given = [k for k in ("checkpoint", "state", "packing_seed") if k in options]
-        if len(given) > 1:
-            raise ValueError(f"reset options: give at most one of 'checkpoint', 'state' and "
-                             f"'packing_seed', got {given}")
+        options = self._checked_options(options)
         # draw the packing seed from np_random in every case, so the RNG stream does not
         # depend on the options
         packing_seed = int(self.np_random.integers(0, 2**31 - 1))
         if "packing_seed" in options:
-            k = options["packing_seed"]
-            if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
-                raise ValueError(f"reset option packing_seed={k!r} is invalid: must be an "
-                                 "integer >= 0")
-            packing_seed = int(k)
+            packing_seed = int(options["packing_seed"])
         cfg = self.config.replace(seed=packing_seed)
+        adopted = None
         if "checkpoint" in options:
-            path = os.fspath(options["checkpoint"])
-            if not os.path.exists(path):
-                raise FileNotFoundError(f"reset option checkpoint={path!r}: no such file")
-            self.sim = Simulator.load(path)
-            self._check_loaded_config(self.sim)
+            sim = self._load_checkpoint(options["checkpoint"], options.get("adopt_config", False))
+            adopted = sim.config if options.get("adopt_config", False) else None
         elif "state" in options:
-            self.sim = self._from_state(cfg, options["state"])
+            sim = self._from_state(cfg, options["state"])
         else:
-            self.sim = Simulator(cfg)
+            sim = Simulator(cfg)
+        bounds = None if adopted is None else self._action_bounds(adopted)
         if "stress" in options:
-            s = float(options["stress"])
-            self._check_stress(s, "reset option stress")
-            self.sim.target_stress = s
+            self._check_stress(options["stress"], "reset option stress", bounds)
+            sim.target_stress = options["stress"]
+        elif "checkpoint" in options:
+            self._check_stress(sim.target_stress, f"checkpoint {options['checkpoint']!r}: its "
+                               "target stress", bounds)
+        if adopted is not None:
+            self._adopt(adopted, bounds)
+        self.sim = sim
         self.packing_seed = packing_seed
         self._last = {"steps": 0, "wall_time": 0.0, "jammed": False}
+        self._ended = None
         obs, info = self._observe()
         return obs, info
+
+    def _checked_options(self, options) -> dict:
+        """The reset options, validated: known keys, at most one starting point, and values of
+        the right kind (ValueError naming the option, its value and what is allowed)."""
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"reset options={options!r} is invalid: must be None or a dict")
+        options = dict(options or {})
+        unknown = sorted(set(options) - set(_RESET_OPTIONS))
+        if unknown:
+            raise ValueError(f"reset options {unknown} are not supported; allowed: "
+                             f"{sorted(_RESET_OPTIONS)}")
+        given = [k for k in ("checkpoint", "state", "packing_seed") if k in options]
+        if len(given) > 1:
+            raise ValueError(f"reset options: give at most one of 'checkpoint', 'state' and "
+                             f"'packing_seed', got {given}")
+        if "checkpoint" in options:
+            path = options["checkpoint"]
+            if not isinstance(path, (str, os.PathLike)):
+                raise ValueError(f"reset option checkpoint={path!r} is invalid: must be a path "
+                                 "(str or os.PathLike) to a Simulator.save() file")
+            options["checkpoint"] = os.fspath(path)
+        if "adopt_config" in options:
+            flag = options["adopt_config"]
+            if not isinstance(flag, (bool, np.bool_)):
+                raise ValueError(f"reset option adopt_config={flag!r} is invalid: must be True "
+                                 "or False")
+            if "checkpoint" not in options:
+                raise ValueError("reset option adopt_config needs the option checkpoint (it "
+                                 "takes the checkpoint's SimConfig)")
+            options["adopt_config"] = bool(flag)
+        if "packing_seed" in options:
+            k = options["packing_seed"]
+            if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)) or k < 0:
+                raise ValueError(f"reset option packing_seed={k!r} is invalid: must be an "
+                                 "integer >= 0")
+        if "stress" in options:
+            options["stress"] = _real("reset option stress", options["stress"],
+                                      "must be a finite number, the initial target stress "
+                                      "sigma/sigma0, inside the action space")
+        return options
 
     def step(self, action):
         if self.sim is None:
             raise RuntimeError("ShearSuspensionEnv.step called before reset")
+        if self._ended is not None:
+            raise gym.error.ResetNeeded(
+                f"ShearSuspensionEnv.step called after the episode ended ({self._ended}); "
+                "call reset() to start a new episode")
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (1,):
             raise ValueError(f"action must have shape (1,) (the target stress), got {np.shape(action)}")
@@ -377,6 +457,11 @@ class ShearSuspensionEnv(gym.Env):
         terminated = bool(self.terminate_on_jam and info["jammed"])
         truncated = bool(self.max_strain is not None
                          and info["strain"] >= self.max_strain - 1e-12 and not terminated)
+        if terminated:
+            self._ended = f"terminated: shear-jammed at strain {info['strain']:.6g}"
+        elif truncated:
+            self._ended = (f"truncated: max_strain={self.max_strain} reached at strain "
+                           f"{info['strain']:.6g}")
         return obs, reward, terminated, truncated, info
 
     def render(self):
@@ -397,21 +482,46 @@ class ShearSuspensionEnv(gym.Env):
         self.sim = None
 
     # ------------------------------------------------------------------ helpers
-    def _check_stress(self, s, what):
-        lo, hi = float(self.action_space.low[0]), float(self.action_space.high[0])
+    def _check_stress(self, s, what, bounds=None):
+        """ValueError unless the stress ``s`` lies in ``bounds`` (default: the action space)."""
+        if bounds is None:
+            bounds = float(self.action_space.low[0]), float(self.action_space.high[0])
+        lo, hi = bounds
         tol = 1e-6 * hi
         if not (math.isfinite(s) and lo - tol <= s <= hi + tol):
             raise ValueError(f"{what}={s!r} is outside the action space [stress_low={lo}, "
                              f"stress_high={hi}] (use gymnasium.wrappers.ClipAction to clip)")
 
-    def _check_loaded_config(self, sim):
-        cfg = getattr(sim, "config", None)
-        if cfg is None:
-            return
-        if cfg.n_particles != self.config.n_particles:
+    def _load_checkpoint(self, path, adopt):
+        """:meth:`fcn_env.Simulator.load` of ``path``; unless ``adopt``, ValueError naming every
+        SimConfig field (outside :data:`CHECKPOINT_FREE_FIELDS`) in which the checkpoint's
+        config differs from the env's."""
+        from fcn_env.simulator import Simulator
+
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"reset option checkpoint={path!r}: no such file")
+        sim = Simulator.load(path)
+        if adopt:
+            return sim
+        mine, theirs = self.config.to_dict(), sim.config.to_dict()
+        differ = [f"{k}={theirs[k]!r} in the checkpoint vs {mine[k]!r} in the env"
+                  for k in _SIM_FIELDS if k not in CHECKPOINT_FREE_FIELDS and mine[k] != theirs[k]]
+        if differ:
             raise ValueError(
-                f"checkpoint has n_particles={cfg.n_particles}, the env was made with "
-                f"n_particles={self.config.n_particles} (the observation space depends on it)")
+                f"reset option checkpoint={path!r} holds a simulation of another physics than "
+                f"this env's config: {'; '.join(differ)}.  Make the env with these values, or "
+                "pass options={'checkpoint': path, 'adopt_config': True} to take the "
+                "checkpoint's config (and its action space)")
+        return sim
+
+    def _adopt(self, cfg, bounds):
+        """Take ``cfg`` (a loaded checkpoint's) as the env's config; rebuild the spaces."""
+        self.config = cfg
+        self.edge_max_gap = self._edge_max_gap(cfg)
+        lo, hi = bounds
+        self.action_space = spaces.Box(low=np.float32(lo), high=np.float32(hi), shape=(1,),
+                                       dtype=np.float32)
+        self.observation_space = self._make_observation_space()
 
     def _from_state(self, cfg, state):
         from fcn_env.simulator import Simulator
@@ -435,8 +545,11 @@ class ShearSuspensionEnv(gym.Env):
         if positions.shape != (self.config.n_particles, 2):
             raise ValueError(f"reset option state has positions of shape {positions.shape}; "
                              f"the env needs ({self.config.n_particles}, 2)")
-        return Simulator.from_arrays(cfg, positions, np.asarray(get("radii"), np.float64),
-                                     box, angles=get("angles"), strain=float(strain))
+        try:
+            return Simulator.from_arrays(cfg, positions, np.asarray(get("radii"), np.float64),
+                                         box, angles=get("angles"), strain=float(strain))
+        except ConfigError as e:
+            raise ConfigError(f"reset option state: {e}") from None
 
     def _observe(self):
         st = self.sim.state
@@ -459,7 +572,8 @@ class ShearSuspensionEnv(gym.Env):
             "shear_rate": float(o.shear_rate),
             "stress": np.array(o.stress, dtype=np.float64),
             "target_stress": float(self.sim.target_stress),
-            "eta_r": float(o.eta_r),
+            # a jammed sample has no steady viscosity (its last sigma / rate is ~ +-inf)
+            "eta_r": float("nan") if jammed else float(o.eta_r),
             "Z": float(o.Z),
             "Z_mu": float(o.Z_mu),
             "node_labels": np.array(o.node_labels, dtype=np.int8),

@@ -40,6 +40,7 @@ from fcn_env.geometry import (
     wrap_positions,
 )
 from fcn_env.integrators import INTEGRATORS
+from fcn_env.neighbors import find_pairs, pair_separations
 from fcn_env.packing import random_packing
 from fcn_env.pairlist import PairList
 from fcn_env.solver import ResistanceSolver
@@ -176,17 +177,9 @@ class Simulator:
         self._rebuild_list()
         self.last_eta_r = float("nan")
         # Explicit springs: when the flow is slow, disp_max alone would let dt grow past the
-        # stability limit of a contact's normal mode, dt < 2 tau with tau = (dashpot + drag)/kn
-        # for the least damped (smallest) pair.  Half of tau keeps Euler monotone there.
-        # The frozen dashpot of a pair is aeff**2 / (lub_delta * abar) with aeff = a_i a_j/(a_i+a_j);
-        # the extreme radii bound the pair types (small-small, small-large, large-large).
-        amin, amax = float(self.radii.min()), float(self.radii.max())
-        taus = []
-        for ai, aj in ((amin, amin), (amin, amax), (amax, amax)):
-            aeff, abar = ai * aj / (ai + aj), 0.5 * (ai + aj)
-            taus.append((aeff**2 / (config.lub_delta * abar) + aeff)
-                        / config.pair_stiffness(ai, aj))
-        self._dt_stable = 0.5 * min(taus)
+        # stability limit of a contact's normal mode (SimConfig.normal_mode_step: half the
+        # relaxation time of the least damped pair, for the extreme radii of this system)
+        self._dt_stable = config.normal_mode_step(float(self.radii.min()), float(self.radii.max()))
         # implicit springs (tangential, rolling or both): the solve assumes a step _spring_h
         self._implicit = self.model.implicit_slide or self.model.implicit_roll
         self._dt_spring = self._spring_time_cap()
@@ -200,29 +193,9 @@ class Simulator:
 
     def _spring_taus(self):
         """Shortest relaxation times ``(tau_t, tau_r)`` of a sticking tangential and a rolling
-        spring (inf where that spring does not exist).
-
-        A sticking tangential spring of stiffness ``kt * ks`` (``ks = abar`` under the LF-DEM law,
-        1 unscaled) relaxes through the frozen tangential lubrication and the drag of its
-        particle, ``zeta_t = a_i (g_YA(lambda) log(1/delta) + 1)``, in ``tau_t = zeta_t / (kt ks)``;
-        a rolling spring through ``zeta_r = 4/3 a_i^3 (g_YC(lambda) log(1/delta) + 1)`` with the
-        rolling lever: ``tau_r = zeta_r / (kr ks a_ij l_i)``.
-        """
-        cfg = self.config
-        amin, amax = float(self.radii.min()), float(self.radii.max())
-        log_d = np.log(1.0 / cfg.lub_delta)
-        tau_t, tau_r = np.inf, np.inf
-        for ai, aj in ((amin, amin), (amin, amax), (amax, amin), (amax, amax)):
-            lam = aj / ai
-            ks = 0.5 * (ai + aj) if self.lfdem else 1.0
-            if self.use_slide:
-                tau_t = min(tau_t, ai * (hydro.g_ya(lam) * log_d + 1.0) / (self.kt * ks))
-            if self.use_roll:
-                aij = 2.0 * ai * aj / (ai + aj)
-                lever = ai if self.lfdem else aij
-                tau_r = min(tau_r, 4.0 / 3.0 * ai**3 * (hydro.g_yc(lam) * log_d + 1.0)
-                            / (self.kr * ks * aij * lever))
-        return float(tau_t), float(tau_r)
+        spring of this system's radii (:meth:`SimConfig.spring_relaxation_times`)."""
+        return self.config.spring_relaxation_times(float(self.radii.min()),
+                                                   float(self.radii.max()))
 
     def _initial_spring_h(self):
         """The step the first implicit solve assumes, and the base rung of the ladder of
@@ -236,22 +209,10 @@ class Simulator:
         return min(tau, self._dt_stable)
 
     def _spring_time_cap(self):
-        """``spring_dt_fraction`` times the shortest relaxation time of an explicit spring
-        (:meth:`_spring_taus`; implicit tangential or rolling springs, ``springs`` /
-        ``rolling_springs``, do not count).  Explicit Euler is stable for dt < 2 tau; at
-        the edge the velocities of sticking contacts oscillate, dt = disp_max/v stays pinned
-        there whatever disp_max is, and the spurious slip fluidises dense samples
-        (docs/convergence.md).  Returns inf when the cap is off or no explicit spring exists.
-        """
-        if self.config.spring_dt_fraction is None:
-            return np.inf
-        tau_t, tau_r = self._spring_taus()
-        if self.model.implicit_slide:
-            tau_t = np.inf
-        if self.model.implicit_roll:
-            tau_r = np.inf
-        tau = min(tau_t, tau_r)
-        return float(self.config.spring_dt_fraction * tau) if np.isfinite(tau) else np.inf
+        """The step cap of the explicit springs of this system's radii
+        (:meth:`SimConfig.spring_step_cap`; inf when the cap is off or no explicit spring
+        exists)."""
+        return self.config.spring_step_cap(float(self.radii.min()), float(self.radii.max()))
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -272,6 +233,8 @@ class Simulator:
         # positions outside the box re-enter through the sheared boundary with the offset of
         # this strain (the constructor wraps with the offset of strain 0)
         wrap_positions(pos, box[0], box[1], lees_edwards_shift(float(strain), box[0], box[1]))
+        _check_overlaps(pos, rad, box, lees_edwards_shift(float(strain), box[0], box[1]),
+                        config.max_overlap_abort)
         cfg = config
         if config.n_particles != len(rad):
             # the constructor checks the given box against the list range of the real radii;
@@ -420,14 +383,24 @@ class Simulator:
         rh["Z_mu"].append(z_mu)
         return dt
 
-    def advance(self, strain=None, time=None, progress=False, stop_on_jam=True):
+    def advance(self, strain=None, time=None, progress=False, stop_on_jam=True, max_steps=None):
         """Advance by a strain increment or a time increment (exactly one of them).
 
         Returns ``{strain, time, steps, jammed, wall_time, shear_rate, eta_r}``.  Under stress
-        control a shear-jammed sample stops early with ``jammed=True`` (unless stop_on_jam=False).
+        control a shear-jammed sample stops early with ``jammed=True`` (unless stop_on_jam=False);
+        a jammed sample has no steady viscosity, and its ``eta_r`` is NaN (the key stays).
+
+        Raises :class:`SimulationError` when :data:`STALL_STEPS` steps in a row leave the strain
+        (``strain=``) or the time (``time=``) unchanged (dt = 0, or below the resolution of the
+        accumulated value), or when ``max_steps`` (an integer >= 1; None = no limit) steps did
+        not reach the goal; the message names the binding step limit.
         """
         if (strain is None) == (time is None):
             raise ValueError("advance() needs exactly one of strain= or time=")
+        if max_steps is not None and (isinstance(max_steps, (bool, np.bool_))
+                                      or not isinstance(max_steps, (int, np.integer))
+                                      or max_steps < 1):
+            raise ValueError(f"advance(max_steps={max_steps!r}): must be None or an integer >= 1")
         w0 = _time.perf_counter()  # wall clock for the summary
         steps0 = self.steps
         if strain is not None:
@@ -439,9 +412,10 @@ class Simulator:
                                  "use advance(time=...)")
             goal = self.strain + strain
             bar = _bar(progress, strain, "strain")
+            watch = _Progress(self, f"strain={strain!r}", "strain", max_steps, bar)
             last = self.strain
             while self.strain < goal - 1e-12 * max(1.0, abs(goal)):
-                self.step(strain_goal=goal)
+                watch.step(strain_goal=goal)
                 if bar is not None:
                     bar.update(max(0.0, min(self.strain, goal) - last))
                     last = min(self.strain, goal)
@@ -453,9 +427,10 @@ class Simulator:
                 raise ValueError(f"advance(time={time!r}): must be a finite value >= 0")
             goal = self.time + time
             bar = _bar(progress, time, "time")
+            watch = _Progress(self, f"time={time!r}", "time", max_steps, bar)
             last = self.time
             while self.time < goal - 1e-15 * max(1.0, goal):
-                self.step(dt_limit=goal - self.time)
+                watch.step(dt_limit=goal - self.time)
                 if bar is not None:
                     bar.update(self.time - last)
                     last = self.time
@@ -465,7 +440,8 @@ class Simulator:
             bar.close()
         return {"strain": self.strain, "time": self.time, "steps": self.steps - steps0,
                 "jammed": self.jammed, "wall_time": _time.perf_counter() - w0,
-                "shear_rate": self.shear_rate, "eta_r": self.last_eta_r}
+                "shear_rate": self.shear_rate,
+                "eta_r": float("nan") if self.jammed else self.last_eta_r}
 
     # ------------------------------------------------------------------ observables
     def rheology(self, clear=False) -> dict:
@@ -713,6 +689,72 @@ def _check_array(name, arr, shape, kind="f"):
         raise SimulationError(f"{name} has dtype {a.dtype}, expected integers")
     if kind == "f" and (a.dtype.kind not in "fiu" or not np.all(np.isfinite(a))):
         raise SimulationError(f"{name} must hold finite numbers")
+
+
+def _check_overlaps(pos, radii, box, shift, limit):
+    """Refuse given disks (ConfigError naming the particles) of which a pair overlaps by more
+    than ``limit`` (units of a; ``max_overlap_abort``, where a step would abort) or whose centres
+    coincide (no contact normal exists)."""
+    pairs = find_pairs(pos, radii, box, shift, 0.0)  # r < a_i + a_j
+    r = pair_separations(pos, pairs, float(box[0]), float(box[1]), float(shift))[2]
+    overlap = radii[pairs[:, 0]] + radii[pairs[:, 1]] - r
+    bad = np.nonzero((overlap > limit) | (r == 0.0))[0]
+    if len(bad):
+        k = bad[np.argmax(overlap[bad])]
+        i, j = (int(x) for x in pairs[k])
+        what = "their centres coincide" if r[k] == 0.0 else f"centres {r[k]:.4g} a apart"
+        raise ConfigError(
+            f"positions: particles {i} and {j} overlap by {overlap[k]:.4g} a ({what}), more than "
+            f"max_overlap_abort={limit} a; {len(bad)} pair(s) overlap that much. Allowed: "
+            f"overlaps <= max_overlap_abort (separate the disks, or raise max_overlap_abort)")
+
+
+#: ``advance`` stops with SimulationError after this many steps in a row that leave its goal's
+#: variable (strain or time) unchanged
+STALL_STEPS = 1000
+
+
+class _Progress:
+    """The steps of one ``Simulator.advance`` call, watched for progress (see there)."""
+
+    def __init__(self, sim, request, variable, max_steps, bar=None):
+        self.sim, self.request, self.variable, self.max_steps = sim, request, variable, max_steps
+        self.bar = bar  # a progress bar to close when a step raises
+        self.steps0 = sim.steps
+        self.stalled = 0
+
+    def step(self, **goal):
+        """Take one step; raise SimulationError when the budget is spent or steps stall (the
+        progress bar, if any, is closed when anything raises)."""
+        try:
+            self._step(goal)
+        except BaseException:
+            if self.bar is not None:
+                self.bar.close()
+            raise
+
+    def _step(self, goal):
+        sim = self.sim
+        taken = sim.steps - self.steps0
+        if self.max_steps is not None and taken >= self.max_steps:
+            raise SimulationError(
+                f"advance({self.request}) did not reach its goal in max_steps={self.max_steps} "
+                f"steps (now at strain {sim.strain:.6g}, time {sim.time:.6g}; the step is "
+                f"limited by {sim._limit}, shear rate {sim.shear_rate:.3g})")
+        before = getattr(sim, self.variable)
+        dt = sim.step(**goal)
+        self.stalled = self.stalled + 1 if getattr(sim, self.variable) == before else 0
+        if self.stalled >= STALL_STEPS:
+            cause = ("dt = 0" if dt == 0 else
+                     f"dt = {dt:.3g} is below the resolution of the {self.variable}" if
+                     self.variable == "time" else
+                     f"shear rate x dt = {sim.shear_rate * dt:.3g} is below the resolution of "
+                     "the strain")
+            raise SimulationError(
+                f"advance({self.request}) stopped making progress at step {sim.steps}: the last "
+                f"{STALL_STEPS} steps left the {self.variable} at {float(before):.6g} ({cause}; "
+                f"the step is limited by {sim._limit}, kn={sim.kn:g}, stress={sim.target_stress:g}, "
+                f"shear rate {sim.shear_rate:.3g}, disp_max={sim.config.disp_max})")
 
 
 def _bar(progress, total, unit):

@@ -320,3 +320,153 @@ def test_draw_fcn_into_given_axes():
 
 def test_version_exported():
     assert isinstance(fcn_env.__version__, str)
+
+
+# ---------------------------------------------------------------- issue 21 (env and jamming)
+# N = 40 at phi = 0.83 with mu_s = mu_r = 10 shear-jams within 0.02 strain (about 200 steps,
+# 0.3 s); its last sigma / rate before the simulator notices is about -1.6e14
+JAMS = dict(n_particles=40, phi=0.83, stress=1000.0, mu_s=10.0, mu_r=10.0, seed=0,
+            jam_strain=1e-3)
+
+
+def test_jammed_run_reports_no_viscosity_in_advance_and_info():
+    from fcn_env import SimConfig, Simulator
+
+    sim = Simulator(SimConfig(**JAMS))
+    for _ in range(5):
+        r = sim.advance(strain=0.01)
+        if r["jammed"]:
+            break
+    assert r["jammed"], "expected the dense frictional sample to jam"
+    assert "eta_r" in r and math.isnan(r["eta_r"])
+    env = gym.make(ENV_ID, strain_per_step=0.01, **JAMS)
+    env.reset(options={"packing_seed": 0})
+    for _ in range(5):
+        _, _, term, _, info = env.step(np.array([1000.0], np.float32))
+        if term:
+            break
+    assert term and info["jammed"] and math.isnan(info["eta_r"])
+
+
+def test_jammed_run_prints_no_viscosity(capsys):
+    import re
+
+    from fcn_env.__main__ import main
+
+    argv = ["--n", "40", "--phi", "0.83", "--stress", "1000", "--strain", "0.04",
+            "--interval", "0.01", "--out", ""]
+    for k in ("mu_s=10", "mu_r=10", "jam_strain=1e-3"):
+        argv += ["--set", k]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    rows = [line.split() for line in out.splitlines() if re.match(r"\s+\d\.\d{3}\s", line)]
+    assert rows and rows[-1][1] == "jammed", out
+    assert "shear-jammed" in out and "eta_r = none (shear-jammed)" in out, out
+
+
+def _checkpoint(tmp_path, name="ck.h5", **changes):
+    env = gym.make(ENV_ID, **{**SMALL, **changes})
+    env.reset(seed=3)
+    env.step(np.array([env.unwrapped.config.stress], np.float32))
+    path = tmp_path / name
+    env.unwrapped.sim.save(path)
+    return path
+
+
+def test_reset_refuses_a_checkpoint_of_other_physics(tmp_path):
+    ck = _checkpoint(tmp_path, phi=0.6, mu_s=1.0, stress=50.0)
+    env = gym.make(ENV_ID, **SMALL)
+    env.reset(seed=0)
+    before = env.unwrapped.sim
+    with pytest.raises(ValueError, match=r"another physics.*phi=0\.6 in the checkpoint vs 0\.65 "
+                                         r"in the env; stress=50\.0 in the checkpoint vs 10\.0"
+                                         r".*mu_s=1\.0 in the checkpoint vs 0\.5.*adopt_config"):
+        env.reset(options={"checkpoint": ck})
+    assert env.unwrapped.sim is before  # nothing was replaced
+    # seed (the packing) and cost-only knobs may differ
+    ok = _checkpoint(tmp_path, "ok.h5", seed=9, skin=0.3, solver="direct")
+    _, info = env.reset(options={"checkpoint": ok})
+    assert info["strain"] > 0
+
+
+def test_reset_adopts_a_checkpoint_config_on_request(tmp_path):
+    ck = _checkpoint(tmp_path, phi=0.6, mu_s=1.0, stress=50.0, n_particles=30)
+    env = gym.make(ENV_ID, **SMALL)
+    obs, info = env.reset(options={"checkpoint": ck, "adopt_config": True})
+    cfg = env.unwrapped.config
+    assert (cfg.phi, cfg.mu_s, cfg.stress, cfg.n_particles) == (0.6, 1.0, 50.0, 30)
+    assert env.action_space.low[0] == pytest.approx(5.0)
+    assert env.action_space.high[0] == pytest.approx(500.0)
+    assert info["target_stress"] == 50.0 and obs in env.observation_space
+    obs, *_ = env.step(np.array([400.0], np.float32))  # inside the adopted action space
+    assert obs.nodes.shape == (30, 1)
+    with pytest.raises(ValueError, match=r"adopt_config=1 is invalid"):
+        env.reset(options={"checkpoint": ck, "adopt_config": 1})
+    with pytest.raises(ValueError, match=r"adopt_config needs the option checkpoint"):
+        env.reset(options={"adopt_config": True})
+
+
+@pytest.mark.parametrize("options, match", [
+    ({"stress": "abc"}, r"reset option stress='abc' is invalid: must be a finite number"),
+    ({"stress": None}, r"reset option stress=None is invalid"),
+    ({"checkpoint": None}, r"reset option checkpoint=None is invalid: must be a path"),
+    ({"checkpoint": 3}, r"reset option checkpoint=3 is invalid: must be a path"),
+])
+def test_reset_option_errors_name_the_option(options, match):
+    env = gym.make(ENV_ID, **SMALL)
+    with pytest.raises(ValueError, match=match):
+        env.reset(seed=0, options=options)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(target_eta_r="x"), r"target_eta_r='x' is invalid: must be a finite number > 0"),
+    (dict(max_strain="1"), r"max_strain='1' is invalid"),
+    (dict(stress_low="a"), r"stress_low='a' is invalid"),
+    (dict(edge_max_gap="a"), r"edge_max_gap='a' is invalid"),
+])
+def test_env_argument_errors_name_the_argument(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ShearSuspensionEnv(**{**SMALL, **kwargs})
+
+
+def test_numpy_scalars_are_accepted_as_numbers():
+    env = ShearSuspensionEnv(**{**SMALL, "strain_per_step": np.float32(0.002),
+                                "target_eta_r": np.float64(50.0), "max_strain": np.int64(1)})
+    assert env.strain_per_step == 0.002 and env.target_eta_r == 50.0 and env.max_strain == 1.0
+    env.reset(seed=0, options={"stress": np.float32(20.0)})
+    assert env.sim.target_stress == 20.0
+
+
+def test_reset_state_with_coincident_positions_names_the_particles():
+    env = gym.make(ENV_ID, **SMALL)
+    env.reset(seed=0)
+    st = env.unwrapped.sim.state
+    pos = st.positions.copy()
+    pos[7] = pos[3]
+    with pytest.raises(ConfigError, match=r"reset option state: positions: particles 3 and 7 "
+                                          r"overlap by .* \(their centres coincide\)"):
+        env.reset(options={"state": {"positions": pos, "radii": st.radii, "box": st.box}})
+    pos = st.positions.copy()
+    pos[5] = pos[2] + [0.3, 0.0]  # overlap ~1.7-2.1 a, beyond max_overlap_abort = 0.2 a
+    with pytest.raises(ConfigError, match=r"particles 2 and 5 overlap by .*centres 0\.3 a apart"
+                                          r".*max_overlap_abort=0\.2"):
+        env.reset(options={"state": {"positions": pos, "radii": st.radii, "box": st.box}})
+
+
+def test_step_after_the_episode_ended_raises(monkeypatch):
+    env = gym.make(ENV_ID, max_strain=0.004, **SMALL)  # through gym.make's checker wrappers
+    env.reset(seed=0)
+    assert not env.step(np.array([10.0], np.float32))[3]
+    assert env.step(np.array([10.0], np.float32))[3]
+    with pytest.raises(gym.error.ResetNeeded, match=r"after the episode ended \(truncated: "
+                                                    r"max_strain=0\.004 .*call reset\(\)"):
+        env.step(np.array([10.0], np.float32))
+    env.reset(seed=0)  # a reset starts a new episode
+    env.step(np.array([10.0], np.float32))
+    jam = gym.make(ENV_ID, strain_per_step=0.01, **JAMS)
+    jam.reset(options={"packing_seed": 0})
+    for _ in range(5):
+        if jam.step(np.array([1000.0], np.float32))[2]:
+            break
+    with pytest.raises(gym.error.ResetNeeded, match=r"terminated: shear-jammed at strain"):
+        jam.step(np.array([1000.0], np.float32))
