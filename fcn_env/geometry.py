@@ -54,24 +54,85 @@ def lees_edwards_shift(strain, Lx, Ly) -> float:
 
 @njit(cache=True)
 def wrap_positions(pos, Lx, Ly, shift):
-    """Bring positions back into the box in place, applying the Lees–Edwards shift.
+    """Bring positions back into the box ``[0, Lx) x [0, Ly)`` in place, applying the
+    Lees–Edwards shift.
 
-    A disk that leaves through the top (y >= Ly) re-enters at y - Ly with x - shift.
+    A disk that leaves through the top (y >= Ly) re-enters at y - Ly with x - shift; one that
+    is ``ky`` boxes above (below: ky < 0) moves by ``(-ky * shift, -ky * Ly)`` and then by whole
+    boxes in x.  Positions already in the box are returned unchanged (bit for bit), so the
+    wrap is idempotent.  Round-off is corrected with the x shift that goes with it: a
+    coordinate that would land on the upper edge counts as one more box crossed.
     Positions only are changed: velocities are stored as non-affine, which are continuous
     across the boundary.
     """
     n = pos.shape[0]
     for i in range(n):
-        ky = np.floor(pos[i, 1] / Ly)
+        y = pos[i, 1]
+        ky = np.floor(y / Ly)
+        y = y - ky * Ly
+        if y >= Ly:
+            y -= Ly
+            ky += 1.0
+        elif y < 0.0:
+            y += Ly
+            ky -= 1.0
+            if y >= Ly:  # -tiny + Ly rounded up to Ly: the point is on the lower edge
+                y = 0.0
+                ky += 1.0
+        pos[i, 1] = y
+        x = pos[i, 0]
         if ky != 0.0:
-            pos[i, 1] -= ky * Ly
-            pos[i, 0] -= ky * shift
-        pos[i, 0] -= np.floor(pos[i, 0] / Lx) * Lx
-        # guard against round-off putting a coordinate exactly on the upper edge
-        if pos[i, 0] >= Lx:
-            pos[i, 0] -= Lx
-        if pos[i, 1] >= Ly:
-            pos[i, 1] -= Ly
+            x -= ky * shift
+        x = x - np.floor(x / Lx) * Lx
+        if x >= Lx:
+            x -= Lx
+        elif x < 0.0:
+            x += Lx
+            if x >= Lx:
+                x = 0.0
+        pos[i, 0] = x
+
+
+def wrapped_positions(positions, box, shift, name: str = "positions") -> np.ndarray:
+    """A new float64 (N, 2) array of ``positions`` brought into ``[0, Lx) x [0, Ly)`` under
+    Lees–Edwards (:func:`wrap_positions`): the entrance of every public function that takes
+    users' positions (any periodic image, e.g. box-centred coordinates).
+
+    Raises ValueError naming ``name`` when the array is not (N, 2) or holds NaN/inf, and when
+    ``box`` or ``shift`` is not finite (:func:`check_box_shift`).
+    """
+    lx, ly, shift = check_box_shift(box, shift)
+    pos = np.array(positions, dtype=np.float64, copy=True)
+    if pos.ndim != 2 or pos.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (N, 2), got {pos.shape}")
+    _check_finite_positions(pos, name, ValueError)
+    wrap_positions(pos, lx, ly, shift)
+    return pos
+
+
+def check_box_shift(box, shift, error=ValueError) -> tuple[float, float, float]:
+    """``(Lx, Ly, shift)`` as floats; raises ``error`` naming the value when the box is not two
+    positive finite lengths or the Lees–Edwards shift is not a finite number (units of a)."""
+    b = np.asarray(box, dtype=np.float64)
+    if b.shape != (2,) or not np.all(np.isfinite(b)) or np.any(b <= 0):
+        raise error(f"box must be (Lx, Ly) with positive finite entries, got {box!r}")
+    try:
+        s = float(shift)
+    except (TypeError, ValueError):
+        raise error(f"shift={shift!r} is invalid: must be a finite number (the Lees-Edwards "
+                    "offset of the image above the box, units of a)") from None
+    if not np.isfinite(s):
+        raise error(f"shift={shift!r} is invalid: must be a finite number (the Lees-Edwards "
+                    "offset of the image above the box, units of a)")
+    return float(b[0]), float(b[1]), s
+
+
+def _check_finite_positions(pos, name, error):
+    bad = ~np.all(np.isfinite(pos), axis=1)
+    if np.any(bad):
+        i = int(np.argmax(bad))
+        raise error(f"{name} contain NaN or inf: {int(bad.sum())} of {len(pos)} particle(s), "
+                    f"first particle {i} at {pos[i].tolist()}; every coordinate must be finite")
 
 
 def half_turn(pos, box, shift) -> np.ndarray:
@@ -122,11 +183,8 @@ def check_disks(positions, radii, box, error=ValueError):
         raise error(f"positions must have shape (N, 2), got {pos.shape}")
     if rad.shape != (pos.shape[0],):
         raise error(f"radii must have shape ({pos.shape[0]},), got {rad.shape}")
-    if not np.all(np.isfinite(pos)):
-        raise error("positions contain NaN or inf")
+    _check_finite_positions(pos, "positions", error)
     if not np.all(np.isfinite(rad)) or np.any(rad <= 0):
         raise error("radii must be finite and > 0")
-    b = np.asarray(box, dtype=np.float64)
-    if b.shape != (2,) or not np.all(np.isfinite(b)) or np.any(b <= 0):
-        raise error(f"box must be (Lx, Ly) with positive finite entries, got {box!r}")
-    return pos, rad, (float(b[0]), float(b[1]))
+    lx, ly, _ = check_box_shift(box, 0.0, error)
+    return pos, rad, (lx, ly)

@@ -28,8 +28,12 @@ found with :func:`fcn_env.neighbors.pairs_within`.
 
 Lees-Edwards convention: box ``(Lx, Ly)``; the image above the box (``y + Ly``) is displaced by
 ``+shift`` in x.  Minimum image of ``d = r_i - r_j`` as :func:`fcn_env.geometry.min_image`
-(``k = floor(dy/Ly + 1/2)``; ``dy -= k Ly``; ``dx -= k shift``; then x likewise).  The cutoff
-must be shorter than half the box.
+(``k = floor(dy/Ly + 1/2)``; ``dy -= k Ly``; ``dx -= k shift``; then x likewise).  The box
+must be at least twice the cut-off ``2 a_max (1 + max_gap/2)`` in x and y (checked:
+:func:`fcn_env.neighbors.check_cutoff`).  Positions may lie in any periodic image (box-centred
+coordinates, unwrapped trajectories): every public builder here wraps them into
+``[0, Lx) x [0, Ly)`` under Lees-Edwards first (:func:`fcn_env.geometry.wrapped_positions`), so
+a graph is that of the wrapped configuration; NaN/inf positions or shift raise ValueError.
 
 Learning inputs (the trainer's dataset and the predictor build their graphs here too)
 ------------------------------------------------------------------------------------
@@ -50,7 +54,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from fcn_env.geometry import check_disks, min_image_array
+from fcn_env.geometry import check_box_shift, check_disks, min_image_array, wrapped_positions
 
 __all__ = [
     "EDGE_FEATURES",
@@ -105,10 +109,15 @@ def feature_names(node_features: str = "radius", edge_features: str = "paper"):
 
 
 def _check_inputs(positions, radii, box, shift, max_gap):
+    """Validated ``(positions, radii, box, shift)``: finite (N, 2) positions (not wrapped),
+    radii > 0, a finite box and shift, ``max_gap`` > 0 and a box at least twice the cut-off
+    (:func:`fcn_env.neighbors.check_cutoff`); ValueError naming the value otherwise."""
+    from fcn_env.neighbors import check_cutoff
+
     positions, radii, box = check_disks(positions, radii, box)
-    if not (np.isfinite(max_gap) and max_gap > 0):
-        raise ValueError(f"max_gap={max_gap!r} is invalid: must be a finite number > 0")
-    return positions, radii, box, float(shift)
+    lx, ly, shift = check_box_shift(box, shift)
+    check_cutoff(radii, box, max_gap)
+    return positions, radii, (lx, ly), shift
 
 
 def build_graph(positions, radii, box, shift, max_gap: float = 0.5,
@@ -116,7 +125,9 @@ def build_graph(positions, radii, box, shift, max_gap: float = 0.5,
     """Build the graph of one configuration (layout in the module docstring).
 
     Args:
-        positions: (N, 2) particle centres (any image; the minimum image is taken).
+        positions: (N, 2) particle centres in any periodic image (box-centred coordinates
+            included): they are wrapped into the box under Lees-Edwards first, so the graph
+            is that of the wrapped configuration.  NaN/inf raise ValueError.
         radii: (N,) radii.
         box: (Lx, Ly).
         shift: Lees-Edwards offset of the image above the box.
@@ -187,19 +198,15 @@ def noisy_positions(positions, box, shift, sigma: float, rng) -> np.ndarray:
     lx, ly = float(box[0]), float(box[1])
     shift = float(shift)
     pos = pos + rng.normal(0.0, sigma, size=pos.shape)
-    k = np.floor(pos[:, 1] / ly)
-    pos[:, 1] -= k * ly
-    pos[:, 0] -= k * shift
-    pos[:, 0] -= np.floor(pos[:, 0] / lx) * lx
-    return pos
+    return wrapped_positions(pos, (lx, ly), shift)
 
 
 def edge_overlap(positions, radii, edge_links, box, shift) -> np.ndarray:
     """(2m,) float64 ``a_src + a_dst - r`` of every link (positive = overlap, negative = the
     surface gap), with the Lees-Edwards minimum image of
     :func:`fcn_env.geometry.min_image_array`; float64 throughout, so an overlap of 1e-4 a keeps
-    its digits."""
-    pos = np.asarray(positions, dtype=np.float64)
+    its digits.  Positions in any periodic image are wrapped into the box first."""
+    pos = wrapped_positions(positions, box, shift)
     rad = np.asarray(radii, dtype=np.float64)
     links = np.asarray(edge_links, dtype=np.int64).reshape(-1, 2)
     d = min_image_array(pos[links[:, 0]] - pos[links[:, 1]], box, float(shift))
@@ -225,6 +232,7 @@ def build_features(positions, radii, box, shift, max_gap: float = 0.5,
     if "overlap" in extra_edge_features and not (np.isfinite(scale) and scale > 0):
         raise ValueError(f"overlap_scale={overlap_scale!r} is invalid: must be a finite "
                          "number > 0 (units of a)")
+    positions = wrapped_positions(positions, box, shift)  # once, for the graph and overlaps
     g = build_graph(positions, radii, box, shift, max_gap=max_gap, node_features=node_features,
                     edge_features=edge_features)
     overlap = edge_overlap(positions, radii, g.edge_links, box, shift)
@@ -239,26 +247,28 @@ def build_features(positions, radii, box, shift, max_gap: float = 0.5,
 def pairs_reference(positions, radii, box, shift, max_gap):
     """Brute-force O(N^2 * images) reference for ``pairs_within`` (tests, small N).
 
-    Tries every periodic image (kx, ky) in {-2..2}^2 under Lees-Edwards and keeps the
-    nearest, independently of the minimum-image formula.  Returns ``(pairs (m,2) i<j,
-    dx, dy, r)`` with ``(dx, dy) = r_i - r_j``, sorted by (i, j).
+    Tries, for every pair, every periodic image (kx, ky) of j under Lees-Edwards that can be
+    the nearest (a range wide enough for the raw separations, so positions may lie in any
+    periodic image, not only in the box) and keeps the nearest, independently of the
+    minimum-image formula and of wrapping.  Returns ``(pairs (m,2) i<j, dx, dy, r)`` with
+    ``(dx, dy) = r_i - r_j``, sorted by (i, j).
     """
     positions, radii, (lx, ly), shift = _check_inputs(positions, radii, box, shift, max_gap)
     n = len(radii)
     i, j = np.triu_indices(n, 1)
     d0 = positions[i] - positions[j]
-    best = None
-    for ky in range(-2, 3):
-        for kx in range(-2, 3):
+    best, bd = np.full(len(i), np.inf), np.zeros((len(i), 2))
+    ky_max = int(np.ceil(np.abs(d0[:, 1]).max(initial=0.0) / ly)) + 1
+    for ky in range(-ky_max, ky_max + 1):
+        dxk = d0[:, 0] - ky * shift
+        kx_max = int(np.ceil(np.abs(dxk).max(initial=0.0) / lx)) + 1
+        for kx in range(-kx_max, kx_max + 1):
             # image of j at r_j + (kx Lx + ky shift, ky Ly): d = r_i - that image
-            d = d0 - np.array([kx * lx + ky * shift, ky * ly])
+            d = np.stack([dxk - kx * lx, d0[:, 1] - ky * ly], axis=1)
             rr = np.hypot(d[:, 0], d[:, 1])
-            if best is None:
-                best, bd = rr, d
-            else:
-                better = rr < best
-                best = np.where(better, rr, best)
-                bd = np.where(better[:, None], d, bd)
+            better = rr < best
+            best = np.where(better, rr, best)
+            bd = np.where(better[:, None], d, bd)
     s = radii[i] + radii[j]
     keep = 2.0 * (best - s) / s < max_gap
     pairs = np.stack([i[keep], j[keep]], axis=1).astype(np.int64)

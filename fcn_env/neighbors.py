@@ -10,6 +10,11 @@ Cells: a grid of ``nx x ny`` cells no smaller than the largest list distance.  A
 through the y boundary is shifted by the Lees–Edwards offset, so the three candidate columns are
 centred on ``x_i - k * shift`` for the image ``k = +-1`` (freud and LAMMPS use the same idea).
 Systems too small for a 3 x 3 grid fall back to an all-pairs search.
+
+Cells are assigned from positions in the box: :func:`find_pairs` and :func:`pairs_within` wrap
+their input first (on a copy), so positions in any periodic image give the pairs of the
+wrapped configuration (binning unwrapped positions used to drop pairs, or index outside the
+cell arrays).
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from fcn_env.geometry import min_image
+from fcn_env.geometry import check_box_shift, check_disks, min_image, wrapped_positions
 
 
 @njit(cache=True, inline="always")
@@ -91,21 +96,56 @@ def _cell_pairs(pos, radii, Lx, Ly, shift, factor, skin, capacity):
 
 
 def find_pairs(pos, radii, box, shift, max_gap, skin=0.0) -> np.ndarray:
-    """Sorted (i < j, lexicographic) pairs with r < (a_i + a_j)(1 + max_gap/2) + skin."""
-    Lx, Ly = float(box[0]), float(box[1])
+    """Sorted (i < j, lexicographic) pairs with r < (a_i + a_j)(1 + max_gap/2) + skin.
+
+    ``pos`` may lie in any periodic image (it is wrapped into the box first, on a copy:
+    :func:`fcn_env.geometry.wrapped_positions`); NaN/inf positions raise ValueError.
+    """
+    lx, ly, shift = check_box_shift(box, shift)
+    return _find_pairs_in_box(wrapped_positions(pos, (lx, ly), shift),
+                              np.ascontiguousarray(radii, dtype=np.float64), lx, ly, shift,
+                              max_gap, skin)
+
+
+def _find_pairs_in_box(pos, radii, lx, ly, shift, max_gap, skin) -> np.ndarray:
+    """:func:`find_pairs` of float64 positions already in ``[0, Lx) x [0, Ly)``."""
     n = len(radii)
+    if n == 0:
+        return np.zeros((0, 2), dtype=np.int64)
     capacity = max(16, 8 * n)
     factor = 1.0 + 0.5 * max_gap
     while True:
-        pairs, count = _cell_pairs(np.ascontiguousarray(pos, dtype=np.float64),
-                                   np.ascontiguousarray(radii, dtype=np.float64),
-                                   Lx, Ly, float(shift), factor, float(skin), capacity)
+        pairs, count = _cell_pairs(pos, radii, lx, ly, shift, factor, float(skin), capacity)
         if count <= capacity:
             break
         capacity = count + 16
     pairs = pairs[:count]
     order = np.argsort(pairs[:, 0] * n + pairs[:, 1], kind="stable")
     return np.ascontiguousarray(pairs[order])
+
+
+def check_cutoff(radii, box, max_gap) -> float:
+    """The largest pair distance of reduced gap ``max_gap``, ``2 a_max (1 + max_gap/2)``
+    (units of a), after checking that ``max_gap`` is a finite number > 0 and that the box is at
+    least twice that long in x and y (else the minimum image is not unique and pairs are lost:
+    the same rule as the simulator's pair list).  Raises ValueError naming the values."""
+    try:
+        gap = float(max_gap)
+    except (TypeError, ValueError):
+        gap = float("nan")
+    if not (np.isfinite(gap) and gap > 0):
+        raise ValueError(f"max_gap={max_gap!r} is invalid: must be a finite number > 0")
+    rad = np.asarray(radii, dtype=np.float64)
+    lx, ly, _ = check_box_shift(box, 0.0)
+    amax = float(rad.max()) if rad.size else 0.0
+    cut = 2.0 * amax * (1.0 + 0.5 * gap)
+    if min(lx, ly) < 2.0 * cut:
+        raise ValueError(
+            f"box {lx:.10g} x {ly:.10g} is smaller than twice the graph cut-off 2 * "
+            f"{cut:.10g} = {2.0 * cut:.10g} (cut-off = 2 a_max (1 + max_gap/2), a_max={amax!r}, "
+            f"max_gap={gap!r}): the minimum image would not be unique and pairs would be "
+            "lost; use a box at least that large in x and y, or a smaller max_gap")
+    return cut
 
 
 @njit(cache=True)
@@ -132,11 +172,20 @@ def pairs_within(positions, radii, box, shift, max_gap):
 
     Returns ``(pairs (m, 2) int64 with i < j, dx, dy, r)`` where ``(dx, dy) = r_i - r_j`` is the
     Lees–Edwards minimum image.  This is the public entry point for graph builders.
+
+    ``positions`` (N, 2) may lie in any periodic image (box-centred coordinates, unwrapped
+    trajectories): they are wrapped into ``[0, Lx) x [0, Ly)`` under Lees–Edwards first (on a
+    copy), so the result is that of the wrapped configuration.  Raises ValueError for NaN/inf
+    positions, a non-finite ``shift``, ``max_gap`` <= 0 or a box shorter than twice the
+    cut-off (:func:`check_cutoff`).
     """
-    radii = np.ascontiguousarray(radii, dtype=np.float64)
-    pos = np.ascontiguousarray(positions, dtype=np.float64)
-    pairs = find_pairs(pos, radii, box, shift, max_gap, skin=0.0)
-    dx, dy, r, _k = pair_separations(pos, pairs, float(box[0]), float(box[1]), float(shift))
+    pos, radii, (lx, ly) = check_disks(positions, radii, box)
+    lx, ly, shift = check_box_shift((lx, ly), shift)
+    pos = wrapped_positions(pos, (lx, ly), shift)
+    check_cutoff(radii, (lx, ly), max_gap)
+    max_gap = float(max_gap)
+    pairs = _find_pairs_in_box(pos, radii, lx, ly, shift, max_gap, 0.0)
+    dx, dy, r, _k = pair_separations(pos, pairs, lx, ly, shift)
     # find_pairs uses "<" on the cutoff already; recheck exactly with the reduced gap
     s = radii[pairs[:, 0]] + radii[pairs[:, 1]]
     keep = 2.0 * (r - s) / s < max_gap

@@ -3,7 +3,7 @@ and ``python -m fcn_gnn.predict``.
 
 Model folder contract (format version 1)
 ----------------------------------------
-A model folder holds two files:
+A model folder holds three files:
 
 ``model.json``
     ``{"format": "fcn_gnn.model", "format_version": 1, "model_class": "fcn_gnn.model.DeepGCN",
@@ -19,11 +19,20 @@ A model folder holds two files:
     the model's ``state_dict`` written with ``torch.save`` (atomically: temporary name, then
     rename).  It includes the input-standardisation buffers (``node_mean``, ``node_std``,
     ``edge_mean``, ``edge_std``) fitted on the training graphs.
+``checksums.json``
+    ``{"format": "fcn_gnn.model.checksums", "format_version": 1, "files": {"model.json":
+    {"sha256": ..., "bytes": ...}, "weights.pt": {...}}}``: the SHA-256 of every file the
+    loader reads, written last (:func:`write_checksums`), so the configuration is covered as
+    well as the weights (an edited ``graph_kwargs.max_gap`` changes predictions).
 
-:meth:`FCNPredictor.load` checks the format and version, the SHA-256 of ``weights.pt``
-against ``model.json`` and reads the weights with ``torch.load(..., weights_only=True)`` (no
-unpickling of arbitrary objects); every problem raises :class:`ModelFolderError` naming the
-file.
+:meth:`FCNPredictor.load` checks the format and version, every checksum of
+``checksums.json`` and the SHA-256 of ``weights.pt`` recorded in ``model.json``, that the
+weights are finite, and reads them with ``torch.load(..., weights_only=True)`` (no unpickling
+of arbitrary objects); every problem raises :class:`ModelFolderError` naming the file.  A
+folder without ``checksums.json`` (written before they were recorded) is refused with the
+command that records them (``scripts/stamp_model_folders.py``: it checks the weights against
+``model.json`` and leaves both files unchanged).  Predictions whose logits are not finite
+(damaged or diverged weights) raise instead of returning labels.
 
 Positions file of the command line
 ----------------------------------
@@ -34,7 +43,13 @@ default 0).  Several configurations of the same N may be stacked: ``positions`` 
 ``radii`` (N,) or (F, N), ``box`` (2,) or (F, 2), ``shift`` scalar or (F,).  It writes
 ``labels`` (bool, (N,) or (F, N): particle has at least one frictional contact) and
 ``probabilities`` (float32, same shape) to ``--out`` (``.npz`` or ``.h5``; default: the input
-name with ``.fcn.npz``).
+name with ``.fcn.npz``); an ``--out`` that is one of the input files (after resolving links and
+relative paths) is refused.  Positions may lie in any periodic image (box-centred coordinates
+included): they are wrapped into the box under Lees-Edwards before the graph is built.  The
+file is checked before anything is computed: at least one particle, finite positions, radii
+> 0, a finite box at least twice the graph cut-off ``2 a_max (1 + max_gap/2)`` in x and y, a
+finite shift; a file that is not what its suffix says (a CSV renamed ``.npz``, a ``.npy``) is
+named as what it is.
 """
 
 from __future__ import annotations
@@ -50,13 +65,17 @@ import numpy as np
 
 from fcn_env.fileio import atomic_write, sha256_file
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "GRAPH_DEFAULTS", "FCNPredictor", "ModelFolderError",
-           "build_inputs", "load_positions", "main", "save_model", "sha256_file"]
+__all__ = ["CHECKSUMS", "FORMAT", "FORMAT_VERSION", "GRAPH_DEFAULTS", "FCNPredictor",
+           "ModelFolderError", "build_inputs", "check_model_json", "load_positions", "main",
+           "save_model", "sha256_file", "verify_checksums", "write_checksums"]
 
 FORMAT = "fcn_gnn.model"
 FORMAT_VERSION = 1
 MODEL_JSON = "model.json"
 WEIGHTS = "weights.pt"
+#: the folder's checksum file (covers model.json and the weights)
+CHECKSUMS = "checksums.json"
+CHECKSUMS_FORMAT = "fcn_gnn.model.checksums"
 MODEL_CLASS = "fcn_gnn.model.DeepGCN"
 #: graph-building keys of a model folder and their defaults (those of ``frame_to_data``)
 GRAPH_DEFAULTS = {"node_features": "radius", "edge_features": "paper", "max_gap": 0.5,
@@ -117,7 +136,11 @@ def build_inputs(positions, radii, box, shift=0.0, *, node_features="radius",
                  edge_features="paper", max_gap=0.5, extra_edge_features=(),
                  overlap_scale=1e-3):
     """``(x, edge_index, edge_attr)`` tensors of one configuration, built exactly as
-    :func:`fcn_gnn.dataset.frame_to_data` builds the training graphs (without noise)."""
+    :func:`fcn_gnn.dataset.frame_to_data` builds the training graphs (without noise).
+
+    ``positions`` (N >= 1, 2) may lie in any periodic image: :func:`fcn_env.graph.build_features`
+    wraps them into the box under Lees-Edwards.  ValueError names the problem for 0 particles,
+    NaN/inf positions or shift, and a box shorter than twice the graph cut-off."""
     import torch
 
     from fcn_env.graph import EXTRA_EDGE_FEATURES, build_features
@@ -125,6 +148,10 @@ def build_inputs(positions, radii, box, shift=0.0, *, node_features="radius",
     for name in extra_edge_features:
         if name not in EXTRA_EDGE_FEATURES:
             raise ModelFolderError(f"extra_edge_features entry {name!r} is not supported")
+    shape = np.shape(positions)
+    if len(shape) == 2 and shape[0] == 0:
+        raise ValueError(f"positions hold 0 particles (shape {shape}): a configuration needs "
+                         "at least one particle")
     g, _ = build_features(np.asarray(positions, dtype=np.float64),
                           np.asarray(radii, dtype=np.float64), np.asarray(box, dtype=np.float64),
                           float(shift), max_gap=float(max_gap), node_features=node_features,
@@ -174,8 +201,12 @@ def save_model(model_dir, model, *, graph_kwargs: dict, meta: dict) -> Path:
     except (TypeError, ValueError) as e:
         raise TypeError(f"save_model: meta and the model's hparams must be JSON-serialisable "
                         f"({e})") from e
-    model_dir.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+    bad = _non_finite_tensor(state)
+    if bad:
+        raise ModelFolderError(f"save_model: the model's weights hold NaN/inf ({bad}): did "
+                               f"training diverge? nothing written to {model_dir}")
+    model_dir.mkdir(parents=True, exist_ok=True)
     wpath = model_dir / WEIGHTS
     _atomic_write_bytes(wpath, lambda f: torch.save(state, f))
     try:
@@ -192,7 +223,85 @@ def save_model(model_dir, model, *, graph_kwargs: dict, meta: dict) -> Path:
                timespec="seconds")}
     text = json.dumps(doc, indent=2) + "\n"
     _atomic_write_bytes(model_dir / MODEL_JSON, lambda f: f.write(text.encode()))
+    write_checksums(model_dir)
     return model_dir
+
+
+def _non_finite_tensor(state: dict) -> str:
+    """``"<name>: k of n values"`` of the first floating tensor of ``state`` holding NaN/inf,
+    or ``""``."""
+    import torch
+
+    for name, t in state.items():
+        if torch.is_tensor(t) and t.is_floating_point():
+            bad = int((~torch.isfinite(t)).sum())
+            if bad:
+                return f"tensor {name!r}: {bad} of {t.numel()} values"
+    return ""
+
+
+def write_checksums(model_dir) -> Path:
+    """Record the SHA-256 and size of ``model.json`` and of the weights file it names in
+    ``model_dir/checksums.json`` (atomically); returns that path.
+
+    :func:`save_model` calls it last.  Call it by hand only for a folder known to be unchanged
+    since it was written (``scripts/stamp_model_folders.py`` does, for folders written before
+    the checksums were recorded, after checking the weights against ``model.json``).
+    """
+    model_dir = Path(model_dir)
+    doc = _read_model_json(model_dir)
+    files = {}
+    for name in (MODEL_JSON, doc["weights"]["file"]):
+        path = model_dir / name
+        if not path.is_file():
+            raise ModelFolderError(f"{path}: missing (named by {model_dir / MODEL_JSON})")
+        files[name] = {"sha256": sha256_file(path), "bytes": path.stat().st_size}
+    text = json.dumps({"format": CHECKSUMS_FORMAT, "format_version": 1, "files": files},
+                      indent=2) + "\n"
+    out = model_dir / CHECKSUMS
+    _atomic_write_bytes(out, lambda f: f.write(text.encode()))
+    return out
+
+
+def verify_checksums(model_dir, doc: dict | None = None) -> None:
+    """Check every file recorded in ``model_dir/checksums.json`` against its SHA-256; the
+    record must cover ``model.json`` and the weights file it names.  Raises
+    :class:`ModelFolderError` naming the file (missing, edited, corrupt or replaced)."""
+    model_dir = Path(model_dir)
+    doc = _read_model_json(model_dir) if doc is None else doc
+    cpath = model_dir / CHECKSUMS
+    if not cpath.is_file():
+        raise ModelFolderError(
+            f"{cpath}: missing, so {MODEL_JSON} and {doc['weights']['file']} are not covered by "
+            f"checksums (a folder written before fcn_gnn recorded them, or copied without it); "
+            f"if the folder is unchanged since it was written, record them with: python "
+            f"scripts/stamp_model_folders.py {model_dir}")
+    try:
+        rec = json.loads(cpath.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ModelFolderError(f"{cpath}: not valid JSON ({e})") from e
+    files = rec.get("files") if isinstance(rec, dict) else None
+    if not isinstance(rec, dict) or rec.get("format") != CHECKSUMS_FORMAT \
+            or rec.get("format_version") != 1 or not isinstance(files, dict):
+        raise ModelFolderError(f"{cpath}: not a checksum record (expected format "
+                               f"{CHECKSUMS_FORMAT!r}, format_version 1, a 'files' dict)")
+    for name in (MODEL_JSON, doc["weights"]["file"]):
+        if name not in files:
+            raise ModelFolderError(f"{cpath}: does not cover {name} (it lists {sorted(files)})")
+    for name, entry in files.items():
+        if not isinstance(name, str) or Path(name).name != name or not isinstance(entry, dict) \
+                or not isinstance(entry.get("sha256"), str):
+            raise ModelFolderError(f"{cpath}: entry {name!r} must be a file name in the model "
+                                   "folder with a 'sha256' string")
+        path = model_dir / name
+        if not path.is_file():
+            raise ModelFolderError(f"{path}: missing (recorded in {cpath})")
+        digest = sha256_file(path)
+        if digest != entry["sha256"]:
+            raise ModelFolderError(
+                f"{path}: corrupt or replaced (edited since it was saved?): its SHA-256 "
+                f"{digest[:16]}... differs from the {entry['sha256'][:16]}... recorded in "
+                f"{cpath}")
 
 
 # ---------------------------------------------------------------------------- loading
@@ -229,6 +338,24 @@ def _read_model_json(model_dir: Path) -> dict:
     return doc
 
 
+def check_model_json(model_dir) -> dict:
+    """``model.json`` of a model folder, read and checked (format, version, keys), after
+    checking the weights file it names against the SHA-256 it records.  ``checksums.json`` is
+    not consulted (:func:`verify_checksums`); :meth:`FCNPredictor.load` calls both."""
+    model_dir = Path(model_dir)
+    doc = _read_model_json(model_dir)
+    jpath = model_dir / MODEL_JSON
+    wpath = model_dir / doc["weights"]["file"]
+    if not wpath.is_file():
+        raise ModelFolderError(f"{wpath}: missing (named by {jpath})")
+    digest = sha256_file(wpath)
+    if digest != doc["weights"]["sha256"]:
+        raise ModelFolderError(
+            f"{wpath}: corrupt or replaced: its SHA-256 {digest[:16]}... differs from the "
+            f"{doc['weights']['sha256'][:16]}... recorded in {jpath}")
+    return doc
+
+
 class FCNPredictor:
     """A trained DeepGCN with the graph settings it was trained with.
 
@@ -240,13 +367,15 @@ class FCNPredictor:
 
     def __init__(self, model, graph_kwargs: dict, meta: dict | None = None,
                  model_dir=None, device="cpu"):
-        import torch
-
         self.graph_kwargs = _graph_kwargs(dict(graph_kwargs), "FCNPredictor")
         self.meta = dict(meta or {})
         self.model_dir = None if model_dir is None else Path(model_dir)
-        self.device = torch.device(device)
-        self.model = model.to(self.device).eval()
+        self.device = _torch_device(device)
+        try:
+            self.model = model.to(self.device).eval()
+        except (RuntimeError, AssertionError) as e:  # torch raises both for a missing backend
+            raise ValueError(f"device={device!r}: the model cannot be moved there ({e}); use "
+                             "device='cpu'") from e
 
     # -------------------------------------------------------------------- loading
     @classmethod
@@ -257,16 +386,11 @@ class FCNPredictor:
         from fcn_gnn.model import DeepGCN
 
         model_dir = Path(model_dir)
-        doc = _read_model_json(model_dir)
+        device = _torch_device(device)
+        doc = check_model_json(model_dir)
+        verify_checksums(model_dir, doc)
         jpath = model_dir / MODEL_JSON
         wpath = model_dir / doc["weights"]["file"]
-        if not wpath.is_file():
-            raise ModelFolderError(f"{wpath}: missing (named by {jpath})")
-        digest = sha256_file(wpath)
-        if digest != doc["weights"]["sha256"]:
-            raise ModelFolderError(
-                f"{wpath}: corrupt or replaced: its SHA-256 {digest[:16]}... differs from the "
-                f"{doc['weights']['sha256'][:16]}... recorded in {jpath}")
         g = _graph_kwargs(doc["graph_kwargs"], str(jpath))
         try:
             model = DeepGCN(**doc["model_kwargs"])
@@ -283,6 +407,10 @@ class FCNPredictor:
             raise ModelFolderError(f"{wpath}: not a readable weights file ({e})") from e
         if not isinstance(state, dict):
             raise ModelFolderError(f"{wpath}: holds a {type(state).__name__}, not a state_dict")
+        bad = _non_finite_tensor(state)
+        if bad:
+            raise ModelFolderError(f"{wpath}: the weights hold NaN/inf ({bad}); the model "
+                                   "would give no usable probabilities")
         try:
             model.load_state_dict(state, strict=True)
         except RuntimeError as e:
@@ -315,7 +443,18 @@ class FCNPredictor:
         x, ei, ea = self.inputs(positions, radii, box, shift)
         with torch.inference_mode():
             out = self.model(x.to(self.device), ei.to(self.device), ea.to(self.device))
-        return out.double().cpu().numpy()
+        return self._finite(out.double().cpu().numpy(), "this configuration")
+
+    def _finite(self, logits: np.ndarray, what: str) -> np.ndarray:
+        """``logits`` if all are finite; else ModelFolderError (no labels from NaN)."""
+        bad = int(np.sum(~np.isfinite(logits)))
+        if bad:
+            where = self.model_dir if self.model_dir is not None else "the model"
+            raise ModelFolderError(
+                f"{where}: the weights give {bad} non-finite logit(s) (NaN/inf) of {logits.size} "
+                f"for {what}: the weights are damaged or their training diverged; no labels "
+                "or probabilities are returned")
+        return logits
 
     def predict_proba(self, positions, radii, box, shift=0.0,
                       symmetrize: bool = False) -> np.ndarray:
@@ -333,7 +472,8 @@ class FCNPredictor:
         graphs must then carry ``pos``, ``radius``, ``box`` and ``shift`` (the dataset's do),
         from which the half-turned graphs are built with this model's graph settings."""
         graphs = list(graphs)
-        out = concat_logits(self.model, graphs, self.device, batch_size)
+        out = [self._finite(lg, f"graph {k}") for k, lg in
+               enumerate(concat_logits(self.model, graphs, self.device, batch_size))]
         if not symmetrize:
             return out
         from types import SimpleNamespace
@@ -346,12 +486,34 @@ class FCNPredictor:
                 g, f"logits_graphs(symmetrize=True): graph {k}"))
             turned.append(SimpleNamespace(x=x, edge_index=ei, edge_attr=ea))
         back = concat_logits(self.model, turned, self.device, batch_size)
-        return [0.5 * (a + b) for a, b in zip(out, back, strict=True)]
+        return [0.5 * (a + self._finite(b, f"half-turned graph {k}"))
+                for k, (a, b) in enumerate(zip(out, back, strict=True))]
 
     def predict_graphs(self, graphs, batch_size: int = 8,
                        symmetrize: bool = False) -> list[np.ndarray]:
         """(N_g,) bool labels of many prebuilt graphs (see :meth:`logits_graphs`)."""
         return [lg > 0.0 for lg in self.logits_graphs(graphs, batch_size, symmetrize)]
+
+
+def _torch_device(device):
+    """``torch.device(device)`` if this machine has it; ValueError naming ``device`` and what
+    is available otherwise (``cuda`` without CUDA, an unknown name, a GPU index too large)."""
+    import torch
+
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as e:
+        raise ValueError(f"device={device!r} is not a torch device ({e}); allowed: 'cpu', "
+                         "'cuda', 'cuda:<index>', ...") from e
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(f"device={device!r}: CUDA is not available on this machine "
+                             f"(torch {torch.__version__}, torch.cuda.is_available() is "
+                             "False); use device 'cpu'")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ValueError(f"device={device!r}: this machine has "
+                             f"{torch.cuda.device_count()} CUDA device(s) (indices from 0)")
+    return dev
 
 
 def concat_graphs(graphs) -> tuple:
@@ -389,37 +551,94 @@ def concat_logits(model, graphs, device, batch_size: int = 8) -> list[np.ndarray
 
 
 # ---------------------------------------------------------------------------- files
-def load_positions(path) -> dict:
-    """Read a positions file (module docstring): dict of float64 arrays ``positions``
-    (F, N, 2), ``radii`` (F, N), ``box`` (F, 2), ``shift`` (F,) and ``stacked`` (whether the
-    file held several configurations)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such positions file")
+_ARRAYS = ("positions", "radii", "box", "shift")
+_ACCEPTED = ("accepted: .npz (numpy.savez) or .h5/.hdf5 (HDF5) holding arrays positions (N, 2) "
+             "or (F, N, 2), radii (N,), box (2,) = (Lx, Ly) and optional shift (e.g. from a CSV: "
+             "numpy.loadtxt, then numpy.savez)")
+
+
+def _what_file_is(path: Path) -> str:
+    """A short description of a file's format from its first bytes (for error messages)."""
+    with open(path, "rb") as f:
+        head = f.read(64)
+    if head.startswith((b"PK\x03\x04", b"PK\x05\x06")):
+        return "a zip archive (.npz)"
+    if head.startswith(b"\x93NUMPY"):
+        return "a single NumPy array (.npy, numpy.save)"
+    if head.startswith(b"\x89HDF\r\n\x1a\n"):
+        return "an HDF5 file"
+    if head[:1] == b"\x80":
+        return "a Python pickle (never read: it could run code)"
+    if not head:
+        return "empty"
+    try:
+        text = head.decode("utf-8")
+    except UnicodeDecodeError:
+        return f"binary data of an unknown format (starts with {head[:8]!r})"
+    if all(c.isprintable() or c in "\r\n\t" for c in text):
+        return f"text (CSV?) starting with {text.splitlines()[0][:40]!r}"
+    return f"data of an unknown format (starts with {head[:8]!r})"
+
+
+def _read_arrays(path: Path) -> dict:
+    """The arrays of ``_ARRAYS`` present in a positions file, as read (no conversion)."""
     suffix = path.suffix.lower()
-    arrays = {}
+    if suffix not in (".npz", ".h5", ".hdf5"):
+        raise ValueError(f"{path}: unsupported suffix {suffix!r} (the file is "
+                         f"{_what_file_is(path)}); {_ACCEPTED}")
+    import h5py
+
+    what = _what_file_is(path)
+    if not (what.startswith("a zip archive") if suffix == ".npz" else h5py.is_hdf5(path)):
+        raise ValueError(f"{path}: not a {suffix} file: it is {what}; {_ACCEPTED}")
     try:
         if suffix == ".npz":
             with np.load(path, allow_pickle=False) as z:
-                arrays = {k: np.asarray(z[k]) for k in ("positions", "radii", "box", "shift")
-                          if k in z.files}
-        elif suffix in (".h5", ".hdf5"):
-            import h5py
-
-            with h5py.File(path, "r") as f:
-                arrays = {k: np.asarray(f[k][()]) for k in ("positions", "radii", "box",
-                                                            "shift") if k in f}
-        else:
-            raise ValueError(f"{path}: unsupported suffix {suffix!r}; allowed: .npz, .h5, .hdf5")
-    except (OSError, ValueError) as e:
-        if isinstance(e, ValueError) and "unsupported suffix" in str(e):
-            raise
+                return {k: _npz_array(z, k, path) for k in _ARRAYS if k in z.files}
+        with h5py.File(path, "r") as f:
+            out = {}
+            for k in _ARRAYS:
+                if k in f:
+                    if not isinstance(f[k], h5py.Dataset):
+                        raise ValueError(f"{path}: {k!r} is an HDF5 {type(f[k]).__name__} "
+                                         f"(group), not a dataset; {_ACCEPTED}")
+                    out[k] = np.asarray(f[k][()])
+            return out
+    except OSError as e:
         raise ValueError(f"{path}: cannot read it as {suffix} ({e})") from e
+
+
+def _npz_array(z, key: str, path: Path) -> np.ndarray:
+    try:
+        return np.asarray(z[key])
+    except ValueError as e:  # object arrays: refused with allow_pickle=False
+        raise ValueError(f"{path}: array {key!r} holds Python objects, which are never "
+                         f"unpickled; save numeric arrays ({_ACCEPTED})") from e
+
+
+def _numeric(path: Path, name: str, arr) -> np.ndarray:
+    arr = np.asarray(arr)
+    if arr.dtype.kind not in "biuf":
+        raise ValueError(f"{path}: {name} must be numeric, got dtype {arr.dtype}")
+    return arr.astype(np.float64)
+
+
+def load_positions(path) -> dict:
+    """Read a positions file (module docstring): dict of float64 arrays ``positions``
+    (F, N, 2), ``radii`` (F, N), ``box`` (F, 2), ``shift`` (F,) and ``stacked`` (whether the
+    file held several configurations).  Positions are returned as stored (any periodic image;
+    the graph builder wraps them).  ValueError names the file and the problem: not the format
+    its suffix says, a group instead of an array, a missing array, a wrong shape, no particle,
+    NaN/inf, radii or box <= 0."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such positions file")
+    arrays = _read_arrays(path)
     for k in ("positions", "radii", "box"):
         if k not in arrays:
             raise ValueError(f"{path}: missing array {k!r} (needs positions (N, 2), radii (N,), "
                              "box (2,), optional shift)")
-    pos = arrays["positions"].astype(np.float64)
+    pos = _numeric(path, "positions", arrays["positions"])
     stacked = pos.ndim == 3
     if pos.ndim == 2:
         pos = pos[None]
@@ -427,9 +646,12 @@ def load_positions(path) -> dict:
         raise ValueError(f"{path}: positions must have shape (N, 2) or (F, N, 2), got "
                          f"{arrays['positions'].shape}")
     nf, n = pos.shape[:2]
+    if nf == 0 or n == 0:
+        raise ValueError(f"{path}: positions of shape {arrays['positions'].shape} hold no "
+                         "particle: a configuration needs at least one")
 
     def per_frame(name, arr, shape):
-        arr = np.asarray(arr, dtype=np.float64)
+        arr = _numeric(path, name, arr)
         if arr.shape == shape:
             return np.broadcast_to(arr, (nf, *shape)).copy()
         if arr.shape == (nf, *shape):
@@ -437,9 +659,38 @@ def load_positions(path) -> dict:
         raise ValueError(f"{path}: {name} must have shape {shape} or {(nf, *shape)}, got "
                          f"{arr.shape}")
 
-    return {"positions": pos, "radii": per_frame("radii", arrays["radii"], (n,)),
-            "box": per_frame("box", arrays["box"], (2,)),
-            "shift": per_frame("shift", arrays.get("shift", 0.0), ()), "stacked": stacked}
+    out = {"positions": pos, "radii": per_frame("radii", arrays["radii"], (n,)),
+           "box": per_frame("box", arrays["box"], (2,)),
+           "shift": per_frame("shift", arrays.get("shift", 0.0), ()), "stacked": stacked}
+    _check_values(path, out)
+    return out
+
+
+def _check_values(path: Path, d: dict) -> None:
+    for name, allowed, ok in (
+            ("positions", "finite", np.isfinite(d["positions"])),
+            ("radii", "finite and > 0", np.isfinite(d["radii"]) & (d["radii"] > 0)),
+            ("box", "finite and > 0", np.isfinite(d["box"]) & (d["box"] > 0)),
+            ("shift", "finite", np.isfinite(d["shift"]))):
+        if not np.all(ok):
+            first = np.argwhere(~ok)[0]
+            raise ValueError(f"{path}: {name} must be {allowed}: {int(np.sum(~ok))} bad "
+                             f"value(s), first {float(d[name][tuple(first)])!r} at index "
+                             f"{tuple(int(i) for i in first)}")
+
+
+def _refuse_overwriting_inputs(out: Path, inputs) -> None:
+    """ValueError if ``out`` is (after resolving links and relative paths, or as the same
+    file on disk) one of ``inputs``."""
+    target = out.resolve()
+    for p in inputs:
+        p = Path(p)
+        same = target == p.resolve()
+        if not same and out.exists() and p.exists():
+            same = os.path.samefile(out, p)
+        if same:
+            raise ValueError(f"--out {out}: is the input file {p}; writing the labels there "
+                             "would overwrite it: choose another output name")
 
 
 def _write_output(path: Path, labels, probs, model_dir) -> None:
@@ -482,13 +733,20 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     inp = Path(args.positions_file)
     out = Path(args.out) if args.out else inp.with_name(inp.stem + ".fcn.npz")
+    mdir = Path(args.model_dir)
     try:
-        pred = FCNPredictor.load(args.model_dir, device=args.device)
+        _refuse_overwriting_inputs(out, [inp, mdir / MODEL_JSON, mdir / WEIGHTS,
+                                         mdir / CHECKSUMS])
+        pred = FCNPredictor.load(mdir, device=args.device)
         data = load_positions(inp)
         probs, labels = [], []
         for k in range(len(data["positions"])):
-            lg = pred.logits(data["positions"][k], data["radii"][k], data["box"][k],
-                             float(data["shift"][k]), symmetrize=args.symmetrize)
+            try:
+                lg = pred.logits(data["positions"][k], data["radii"][k], data["box"][k],
+                                 float(data["shift"][k]), symmetrize=args.symmetrize)
+            except ValueError as e:
+                where = f", configuration {k}" if data["stacked"] else ""
+                raise ValueError(f"{inp}{where}: {e}") from e
             probs.append((1.0 / (1.0 + np.exp(-lg))).astype(np.float32))
             labels.append(lg > 0.0)
         probs_a, labels_a = np.stack(probs), np.stack(labels)

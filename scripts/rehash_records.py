@@ -103,9 +103,11 @@ def main(argv=None) -> int:
         meta["config_hash"] = new
         restamped.append(mdir / "model.json")
         if not a.dry_run:
+            from fcn_gnn.predict import write_checksums
             from fcn_gnn.report import atomic_text
 
             atomic_text(mdir / "model.json", json.dumps(doc, indent=2) + "\n")
+            write_checksums(mdir)  # the folder's checksums.json covers model.json
             sha_map[before] = sha256_file(mdir / "model.json")
     # every record that names a changed model.json by checksum
     if sha_map:

@@ -194,3 +194,125 @@ def test_half_turn_pair_across_the_boundary():
     pos, radii, box = _crossing_config(shift)
     turned = half_turn(pos, box, shift)
     assert (0, 1) in _as_set(pairs_reference(turned, radii, box, shift, 0.5)[0])
+
+
+# ---------------------------------------------------------------- positions in any image
+#: offsets of the whole configuration, in units of the box: +-L/2 and +-L in x and in y
+IMAGE_OFFSETS = [(0.5, 0.0), (-0.5, 0.0), (0.0, 0.5), (0.0, -0.5), (1.0, 0.0), (-1.0, 0.0),
+                 (0.0, 1.0), (0.0, -1.0), (-0.5, 0.5)]
+
+
+def _lattice_images(pos, box, shift, rng, k_max=2):
+    """Each particle moved by its own Lees-Edwards lattice vector
+    (kx Lx + ky shift, ky Ly), |kx|, |ky| <= k_max: the same configuration."""
+    k = rng.integers(-k_max, k_max + 1, size=(len(pos), 2))
+    return pos + np.stack([k[:, 0] * box[0] + k[:, 1] * shift, k[:, 1] * box[1]], axis=1)
+
+
+def _assert_same_pairs(got, ref, atol=1e-9):
+    pairs, dx, dy, r = got
+    np.testing.assert_array_equal(pairs, ref[0])
+    np.testing.assert_allclose(dx, ref[1], atol=atol)
+    np.testing.assert_allclose(dy, ref[2], atol=atol)
+    np.testing.assert_allclose(r, ref[3], atol=atol)
+
+
+@pytest.mark.parametrize("offset", IMAGE_OFFSETS)
+def test_pairs_within_positions_outside_the_box_match_brute_force(offset):
+    """Box-centred coordinates (a configuration shifted by half a box) or any other image lose
+    no pair: ``pairs_within`` of the shifted positions equals the brute-force search of the
+    positions in the box (a nonzero Lees-Edwards shift)."""
+    from fcn_env.neighbors import pairs_within
+
+    pos, radii, box, shift = _random_config(n=120, phi=0.75, seed=11, shift_frac=0.37)
+    ref = pairs_reference(pos, radii, box, shift, 0.5)
+    assert len(ref[0]) > 100
+    moved = pos + np.asarray(offset) * np.asarray(box)
+    _assert_same_pairs(pairs_within(moved, radii, box, shift, 0.5), ref)
+    # every particle in its own periodic image (up to two boxes away), same configuration
+    scattered = _lattice_images(pos, box, shift, np.random.default_rng(hash(offset) % 2**32))
+    _assert_same_pairs(pairs_within(scattered, radii, box, shift, 0.5), ref)
+    # the brute force itself does not depend on the image (it tries every one)
+    _assert_same_pairs(pairs_reference(scattered, radii, box, shift, 0.5), ref)
+
+
+@pytest.mark.parametrize("offset", [(0.5, 0.5), (-1.0, 1.0)])
+def test_build_graph_of_positions_outside_the_box_is_the_wrapped_graph(offset):
+    from fcn_env.graph import build_features
+
+    pos, radii, box, shift = _random_config(n=80, phi=0.72, seed=12, shift_frac=0.61)
+    moved = pos + np.asarray(offset) * np.asarray(box)
+    kw = dict(edge_features="paper+gap", node_features="radius+coordination")
+    # a translation keeps every pair and separation: the graph of the positions in the box
+    g_in = build_graph(pos, radii, box, shift, **kw)
+    g_moved = build_graph(moved, radii, box, shift, **kw)
+    np.testing.assert_array_equal(g_moved.edge_links, g_in.edge_links)
+    np.testing.assert_allclose(g_moved.edges, g_in.edges, atol=1e-5)
+    np.testing.assert_array_equal(g_moved.nodes, g_in.nodes)
+    # and exactly the graph of the wrapped positions
+    from fcn_env.geometry import wrapped_positions
+
+    wrapped = wrapped_positions(moved, box, shift)
+    assert np.all((wrapped >= 0) & (wrapped < np.asarray(box)))
+    for a, b in zip(g_moved, build_graph(wrapped, radii, box, shift, **kw), strict=True):
+        np.testing.assert_array_equal(a, b)
+    (gm, om), (gw, ow) = (build_features(p, radii, box, shift, extra_edge_features=("overlap",))
+                          for p in (moved, wrapped))
+    np.testing.assert_array_equal(gm.edges, gw.edges)
+    np.testing.assert_array_equal(om, ow)
+
+
+def test_wrap_keeps_positions_in_the_box_and_shifts_x_across_y():
+    """Wrapping leaves positions in the box unchanged (bit for bit, the largest float below L
+    included), brings every other image into [0, L), and a point within round-off below the
+    box stays where it is (on the lower edge), not moved by the shift in x."""
+    from fcn_env.geometry import wrap_positions
+
+    lx, ly, shift = 10.0, 8.0, 3.25
+
+    def wrap(p):
+        p = np.array(p, dtype=np.float64)
+        wrap_positions(p, lx, ly, shift)
+        return p
+
+    inside = np.array([[0.0, 0.0], [np.nextafter(lx, 0), np.nextafter(ly, 0)], [4.0, 2.5]])
+    np.testing.assert_array_equal(wrap(inside), inside)
+    w = wrap([[4.0, 2.5 + ly], [4.0, 2.5 - 3 * ly], [4.0 - 7 * lx, 2.5], [1.0, -5e-324],
+              [-5e-324, 1.0]])
+    np.testing.assert_allclose(w[:3], [[4.0 - shift, 2.5], [(4.0 + 3 * shift) % lx, 2.5],
+                                       [4.0, 2.5]], atol=1e-12)
+    assert np.all((w >= 0) & (w < [lx, ly]))
+    # (1, -tiny) is within round-off of (1, 0) on the lower edge (its image at the top,
+    # (1 + shift, ly - tiny), rounds onto ly): not (1 + shift, 0), a shift away
+    np.testing.assert_array_equal(w[3], [1.0, 0.0])
+    np.testing.assert_array_equal(w[4], [0.0, 1.0])
+    np.testing.assert_array_equal(wrap(w), w)  # idempotent
+    from fcn_env.geometry import wrapped_positions  # the copying form, same numbers
+
+    np.testing.assert_array_equal(wrapped_positions(inside, (lx, ly), shift), inside)
+
+
+def test_non_finite_positions_or_shift_and_small_boxes_are_refused():
+    from fcn_env.neighbors import pairs_within
+
+    pos, radii, box, shift = _random_config(seed=13)
+    bad = pos.copy()
+    bad[3] = [np.nan, 1.0]
+    for f in (pairs_within, pairs_reference):
+        with pytest.raises(ValueError, match=r"positions contain NaN or inf: 1 of 40 .*"
+                                             r"particle 3"):
+            f(bad, radii, box, shift, 0.5)
+    for s in (np.nan, np.inf, -np.inf):
+        with pytest.raises(ValueError, match=r"shift=(nan|inf|-inf) is invalid: must be a "
+                                             "finite number"):
+            build_graph(pos, radii, box, s)
+        with pytest.raises(ValueError, match="shift="):
+            pairs_within(pos, radii, box, s, 0.5)
+    # the cut-off of max_gap 0.5 with a_max 1.4 is 3.5: a box of 6.9 x 20 is too small
+    with pytest.raises(ValueError, match=r"box 6\.9 x 20 is smaller than twice the graph "
+                                         r"cut-off 2 \* 3\.5 = 7"):
+        build_graph(pos[:2] % 6.9, radii[:2] * 0 + 1.4, (6.9, 20.0), 0.0, max_gap=0.5)
+    with pytest.raises(ValueError, match="smaller than twice the graph cut-off"):
+        pairs_within(pos[:2] % 6.9, radii[:2] * 0 + 1.4, (20.0, 6.9), 0.0, 0.5)
+    g = build_graph(pos[:2] % 7.0, radii[:2] * 0 + 1.4, (7.0, 7.0), 0.0)  # exactly twice: ok
+    assert g.nodes.shape == (2, 1)

@@ -159,12 +159,16 @@ def test_corrupt_weights_give_a_clear_error(tmp_path):
 
     doc["weights"]["sha256"] = hashlib.sha256(b"not a torch file").hexdigest()
     (tmp_path / "m/model.json").write_text(json.dumps(doc))
+    from fcn_gnn.predict import write_checksums
+
+    write_checksums(tmp_path / "m")  # as if saved so: the torch.load step is what fails
     with pytest.raises(ModelFolderError, match=r"weights\.pt: not a readable weights file"):
         FCNPredictor.load(tmp_path / "m")
     # a pickle of an arbitrary object is refused (weights_only=True), not executed
     torch.save({"model": _Evil()}, w)
     doc["weights"]["sha256"] = hashlib.sha256(w.read_bytes()).hexdigest()
     (tmp_path / "m/model.json").write_text(json.dumps(doc))
+    write_checksums(tmp_path / "m")
     with pytest.raises(ModelFolderError, match=r"weights\.pt: not a readable weights file"):
         FCNPredictor.load(tmp_path / "m")
     assert not _Evil.called
@@ -228,3 +232,233 @@ def test_symmetrize_averages_the_half_turned_configuration(tmp_path):
     g.pos = None
     with pytest.raises(ValueError, match="graph 0 has no \\['pos'\\]"):
         pred.logits_graphs([g], symmetrize=True)
+
+
+# ---------------------------------------------------------------- positions in any image
+#: offsets of the whole configuration in units of the box: +-L/2 and +-L in x and y
+_OFFSETS = [(0.5, 0.0), (-0.5, 0.0), (0.0, 0.5), (0.0, -0.5), (1.0, 0.0), (-1.0, 0.0),
+            (0.0, 1.0), (0.0, -1.0)]
+
+
+def _lattice_moved(fr, rng):
+    """The frame's positions with each particle in its own Lees-Edwards periodic image."""
+    k = rng.integers(-2, 3, size=(len(fr.positions), 2))
+    return fr.positions + np.stack([k[:, 0] * fr.box[0] + k[:, 1] * fr.shift,
+                                    k[:, 1] * fr.box[1]], axis=1)
+
+
+def _edge_set(ei):
+    return {tuple(e) for e in ei.T.tolist()}
+
+
+def test_predictor_and_cli_label_positions_outside_the_box(tmp_path):
+    """Box-centred coordinates (shifted by +-L/2) or positions one box away, in x and in y,
+    with a Lees-Edwards shift: the predictor builds the brute-force graph of the configuration
+    and gives the probabilities of the positions in the box; so does the command line."""
+    from fcn_env.graph import pairs_reference
+
+    save_model(tmp_path / "m", _model(), graph_kwargs=GRAPH, meta={})
+    pred = FCNPredictor.load(tmp_path / "m")
+    fr = _frame(seed=4)
+    assert fr.shift != 0
+    want = pred.predict_proba(fr.positions, fr.radii, fr.box, shift=fr.shift)
+    ref = pairs_reference(fr.positions, fr.radii, fr.box, fr.shift, GRAPH["max_gap"])[0]
+    ref_edges = {tuple(p) for p in ref.tolist()} | {tuple(p[::-1]) for p in ref.tolist()}
+    assert len(ref) > 40
+    moved = [fr.positions + np.array(o) * fr.box for o in _OFFSETS]
+    moved.append(_lattice_moved(fr, np.random.default_rng(0)))
+    for pos in moved:
+        _, ei, _ = pred.inputs(pos, fr.radii, fr.box, fr.shift)
+        assert _edge_set(ei) == ref_edges
+        np.testing.assert_allclose(pred.predict_proba(pos, fr.radii, fr.box, shift=fr.shift),
+                                   want, rtol=1e-5, atol=1e-6)
+    np.savez(tmp_path / "moved.npz", positions=np.stack(moved), radii=fr.radii, box=fr.box,
+             shift=fr.shift)
+    assert main([str(tmp_path / "m"), str(tmp_path / "moved.npz"), "--out",
+                 str(tmp_path / "out.npz")]) == 0
+    with np.load(tmp_path / "out.npz") as z:
+        for k in range(len(moved)):
+            np.testing.assert_allclose(z["probabilities"][k], want, rtol=1e-5, atol=1e-6)
+            np.testing.assert_array_equal(z["labels"][k], want > 0.5)
+
+
+# ---------------------------------------------------------------- the folder's checksums
+def test_an_edited_model_json_is_refused(tmp_path):
+    """Every file of the folder is covered: a changed graph_kwargs.max_gap (which changes the
+    predictions) is refused naming model.json; so are a missing or damaged checksums.json."""
+    save_model(tmp_path / "m", _model(), graph_kwargs=GRAPH, meta={})
+    j, c = tmp_path / "m/model.json", tmp_path / "m/checksums.json"
+    doc = json.loads(j.read_text())
+    doc["graph_kwargs"]["max_gap"] = 0.3
+    j.write_text(json.dumps(doc, indent=2) + "\n")
+    with pytest.raises(ModelFolderError, match=r"model\.json: corrupt or replaced \(edited "
+                                               r"since it was saved\?\).*checksums\.json"):
+        FCNPredictor.load(tmp_path / "m")
+    rec = json.loads(c.read_text())
+    del rec["files"]["model.json"]
+    for damage, message in ((lambda: c.write_text(json.dumps(rec)),
+                             r"checksums\.json: does not cover model\.json"),
+                            (lambda: c.write_text("{"), r"checksums\.json: not valid JSON"),
+                            (c.unlink, r"checksums\.json: missing.*"
+                                       r"scripts/stamp_model_folders\.py")):
+        damage()
+        with pytest.raises(ModelFolderError, match=message):
+            FCNPredictor.load(tmp_path / "m")
+
+
+def test_committed_model_folders_carry_checksums_and_load():
+    """Every model folder committed under results/ has a checksums.json covering model.json
+    and its weights, and they match (one folder per study is loaded in full: ~0.1 s each)."""
+    from pathlib import Path
+
+    from fcn_gnn.predict import CHECKSUMS, verify_checksums
+
+    root = Path(__file__).resolve().parents[1] / "results"
+    folders = sorted(p.parent for p in root.rglob("model.json"))
+    assert len(folders) >= 51
+    loaded = {}
+    for d in folders:
+        assert (d / CHECKSUMS).is_file(), d
+        verify_checksums(d)
+        study = d.relative_to(root).parts[0]
+        if study not in loaded:
+            loaded[study] = FCNPredictor.load(d)
+    assert len(loaded) >= 5
+
+
+def test_weights_that_give_nan_raise(tmp_path):
+    """Finite weights that overflow to NaN logits raise instead of labelling every particle
+    False; NaN weights are refused when saved and when loaded."""
+    m = _model()
+    with torch.no_grad():
+        for p in m.parameters():
+            p.mul_(1e30)
+    save_model(tmp_path / "m", m, graph_kwargs=GRAPH, meta={})
+    pred = FCNPredictor.load(tmp_path / "m")
+    fr = _frame()
+    for f in (pred.predict, pred.predict_proba):
+        with pytest.raises(ModelFolderError, match=r"non-finite logit.*NaN/inf.*no labels"):
+            f(fr.positions, fr.radii, fr.box, shift=fr.shift)
+    g = frame_to_data(fr, SimConfig(n_particles=60), **{k: v for k, v in GRAPH.items()
+                                                        if k != "extra_edge_features"},
+                      extra_edge_features=("overlap",))
+    with pytest.raises(ModelFolderError, match=r"non-finite logit.*graph 0"):
+        pred.predict_graphs([g])
+    _positions_file(tmp_path / "conf.npz", [fr])
+    assert main([str(tmp_path / "m"), str(tmp_path / "conf.npz")]) == 2
+    assert not (tmp_path / "conf.fcn.npz").exists()
+    nan = _model()
+    with torch.no_grad():
+        nan.head.bias.fill_(float("nan"))
+    with pytest.raises(ModelFolderError, match=r"weights hold NaN/inf \(tensor 'head\.bias'"):
+        save_model(tmp_path / "n", nan, graph_kwargs=GRAPH, meta={})
+    assert not (tmp_path / "n").exists()
+    # a folder whose weights file holds NaN (checksums recorded as if saved so)
+    import hashlib
+
+    from fcn_gnn.predict import write_checksums
+
+    w = tmp_path / "m/weights.pt"
+    torch.save({k: v.clone() for k, v in nan.state_dict().items()}, w)
+    doc = json.loads((tmp_path / "m/model.json").read_text())
+    doc["weights"]["sha256"] = hashlib.sha256(w.read_bytes()).hexdigest()
+    (tmp_path / "m/model.json").write_text(json.dumps(doc))
+    write_checksums(tmp_path / "m")
+    with pytest.raises(ModelFolderError, match=r"weights\.pt: the weights hold NaN/inf"):
+        FCNPredictor.load(tmp_path / "m")
+
+
+# ---------------------------------------------------------------- command-line input checks
+def test_cli_refuses_to_overwrite_its_input(tmp_path, monkeypatch):
+    save_model(tmp_path / "m", _model(), graph_kwargs=GRAPH, meta={})
+    _positions_file(tmp_path / "x.npz", [_frame()])
+    before = (tmp_path / "x.npz").read_bytes()
+    (tmp_path / "link.npz").symlink_to(tmp_path / "x.npz")
+    monkeypatch.chdir(tmp_path)
+    for out in ("x.npz", str(tmp_path / "x.npz"), "./sub/../x.npz", "link.npz",
+                str(tmp_path / "m/model.json")):
+        (tmp_path / "sub").mkdir(exist_ok=True)
+        assert main([str(tmp_path / "m"), "x.npz", "--out", out]) == 2
+        assert (tmp_path / "x.npz").read_bytes() == before
+    assert main([str(tmp_path / "m"), "link.npz", "--out", "x.npz"]) == 2
+    assert (tmp_path / "x.npz").read_bytes() == before
+    assert FCNPredictor.load(tmp_path / "m") is not None
+    assert main([str(tmp_path / "m"), "x.npz", "--out", "labels.npz"]) == 0
+
+
+@pytest.fixture
+def folder(tmp_path):
+    """``(model folder, predictor, frame)`` of a small saved model."""
+    save_model(tmp_path / "m", _model(), graph_kwargs=GRAPH, meta={})
+    return tmp_path / "m", FCNPredictor.load(tmp_path / "m"), _frame()
+
+
+def test_no_particle_is_refused(folder, tmp_path):
+    _, pred, fr = folder
+    with pytest.raises(ValueError, match=r"0 particles.*at least one particle"):
+        pred.predict(np.zeros((0, 2)), np.zeros(0), fr.box)
+    np.savez(tmp_path / "empty.npz", positions=np.zeros((0, 2)), radii=np.zeros(0), box=fr.box)
+    with pytest.raises(ValueError, match=r"empty\.npz: positions of shape \(0, 2\) hold no "
+                                         "particle"):
+        load_positions(tmp_path / "empty.npz")
+
+
+def test_non_finite_shift_is_refused(folder, tmp_path):
+    _, pred, fr = folder
+    for s in (np.nan, np.inf):
+        with pytest.raises(ValueError, match=r"shift=(nan|inf) is invalid: must be a finite"):
+            pred.predict(fr.positions, fr.radii, fr.box, shift=s)
+    np.savez(tmp_path / "inf.npz", positions=fr.positions, radii=fr.radii, box=fr.box,
+             shift=np.inf)
+    with pytest.raises(ValueError, match=r"inf\.npz: shift must be finite"):
+        load_positions(tmp_path / "inf.npz")
+
+
+def test_box_smaller_than_twice_the_cutoff_is_refused(folder):
+    _, pred, fr = folder
+    # the graph cut-off is 2 * 1.4 * (1 + 0.5/2) = 3.5
+    with pytest.raises(ValueError, match=r"box 6 x 6 is smaller than twice the graph cut-off "
+                                         r"2 \* 3\.5 = 7"):
+        pred.predict(fr.positions[:3] % 6.0, fr.radii[-3:], (6.0, 6.0))
+
+
+def test_h5_positions_group_is_refused(folder, tmp_path):
+    import h5py
+
+    _, _, fr = folder
+    with h5py.File(tmp_path / "g.h5", "w") as f:
+        f.create_group("positions")["xy"] = fr.positions
+        f["radii"], f["box"] = fr.radii, fr.box
+    with pytest.raises(ValueError, match=r"g\.h5: 'positions' is an HDF5 Group \(group\), not "
+                                         "a dataset"):
+        load_positions(tmp_path / "g.h5")
+
+
+@pytest.mark.parametrize("name,what", [
+    ("c.npz", r"not a \.npz file: it is text \(CSV\?\) starting with '"),
+    ("c.h5", r"not a \.h5 file: it is text \(CSV\?\)"),
+    ("c.npy", r"unsupported suffix '\.npy' \(the file is text \(CSV\?\)"),
+    ("a.npz", r"not a \.npz file: it is a single NumPy array")])
+def test_renamed_files_are_named_as_what_they_are(folder, tmp_path, name, what):
+    _, _, fr = folder
+    if name.startswith("c."):
+        np.savetxt(tmp_path / name, fr.positions, delimiter=",")
+    else:
+        np.save(tmp_path / "a.npy", fr.positions)
+        (tmp_path / "a.npy").rename(tmp_path / name)
+    with pytest.raises(ValueError, match=what + r".*accepted: \.npz") as e:
+        load_positions(tmp_path / name)
+    assert "allow_pickle" not in str(e.value)
+
+
+def test_cuda_device_without_cuda_is_a_message(folder, tmp_path, monkeypatch, capsys):
+    mdir, _, fr = folder
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(ValueError, match=r"device='cuda': CUDA is not available"):
+        FCNPredictor.load(mdir, device="cuda")
+    _positions_file(tmp_path / "x.npz", [fr])
+    capsys.readouterr()
+    assert main([str(mdir), str(tmp_path / "x.npz"), "--device", "cuda"]) == 2
+    assert "CUDA is not available" in capsys.readouterr().err
+    with pytest.raises(ValueError, match=r"device='gpu7' is not a torch device"):
+        FCNPredictor.load(mdir, device="gpu7")
