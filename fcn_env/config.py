@@ -204,6 +204,10 @@ class SimConfig:
     #: a step whose largest overlap exceeds this (units of a) aborts with a diagnosis
     max_overlap_abort: float = 0.2
     #: linear solver: "auto" (factor reuse + preconditioned CG), "direct" (factor every step)
+    #: a window that meets the criterion is a candidate arrest, confirmed (``jammed``) only when
+    #: this many further windows meet it too; a window that flows in between makes it a slow
+    #: episode that resumed (fcn_env.arrest; 0: the criterion alone, the rule before 2026-12-17)
+    jam_confirm_windows: int = 3
     solver: str = "auto"
     #: refactor the resistance matrix when preconditioned CG needs more iterations than this
     refactor_iters: int = 5
@@ -294,6 +298,11 @@ class SimConfig:
         if isinstance(self.refactor_iters, bool) or not isinstance(self.refactor_iters, int) \
                 or self.refactor_iters < 1:
             raise _bad("refactor_iters", self.refactor_iters, "must be an integer >= 1")
+        if isinstance(self.jam_confirm_windows, bool) \
+                or not isinstance(self.jam_confirm_windows, int) \
+                or not 0 <= self.jam_confirm_windows <= 1000:
+            raise _bad("jam_confirm_windows", self.jam_confirm_windows,
+                       "must be an integer in [0, 1000] (criterion windows that confirm an arrest)")
         num("solver_rtol", 0.0, 1e-3, lo_open=True, allowed="must lie in (0, 1e-3]")
         self._check_derived()
         if not _GIVEN_BOX.get():

@@ -32,7 +32,8 @@ _SIM_FIELDS = tuple(f.name for f in dataclasses.fields(SimConfig))
 #: "checkpoint"): the packing seed (a checkpoint carries its own state) and knobs of cost only:
 #: the pair-list skin and the linear solver (its results agree to solver_rtol).  Every other
 #: field is physics (or the step rule, or the jamming criterion) and must match.
-CHECKPOINT_FREE_FIELDS = ("seed", "skin", "solver", "refactor_iters", "solver_rtol")
+CHECKPOINT_FREE_FIELDS = ("seed", "skin", "solver", "refactor_iters", "solver_rtol",
+                          "solver_backend")
 _RESET_OPTIONS = ("checkpoint", "adopt_config", "state", "stress", "packing_seed")
 
 
@@ -124,7 +125,8 @@ class ShearSuspensionEnv(gym.Env):
     (1 = the pair is in frictional contact), ``contact_state`` (2m,) int8 aligned with
     ``edge_links`` (0 none, 1 frictionless, 2 sticking, 3 sliding), the simulator's
     ``contact_pairs`` (M, 2), ``contact_states`` (M,), ``normal_forces`` (M,),
-    ``tangential_forces`` (M, 2), ``substeps`` (simulator steps taken), ``jammed``, and
+    ``tangential_forces`` (M, 2), ``substeps`` (simulator steps taken), ``jammed`` (arrest
+    confirmed), ``arrest_state``, ``n_resumed_episodes`` (see Termination), and
     ``step_Z``, ``step_Z_mu``: Z and Z_mu of the step's last simulator step (its contacts at the
     start of that step; the sampler's rheology records hold these), equal to ``Z``, ``Z_mu``
     unless a contact formed or broke in that step (``Z``, ``Z_mu`` observe the end state).
@@ -175,8 +177,12 @@ class ShearSuspensionEnv(gym.Env):
 
     ## Episode End
 
-    * Termination: the sample shear-jams (the simulator reports ``jammed``: the shear rate
-      stays below ``jam_rate * stress`` over ``jam_strain``), if ``terminate_on_jam``.
+    * Termination: the sample shear-arrests, if ``terminate_on_jam``: the simulator reports
+      ``jammed`` when the mean shear rate stayed below ``jam_rate * stress`` over a window of
+      ``jam_strain`` at that rate and over ``jam_confirm_windows`` more windows (fcn_env.arrest).
+      A slow episode that flows again within the confirmation does not terminate the episode
+      (``info["arrest_state"]`` is ``"candidate"`` while it is being confirmed;
+      ``info["n_resumed_episodes"]`` counts the slow episodes that resumed during the step).
     * Truncation: ``max_strain`` reached (if set), or ``max_episode_steps`` through
       ``gymnasium.make`` (a ``TimeLimit`` wrapper).
     * ``step`` after termination or a ``max_strain`` truncation raises
@@ -585,6 +591,10 @@ class ShearSuspensionEnv(gym.Env):
             "tangential_forces": np.array(o.tangential_forces, dtype=np.float64),
             "substeps": int(last.get("steps", 0)),
             "jammed": jammed,
+            # the arrest monitor (fcn_env.arrest): "flowing", "candidate" (a slow window being
+            # confirmed: the episode goes on) or "arrested"; slow episodes that resumed this step
+            "arrest_state": self.sim.arrest.state,
+            "n_resumed_episodes": int(last.get("arrest", {}).get("n_resumed_episodes", 0)),
         }
         info["step_Z"] = float(last.get("step_Z", info["Z"]))
         info["step_Z_mu"] = float(last.get("step_Z_mu", info["Z_mu"]))

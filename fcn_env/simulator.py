@@ -29,6 +29,7 @@ import h5py
 import numpy as np
 
 from fcn_env import hydro, observables
+from fcn_env.arrest import ArrestMonitor
 from fcn_env.config import ConfigError, SimConfig, given_box
 from fcn_env.evaluation import EvaluationError, ForceModel, evaluate
 from fcn_env.fileio import array_checksum, atomic_write
@@ -147,7 +148,8 @@ class Simulator:
         self.use_slide = config.mu_s > 0.0
         self.use_roll = config.mu_r > 0.0
         self.lfdem = config.contact_law == "lfdem"
-        self.jammed = False
+        #: arrest classification of the criterion windows (fcn_env.arrest); ``jammed`` = arrested
+        self.arrest = ArrestMonitor(config.jam_confirm_windows)
         self._jam_t0 = 0.0  # start (time, strain) of the current jamming window
         self._jam_g0 = 0.0
         self.steps = 0
@@ -262,6 +264,23 @@ class Simulator:
         return lees_edwards_shift(strain, self.Lx, self.Ly)
 
     @property
+    def jammed(self) -> bool:
+        """Shear-arrested: a candidate arrest confirmed by ``jam_confirm_windows`` further
+        criterion windows (:attr:`arrest`, fcn_env.arrest)."""
+        return self.arrest.arrested
+
+    @jammed.setter
+    def jammed(self, value: bool) -> None:
+        # forcing the state (tools and tests): arrested at the current strain, or flowing
+        if value and not self.arrest.arrested:
+            self.arrest.state = "arrested"
+            self.arrest.arrest_strain, self.arrest.arrest_time = self.strain, self.time
+        elif not value:
+            self.arrest.state = "flowing"
+            self.arrest.arrest_strain = self.arrest.arrest_time = float("nan")
+            self.arrest.window_strains = []
+
+    @property
     def state(self) -> SimState:
         return SimState(self.pos.copy(), self.angles.copy(), self.radii.copy(), self.box,
                         float(self.strain), float(self.time), self.shift)
@@ -358,14 +377,16 @@ class Simulator:
         self.steps += 1
         self.step_limits[self._limit] = self.step_limits.get(self._limit, 0) + 1
         self.shear_rate = ev.shear_rate
-        # shear jamming: over a window of time long enough to shear by jam_strain at the
-        # threshold rate jam_rate * stress, the mean shear rate stayed below that threshold.
-        # A mean, not the instantaneous rate: contact chatter makes the latter fluctuate.
+        # shear arrest: over a window of time long enough to shear by jam_strain at the
+        # threshold rate jam_rate * stress, the mean shear rate stayed below that threshold
+        # (a mean, not the instantaneous rate: contact chatter makes the latter fluctuate);
+        # the monitor confirms a candidate over the next windows (fcn_env.arrest)
         if cfg.control == "stress":
             rate_c = cfg.jam_rate * self.target_stress
             span = self.time - self._jam_t0
             if span >= cfg.jam_strain / rate_c:
-                self.jammed = bool((self.strain - self._jam_g0) / span < rate_c)
+                dg = self.strain - self._jam_g0
+                self.arrest.close_window(self.strain, self.time, dg, dg / span < rate_c)
                 self._jam_t0, self._jam_g0 = self.time, self.strain
             eta = observables.eta_r(self.target_stress, ev.shear_rate)
         else:
@@ -386,9 +407,15 @@ class Simulator:
     def advance(self, strain=None, time=None, progress=False, stop_on_jam=True, max_steps=None):
         """Advance by a strain increment or a time increment (exactly one of them).
 
-        Returns ``{strain, time, steps, jammed, wall_time, shear_rate, eta_r}``.  Under stress
-        control a shear-jammed sample stops early with ``jammed=True`` (unless stop_on_jam=False);
-        a jammed sample has no steady viscosity, and its ``eta_r`` is NaN (the key stays).
+        Returns ``{strain, time, steps, jammed, wall_time, shear_rate, eta_r, arrest}``.  Under
+        stress control a shear-arrested sample stops early with ``jammed=True`` (unless
+        stop_on_jam=False): a candidate arrest confirmed by ``jam_confirm_windows`` further
+        criterion windows (fcn_env.arrest).  A candidate still being confirmed when the goal is
+        reached carries over to the next call.  ``arrest`` is
+        :meth:`fcn_env.arrest.ArrestMonitor.summary`: ``state`` ("flowing", "candidate",
+        "arrested"), ``strain_at_arrest``, the candidate's window strains, and the slow episodes
+        that resumed during this call (``n_resumed_episodes``, ``resumed_episodes``).  A jammed
+        sample has no steady viscosity, and its ``eta_r`` is NaN (the key stays).
 
         Raises :class:`SimulationError` when :data:`STALL_STEPS` steps in a row leave the strain
         (``strain=``) or the time (``time=``) unchanged (dt = 0, or below the resolution of the
@@ -403,6 +430,7 @@ class Simulator:
             raise ValueError(f"advance(max_steps={max_steps!r}): must be None or an integer >= 1")
         w0 = _time.perf_counter()  # wall clock for the summary
         steps0 = self.steps
+        episodes0 = len(self.arrest.episodes)
         if strain is not None:
             strain = float(strain)
             if not np.isfinite(strain) or strain < 0:
@@ -441,7 +469,8 @@ class Simulator:
         return {"strain": self.strain, "time": self.time, "steps": self.steps - steps0,
                 "jammed": self.jammed, "wall_time": _time.perf_counter() - w0,
                 "shear_rate": self.shear_rate,
-                "eta_r": float("nan") if self.jammed else self.last_eta_r}
+                "eta_r": float("nan") if self.jammed else self.last_eta_r,
+                "arrest": self.arrest.summary(episodes_since=episodes0)}
 
     # ------------------------------------------------------------------ observables
     def rheology(self, clear=False) -> dict:
@@ -515,6 +544,7 @@ class Simulator:
                 "shear_rate": float(self.shear_rate), "steps": int(self.steps),
                 "jammed": bool(self.jammed), "jam_t0": float(self._jam_t0),
                 "jam_g0": float(self._jam_g0), "last_eta_r": float(self.last_eta_r),
+                **self.arrest.state_dict(),
                 "external_force": np.array(self.external_force, dtype=np.float64),
                 "warm_start": self._X0.copy(),
                 "spring_h": float(self._spring_h),
@@ -548,7 +578,10 @@ class Simulator:
                            ("last_eta_r", "last_eta_r")):
             setattr(self, attr, float(st[name]))
         self.steps = int(st["steps"])
-        self.jammed = bool(st["jammed"])
+        try:
+            self.arrest.load_state_dict(st, jammed=bool(st["jammed"]))
+        except (ValueError, TypeError) as e:
+            raise SimulationError(f"simulator.arrest: {e}") from None
         self.external_force = np.array(st["external_force"], dtype=np.float64)
         self.solver.set_pattern(self.pairlist.indptr, self.pairlist.indices)
         self._X0 = np.array(st["warm_start"], dtype=np.float64)
@@ -625,7 +658,9 @@ _CHECKPOINT_NAMES = {
 }
 #: names added to a piece after its format was fixed: read when present (an older checkpoint
 #: lacks them and its checksum covers the rest; load_state_dict supplies the default)
-_OPTIONAL_CHECKPOINT_NAMES = {"simulator": ("spring_h",), "solver": ("backoff", "direct_left")}
+_OPTIONAL_CHECKPOINT_NAMES = {"simulator": ("spring_h", "arrest_state", "arrest_strain",
+                                             "arrest_time", "arrest_windows", "arrest_episodes"),
+                              "solver": ("backoff", "direct_left")}
 
 
 def stored_state(f) -> tuple[dict, list]:
