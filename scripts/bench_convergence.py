@@ -35,6 +35,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -170,7 +171,14 @@ def one_run(scene, integrator, dm, seed, frac, warmup, window, block,
         spring_bound_fraction=tot["n_bound"] / tot["n"] if tot["n"] else 0.0,
         dt_stable=stable, cpu_warmup=acc["cpu_warmup"], cpu_window=acc["cpu_window"],
         cpu_per_strain=acc["cpu_window"] / strain_done if strain_done > 0 else None,
-        kn=cfg.kn_value, date=time.strftime("%Y-%m-%d %H:%M"))
+        kn=cfg.kn_value, date=time.strftime("%Y-%m-%d %H:%M"),
+        # the arrest monitor (fcn_env.arrest): a jammed run is a confirmed arrest; every slow
+        # episode that met the criterion and flowed again is listed
+        jam_confirm_windows=int(sim.config.jam_confirm_windows),
+        arrest_state=sim.arrest.state,
+        strain_at_arrest=sim.arrest.summary()["strain_at_arrest"],
+        arrest_window_strains=list(sim.arrest.window_strains),
+        resumed_episodes=[dataclasses.asdict(e) for e in sim.arrest.episodes])
 
 
 _SUM_KEYS = ("dg", "dt", "dt_ok", "eta_dt", "Z_dg", "Zm_dg", "n_bound", "n")
