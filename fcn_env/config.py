@@ -46,7 +46,10 @@ PHI_MAX = 0.84
 #: simulator behaves as it did before the field existed.  A stored config that lacks such a
 #: field was made with that value (:meth:`SimConfig.from_stored`), and a config holding it
 #: hashes as if the field did not exist (fcn_gnn.sample cache keys).
-LEGACY_VALUES = {"spring_dt_fraction": None, "springs": "explicit", "rolling_springs": "explicit"}
+LEGACY_VALUES = {"spring_dt_fraction": None, "springs": "explicit", "rolling_springs": "explicit",
+                 # "auto" is qdldl below N = 1000 as before, bit for bit; above, CHOLMOD, whose
+                 # results agree with qdldl's to solver_rtol (fcn_env.solver.CHOLMOD_MIN_ORDER)
+                 "solver_backend": "auto"}
 
 #: contact laws of :mod:`fcn_env.contacts`
 CONTACT_LAWS = ("lfdem", "unscaled")
@@ -213,6 +216,9 @@ class SimConfig:
     refactor_iters: int = 5
     #: relative residual of the preconditioned CG solves
     solver_rtol: float = 1e-6
+    #: sparse factorisation: "qdldl", "cholmod" (supernodal, through cvxopt) or "auto" (by N:
+    #: fcn_env.solver.CHOLMOD_MIN_ORDER); cost only, results agree to solver_rtol
+    solver_backend: str = "auto"
 
     # ------------------------------------------------------------------ validation
     def __post_init__(self):
@@ -304,6 +310,9 @@ class SimConfig:
             raise _bad("jam_confirm_windows", self.jam_confirm_windows,
                        "must be an integer in [0, 1000] (criterion windows that confirm an arrest)")
         num("solver_rtol", 0.0, 1e-3, lo_open=True, allowed="must lie in (0, 1e-3]")
+        if self.solver_backend not in ("auto", "qdldl", "cholmod"):
+            raise _bad("solver_backend", self.solver_backend,
+                       "must be 'auto', 'qdldl' or 'cholmod'")
         self._check_derived()
         if not _GIVEN_BOX.get():
             self._check_box()

@@ -162,7 +162,7 @@ class Simulator:
         self._limit = "disp_max"
         self.timings = dict.fromkeys(
             ("neighbors", "contacts", "assembly", "solve", "stress", "integrate"), 0.0)
-        self.solver = ResistanceSolver(config.solver, config.refactor_iters, config.solver_rtol)
+        self.solver = ResistanceSolver.from_config(config)
         self._X0 = np.zeros((2, 3 * self.n))
         self._rheo = {k: [] for k in ("strain", "time", "shear_rate", "eta_r", "Z", "Z_mu")}
         self.model = ForceModel.from_config(config, self.radii, (self.Lx, self.Ly))

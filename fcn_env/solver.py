@@ -11,6 +11,14 @@ iterations, the next matrix is factorised afresh and solved directly.
 
 The result does not depend on the solve path beyond the CG tolerance: the stress-control identity
 is enforced from the velocities actually used, so it holds to round-off either way.
+
+Two factorisation backends (``backend``): ``"qdldl"`` (simplicial LDL^T, the solves in numba) and
+``"cholmod"`` (CHOLMOD's supernodal LL^T through ``cvxopt.cholmod``, BLAS-3 on dense supernodes,
+symbolic analysis once per pattern, its own triangular solves).  The supernodal numeric
+factorisation is ~4x cheaper than qdldl's from N ~ 1600 on (docs/benchmarks.md, "Cost against N");
+at N = 400 the two cost about the same and qdldl's all-numba CG is cheaper per iteration.
+``"auto"`` picks by the matrix order alone (:data:`CHOLMOD_MIN_ORDER`), so a run's solve path is
+a function of its config and N, never of timings.
 """
 
 from __future__ import annotations
@@ -21,6 +29,15 @@ import numpy as np
 import qdldl
 import scipy.sparse as sp
 from numba import njit
+
+#: factorisation backends of :class:`ResistanceSolver`
+BACKENDS = ("auto", "qdldl", "cholmod")
+
+#: ``backend="auto"`` uses CHOLMOD for matrices of at least this order (3 N unknowns), qdldl
+#: below: measured crossover of a step's cost (docs/benchmarks.md, "Cost against N") lies between
+#: N = 400 (qdldl's all-numba CG is cheaper; factorisations cost about the same) and N = 1600
+#: (CHOLMOD's supernodal factorisation ~4x cheaper)
+CHOLMOD_MIN_ORDER = 3 * 1000
 
 
 @njit(cache=True)
@@ -71,6 +88,61 @@ def _ldl_solve2(Lp, Li, Lx, D, perm, B, out, work):
 
 
 @njit(cache=True)
+def _cg_start(B, Q, R, bn, rtol, active):
+    """R = B - Q (Q = A X0); column norms of B into bn; active columns (as in :func:`_pcg2`).
+
+    Returns whether a column is still active.  A column of B that is zero is not active."""
+    n = B.shape[0]
+    for c in range(2):
+        s = 0.0
+        t = 0.0
+        for k in range(n):
+            R[k, c] = B[k, c] - Q[k, c]
+            s += B[k, c] * B[k, c]
+            t += R[k, c] * R[k, c]
+        bn[c] = np.sqrt(s)
+        active[c] = np.sqrt(t) > rtol * bn[c] and bn[c] != 0.0
+    return active[0] or active[1]
+
+
+@njit(cache=True)
+def _cg_direction(R, Z, P, rz, active, first):
+    """P = Z + beta P for each active column (P = Z on the first sweep); rz = <R, Z>."""
+    n = R.shape[0]
+    for c in range(2):
+        if not active[c]:
+            continue
+        s = 0.0
+        for k in range(n):
+            s += R[k, c] * Z[k, c]
+        beta = 0.0 if first else s / rz[c]
+        rz[c] = s
+        for k in range(n):
+            P[k, c] = Z[k, c] + beta * P[k, c]
+
+
+@njit(cache=True)
+def _cg_update(P, Q, X, R, rz, bn, rtol, active):
+    """X += alpha P, R -= alpha Q for each active column; returns whether one is still active."""
+    n = R.shape[0]
+    for c in range(2):
+        if not active[c]:
+            continue
+        pq = 0.0
+        for k in range(n):
+            pq += P[k, c] * Q[k, c]
+        alpha = rz[c] / pq
+        t = 0.0
+        for k in range(n):
+            X[k, c] += alpha * P[k, c]
+            R[k, c] -= alpha * Q[k, c]
+            t += R[k, c] * R[k, c]
+        if np.sqrt(t) <= rtol * bn[c]:
+            active[c] = False
+    return active[0] or active[1]
+
+
+@njit(cache=True)
 def _pcg2(indptr, indices, data, Lp, Li, Lx, D, perm, B, X, rtol, max_iter):
     """Two preconditioned CG solves in lockstep (B, X of shape (n, 2)); X is overwritten.
 
@@ -87,60 +159,193 @@ def _pcg2(indptr, indices, data, Lp, Li, Lx, D, perm, B, X, rtol, max_iter):
     rz = np.zeros(2)
     active = np.zeros(2, dtype=np.bool_)
     _matvec2(indptr, indices, data, X, Q)
+    any_active = _cg_start(B, Q, R, bn, rtol, active)
     for c in range(2):
-        s = 0.0
-        t = 0.0
-        for k in range(n):
-            R[k, c] = B[k, c] - Q[k, c]
-            s += B[k, c] * B[k, c]
-            t += R[k, c] * R[k, c]
-        bn[c] = np.sqrt(s)
-        active[c] = np.sqrt(t) > rtol * bn[c]
         if bn[c] == 0.0:
             X[:, c] = 0.0
-            active[c] = False
-    if not (active[0] or active[1]):
+    if not any_active:
         return 0
     _ldl_solve2(Lp, Li, Lx, D, perm, R, Z, work)
-    for c in range(2):
-        if active[c]:
-            s = 0.0
-            for k in range(n):
-                P[k, c] = Z[k, c]
-                s += R[k, c] * Z[k, c]
-            rz[c] = s
+    _cg_direction(R, Z, P, rz, active, True)
     it = 0
     while it < max_iter:
         it += 1
         _matvec2(indptr, indices, data, P, Q)
-        for c in range(2):
-            if not active[c]:
-                continue
-            pq = 0.0
-            for k in range(n):
-                pq += P[k, c] * Q[k, c]
-            alpha = rz[c] / pq
-            t = 0.0
-            for k in range(n):
-                X[k, c] += alpha * P[k, c]
-                R[k, c] -= alpha * Q[k, c]
-                t += R[k, c] * R[k, c]
-            if np.sqrt(t) <= rtol * bn[c]:
-                active[c] = False
-        if not (active[0] or active[1]):
+        if not _cg_update(P, Q, X, R, rz, bn, rtol, active):
             return it
         _ldl_solve2(Lp, Li, Lx, D, perm, R, Z, work)
-        for c in range(2):
-            if not active[c]:
-                continue
-            s = 0.0
-            for k in range(n):
-                s += R[k, c] * Z[k, c]
-            beta = s / rz[c]
-            rz[c] = s
-            for k in range(n):
-                P[k, c] = Z[k, c] + beta * P[k, c]
+        _cg_direction(R, Z, P, rz, active, False)
     return -1
+
+
+def pcg2(indptr, indices, data, precondition, B, X, rtol, max_iter, R, Z):
+    """Two preconditioned CG solves in lockstep, the preconditioner a Python callable.
+
+    The algorithm of :func:`_pcg2` (same stopping rule, per-column step lengths), for
+    preconditioners outside numba: ``precondition()`` sets ``Z = M^-1 R`` for the arrays ``R``
+    and ``Z`` (n, 2) given here (any memory layout; they may be views of the preconditioner's
+    own buffers).  ``X`` (n, 2) holds the initial guess and is overwritten.  Returns the
+    iteration count, or -1 if a column did not converge within ``max_iter``."""
+    n = B.shape[0]
+    P = np.zeros((n, 2))
+    Q = np.empty((n, 2))
+    bn = np.zeros(2)
+    rz = np.zeros(2)
+    active = np.zeros(2, dtype=np.bool_)
+    _matvec2(indptr, indices, data, X, Q)
+    any_active = _cg_start(B, Q, R, bn, rtol, active)
+    X[:, bn == 0.0] = 0.0
+    if not any_active:
+        return 0
+    precondition()
+    _cg_direction(R, Z, P, rz, active, True)
+    it = 0
+    while it < max_iter:
+        it += 1
+        _matvec2(indptr, indices, data, P, Q)
+        if not _cg_update(P, Q, X, R, rz, bn, rtol, active):
+            return it
+        precondition()
+        _cg_direction(R, Z, P, rz, active, False)
+    return -1
+
+
+class _QdldlFactor:
+    """qdldl's LDL^T (AMD ordering; symbolic analysis kept by ``update``), numba solves."""
+
+    name = "qdldl"
+
+    def __init__(self, indptr, indices):
+        self._qd = None
+        self.arrays = None  # (Lp, Li, Lx, D, perm) of the current factor
+
+    def factorize(self, A):
+        """Numeric factorisation of the csc matrix ``A`` (the pattern's full symmetric matrix)."""
+        if self._qd is None:
+            self._qd = qdldl.Solver(A)
+        else:
+            self._qd.update(A)
+        L, D, perm = self._qd.factors()
+        L = L.tocsc()
+        self.arrays = (np.ascontiguousarray(L.indptr, dtype=np.int64),
+                       np.ascontiguousarray(L.indices, dtype=np.int64),
+                       np.ascontiguousarray(L.data, dtype=np.float64),
+                       np.ascontiguousarray(D, dtype=np.float64),
+                       np.ascontiguousarray(perm, dtype=np.int64))
+
+    @property
+    def nnz(self) -> int:
+        """Nonzeros of the factor L below its diagonal (0 before a factorisation)."""
+        return 0 if self.arrays is None else int(self.arrays[1].shape[0])
+
+    def solve(self, B, X):
+        """X = A^-1 B for B, X of shape (n, 2), C order."""
+        _ldl_solve2(*self.arrays, B, X, np.empty_like(B))
+
+    def pcg(self, indptr, indices, data, B, X, rtol, max_iter):
+        return _pcg2(indptr, indices, data, *self.arrays, B, X, rtol, max_iter)
+
+
+class _CholmodFactor:
+    """CHOLMOD's supernodal LL^T through ``cvxopt.cholmod``: symbolic analysis (AMD, or the
+    fill-reducing permutation ``perm`` given) once per pattern, numeric factorisation per matrix.
+
+    CHOLMOD reads the upper triangle of the pattern's full symmetric matrix; ``cvxopt`` keeps
+    the triangle's values in its own (column-sorted) order, ``self._order`` maps them."""
+
+    name = "cholmod"
+
+    def __init__(self, indptr, indices, perm=None):
+        from cvxopt import matrix, spmatrix
+
+        self._matrix = matrix
+        n = len(indptr) - 1
+        cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
+        self._upper = np.flatnonzero(indices <= cols)
+        k = self._upper.shape[0]
+        # entry t of cvxopt's storage holds upper entry order[t] (ranks are exact in float64)
+        self._M = spmatrix(matrix(np.arange(k, dtype=np.float64)),
+                           matrix(np.ascontiguousarray(indices[self._upper], dtype=np.int64)),
+                           matrix(cols[self._upper]), (n, n))
+        self._order = self._upper[np.asarray(self._M.V).ravel().astype(np.int64)]
+        self._perm = None if perm is None else matrix(np.asarray(perm, dtype=np.int64))
+        self._F = None
+        self.factored = False
+        self._Rm = matrix(0.0, (n, 2))  # the CG path's residual and preconditioned residual,
+        self._Zm = matrix(0.0, (n, 2))  # held by cvxopt; R, Z are numpy views (column order)
+        self.R = np.asarray(self._Rm)
+        self.Z = np.asarray(self._Zm)
+
+    @staticmethod
+    def _options():
+        from cvxopt import cholmod
+
+        cholmod.options["supernodal"] = 2  # LL^T on supernodes (BLAS-3)
+        cholmod.options["postorder"] = True
+        return cholmod
+
+    def _symbolic(self, cholmod):
+        if self._perm is None:
+            return cholmod.symbolic(self._M, uplo="U")
+        return cholmod.symbolic(self._M, p=self._perm, uplo="U")
+
+    def factorize(self, A):
+        """Numeric factorisation of the csc matrix ``A`` on this pattern (its values used).
+
+        Raises numpy.linalg.LinAlgError when the matrix is not positive definite."""
+        cholmod = self._options()
+        self._M.V = self._matrix(np.ascontiguousarray(A.data[self._order]))
+        if self._F is None:
+            self._F = self._symbolic(cholmod)
+        try:
+            cholmod.numeric(self._M, self._F)
+        except ArithmeticError as e:
+            self.factored = False
+            raise np.linalg.LinAlgError(
+                f"resistance matrix not positive definite (CHOLMOD stopped at column {e})"
+            ) from e
+        self.factored = True
+
+    @property
+    def nnz(self) -> int:
+        """Stored entries of L (supernodal storage: diagonal and the supernodes' padding
+        included), 0 before a factorisation.  For benchmarks: it costs a factorisation, made
+        on a copy of the analysis (``cholmod.getfactor`` turns the factor it reads simplicial,
+        which would make later numeric factorisations ~3x slower)."""
+        if not self.factored:
+            return 0
+        cholmod = self._options()
+        F = self._symbolic(cholmod)
+        cholmod.numeric(self._M, F)
+        return int(len(cholmod.getfactor(F).V))
+
+    def solve(self, B, X):
+        """X = A^-1 B for B, X of shape (n, 2)."""
+        from cvxopt import cholmod
+
+        Xm = self._matrix(B)
+        cholmod.solve(self._F, Xm)
+        X[:, :] = np.asarray(Xm)
+
+    def _precondition(self):
+        from cvxopt import cholmod
+
+        self.Z[:, :] = self.R
+        cholmod.solve(self._F, self._Zm)
+
+    def pcg(self, indptr, indices, data, B, X, rtol, max_iter):
+        return pcg2(indptr, indices, data, self._precondition, B, X, rtol, max_iter,
+                    self.R, self.Z)
+
+
+def resolve_backend(backend: str, order: int) -> str:
+    """The backend a solver with ``backend`` uses for a matrix of ``order`` unknowns (3 N):
+    ``"auto"`` is CHOLMOD from :data:`CHOLMOD_MIN_ORDER` on, qdldl below."""
+    if backend not in BACKENDS:
+        raise ValueError(f"solver backend={backend!r}; allowed: {', '.join(map(repr, BACKENDS))}")
+    if backend == "auto":
+        return "cholmod" if order >= CHOLMOD_MIN_ORDER else "qdldl"
+    return backend
 
 
 class ResistanceSolver:
@@ -157,21 +362,28 @@ class ResistanceSolver:
     :attr:`MAX_BACKOFF`) solves after consecutive failures, back to CG after a success.
     Where the stale factor never suffices (stiff springs, whose implicit term changes with
     every step), CG's failed iterations are thus not paid at every step.
+
+    ``backend`` (:data:`BACKENDS`) chooses the factorisation (module docstring); ``perm`` is an
+    optional fill-reducing permutation for the CHOLMOD backend (a callable of the pattern
+    ``(indptr, indices)`` returning it; None: CHOLMOD's AMD).
     """
 
     #: longest run of direct solves after consecutive CG failures
     MAX_BACKOFF = 32
 
-    def __init__(self, mode: str = "auto", refactor_iters: int = 8, rtol: float = 1e-8):
+    def __init__(self, mode: str = "auto", refactor_iters: int = 8, rtol: float = 1e-8,
+                 backend: str = "qdldl", perm=None):
         if mode not in ("auto", "direct"):
             raise ValueError(f"solver mode={mode!r}; allowed: 'auto', 'direct'")
+        resolve_backend(backend, 0)  # validates
         self.mode = mode
         self.refactor_iters = int(refactor_iters)
         self.rtol = float(rtol)
+        self.backend = backend
+        self._perm_fn = perm
         self.indptr = None
         self.indices = None
-        self._qd = None
-        self._factor = None
+        self._fac = None
         self.factor_data = None  # matrix values of the current factor (saved in checkpoints)
         self._refactor_next = False
         self._backoff = 0  # length of the last run of direct solves after a CG failure
@@ -180,20 +392,44 @@ class ResistanceSolver:
         self.n_solve = 0
         self.cg_iters = 0
         self.cg_failures = 0
+        self.n_pattern = 0  # set_pattern calls (new symbolic analyses)
         self.factor_time = 0.0  # CPU seconds spent in factorisations (symbolic + numeric)
+
+    @classmethod
+    def from_config(cls, config) -> ResistanceSolver:
+        """The solver a :class:`fcn_env.config.SimConfig` asks for (``solver``,
+        ``refactor_iters``, ``solver_rtol``, ``solver_backend``)."""
+        return cls(config.solver, config.refactor_iters, config.solver_rtol,
+                   config.solver_backend)
+
+    @property
+    def backend_used(self) -> str | None:
+        """The backend of the current pattern ("qdldl" or "cholmod"; None before a pattern)."""
+        return None if self._fac is None else self._fac.name
+
+    @property
+    def factor_nnz(self) -> int:
+        """Stored nonzeros of the current factor (0 if none)."""
+        return 0 if self._fac is None else self._fac.nnz
 
     def set_pattern(self, indptr, indices):
         self.indptr = np.ascontiguousarray(indptr, dtype=np.int64)
         self.indices = np.ascontiguousarray(indices, dtype=np.int64)
-        self._qd = None
-        self._factor = None
+        name = resolve_backend(self.backend, len(self.indptr) - 1)
+        if name == "cholmod":
+            perm = None if self._perm_fn is None else self._perm_fn(self.indptr, self.indices)
+            self._fac = _CholmodFactor(self.indptr, self.indices, perm)
+        else:
+            self._fac = _QdldlFactor(self.indptr, self.indices)
         self.factor_data = None
         self._refactor_next = False
+        self.n_pattern += 1
 
     def state_dict(self) -> dict:
         """``factor_data`` (matrix values of the current factor, empty if none),
         ``refactor_next`` and the failure back-off (``backoff``, ``direct_left``); with the
-        pattern this restores the solver bit for bit."""
+        pattern this restores the solver bit for bit (the same backend refactors the same
+        values into the same factor)."""
         fd = np.zeros(0) if self.factor_data is None else self.factor_data.copy()
         return {"factor_data": fd, "refactor_next": bool(self._refactor_next),
                 "backoff": int(self._backoff), "direct_left": int(self._direct_left)}
@@ -219,25 +455,15 @@ class ResistanceSolver:
 
     def factorize(self, data):
         t0 = time.thread_time()
-        A = self._csc(data)
-        if self._qd is None:
-            self._qd = qdldl.Solver(A)
-        else:
-            self._qd.update(A)
-        L, D, perm = self._qd.factors()
-        L = L.tocsc()
-        self._factor = (np.ascontiguousarray(L.indptr, dtype=np.int64),
-                        np.ascontiguousarray(L.indices, dtype=np.int64),
-                        np.ascontiguousarray(L.data, dtype=np.float64),
-                        np.ascontiguousarray(D, dtype=np.float64),
-                        np.ascontiguousarray(perm, dtype=np.int64))
+        self._fac.factorize(self._csc(data))
         self.factor_data = np.array(data, copy=True)
         self.n_factor += 1
         self.factor_time += time.thread_time() - t0
 
-    def _direct(self, B, X):
-        Lp, Li, Lx, D, perm = self._factor
-        _ldl_solve2(Lp, Li, Lx, D, perm, B, X, np.empty_like(B))
+    def _factor_and_solve(self, data, Bt, Xt):
+        self.factorize(data)
+        self._fac.solve(Bt, Xt)
+        return np.ascontiguousarray(Xt.T)
 
     def solve(self, data, B, X0=None):
         """Solve R x = b for both rows b of B (2, n); R given by ``data`` on the current pattern.
@@ -247,23 +473,18 @@ class ResistanceSolver:
         Bt = np.ascontiguousarray(np.asarray(B, dtype=np.float64).T)
         Xt = np.zeros_like(Bt) if X0 is None else np.ascontiguousarray(np.asarray(X0).T)
         self.n_solve += 1
-        if (self.mode == "direct" or self._factor is None or self._refactor_next
+        if (self.mode == "direct" or self.factor_data is None or self._refactor_next
                 or self._direct_left > 0):
             self._refactor_next = False
             self._direct_left = max(self._direct_left - 1, 0)
-            self.factorize(data)
-            self._direct(Bt, Xt)
-            return np.ascontiguousarray(Xt.T)
-        Lp, Li, Lx, D, perm = self._factor
-        it = _pcg2(self.indptr, self.indices, data, Lp, Li, Lx, D, perm, Bt, Xt, self.rtol,
-                   3 * self.refactor_iters)
+            return self._factor_and_solve(data, Bt, Xt)
+        it = self._fac.pcg(self.indptr, self.indices, data, Bt, Xt, self.rtol,
+                           3 * self.refactor_iters)
         if it < 0:
             self.cg_failures += 1
             self._backoff = min(max(2 * self._backoff, 1), self.MAX_BACKOFF)
             self._direct_left = self._backoff
-            self.factorize(data)
-            self._direct(Bt, Xt)
-            return np.ascontiguousarray(Xt.T)
+            return self._factor_and_solve(data, Bt, Xt)
         self._backoff = 0
         self.cg_iters += it
         # the stale factor has stopped paying: factor the next matrix afresh

@@ -31,3 +31,4 @@ max_overlap_abort: 0.2
 solver: auto
 refactor_iters: 5
 solver_rtol: 1.0e-06
+solver_backend: auto
