@@ -713,6 +713,14 @@ def _jobs(study, scale, out, cache_dir, overrides=()) -> list:
 
     extra = list(overrides)
     cfg = _cfg(scale, extra)
+    if cfg["data"]["on_corrupt"] != "raise":  # this runner's sampling does not take it
+        from fcn_gnn.study import StudyError
+
+        raise StudyError(
+            f"data.on_corrupt={cfg['data']['on_corrupt']!r} is not taken by python -m "
+            "fcn_gnn.beyond (a corrupt cached file stops it, naming the file): delete that "
+            "file, or sample it again with python -m fcn_gnn.study NAME "
+            "data.on_corrupt=regenerate or python -m fcn_gnn.sample ... on_corrupt=regenerate")
     base = {"study": study, "cache_dir": str(cache_dir), "log_file": str(out / "study.log"),
             "cfg": cfg, "overrides": list(overrides)}
     jobs = []

@@ -39,7 +39,8 @@ def load_run_data(cfg) -> RunData:
     validated :class:`fcn_gnn.schema.TrainConfig`)."""
     d = cfg.data
     train_spec, test_specs = build_conditions(cfg)
-    gkw = dict(graph_kwargs(cfg), noise_seed=int(d.noise_seed), progress=bool(cfg.trainer.progress))
+    gkw = dict(graph_kwargs(cfg), noise_seed=int(d.noise_seed), progress=bool(cfg.trainer.progress),
+               on_corrupt=str(d.on_corrupt))
     cache = Path(d.cache_dir)
     t0 = time.perf_counter()
     try:

@@ -36,22 +36,35 @@ from fcn_env import graph as _graph
 log = logging.getLogger(__name__)
 
 __all__ = [
+    "ON_CORRUPT",
     "ConditionSpec",
     "DatasetConfigError",
     "FCNDataset",
+    "check_on_corrupt",
     "frame_to_data",
     "half_turn_data",
+    "no_graphs_message",
     "half_turned_configuration",
     "split_train_val",
 ]
 
 MODES = ("steady", "transient", "episode")
+#: what ``data.on_corrupt`` allows (:func:`fcn_gnn.sample.ensure_dataset`'s ``on_corrupt``)
+ON_CORRUPT = ("raise", "regenerate")
 #: edge features appended to the graph builder's (:data:`fcn_env.graph.EXTRA_EDGE_FEATURES`)
 EXTRA_EDGE_FEATURES = _graph.EXTRA_EDGE_FEATURES
 
 
 class DatasetConfigError(ValueError):
     """A data configuration value is invalid (names the key, value and what is allowed)."""
+
+
+def check_on_corrupt(value) -> str:
+    """``value`` if ``data.on_corrupt`` allows it, else :class:`DatasetConfigError`."""
+    if value not in ON_CORRUPT:
+        raise DatasetConfigError(
+            f"data.on_corrupt={value!r} is invalid: allowed {list(ON_CORRUPT)}")
+    return str(value)
 
 
 def frame_to_data(frame, config, *, noise_sigma: float = 0.0, rng=None,
@@ -227,11 +240,13 @@ class FCNDataset(torch.utils.data.Dataset):
     @classmethod
     def from_spec(cls, spec: ConditionSpec, cache_dir, *, noise_seed=0, node_features="radius",
                   edge_features="paper", max_gap=0.5, progress=True, extra_edge_features=(),
-                  overlap_scale=1e-3, allow_empty=False) -> FCNDataset:
+                  overlap_scale=1e-3, allow_empty=False, on_corrupt="raise") -> FCNDataset:
         """Graphs of a condition, running the sampler for runs not in the cache.
 
         A run that shear-jams stops early and may hold fewer frames (or none); with
-        ``allow_empty`` a condition without any frame gives an empty dataset.
+        ``allow_empty`` a condition without any frame gives an empty dataset.  ``on_corrupt``
+        (``data.on_corrupt``): what to do with a cached file that fails its checks (raise, or
+        regenerate it: :func:`fcn_gnn.sample.ensure_dataset`).
         """
         from fcn_gnn.sample import ensure_dataset
 
@@ -239,7 +254,8 @@ class FCNDataset(torch.utils.data.Dataset):
         log.info("condition %r: %s runs x %d frames (%s), sampling what is not cached in %s",
                  spec.name, len(spec.seeds), spec.n_frames, spec.mode, cache_dir)
         paths = ensure_dataset(cfg, spec.mode, spec.n_frames, list(spec.seeds),
-                               Path(cache_dir), progress=progress, **dict(spec.mode_kwargs))
+                               Path(cache_dir), progress=progress,
+                               on_corrupt=check_on_corrupt(on_corrupt), **dict(spec.mode_kwargs))
         return cls.from_runs(paths, name=spec.name, spec=spec, noise_sigma=spec.sigmas,
                              noise_seed=noise_seed, node_features=node_features,
                              edge_features=edge_features, max_gap=max_gap,
@@ -293,15 +309,32 @@ def half_turn_data(g: Data, *, node_features: str = "radius", edge_features: str
     return _graph.to_pyg(obs, edge_y=ey.astype(np.float32), pos=pos, overlap=overlap, **keep)
 
 
+#: how the runs of a condition are sampled, by what the condition belongs to
+_SAMPLE_COMMANDS = ("python -m fcn_gnn.studies sample STUDY --only '^NAME$' [--cache-dir DIR] "
+                    "(a study's condition NAME), python -m fcn_gnn.sample sim.phi=... seeds=... "
+                    "(any config); python -m fcn_gnn.train samples its conditions itself")
+
+
+def no_graphs_message(name: str, sample_command: str | None = None) -> str:
+    """The error for condition ``name`` without a single graph: its runs are missing from the
+    cache (or all shear-jammed), and ``sample_command`` (default: the ways to sample) makes
+    them."""
+    return (f"condition {name or '(unnamed)'!r} has no graphs: its run files are not in the "
+            "cache (or every run shear-jammed before its first frame); sample them with "
+            f"{sample_command or _SAMPLE_COMMANDS}")
+
+
 def split_train_val(dataset: FCNDataset, val_fraction: float = 0.2, seed: int = 0,
-                    by: str = "run"):
+                    by: str = "run", *, sample_command: str | None = None):
     """Seeded train/validation split; ``by="run"`` keeps the frames of one start together.
 
     A start is a (run seed, packing seed) pair: in steady mode all frames of a run share it;
     in transient mode every frame may come from its own independent packing.
 
     Returns two lists of graphs.  ``val_fraction`` of the runs (or frames) go to validation,
-    at least one, and at least one stays in training.
+    at least one, and at least one stays in training.  Without any graph the error names the
+    condition (``dataset.name``) and how to sample its runs (``sample_command``, or the
+    general ways: :func:`no_graphs_message`).
     """
     if not 0.0 < float(val_fraction) < 1.0:
         raise DatasetConfigError(
@@ -309,6 +342,10 @@ def split_train_val(dataset: FCNDataset, val_fraction: float = 0.2, seed: int = 
     if by not in ("run", "frame"):
         raise DatasetConfigError(f"data.split_by={by!r} is invalid: allowed ['run', 'frame']")
     graphs = list(dataset)
+    name = getattr(dataset, "name", "")
+    if not graphs:
+        raise DatasetConfigError(no_graphs_message(name, sample_command) + " (nothing to "
+                                 f"split by data.split_by={by!r})")
     if by == "run":  # an independent start = (run seed, packing seed)
         keys = [(int(g.seed.item()), int(g.packing_seed.item())) for g in graphs]
     else:
@@ -317,7 +354,8 @@ def split_train_val(dataset: FCNDataset, val_fraction: float = 0.2, seed: int = 
     if len(groups) < 2:
         raise DatasetConfigError(
             f"data.split_by={by!r} needs at least 2 {by}s to split, got {len(groups)} "
-            f"(add seeds or use data.split_by=frame)")
+            f"({len(graphs)} graphs{f' of condition {name!r}' if name else ''}; add seeds or "
+            "use data.split_by=frame)")
     rng = np.random.default_rng(int(seed))
     perm = rng.permutation(len(groups))
     n_val = min(max(1, int(round(val_fraction * len(groups)))), len(groups) - 1)

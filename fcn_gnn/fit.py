@@ -32,12 +32,104 @@ log = logging.getLogger(__name__)
 
 __all__ = ["EarlyStopping", "fit", "run_epoch", "predict_graphs", "seed_everything",
            "pick_device", "atomic_save", "load_checkpoint", "HISTORY_FIELDS",
-           "CHECKPOINT_FORMAT"]
+           "CHECKPOINT_FORMAT", "TrainingDivergedError", "check_trainer"]
 
 #: 2: weights_only-loadable (RNG states as tensors, config as JSON), SHA-256 side file
 CHECKPOINT_FORMAT = 2
 HISTORY_FIELDS = ["epoch", "train_loss", "train_accuracy", "val_loss", "val_accuracy", "lr",
                   "epoch_time_s", "best"]
+
+
+class TrainingDivergedError(TrainConfigError):
+    """The training loss, the validation loss or the weights became non-finite (NaN or inf):
+    the run stops and writes no model (names the epoch and the likely cause)."""
+
+
+# ---------------------------------------------------------------------------- config checks
+#: optimizer arguments checked when present: (lower bound, bound excluded)
+_OPTIMIZER_BOUNDS = {"lr": (0.0, True), "weight_decay": (0.0, False),
+                     "momentum": (0.0, False), "eps": (0.0, True)}
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _finite_at_least(key: str, value, lo: float, strict: bool, nullable: bool = False) -> None:
+    """``value`` must be a finite number >= ``lo`` (> ``lo`` if ``strict``), or null if
+    ``nullable``; else :class:`TrainConfigError` naming ``key``, the value and the range."""
+    if value is None and nullable:
+        return
+    ok = _is_number(value) and math.isfinite(value) and (value > lo if strict else value >= lo)
+    if not ok:
+        raise TrainConfigError(
+            f"{key}={value!r} is invalid: must be {'null or ' if nullable else ''}a finite "
+            f"number {'>' if strict else '>='} {lo:g}")
+
+
+def check_trainer(tcfg) -> None:
+    """Refuse the ``trainer`` values that the loop would take silently or that torch rejects
+    without naming the key: ``checkpoint_every`` (an integer >= 1: epochs between the
+    checkpoints that resume needs), ``min_delta`` (>= 0), ``pos_weight`` (null or > 0),
+    ``max_time_s`` (null or > 0 s), and the optimizer's ``lr`` (> 0), ``weight_decay`` and
+    ``momentum`` (>= 0), ``eps`` (> 0) and ``betas`` (two numbers in [0, 1)) where present.
+    Raises :class:`TrainConfigError` naming the key, the value and what is allowed."""
+    ce = tcfg.checkpoint_every
+    if isinstance(ce, bool) or not isinstance(ce, int) or ce < 1:
+        raise TrainConfigError(
+            f"trainer.checkpoint_every={ce!r} is invalid: must be an integer >= 1 (a checkpoint "
+            "every that many epochs; resuming needs them)")
+    _finite_at_least("trainer.min_delta", tcfg.min_delta, 0.0, False)
+    _finite_at_least("trainer.pos_weight", tcfg.pos_weight, 0.0, True, nullable=True)
+    _finite_at_least("trainer.max_time_s", tcfg.max_time_s, 0.0, True, nullable=True)
+    opt = tcfg.optimizer
+    for k, (lo, strict) in _OPTIMIZER_BOUNDS.items():
+        if k in opt:
+            _finite_at_least(f"trainer.optimizer.{k}", opt[k], lo, strict)
+    if "betas" in opt:
+        b = list(opt["betas"]) if not isinstance(opt["betas"], (str, int, float)) else None
+        if b is None or len(b) != 2 or not all(_is_number(x) and 0.0 <= x < 1.0 for x in b):
+            raise TrainConfigError(f"trainer.optimizer.betas={opt['betas']!r} is invalid: "
+                                   "must be two numbers in [0, 1)")
+
+
+def _non_finite_inputs(graphs, split: str) -> str | None:
+    """Where the first non-finite node feature, edge feature or label of ``graphs`` is."""
+    for i, g in enumerate(graphs):
+        for attr in ("x", "edge_attr", "y"):
+            t = getattr(g, attr, None)
+            if t is not None and t.is_floating_point() and not bool(torch.isfinite(t).all()):
+                return f"graph {i} of the {split} split has non-finite {attr!r}"
+    return None
+
+
+def _divergence_message(epoch, tr_loss, va_loss, model, train_graphs, val_graphs, tcfg) -> str:
+    """The error of a run that diverged at ``epoch``: what became non-finite, and why."""
+    bad_weights = [k for k, v in model.state_dict().items()
+                   if v.is_floating_point() and not bool(torch.isfinite(v).all())]
+    what = [f"{n} loss = {v!r}" for n, v in (("training", tr_loss), ("validation", va_loss))
+            if not math.isfinite(v)]
+    if bad_weights:
+        what.append(f"{len(bad_weights)} weight tensor(s) of the model (the first: "
+                    f"{bad_weights[0]!r})")
+    inputs = _non_finite_inputs(train_graphs, "training") or _non_finite_inputs(
+        val_graphs, "validation")
+    if inputs is not None:
+        cause = f"non-finite inputs ({inputs}): check the data"
+    else:
+        lr = tcfg.optimizer.get("lr", "the optimizer's default")
+        cause = (f"the learning rate is too high (trainer.optimizer.lr={lr!r}; the inputs are "
+                 "finite): lower it, e.g. tenfold")
+    return (f"training diverged at epoch {epoch} (epochs count from 0): not finite: "
+            f"{'; '.join(what)}.  Likely cause: {cause}.  No model is written for this run "
+            "(history.csv holds its epochs)")
+
+
+def _epoch_finite(tr_loss, va_loss, model) -> bool:
+    """Both losses and every floating tensor of the model's state are finite."""
+    return math.isfinite(tr_loss) and math.isfinite(va_loss) and all(
+        bool(torch.isfinite(v).all()) for v in model.state_dict().values()
+        if v.is_floating_point())
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -248,6 +340,7 @@ def fit(model, train_graphs, val_graphs, tcfg, out_dir: Path, seed: int, device,
     from hydra.utils import instantiate
     from tqdm.auto import tqdm
 
+    check_trainer(tcfg)
     out_dir = Path(out_dir)
     ckpt_dir = out_dir / "checkpoints"
     ckpt_dir.mkdir(parents=True, exist_ok=True)
@@ -296,7 +389,7 @@ def fit(model, train_graphs, val_graphs, tcfg, out_dir: Path, seed: int, device,
     t0, c0 = time.perf_counter(), time.process_time()
     bar = tqdm(range(start_epoch, tcfg.max_epochs), desc="train", disable=not tcfg.progress,
                initial=start_epoch, total=tcfg.max_epochs, dynamic_ncols=True)
-    epoch = start_epoch - 1
+    epoch, timed_out = start_epoch - 1, False
     for epoch in bar:
         if stopper.stop:
             break
@@ -323,7 +416,13 @@ def fit(model, train_graphs, val_graphs, tcfg, out_dir: Path, seed: int, device,
             for k in ("train_accuracy", "val_accuracy"):
                 writer.add_scalar(f"accuracy/{k[:-9]}", row[k], epoch)
         bar.set_postfix(loss=f"{tr_loss:.4f}", val_loss=f"{va_loss:.4f}", val_acc=f"{va_acc:.4f}")
-        if tcfg.checkpoint_every and (epoch + 1) % int(tcfg.checkpoint_every) == 0:
+        if not _epoch_finite(tr_loss, va_loss, model):  # no checkpoint of a diverged state
+            bar.close()
+            if writer is not None:
+                writer.close()
+            raise TrainingDivergedError(_divergence_message(
+                epoch, tr_loss, va_loss, model, train_graphs, val_graphs, tcfg))
+        if (epoch + 1) % int(tcfg.checkpoint_every) == 0:
             atomic_save({"format": CHECKPOINT_FORMAT, "model": model.state_dict(),
                          "optimizer": optimizer.state_dict(), "stopper": stopper.state_dict(),
                          "scheduler": None if scheduler is None else scheduler.state_dict(),
@@ -334,7 +433,9 @@ def fit(model, train_graphs, val_graphs, tcfg, out_dir: Path, seed: int, device,
             atomic_save({"format": CHECKPOINT_FORMAT, "model": best_state, "epoch": epoch,
                          "hparams": hparams, "config_json": config_json}, ckpt_dir / "best.pt")
         if tcfg.max_time_s and time.perf_counter() - t0 > float(tcfg.max_time_s):
-            log.warning("trainer.max_time_s=%s reached at epoch %d", tcfg.max_time_s, epoch)
+            log.warning("trainer.max_time_s=%s reached at epoch %d: the result depends on the "
+                        "machine's speed and load", tcfg.max_time_s, epoch)
+            timed_out = True
             break
     bar.close()
     if writer is not None:
@@ -342,6 +443,7 @@ def fit(model, train_graphs, val_graphs, tcfg, out_dir: Path, seed: int, device,
     model.load_state_dict(best_state)
     return {"history": history, "best_epoch": stopper.best_epoch, "best_val_loss": stopper.best,
             "epochs_run": len(history), "stopped_early": bool(stopper.stop),
+            "stopped_by_max_time": timed_out,
             "train_time_s": time.perf_counter() - t0,
             "train_cpu_s": time.process_time() - c0, "last_epoch": epoch,
             "resumed_from_epoch": start_epoch}

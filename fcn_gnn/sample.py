@@ -70,6 +70,7 @@ import hashlib
 import json
 import logging
 import math
+import numbers
 import os
 import time
 import typing
@@ -95,8 +96,9 @@ from fcn_gnn.io import (
     write_run,
 )
 
-__all__ = ["MODES", "SamplingSpec", "ensure_dataset", "frame_from_sim", "run_path",
-           "sample_run", "sampling_key", "start_seed"]
+__all__ = ["MODES", "SamplingSpec", "canonical_mode_kwargs", "canonical_sim", "content_digest",
+           "ensure_dataset", "frame_from_sim", "run_path", "sample_run", "sampling_key",
+           "start_seed"]
 
 log = logging.getLogger(__name__)
 
@@ -239,11 +241,47 @@ def _spec(mode, n_frames, kwargs) -> SamplingSpec:
     return SamplingSpec(mode=mode, n_frames=int(n_frames), **{**_DEFAULTS, **kwargs})
 
 
+def _float_fields(cls) -> frozenset:
+    """Names of the dataclass fields of ``cls`` typed ``float`` or ``float | None``."""
+    hints = typing.get_type_hints(cls)
+    return frozenset(f.name for f in dataclasses.fields(cls)
+                     if hints[f.name] is float or float in typing.get_args(hints[f.name]))
+
+
+#: SimConfig fields and sampling parameters typed float: hashed as floats (canonical_sim)
+_SIM_FLOATS = _float_fields(SimConfig)
+_SPEC_FLOATS = _float_fields(SamplingSpec)
+
+
+def _with_floats(d: dict, names: frozenset) -> dict:
+    """``d`` with the integers (not booleans) of the keys ``names`` as Python floats."""
+    return {k: float(v) if k in names and isinstance(v, numbers.Integral)
+            and not isinstance(v, (bool, np.bool_)) else v for k, v in d.items()}
+
+
+def canonical_sim(sim: dict) -> dict:
+    """``sim`` (SimConfig fields) as the hashes see it: an integer in a field typed float is
+    that float (``stress=10`` hashes as ``stress=10.0``; a float hashes as it always did)."""
+    return _with_floats(sim, _SIM_FLOATS)
+
+
+def canonical_mode_kwargs(mode_kwargs: dict) -> dict:
+    """``mode_kwargs`` (sampling parameters) with the integers of float parameters as floats
+    (``warmup_strain=1`` hashes as ``warmup_strain=1.0``)."""
+    return _with_floats(mode_kwargs, _SPEC_FLOATS)
+
+
+def content_digest(content) -> str:
+    """The 16-hex-digit SHA-256 of ``content`` as sorted-key JSON: the cache key of a dataset
+    (:func:`sampling_key`) and the hash of a study job's config (``fcn_gnn.study``)."""
+    return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
+
+
 def sampling_key(sim_config: SimConfig, mode: str, n_frames: int, **mode_kwargs) -> str:
     """Hex hash identifying a dataset: the config without its seed, the sampling spec, the
-    fcn_env version and the file format version."""
-    return hashlib.sha256(json.dumps(_key_content(sim_config, _spec(mode, n_frames, mode_kwargs)),
-                                     sort_keys=True).encode()).hexdigest()[:16]
+    fcn_env version and the file format version (numbers of float fields as floats:
+    :func:`canonical_sim`)."""
+    return content_digest(_key_content(sim_config, _spec(mode, n_frames, mode_kwargs)))
 
 
 #: SimConfig fields added after dataset format 2 with the value that reproduces the data
@@ -258,7 +296,7 @@ KEY_INERT_FIELDS: dict = {"rolling_springs": lambda c: c["mu_r"] == 0.0}
 
 def _config_content(cfg: SimConfig, keep_seed: bool = False) -> dict:
     """The config as the cache sees it: without fields at their legacy value or inert here."""
-    c = cfg.to_dict()
+    c = canonical_sim(cfg.to_dict())
     if not keep_seed:
         c.pop("seed")
     for name, legacy in KEY_LEGACY_VALUES.items():
@@ -701,7 +739,7 @@ def ensure_dataset(sim_config: SimConfig, mode: str, n_frames: int, seeds, cache
     if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
         raise ValueError(f"seeds={seeds!r} must be a non-empty list of distinct integers >= 0")
     content = _key_content(sim_config, spec)
-    key = hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
+    key = content_digest(content)
     d = Path(cache_dir) / key
     d.mkdir(parents=True, exist_ok=True)
     info = d / "sampling.json"
@@ -724,8 +762,11 @@ def ensure_dataset(sim_config: SimConfig, mode: str, n_frames: int, seeds, cache
                 except DatasetError as e:
                     if on_corrupt == "raise":
                         raise DatasetError(
-                            f"cached run is unusable: {e}. Delete the file or run with "
-                            "on_corrupt='regenerate'") from e
+                            f"cached run is unusable: {e}. Delete the file, or have it moved "
+                            "aside and sampled again: on_corrupt='regenerate' (command lines: "
+                            "python -m fcn_gnn.sample ... on_corrupt=regenerate; python -m "
+                            "fcn_gnn.train or python -m fcn_gnn.study NAME ... "
+                            "data.on_corrupt=regenerate)") from e
                     bad = path.with_name(path.name + ".corrupt")
                     log.warning("%s; moving it to %s and sampling again", e, bad)
                     os.replace(path, bad)

@@ -77,6 +77,9 @@ class DataConfig:
     #: add the half-turn of every training graph (fcn_gnn.dataset.half_turn_data; a symmetry
     #: of simple shear: the labels carry over) to the training split, not to validation
     half_turn_augment: bool = False
+    #: a cached run file that fails its checks: "raise" (stop, naming it) or "regenerate"
+    #: (move it aside to ``*.corrupt`` and sample it again); not part of a job's config hash
+    on_corrupt: str = "raise"
     test_seed_offset: int = 1000
     sim: dict[str, Any] = field(default_factory=dict)
     sampling: SamplingConfig = field(default_factory=SamplingConfig)

@@ -227,7 +227,7 @@ STUDIES = {
 }
 
 
-def _sample_one(cond: Condition, seed: int, cache_dir: str) -> tuple:
+def _sample_one(cond: Condition, seed: int, cache_dir: str, on_corrupt: str = "raise") -> tuple:
     import time
 
     from fcn_gnn.sample import ensure_dataset
@@ -236,14 +236,17 @@ def _sample_one(cond: Condition, seed: int, cache_dir: str) -> tuple:
     samp = dict(cond.sampling)
     mode, n_frames = samp.pop("mode"), samp.pop("n_frames")
     path = ensure_dataset(cond.sim_config(), mode, n_frames, [seed], cache_dir, progress=False,
-                          **samp)[0]
+                          on_corrupt=on_corrupt, **samp)[0]
     return cond.name, seed, str(path), time.process_time() - t0
 
 
-def sample_conditions(conditions, cache_dir, workers: int = 2, log=print) -> list:
+def sample_conditions(conditions, cache_dir, workers: int = 2, log=print,
+                      on_corrupt: str = "raise") -> list:
     """Sample every (condition, seed) not yet in the cache, ``workers`` processes at a time,
     in the order given (so the first conditions finish first).  Returns
-    ``[(condition name, seed, path, CPU seconds)]``; cached runs cost ~0 CPU seconds."""
+    ``[(condition name, seed, path, CPU seconds)]``; cached runs cost ~0 CPU seconds.
+    ``on_corrupt``: a cached file that fails its checks raises, or is sampled again
+    (``"regenerate"``; :func:`fcn_gnn.sample.ensure_dataset`)."""
     from joblib import Parallel, delayed
 
     jobs, seen = [], set()
@@ -255,7 +258,7 @@ def sample_conditions(conditions, cache_dir, workers: int = 2, log=print) -> lis
                 jobs.append((c, s))
     out = []
     gen = Parallel(n_jobs=workers, return_as="generator")(
-        delayed(_sample_one)(c, s, str(cache_dir)) for c, s in jobs)
+        delayed(_sample_one)(c, s, str(cache_dir), on_corrupt) for c, s in jobs)
     for k, res in enumerate(gen, 1):
         out.append(res)
         log(f"[{k}/{len(jobs)}] {res[0]} seed {res[1]}: {res[3]:.0f} CPU-s -> {res[2]}")

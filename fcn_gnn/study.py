@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import hashlib
 import json
 import logging
 import os
@@ -115,9 +114,10 @@ def compose_train_cfg(inputs: str, overrides=(), model: str | None = None):
     return schema.validate(cfg)
 
 
-def _paths(cond: Condition, cache_dir, sample: bool):
+def _paths(cond: Condition, cache_dir, sample: bool, on_corrupt: str = "raise"):
     """Run files of a condition (sampling what is missing when ``sample``), or None when
-    ``sample`` is false and some file is not in the cache."""
+    ``sample`` is false and some file is not in the cache; ``on_corrupt``: ``data.on_corrupt``
+    (:func:`fcn_gnn.sample.ensure_dataset`)."""
     from fcn_gnn.sample import ensure_dataset, run_path
 
     samp = dict(cond.sampling)
@@ -127,7 +127,7 @@ def _paths(cond: Condition, cache_dir, sample: bool):
                               for s in cond.seeds):
         return None
     return ensure_dataset(cfg, mode, n_frames, list(cond.seeds), cache_dir, progress=False,
-                          verify="header", **samp)
+                          verify="header", on_corrupt=on_corrupt, **samp)
 
 
 def _jammed(paths) -> tuple[bool, int, int]:
@@ -159,9 +159,10 @@ def _graphs(cond: Condition, paths, gkw: dict) -> list:
     return graphs
 
 
-#: trainer settings that do not change what a job computes (left out of its config hash)
+#: settings that do not change what a job computes (left out of its config hash)
 _HASH_IGNORED = {"trainer": ("progress", "resume", "tensorboard", "num_threads", "device",
-                             "eval_batch_size"), "<root>": ("output_dir", "plots", "notes")}
+                             "eval_batch_size"), "<root>": ("output_dir", "plots", "notes"),
+                 "data": ("on_corrupt",)}
 
 
 #: keys added after models were committed, by section, with the value that trains as before:
@@ -174,11 +175,27 @@ _HASH_INERT_DEFAULTS = {"trainer": {"scheduler": {}}, "data": {"half_turn_augmen
 _HASH_LOCATIONS = {"data": ("cache_dir",)}
 
 
+def _canonical_data(data) -> None:
+    """In place: the conditions' ``sim`` and ``mode_kwargs`` of a config's ``data`` node with
+    the integers of float fields as floats (:func:`fcn_gnn.sample.canonical_sim`), so that
+    ``data.sim.stress=10`` hashes as ``10.0`` (floats hash as they always did)."""
+    from fcn_gnn.sample import canonical_mode_kwargs, canonical_sim
+
+    if not isinstance(data, dict):
+        return
+    conds = [data, data.get("sampling"), data.get("train"), *(data.get("tests") or [])]
+    for node in (n for n in conds if isinstance(n, dict)):
+        for k, canon in (("sim", canonical_sim), ("mode_kwargs", canonical_mode_kwargs)):
+            if isinstance(node.get(k), dict):
+                node[k] = canon(node[k])
+
+
 def config_hash(cfg: dict, legacy: bool = False) -> str:
     """SHA-256 of a job's trainer config (a plain dict) without :data:`_HASH_IGNORED` and
     :data:`_HASH_LOCATIONS`.  ``legacy=True``: the hash of records made before the locations
     were left out (they hold the cache path of their sitting; :func:`config_hashes`)."""
     c = json.loads(json.dumps(cfg))
+    _canonical_data(c.get("data"))
     if not legacy:
         for section, keys in _HASH_LOCATIONS.items():
             for k in keys:
@@ -186,13 +203,17 @@ def config_hash(cfg: dict, legacy: bool = False) -> str:
                     c[section].pop(k, None)
     for k in _HASH_IGNORED["<root>"]:
         c.pop(k, None)
-    for k in _HASH_IGNORED["trainer"]:
-        c.get("trainer", {}).pop(k, None)
+    for section in ("trainer", "data"):
+        for k in _HASH_IGNORED[section]:
+            if isinstance(c.get(section), dict):
+                c[section].pop(k, None)
     for section, inert in _HASH_INERT_DEFAULTS.items():  # added later: old hashes hold
         for k, v in inert.items():
             if k in c.get(section, {}) and c[section][k] == v:
                 c[section].pop(k)
-    return hashlib.sha256(json.dumps(c, sort_keys=True).encode()).hexdigest()[:16]
+    from fcn_gnn.sample import content_digest
+
+    return content_digest(c)
 
 
 def config_hashes(cfg: dict) -> tuple:
@@ -286,7 +307,7 @@ def _train_job(job: dict) -> dict:
     gkw = graph_kwargs(cfg)
     load_kw = dict(gkw, noise_seed=int(cfg.data.noise_seed))
     c0, w0 = time.process_time(), time.perf_counter()
-    train_paths = _paths(train_c, job["cache_dir"], True)
+    train_paths = _paths(train_c, job["cache_dir"], True, cfg.data.on_corrupt)
     graphs = _graphs(train_c, train_paths, load_kw)
     if len(graphs) < 2:
         t_jam, t_nj, t_n = _jammed(train_paths)
@@ -307,7 +328,7 @@ def _train_job(job: dict) -> dict:
                              cfg.data.split_by)
     test_data = []
     for c in tests:
-        paths = _paths(c, job["cache_dir"], True)
+        paths = _paths(c, job["cache_dir"], True, cfg.data.on_corrupt)
         jammed, n_j, n = _jammed(paths)
         g = _graphs(c, paths, load_kw)
         if not g and not jammed:
@@ -514,6 +535,11 @@ def _run_study(name, results_dir, cache_dir, jobs, threads, sample_workers, inpu
     cfgs = {i: compose_train_cfg(i, ["trainer.tensorboard=false",
                                      f"trainer.progress={str(sys.stderr.isatty()).lower()}",
                                      *overrides], models[i]) for i in inputs}
+    # data.on_corrupt (the same overrides for every input set): what sampling does with a
+    # cached file that fails its checks
+    from fcn_gnn.dataset import check_on_corrupt
+
+    on_corrupt = check_on_corrupt(cfgs[inputs[0]].data.on_corrupt) if inputs else "raise"
     log.info("study %s: %d groups, inputs %s (models %s), cache %s", name, len(grouped), inputs,
              {i: models[i] for i in inputs}, cache_dir)
 
@@ -525,7 +551,8 @@ def _run_study(name, results_dir, cache_dir, jobs, threads, sample_workers, inpu
         from fcn_gnn.studies import sample_conditions
 
         t0 = time.perf_counter()
-        res = sample_conditions(list(needed.values()), cache_dir, sample_workers, log=log.info)
+        res = sample_conditions(list(needed.values()), cache_dir, sample_workers, log=log.info,
+                                on_corrupt=on_corrupt)
         samp = {"cpu_s": float(sum(r[3] for r in res)), "wall_s": time.perf_counter() - t0,
                 "runs": len(res)}
     else:
@@ -690,7 +717,7 @@ def _bench_fit(graphs, inputs_cfg: dict, threads: int, epochs: int) -> float:
     torch.set_num_threads(int(threads))
     cfg = validate(OmegaConf.create(inputs_cfg))
     cfg.trainer.max_epochs, cfg.trainer.patience = int(epochs), 10**6
-    cfg.trainer.checkpoint_every = 0
+    cfg.trainer.checkpoint_every = int(epochs) + 1  # no checkpoint inside the timed run
     tr, va = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,
                              cfg.data.split_by)
     seed_everything(0)

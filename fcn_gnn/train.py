@@ -28,19 +28,30 @@ from omegaconf import DictConfig, OmegaConf
 
 from fcn_gnn import schema
 from fcn_gnn.evaluate import evaluate, evaluate_model, rheology_summary  # noqa: F401
-from fcn_gnn.fit import EarlyStopping, fit, pick_device, predict_graphs, seed_everything  # noqa: F401
+from fcn_gnn.fit import (  # noqa: F401
+    EarlyStopping,
+    TrainingDivergedError,
+    check_trainer,
+    fit,
+    pick_device,
+    predict_graphs,
+    seed_everything,
+)
 from fcn_gnn.schema import TrainConfigError, build_conditions, graph_kwargs  # noqa: F401
 
 log = logging.getLogger(__name__)
 
-__all__ = ["train", "main", "TrainConfigError", "build_conditions", "graph_kwargs",
-           "EarlyStopping", "predict_graphs", "pick_device"]
+__all__ = ["train", "main", "TrainConfigError", "TrainingDivergedError", "build_conditions",
+           "graph_kwargs", "EarlyStopping", "predict_graphs", "pick_device"]
 
 schema.register()
 
 
 def train(cfg: DictConfig) -> dict:
-    """Sample (if needed), train, evaluate and write outputs; returns the metrics dict."""
+    """Sample (if needed), train, evaluate and write outputs; returns the metrics dict.
+
+    A run whose loss or weights become non-finite raises :class:`TrainingDivergedError`
+    (naming the epoch and the likely cause) and writes no metrics and no model folder."""
     from hydra.utils import instantiate
 
     from fcn_gnn import report
@@ -48,6 +59,7 @@ def train(cfg: DictConfig) -> dict:
     from fcn_gnn.datamodule import load_run_data
 
     cfg = schema.validate(cfg)
+    check_trainer(cfg.trainer)  # before any sampling
     if cfg.output_dir is None:
         raise TrainConfigError("output_dir is null (set it, or run through the Hydra entry point)")
     out_dir = Path(cfg.output_dir)

@@ -26,6 +26,7 @@ import argparse
 import json
 import os
 import platform
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -97,28 +98,78 @@ def condition_graphs(cond, cache, max_seeds=None, **graph_kwargs):
     return graphs, seeds
 
 
+def study_sample_command(cond, cache) -> str:
+    """The command that samples the runs of study condition ``cond`` into ``cache``."""
+    return (f"python -m fcn_gnn.studies sample {cond.study} --only '^{cond.name}$' "
+            f"--cache-dir {shlex.quote(str(cache))}")
+
+
+#: format of the --graph-cache file: plain tensors only (``Data.to_dict`` per graph)
+GRAPH_CACHE_FORMAT = 1
+
+
+def save_graph_cache(path, key: str, data: dict) -> None:
+    """Write ``data`` (``{set: {"graphs": [Data], "seeds": [int]}}``) for ``key`` as tensors,
+    numbers and strings only, atomically and with its SHA-256 (:func:`fcn_gnn.fit.atomic_save`):
+    it loads with ``torch.load(weights_only=True)``, so no pickled code can run."""
+    from fcn_gnn.fit import atomic_save
+
+    plain = {name: {"graphs": [dict(g.to_dict()) for g in d["graphs"]],
+                    "seeds": [int(s) for s in d["seeds"]]} for name, d in data.items()}
+    atomic_save({"format": GRAPH_CACHE_FORMAT, "key": key, "data": plain}, Path(path))
+
+
+def load_graph_cache(path, key: str):
+    """The data :func:`save_graph_cache` wrote for ``key``, or None: no file, another key or
+    format, or a file that fails its checksum or does not load with ``weights_only=True`` (a
+    pickle of objects: never unpickled; reported, and the graphs are built again)."""
+    from torch_geometric.data import Data
+
+    from fcn_gnn.fit import load_checkpoint
+    from fcn_gnn.schema import TrainConfigError
+
+    if not Path(path).exists():
+        return None
+    try:
+        d = load_checkpoint(path)
+    except TrainConfigError as e:
+        print(f"--graph-cache {path} is not used: {e}", flush=True)
+        return None
+    if not isinstance(d, dict) or d.get("format") != GRAPH_CACHE_FORMAT or d.get("key") != key:
+        return None
+    return {name: {"graphs": [Data(**g) for g in v["graphs"]], "seeds": list(v["seeds"])}
+            for name, v in d["data"].items()}
+
+
 def load_data(cache, train_name, test_names, graph_cache=None):
     """Graphs of the training condition and of each test set; a test set is a condition
     name, optionally ``NAME:K`` for its first K existing starts (e.g. the phi = 0.80 training
-    condition's starts, packings disjoint from phi = 0.70's, as an extrapolation set)."""
+    condition's starts, packings disjoint from phi = 0.70's, as an extrapolation set).
+    ``graph_cache``: a file keeping the graphs between calls (:func:`save_graph_cache`)."""
     from fcn_gnn.studies import STUDIES
 
     conds = {c.name: c for c in STUDIES["phi_sigma"].conditions()}
     key = json.dumps([train_name, test_names])
-    if graph_cache and Path(graph_cache).exists():
-        d = torch.load(graph_cache, weights_only=False)
-        if d["key"] == key:
-            return d["data"]
+    if graph_cache:
+        cached = load_graph_cache(graph_cache, key)
+        if cached is not None:
+            return cached
     data = {}
     for spec in [train_name, *test_names]:
         name, _, k = spec.partition(":")
         if name not in conds:
             raise SystemExit(f"condition {name!r} is not in the phi_sigma study: {sorted(conds)}")
         graphs, seeds = condition_graphs(conds[name], cache, max_seeds=int(k) if k else None)
+        if not graphs and spec == train_name:
+            from fcn_gnn.dataset import no_graphs_message
+
+            caches = [cache] if isinstance(cache, (str, Path)) else list(cache)
+            raise SystemExit("error: " + no_graphs_message(
+                name, study_sample_command(conds[name], caches[0])))
         data[spec] = {"graphs": graphs, "seeds": seeds}
         print(f"{spec}: {len(graphs)} graphs from seeds {seeds}", flush=True)
     if graph_cache:
-        torch.save({"key": key, "data": data}, graph_cache)
+        save_graph_cache(graph_cache, key, data)
     return data
 
 
@@ -160,6 +211,9 @@ def fit(model, train, val, *, lr=5e-3, batch_size=16, max_epochs=300, patience=1
                 tot += float(loss_fn(model(x, ei, ea), y)) * y.numel()
                 n += y.numel()
         v = tot / n
+        if not np.isfinite(v):  # diverged: stop, naming the epoch (no model is saved)
+            raise SystemExit(f"error: training diverged at epoch {epoch}: validation loss {v!r}"
+                             f" (lr={lr!r} too high, or non-finite inputs)")
         if v < best:
             best, best_epoch, bad = v, epoch, 0
             best_state = {k: t.detach().clone() for k, t in model.state_dict().items()}

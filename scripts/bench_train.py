@@ -226,8 +226,9 @@ def main():
         if c not in CONFIGS:
             raise SystemExit(f"--configs entry {c!r} is unknown; allowed: {list(CONFIGS)}")
     torch.set_num_threads(args.threads)
-    from ablate_model import condition_graphs
+    from ablate_model import condition_graphs, study_sample_command
 
+    from fcn_gnn.dataset import no_graphs_message
     from fcn_gnn.io import read_run
     from fcn_gnn.sample import run_path
     from fcn_gnn.studies import STUDIES
@@ -248,6 +249,12 @@ def main():
             continue
         tr, tr_seeds = condition_graphs(train_c, args.cache, **gkw)
         te, te_seeds = condition_graphs(test_c, args.cache, max_seeds=4, **gkw)
+        for c, g in ((train_c, tr), (test_c, te)):  # the script never samples: say how to
+            if not g:
+                raise SystemExit("error: " + no_graphs_message(
+                    c.name, study_sample_command(c, args.cache[0])) + (
+                    f" (the test condition --test {args.test} has none either)"
+                    if c is test_c and test_spec != args.test else ""))
         graphs_by_inputs[key] = {"train": tr, "test": te, "seeds": (tr_seeds, te_seeds)}
     t_graphs = time.perf_counter() - t0
     s = dict(test_c.sampling)

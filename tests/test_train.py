@@ -242,7 +242,9 @@ def test_early_stopping_stops_and_keeps_best(tmp_path, cache):
     assert es.step(1.0, 0) and not es.step(1.0, 1) and not es.stop
     assert not es.step(1.5, 2) and es.stop and es.best_epoch == 0
     cfg = _tiny_quickstart(tmp_path, cache)
-    cfg.trainer.optimizer.lr = 0.0  # loss never improves after the first epoch
+    # a BCE loss (>= 0; the first epoch's is below 1) cannot fall by min_delta = 10: no new best
+    # (lr = 0 is refused: trainer.optimizer.lr must be > 0)
+    cfg.trainer.min_delta = 10.0
     cfg.trainer.patience = 3
     cfg.trainer.max_epochs = 50
     cfg.plots = False

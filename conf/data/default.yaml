@@ -19,6 +19,9 @@ split_seed: ${seed}
 noise_seed: ${seed}
 # test conditions without explicit seeds use the training seeds + this offset
 test_seed_offset: 1000
+# a cached run file that fails its checks: raise (stop, naming the file) | regenerate (move it
+# aside to *.corrupt and sample it again)
+on_corrupt: raise
 
 # SimConfig fields shared by every condition (a condition's `sim` overrides them)
 sim:

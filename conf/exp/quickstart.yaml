@@ -32,6 +32,9 @@ model:
   standardize: true
 
 trainer:
-  max_epochs: 100
-  max_time_s: 300     # safety cap on a slow or busy machine (best weights are kept)
+  max_epochs: 100     # with early stopping (patience 15): bounded without a wall-clock cap
+  # no trainer.max_time_s: a wall-clock cap stops at another epoch on a slower or busier
+  # machine, so the figures would depend on the load (the same data and seed give the same
+  # metrics on every machine with this thread count; a busy one only takes longer)
+  max_time_s: null
   num_threads: 1      # small graphs: one thread is as fast, and robust on a busy machine
