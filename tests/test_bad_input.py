@@ -95,18 +95,59 @@ def test_checkpoint_corrupt_byte(checkpoint, tmp_path):
         Simulator.load(p)
 
 
-def test_checkpoint_garbage_anywhere_gives_simulation_error(checkpoint, tmp_path):
-    """Overwriting a block of the file (metadata included) never escapes as another error."""
+def _stored_extents(path):
+    """``[(first byte, end byte)]`` of the raw storage of every dataset of an HDF5 file."""
+    out = []
+
+    def visit(_, obj):
+        if not isinstance(obj, h5py.Dataset):
+            return
+        if obj.chunks is None:
+            off = obj.id.get_offset()
+            if off is not None:  # None: compact (inside the object header) or not allocated
+                out.append((off, off + obj.id.get_storage_size()))
+        else:
+            for c in range(obj.id.get_num_chunks()):
+                info = obj.id.get_chunk_info(c)
+                out.append((info.byte_offset, info.byte_offset + info.size))
+
+    with h5py.File(path, "r") as f:
+        f.visititems(visit)
+    return out
+
+
+def test_checkpoint_garbage_anywhere_is_refused_or_harmless(checkpoint, tmp_path):
+    """Garbage (every byte inverted) in 13 blocks of 64 bytes spread over the file, metadata
+    included.  A block that overlaps a stored array is refused with a SimulationError naming
+    the file; any other block is refused too, or lies in space HDF5 left unused (zero bytes
+    in the clean file, in its metadata blocks) and then the file loads to the same state, bit
+    for bit.  (This test once zeroed the blocks instead: 3 of 13 were zeros already, so
+    those files were not damaged at all.)"""
     raw = checkpoint.read_bytes()
+    clean = Simulator.load(checkpoint).state_dict()
+    stored = _stored_extents(checkpoint)
+    refused, harmless, on_data = [], [], 0
     for k, start in enumerate(range(0, len(raw), max(len(raw) // 12, 1))):
+        end = min(start + 64, len(raw))
         bad = bytearray(raw)
-        bad[start:start + 64] = bytes(64)
+        bad[start:end] = bytes(b ^ 0xFF for b in raw[start:end])
         p = tmp_path / f"garbage{k}.h5"
         p.write_bytes(bytes(bad))
+        hits_data = any(lo < end and start < hi for lo, hi in stored)
+        on_data += hits_data
         try:
-            Simulator.load(p)
+            sim = Simulator.load(p)
         except SimulationError as e:
             assert str(p) in str(e)
+            refused.append(k)
+            continue
+        assert not hits_data, f"block {k} (bytes {start}-{end}) damages an array and loads"
+        assert not any(raw[start:end]), f"block {k} loads though HDF5 had written there"
+        np.testing.assert_equal(sim.state_dict(), clean)
+        harmless.append(k)
+    assert len(refused) + len(harmless) == 13 and on_data >= 8
+    # measured: 12 refused (9 blocks on arrays), 1 harmless (11 and 2 with the layout of 845cc14)
+    assert len(refused) >= on_data
 
 
 def _rewrite(p, group, name, value):

@@ -125,17 +125,47 @@ def test_gap_fitted_per_size_class_beats_single_threshold():
     m_pc, m_single = score(per_class, test)["mcc"], score(single, test)["mcc"]
     assert m_pc > 0.97
     assert m_pc > m_single + 0.02
-    # thresholds close to the true ones: (1,1) -> 0.4, (1,1.4) -> 0.576, (1.4,1.4) -> 0.784
-    np.testing.assert_allclose(per_class.thresholds[0.0], [0.4, 0.576, 0.784], atol=0.06)
+    # true thresholds (1,1) -> 0.4, (1,1.4) -> 0.576, (1.4,1.4) -> 0.784; each fitted one in
+    # the interval the training nodes allow
+    _assert_mcc_optimal(per_class.thresholds[0.0], train, [0.4, 0.576, 0.784])
 
 
 def test_gap_fitted_only_sees_training_graphs():
     train = synthetic_graphs(4, seed=8, f0=300.0)  # thresholds 0.3/abar
     test = synthetic_graphs(4, seed=9, f0=900.0)   # thresholds 0.9/abar
     b = GapFitted().fit(train)
-    np.testing.assert_allclose(b.thresholds[0.0], 0.3 / np.array([1.0, 1.2, 1.4]), atol=0.06)
+    _assert_mcc_optimal(b.thresholds[0.0], train, 0.3 / np.array([1.0, 1.2, 1.4]))
     assert score(b, test)["precision"] < 0.95  # it cannot know the test condition's F0
     assert score(GapExact(), test)["accuracy"] == 1.0
+
+
+def _assert_mcc_optimal(thresholds, graphs, truth):
+    """What the fit guarantees: one threshold per size-pair class ((1,1), (1,1.4), (1.4,1.4)),
+    each in the interval [lo, hi) of thresholds that label every training node right (node-level
+    MCC 1), given the true thresholds of the other classes: lo = the largest overlap of that
+    class at a node labelled 0, hi = the smallest at a node labelled 1 by that class alone (the
+    true threshold lies in it too).  The fit tries the midpoints of 256 quantiles of each
+    class's overlaps, so it finds such a threshold when the interval holds one of them (these
+    intervals are 0.0024 to 0.11 a wide, where atol 0.06 let one constant pass all classes)."""
+    truth = np.asarray(truth, dtype=np.float64)
+    node_max, labels = [], []
+    for g in graphs:
+        ei = g.edge_index.numpy()
+        cls = (g.radius.numpy()[ei] > 1.2).sum(0)  # 0, 1 or 2 large disks in the pair
+        m = np.full((g.num_nodes, 3), -np.inf)
+        np.maximum.at(m, (ei[0], cls), g.overlap.numpy().astype(np.float64))
+        node_max.append(m)
+        labels.append(g.y.numpy() > 0.5)
+    m, y = np.concatenate(node_max), np.concatenate(labels)
+    thresholds = np.asarray(thresholds)
+    assert thresholds.shape == (3,), thresholds
+    for c in range(3):
+        other = [d for d in range(3) if d != c]
+        by_others = (m[:, other] > truth[other]).any(1)
+        v = m[:, c]
+        lo, hi = v[~y & np.isfinite(v)].max(), v[y & ~by_others].min()
+        assert lo <= truth[c] < hi  # the synthetic labels follow the rule
+        assert lo <= thresholds[c] < hi, (c, lo, thresholds[c], hi)
 
 
 def test_noise_degrades_exact_rule_and_fitted_keeps_per_level_thresholds():

@@ -9,7 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from noise_stats import assert_isotropic_gaussian
 
+from fcn_env.geometry import min_image_array
 from fcn_gnn import beyond
 from fcn_gnn.beyond_specs import spec
 from fcn_gnn.features import (
@@ -93,11 +95,20 @@ def test_noise_models_load_and_reproduce_their_rows(smoke):
     m = beyond._metrics_node(pred.predict_graphs(graphs), graphs)
     assert m["accuracy"] == pytest.approx(row["accuracy"], abs=1e-12)
     assert m["mcc"] == pytest.approx(row["mcc"], abs=1e-12)
-    # the noisy inputs differ from the clean ones by about sigma
+    # the noisy inputs differ from the clean ones by noise of std sigma in each coordinate:
+    # every graph of the condition under 5 noise seeds (the rows' and 4 more), Lees-Edwards
+    # minimum image (wrapped particles count), n = 5 x 2 graphs x 40 = 400 per axis: std within
+    # 5 standard errors (18 %), means and x-y correlation within 5 of 0
     clean, _ = beyond._graphs(cond, cache)
-    d = (graphs[0].pos - clean[0].pos).numpy()
-    d = d[np.abs(d).max(1) < 1.0]  # wrapped particles aside
-    assert 0.5 * lev < d.std() < 2.0 * lev
+    d = []
+    for seed in range(beyond.TEST_NOISE_SEED, beyond.TEST_NOISE_SEED + 5):
+        noisy, _ = beyond._graphs(cond, cache, lev, seed)
+        for g, c in zip(noisy, clean, strict=True):
+            d.append(min_image_array((g.pos - c.pos).numpy(), g.box.numpy().ravel(),
+                                     float(g.shift)))
+    d = np.concatenate(d)
+    assert len(d) >= 400
+    assert_isotropic_gaussian(d, lev)
 
 
 def test_edge_study_rule_is_exact_on_clean_pairs_and_not_under_noise(smoke):
@@ -131,7 +142,26 @@ def test_edge_baselines_against_hand_counts(smoke):
     assert np.array_equal(pred, edge_labels_of(g))
     assert int(pred.sum()) == int(np.sum(g.fcn_states.numpy() >= 2))
     fitted = beyond.EdgeFitted().fit(graphs)
-    m = beyond._metrics_edge([fitted.predict(x) for x in graphs], graphs)
+    # scored on held-out graphs (the test conditions: the same stress, so the same CLM
+    # threshold).  The fit cuts between training overlaps, exact over every cut, so a held-out
+    # clean pair can only be misclassified if its overlap lies between its size class's fitted
+    # threshold and the exact one F0 / (kn abar)
+    thr = fitted.thresholds[0.0]
+    assert thr.shape == (3,)
+    held = [h for c in sp["tests"] for h in beyond._graphs(c, cache)[0]]
+    assert held
+    for h in held:
+        p = pair_index(h)
+        ei = h.edge_index.numpy()[:, p]
+        ov = h.overlap.numpy().astype(np.float64)[p]
+        rad = h.radius.numpy().astype(np.float64)
+        assert float(h.lfdem) == 1.0
+        exact = float(h.F0) / (float(h.kn) * 0.5 * (rad[ei[0]] + rad[ei[1]]))
+        fit = thr[(rad[ei] > 1.2).sum(0)]  # class 0, 1, 2: that many large disks
+        wrong = fitted.predict(h) != edge_labels_of(h)
+        between = (ov > np.minimum(fit, exact)) & (ov <= np.maximum(fit, exact))
+        assert not np.any(wrong & ~between)
+    m = beyond._metrics_edge([fitted.predict(x) for x in held], held)
     assert m["mcc"] > 0.9
     maj = beyond.EdgeMajority().fit(graphs)
     assert not maj.label and not maj.predict(g).any()
@@ -501,7 +531,8 @@ def test_resampled_training_data_retrain_the_model_and_rerun_its_users(smoke, tm
         new = json.loads((mdir / name / "model.json").read_text())
         assert new["meta"]["data_key"] != old["meta"]["data_key"]
         assert new["meta"]["data_key"] == beyond._noise_data_key(changed("noise", "smoke"))
-        assert new["created_utc"] != old["created_utc"]  # trained again, not reloaded
+        # trained again on the other data, not reloaded and saved again: other weights
+        assert new["weights"]["sha256"] != old["weights"]["sha256"]
     monkeypatch.setattr(beyond_specs, "spec", real)
     # the edge jobs read the noise models, which changed: they run again
     again = beyond.run("edges", "smoke", out, cache, jobs=1, console=False)

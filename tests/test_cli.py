@@ -3,6 +3,8 @@
 import subprocess
 import sys
 
+import numpy as np
+
 from fcn_env import Simulator
 
 
@@ -20,8 +22,19 @@ def test_cli_shears_reports_and_saves(tmp_path):
     sim = Simulator.load(tmp_path / "ck.h5")
     assert abs(sim.strain - 0.04) < 1e-9
     r = run("--resume", "ck.h5", "--strain", "0.02", "--interval", "0.02", "--out", "",
-            cwd=tmp_path)
+            "--checkpoint", "ck2.h5", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
+    # the resumed run continued the checkpoint: its state is the in-process continuation
+    # (load, advance 0.02, observe as the command line does), bit for bit, at strain 0.06
+    want = Simulator.load(tmp_path / "ck.h5")
+    want.advance(strain=0.02)
+    want.observe()
+    got = Simulator.load(tmp_path / "ck2.h5")
+    assert abs(got.strain - 0.06) < 1e-9
+    assert (got.strain, got.time, got.steps) == (want.strain, want.time, want.steps)
+    for name in ("pos", "angles", "xi"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+    assert "   0.060 " in r.stdout  # the reported strain counts from the checkpoint's
 
 
 def test_cli_bad_input_is_named(tmp_path):

@@ -1,4 +1,10 @@
-"""ShearSuspensionEnv: Gymnasium API conformance, determinism, vector envs, info, rendering."""
+"""ShearSuspensionEnv: Gymnasium API conformance, determinism, vector envs, info, rendering.
+
+Consistency checks (hold by construction) in ``test_observation_and_info_content``: the stress
+equals the target that stress control enforces, eta_r = stress / shear rate is its definition,
+the labels follow from the contact states.  Validation of the env's rheology against a closed
+form: ``test_dilute_pair_has_the_viscosity_of_the_solvent``.
+"""
 
 import math
 import warnings
@@ -99,7 +105,8 @@ def test_observation_and_info_content():
     assert info["strain"] == pytest.approx(2 * DENSE["strain_per_step"], rel=1e-6)
     assert info["substeps"] > 0 and reward == 0.0 and not term and not trunc
     assert info["stress"].shape == (2, 2)
-    assert info["stress"][0, 1] == pytest.approx(10.0, rel=1e-6)  # stress control holds
+    # consistency checks: stress control enforces the target; eta_r = sigma / rate by definition
+    assert info["stress"][0, 1] == pytest.approx(10.0, rel=1e-6)
     assert info["target_stress"] == 10.0
     assert info["eta_r"] == pytest.approx(10.0 / info["shear_rate"], rel=1e-9)
     assert info["node_labels"].shape == (n,) and info["node_labels"].dtype == np.int8
@@ -116,6 +123,21 @@ def test_observation_and_info_content():
     assert info["Z_mu"] == pytest.approx(2 * np.sum(info["contact_states"] >= 2) / n)
     # features: radius first; r of both directions equal; gap option appends h
     np.testing.assert_array_equal(obs.nodes[:, 0], env.unwrapped.sim.state.radii.astype(np.float32))
+
+
+def test_dilute_pair_has_the_viscosity_of_the_solvent():
+    """Validation against a closed form: two disks far apart (no lubrication pair, no contact)
+    move with the flow, so the suspension shears at rate = sigma/sigma0 and eta_r = 1
+    (1e-12), whatever stress the action imposes (here 20 and 5, not the config's 10)."""
+    env = gym.make(ENV_ID, n_particles=2, phi=0.1, stress=10.0, strain_per_step=0.01)
+    state = {"positions": [[5.0, 5.0], [25.0, 30.0]], "radii": [1.0, 1.4], "box": (40.0, 40.0)}
+    env.reset(seed=0, options={"state": state})
+    for k, action in enumerate((20.0, 5.0)):
+        _, _, term, trunc, info = env.step(np.array([action], np.float32))
+        assert not term and not trunc and len(info["contact_pairs"]) == 0
+        assert info["shear_rate"] == pytest.approx(action, rel=1e-12)
+        assert info["eta_r"] == pytest.approx(1.0, rel=1e-12)
+        assert info["strain"] == pytest.approx(0.01 * (k + 1), rel=1e-9)
 
 
 def test_feature_options_and_wall_time_info():

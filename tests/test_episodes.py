@@ -3,7 +3,13 @@ inputs of fcn_env.graph (noise, overlap feature, to_pyg) that env, sampler and d
 
 The central check: an episode of ``fcn_env/ShearSuspension-v0`` under a constant stress and the
 sampler's direct ``steady`` path with the same seed give identical frames, graphs and labels
-(exact equality, not a tolerance)."""
+(exact equality, not a tolerance).
+
+Consistency check (holds by construction): eta_r = target stress / shear rate in an episode's
+rheology is its definition (``test_ramp_and_oscillation_episodes_follow_their_protocol``).
+Validation against a closed form: ``test_dilute_ramp_episode_has_the_solvent_viscosity``; the
+positional noise against its distribution (per-axis spread, mean, isotropy).
+"""
 
 import copy
 import os
@@ -15,9 +21,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from noise_stats import assert_isotropic_gaussian
 
 import fcn_gnn.episodes as episodes_mod
 from fcn_env import SimConfig, Simulator
+from fcn_env.geometry import min_image_array
 from fcn_env.graph import (
     EXTRA_EDGE_FEATURES,
     build_features,
@@ -173,8 +181,25 @@ def test_ramp_and_oscillation_episodes_follow_their_protocol(tmp_path):
         np.testing.assert_allclose([f.stress[0, 1] for f in run.frames],
                                    np.asarray(run.attrs["meta"]["frame_target_stress"]),
                                    rtol=1e-6)
+        # consistency check: eta_r = target / rate is its definition
         np.testing.assert_allclose(run.rheology["eta_r"], run.rheology["target_stress"]
                                    / run.rheology["shear_rate"], rtol=1e-12)
+
+
+def test_dilute_ramp_episode_has_the_solvent_viscosity():
+    """Validation against a closed form: two disks 14.6 a apart in a 30.5 a box move with the
+    flow, so under the ramp 5 -> 20 every interval shears at the stress the env applied in it
+    (rate = sigma/sigma0) and eta_r = 1 (1e-12); a record of another stress than the one
+    applied (e.g. the next interval's) gives eta_r != 1 here."""
+    cfg = SimConfig(n_particles=2, phi=0.01, stress=10.0, seed=1)
+    ramp = Protocol(kind="ramp", stress=5.0, stress_end=20.0, ramp_end=0.02)
+    run = sample_run(cfg, "episode", 2, progress=False, protocol=ramp, warmup_strain=0.01,
+                     frame_interval=0.02, rheology_interval=0.01)
+    r = run.rheology
+    assert all(len(f.contact_pairs) == 0 for f in run.frames)
+    np.testing.assert_allclose(r["target_stress"], [5.0, 12.5, 20.0], rtol=1e-12)
+    np.testing.assert_allclose(r["shear_rate"], r["target_stress"], rtol=1e-12)
+    np.testing.assert_allclose(r["eta_r"], 1.0, rtol=1e-12)
 
 
 # ---------------------------------------------------------------------------- cache, resume, data
@@ -341,10 +366,14 @@ def test_graph_learning_inputs():
     np.testing.assert_array_equal(a, b)
     lx, ly = st.box
     assert np.all(a >= 0) and np.all(a[:, 0] < lx) and np.all(a[:, 1] < ly)
-    d = a - st.positions
-    d[:, 0] -= np.round(d[:, 0] / lx) * lx  # through the x boundary
-    inside = np.abs(d[:, 1]) < 1  # particles that did not cross the y boundary
-    assert 0.03 < np.std(d[inside]) < 0.07
+    # its distribution: the displacements (Lees-Edwards minimum image, so that crossings of
+    # either boundary count) of 50 draws, n = 2000 per axis: per-axis std 0.05 within 5
+    # standard errors (8 %), means and x-y correlation within 5 standard errors of 0
+    draws = np.random.default_rng(6)
+    d = np.concatenate([min_image_array(noisy_positions(st.positions, st.box, st.shift, 0.05,
+                                                        draws) - st.positions, st.box, st.shift)
+                        for _ in range(50)])
+    assert_isotropic_gaussian(d, 0.05)
     state = rng.bit_generator.state
     np.testing.assert_array_equal(noisy_positions(st.positions, st.box, st.shift, 0.0, rng),
                                   st.positions)

@@ -1,4 +1,18 @@
-"""Closed-form and conservation checks of the simulator (tolerances stated per test)."""
+"""Closed-form and conservation checks of the simulator (tolerances stated per test).
+
+Validation (against something the code under test does not compute): the two-sphere squeeze
+against its closed form, isolated particles against the undisturbed flow (eta_r = 1), a pair
+through the Lees–Edwards boundary against the same pair inside, the Coulomb and critical-load
+caps and the contact laws against their formulas, the power balance (the imposed stress's work
+rate against the dissipation computed from the velocities and the resistance, at the stress the
+sample was sheared at and at two others), the orders of convergence of the integrators on a
+smooth problem (``test_integrator_orders_on_the_smooth_squeeze``).
+
+Consistency checks (hold by construction: they catch bookkeeping slips, not wrong physics):
+``test_stress_control_consistency_every_step_and_symmetric_stress`` (sigma_xy equals the target
+the solver enforces, the total equals the sum it is built from, rate sigma_H + sigma_C = target
+is the equation the rate is solved from), same seed same trajectory, bit-identical continuation.
+"""
 
 import numpy as np
 import pytest
@@ -218,9 +232,11 @@ def test_rolling_cap_and_no_net_rolling_force(law):
 
 
 # --------------------------------------------------------------------------- stress
-def test_stress_control_identity_every_step_and_symmetric_stress():
-    """sigma_xy equals the target at every step (1e-10 relative); the stress tensor is
-    symmetric and the parts add up to it."""
+def test_stress_control_consistency_every_step_and_symmetric_stress():
+    """Consistency check (holds by construction): sigma_xy equals the target at every step
+    (1e-10 relative), the stress tensor is symmetric and the parts add up to it.  That the
+    imposed stress is the stress the suspension carries is validated by the power balance
+    (``test_power_balance``), which does not use the stress computation."""
     sim = Simulator(SimConfig(n_particles=80, phi=0.76, stress=10.0, seed=1))
     targets = [10.0, 10.0, 50.0, 5.0]
     for tgt in targets:
@@ -239,19 +255,33 @@ def test_stress_control_identity_every_step_and_symmetric_stress():
 
 @pytest.mark.parametrize("mu_s", [0.0, 0.5])
 def test_power_balance(mu_s):
-    """sigma_xy * rate * V = solvent + drag + lubrication dissipation + d(elastic)/dt.
+    """target * rate * V = solvent + drag + lubrication dissipation + d(elastic)/dt: the work
+    rate of the imposed stress against the dissipation computed from the velocities and the
+    resistance functions (not from the stress), at the target the sample was sheared at (10)
+    and at 50 and 2 set on the same configuration (stress control must meet any target).
 
     Frictionless: exact to 1e-10 relative (measured 3e-15).  With sliding friction the spring
     power is computed from the full contact slip, which includes the O(overlap * Omega) slip of
     a rigidly rotating contact that the strain-only forcing does not see: 1e-3 relative
-    (measured 1.7e-5).
+    (measured 4e-6, 8e-7, 2e-5 at 10, 50, 2).
     """
     sim = sheared(n=100, phi=0.76, strain=0.1, mu_s=mu_s, critical_load=0.0)
-    obs = sim.observe()
+    tol = 1e-10 if mu_s == 0 else 1e-3
+    for target in (10.0, 50.0, 2.0):
+        sim.target_stress = target
+        obs = sim.observe()
+        P_in = target / SIX_PI * obs.shear_rate * sim.volume
+        D_solv, D_drag, D_lub, P_c = _power_terms(sim, obs)
+        assert P_in == pytest.approx(D_solv + D_drag + D_lub - P_c, rel=tol), target
+        assert D_lub > 0 and D_drag > 0
+
+
+def _power_terms(sim, obs):
+    """``(solvent, drag, lubrication dissipation, spring power)`` of an observation, from its
+    velocities, the drag and the pair resistance functions (code units)."""
     U = obs.extra["velocities"].reshape(-1)
     gd = obs.shear_rate
     V = sim.volume
-    P_in = obs.stress[0, 1] / SIX_PI * gd * V
     ux, uy, om = U[0::3], U[1::3], U[2::3]
     D_solv = gd**2 * V / SIX_PI
     D_drag = np.sum(sim.radii * (ux**2 + uy**2) + 4 / 3 * sim.radii**3 * om**2)
@@ -272,10 +302,7 @@ def test_power_balance(mu_s):
         oi, oj = U[3 * i + 2] - gd / 2, U[3 * j + 2] - gd / 2
         slip = du - (sim.radii[i] * oi + sim.radii[j] * oj) * t
         P_c += obs.tangential_forces[p] @ slip
-    rhs = D_solv + D_drag + D_lub - P_c
-    tol = 1e-10 if mu_s == 0 else 1e-3
-    assert P_in == pytest.approx(rhs, rel=tol)
-    assert D_lub > 0 and D_drag > 0
+    return D_solv, D_drag, D_lub, P_c
 
 
 # --------------------------------------------------------------------------- reproducibility
@@ -339,10 +366,45 @@ def test_time_step_convergence():
     e = {(i, dm): err(i, dm) for i in ("euler", "predictor_corrector") for dm in (4e-3, 2e-3, 1e-3)}
     for integ in ("euler", "predictor_corrector"):
         assert e[(integ, 4e-3)] > e[(integ, 2e-3)] > e[(integ, 1e-3)]
-    # Euler: halving disp_max roughly halves the error (order ~1)
-    order = np.log2(e[("euler", 2e-3)] / e[("euler", 1e-3)])
-    assert 0.6 < order < 1.6
+    # No order band here: contacts and the lubrication cut-off switch forces on and off, so
+    # this scene is not in the asymptotic regime at these steps (Euler's order between
+    # disp_max 2e-3 and 1e-3 measured 1.25, -0.14 and 0.13 for seeds 5, 6, 7); the orders are
+    # checked where they are guaranteed, in test_integrator_orders_on_the_smooth_squeeze.
     assert e[("predictor_corrector", 1e-3)] < 0.5 * e[("euler", 1e-3)]
+
+
+@pytest.mark.parametrize("integrator,order", [("euler", 1), ("predictor_corrector", 2)])
+def test_integrator_orders_on_the_smooth_squeeze(integrator, order):
+    """Order of convergence on a smooth problem: the two-sphere squeeze (no contact, the pair
+    stays in the lubrication range), error of t(h) against its closed form after time 1 at
+    disp_max 8e-4, 4e-4, 2e-4 a.  The error is C dm^p (1 + O(dm)), so log2 of successive
+    error ratios is p + O(dm); the last step, cut to land on the time, adds a jitter of one
+    step in ~100-400 (measured orders 1.008, 0.997 for Euler, 1.998, 1.990 for the
+    predictor–corrector).  Bound: p within 0.05 (Euler) / 0.1 (predictor–corrector), many
+    times that jitter and far from the other order (a corrector with unequal weights is first
+    order); and the sign of Euler's error (an end-of-step velocity would be first order too,
+    with the opposite sign)."""
+    a1, a2, F, h0, delta = 1.0, 1.4, 0.5, 0.2, 1e-3
+    aeff, d, c = a1 * a2 / (a1 + a2), delta * (a1 + a2) / 2, 1 / a1 + 1 / a2
+
+    def rel_error(dm):
+        pos = np.array([[10.0, 20.0], [10.0 + a1 + a2 + h0, 20.0]])
+        sim = Simulator.from_arrays(quiescent(disp_max=dm, lub_delta=delta,
+                                              integrator=integrator),
+                                    pos, np.array([a1, a2]), BOX)
+        sim.external_force[0, 0], sim.external_force[1, 0] = F, -F
+        sim.advance(time=1.0)
+        h = sim.pos[1, 0] - sim.pos[0, 0] - a1 - a2
+        t_exact = ((h0 - h) + aeff * np.log((h0 + d) / (h + d))) / (F * c)
+        return t_exact / sim.time - 1.0
+
+    e = np.array([rel_error(dm) for dm in (8e-4, 4e-4, 2e-4)])
+    p = np.log2(e[:-1] / e[1:])
+    np.testing.assert_allclose(p, order, atol=0.05 if order == 1 else 0.1)
+    if integrator == "euler":
+        # explicit Euler moves with the start-of-step closing speed, the larger one (it falls
+        # as the gap closes): the gap closes too fast, t_exact(h) > time
+        assert np.all(e > 0)
 
 
 def test_inert_rolling_friction_leaves_the_dynamics_alone():

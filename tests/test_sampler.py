@@ -1,4 +1,9 @@
-"""fcn_gnn.io and fcn_gnn.sample: run files, sampling modes, cache, resumption, CLI."""
+"""fcn_gnn.io and fcn_gnn.sample: run files, sampling modes, cache, resumption, CLI.
+
+Consistency check (holds by construction): eta_r = stress / shear rate in a run's rheology is
+its definition (``test_sample_steady``).  Validation of the recorded rheology against a closed
+form: ``test_dilute_run_records_the_solvent_viscosity``.
+"""
 
 import json
 import os
@@ -134,6 +139,7 @@ def test_sample_steady():
     r = run.rheology
     assert set(r) >= {"strain", "shear_rate", "eta_r", "Z", "Z_mu", "time", "substeps"}
     assert len(r["strain"]) == 4 and np.all(np.diff(r["strain"]) > 0)
+    # consistency check: eta_r = sigma / rate is its definition
     np.testing.assert_allclose(r["eta_r"], CFG.stress / r["shear_rate"])
     assert {f.packing_seed for f in run.frames} == {CFG.seed}
     assert run.attrs["meta"]["sampling"]["mode"] == "steady"
@@ -142,6 +148,19 @@ def test_sample_steady():
     sim.advance(strain=0.01)
     sim.advance(strain=0.01)
     _frames_equal(frame_from_sim(sim), run.frames[0])
+
+
+def test_dilute_run_records_the_solvent_viscosity():
+    """Validation against a closed form: two disks 14.6 a apart in a 30.5 a box (no
+    lubrication pair, no contact) move with the flow, so every rheology record has
+    rate = sigma/sigma0 = 10, eta_r = 1 and a time step of strain / 10 (1e-12)."""
+    cfg = SimConfig(n_particles=2, phi=0.01, stress=10.0, seed=1)
+    run = sample_run(cfg, "steady", 3, progress=False, **STEADY)
+    assert all(len(f.contact_pairs) == 0 for f in run.frames)
+    r = run.rheology
+    np.testing.assert_allclose(r["shear_rate"], 10.0, rtol=1e-12)
+    np.testing.assert_allclose(r["eta_r"], 1.0, rtol=1e-12)
+    np.testing.assert_allclose(np.diff(r["time"]), np.diff(r["strain"]) / 10.0, rtol=1e-9)
 
 
 def test_sample_transient_independent_starts():

@@ -1,4 +1,9 @@
-"""Configuration validation, packings and Lees–Edwards neighbour search."""
+"""Configuration validation, packings and Lees–Edwards neighbour search.
+
+Validation: the area a packing covers, counted on a grid, against the target phi; the neighbour
+search against brute force.  Consistency check (holds by construction): phi recomputed from the
+box that ``box_for`` made from phi.
+"""
 
 import math
 
@@ -56,9 +61,28 @@ def test_packing_is_non_overlapping_at_target_phi(n, phi):
     r = bidisperse_radii(n, 1.4)
     box = box_for(r, phi)
     pos = random_packing(r, box, np.random.default_rng(1))
+    # consistency check: the box is made from phi by this formula
     assert np.pi * np.sum(r**2) / (box[0] * box[1]) == pytest.approx(phi, rel=1e-12)
     assert len(find_pairs(pos, r, box, 0.0, 0.0)) == 0  # no pair with r < a_i + a_j
     assert np.all((pos >= 0) & (pos < np.array(box)))
+    # validation: the area the placed disks cover (periodic), counted at 1000 x 1000 cell
+    # centres, is phi.  A lattice count of a disk errs by ~ h^1.5 a^0.5 (h = L/1000 ~ 0.05 a),
+    # independently from disk to disk: measured |error| <= 9e-5 relative; bound 5e-4
+    assert covered_fraction(pos, r, box) == pytest.approx(phi, rel=5e-4)
+
+
+def covered_fraction(pos, radii, box, cells=1000):
+    """Fraction of the periodic box ``[0, Lx) x [0, Ly)`` covered by the disks, counted at the
+    centres of ``cells x cells`` grid cells (each covered point counted once)."""
+    lx, ly = box
+    hx, hy = lx / cells, ly / cells
+    grid = np.zeros((cells, cells), bool)
+    for (x, y), a in zip(pos, radii, strict=True):
+        i = np.arange(int(np.floor((x - a) / hx)), int(np.ceil((x + a) / hx)) + 1)
+        j = np.arange(int(np.floor((y - a) / hy)), int(np.ceil((y + a) / hy)) + 1)
+        inside = ((i + 0.5) * hx - x)[:, None] ** 2 + ((j + 0.5) * hy - y)[None, :] ** 2 <= a * a
+        grid[np.ix_(i % cells, j % cells)] |= inside
+    return float(grid.mean())
 
 
 def brute_pairs(pos, radii, box, shift, max_gap):
