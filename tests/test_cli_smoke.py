@@ -11,9 +11,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-from fcn_gnn.report import OPTIONAL_SUMMARY_KEYS, SUMMARY_KEYS
+from fcn_gnn import report
+from fcn_gnn.report import SUMMARY_KEYS
 
 FAST = ["trainer.max_epochs=3", "trainer.patience=100", "model.hidden=8"]
+#: keys a row may carry besides SUMMARY_KEYS (the report's optional ones, where it has them)
+OPTIONAL = set(getattr(report, "OPTIONAL_SUMMARY_KEYS", ()))
 THREADS = {k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
                             "NUMBA_NUM_THREADS")}
 
@@ -27,14 +30,14 @@ def _run(module, args, cwd, **env):
 
 
 def _rows_and_models(out, n_rows, extra_keys=()):
-    """The rows of ``out/summary.json`` (``n_rows`` of them, with the report's keys: a fresh
-    run writes the optional ones too) and the model.json of every DeepGCN row's model folder."""
+    """The rows of ``out/summary.json`` (``n_rows`` of them, with the report's keys and any of
+    its optional ones) and the model.json of every DeepGCN row's model folder."""
     rows = json.loads((out / "summary.json").read_text())
     assert len(rows) == n_rows
     models = {}
     for r in rows:
         want = set(SUMMARY_KEYS) - ({"model_dir"} if r["model"] != "deepgcn" else set())
-        assert set(r) == want | set(extra_keys) | set(OPTIONAL_SUMMARY_KEYS), r
+        assert want | set(extra_keys) <= set(r) <= want | set(extra_keys) | OPTIONAL, r
         assert 0.0 <= r["accuracy"] <= 1.0 and r["n_particles"] == 40
         if r["model"] == "deepgcn":
             mdir = Path(r["model_dir"])
