@@ -51,6 +51,13 @@ LEGACY_VALUES = {"spring_dt_fraction": None, "springs": "explicit", "rolling_spr
                  # results agree with qdldl's to solver_rtol (fcn_env.solver.CHOLMOD_MIN_ORDER)
                  "solver_backend": "auto"}
 
+#: SimConfig fields whose stored absence means a value other than today's default, though the
+#: field does not enter cache keys (fcn_gnn.sample.KEY_INERT_FIELDS): a file written before the
+#: field existed was made with that value (:meth:`SimConfig.from_stored`).  The arrest
+#: confirmation only changes runs in which a candidate arrest fired; the sampler resamples a
+#: cached run that shear-jammed under another confirmation rule.
+STORED_VALUES = {"jam_confirm_windows": 0}
+
 #: contact laws of :mod:`fcn_env.contacts`
 CONTACT_LAWS = ("lfdem", "unscaled")
 
@@ -204,13 +211,13 @@ class SimConfig:
     jam_rate: float = 1e-4
     #: ... the window being the time it takes to shear by jam_strain at that threshold rate
     jam_strain: float = 0.02
-    #: a step whose largest overlap exceeds this (units of a) aborts with a diagnosis
-    max_overlap_abort: float = 0.2
-    #: linear solver: "auto" (factor reuse + preconditioned CG), "direct" (factor every step)
     #: a window that meets the criterion is a candidate arrest, confirmed (``jammed``) only when
     #: this many further windows meet it too; a window that flows in between makes it a slow
     #: episode that resumed (fcn_env.arrest; 0: the criterion alone, the rule before 2026-12-17)
     jam_confirm_windows: int = 3
+    #: a step whose largest overlap exceeds this (units of a) aborts with a diagnosis
+    max_overlap_abort: float = 0.2
+    #: linear solver: "auto" (factor reuse + preconditioned CG), "direct" (factor every step)
     solver: str = "auto"
     #: refactor the resistance matrix when preconditioned CG needs more iterations than this
     refactor_iters: int = 5
@@ -298,17 +305,17 @@ class SimConfig:
         num("skin", 0.0, 2.0, lo_open=True, allowed="neighbour skin must lie in (0, 2] a")
         num("jam_rate", 0.0, 1.0, lo_open=True, allowed="must lie in (0, 1]")
         num("jam_strain", 0.0, lo_open=True, allowed="must be > 0")
+        if isinstance(self.jam_confirm_windows, bool) \
+                or not isinstance(self.jam_confirm_windows, int) \
+                or not 0 <= self.jam_confirm_windows <= 1000:
+            raise _bad("jam_confirm_windows", self.jam_confirm_windows,
+                       "must be an integer in [0, 1000] (criterion windows that confirm an arrest)")
         num("max_overlap_abort", 0.0, 1.0, lo_open=True, allowed="must lie in (0, 1] a")
         if self.solver not in ("auto", "direct"):
             raise _bad("solver", self.solver, "must be 'auto' or 'direct'")
         if isinstance(self.refactor_iters, bool) or not isinstance(self.refactor_iters, int) \
                 or self.refactor_iters < 1:
             raise _bad("refactor_iters", self.refactor_iters, "must be an integer >= 1")
-        if isinstance(self.jam_confirm_windows, bool) \
-                or not isinstance(self.jam_confirm_windows, int) \
-                or not 0 <= self.jam_confirm_windows <= 1000:
-            raise _bad("jam_confirm_windows", self.jam_confirm_windows,
-                       "must be an integer in [0, 1000] (criterion windows that confirm an arrest)")
         num("solver_rtol", 0.0, 1e-3, lo_open=True, allowed="must lie in (0, 1e-3]")
         if self.solver_backend not in ("auto", "qdldl", "cholmod"):
             raise _bad("solver_backend", self.solver_backend,
@@ -564,6 +571,8 @@ class SimConfig:
     @classmethod
     def from_stored(cls, d: dict) -> SimConfig:
         """A config read back from a file: fields the file predates take their legacy value
-        (:data:`LEGACY_VALUES`), not today's default; unknown keys raise as in from_dict."""
-        return cls.from_dict({**{k: v for k, v in LEGACY_VALUES.items() if k not in d}, **d})
+        (:data:`LEGACY_VALUES`, :data:`STORED_VALUES`), not today's default; unknown keys raise
+        as in from_dict."""
+        old = {**LEGACY_VALUES, **STORED_VALUES}
+        return cls.from_dict({**{k: v for k, v in old.items() if k not in d}, **d})
 

@@ -63,6 +63,7 @@ from fcn_env.config import ConfigError, SimConfig
 from fcn_env.fileio import array_checksum, atomic_write
 
 __all__ = ["FORMAT_VERSION", "FRAME_OBSERVATION_KEYS", "DatasetError", "IncompleteRunError",
+           "StaleRunError",
            "Frame", "RunData", "make_frame", "read_run", "read_header", "write_run"]
 
 FORMAT_VERSION = 2  # 2: contact_law in the config (LF-DEM's abar-scaled springs by default)
@@ -81,6 +82,11 @@ class DatasetError(RuntimeError):
 
 class IncompleteRunError(DatasetError):
     """The file is a readable run file whose run did not finish (``complete=False``)."""
+
+
+class StaleRunError(DatasetError):
+    """The file is sound but was sampled under a rule that would give other data for this run
+    (a start that shear-jammed under another arrest confirmation): sample it again."""
 
 
 @dataclass

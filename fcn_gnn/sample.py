@@ -91,6 +91,7 @@ from fcn_gnn.io import (
     Frame,
     IncompleteRunError,
     RunData,
+    StaleRunError,
     make_frame,
     read_run,
     write_run,
@@ -291,7 +292,11 @@ KEY_LEGACY_VALUES: dict = LEGACY_VALUES
 
 #: SimConfig fields that do nothing in some configs, with the test that says so: a config where
 #: the field is inert hashes as if the field did not exist (no rolling springs at mu_r = 0)
-KEY_INERT_FIELDS: dict = {"rolling_springs": lambda c: c["mu_r"] == 0.0}
+KEY_INERT_FIELDS: dict = {"rolling_springs": lambda c: c["mu_r"] == 0.0,
+                          # the arrest confirmation changes only runs that shear-jammed: those
+                          # are checked against it when read (_check_cached), so that flowing
+                          # runs keep their keys (fcn_env.config.STORED_VALUES)
+                          "jam_confirm_windows": lambda c: True}
 
 
 def _config_content(cfg: SimConfig, keep_seed: bool = False) -> dict:
@@ -705,6 +710,12 @@ def _check_cached(path: Path, cfg: SimConfig, spec: SamplingSpec, verify: str) -
     if meta.get("sampling") != spec.relevant():
         raise DatasetError(f"{path}: sampled with {meta.get('sampling')}, expected "
                            f"{spec.relevant()}")
+    if (meta.get("jammed") or meta.get("jammed_starts")) \
+            and run.config.jam_confirm_windows != cfg.jam_confirm_windows:
+        # a start that stopped on a candidate arrest might have flowed on: sample it again
+        raise StaleRunError(f"{path}: shear-jammed under jam_confirm_windows="
+                            f"{run.config.jam_confirm_windows} (this config confirms an arrest "
+                            f"over {cfg.jam_confirm_windows} windows)")
 
 
 def ensure_dataset(sim_config: SimConfig, mode: str, n_frames: int, seeds, cache_dir,
@@ -756,7 +767,7 @@ def ensure_dataset(sim_config: SimConfig, mode: str, n_frames: int, seeds, cache
                     log.info("reusing %s", path)
                     paths.append(path)
                     continue
-                except IncompleteRunError as e:
+                except (IncompleteRunError, StaleRunError) as e:
                     log.warning("%s; sampling it again", e)
                     path.unlink()
                 except DatasetError as e:

@@ -102,3 +102,39 @@ def test_env_terminates_on_arrest_only():
 def test_bad_confirmation_count_is_refused(bad):
     with pytest.raises(ConfigError, match="jam_confirm_windows"):
         SimConfig(jam_confirm_windows=bad)
+
+
+# --------------------------------------------------------------------------- cached data
+def test_cache_keys_ignore_the_confirmation_and_stale_jammed_runs_are_resampled(tmp_path,
+                                                                                monkeypatch):
+    """jam_confirm_windows does not enter cache keys (flowing runs are the same data under any
+    confirmation), but a cached run that shear-jammed under another confirmation rule is
+    sampled again: its start might have flowed on."""
+    from fcn_gnn.io import read_run
+    from fcn_gnn.sample import ensure_dataset, sampling_key
+
+    cfg = SimConfig(n_particles=16, phi=0.6, stress=10.0)
+    old = cfg.replace(jam_confirm_windows=0)
+    kw = dict(warmup_strain=0.02, frame_interval=0.01, rheology_interval=0.01)
+    assert sampling_key(cfg, "steady", 3, **kw) == sampling_key(old, "steady", 3, **kw)
+    # a flowing run sampled under the criterion alone is reused as it is
+    (p,) = ensure_dataset(old, "steady", 3, [0], tmp_path, progress=False, **kw)
+    mtime = p.stat().st_mtime_ns
+    (q,) = ensure_dataset(cfg, "steady", 3, [0], tmp_path, progress=False, **kw)
+    assert q == p and p.stat().st_mtime_ns == mtime
+    # a run flagged jammed under the criterion alone is sampled again under confirmation
+    real = Simulator.advance
+
+    def jams(self, **k):
+        out = real(self, **k)
+        self.jammed = True
+        return {**out, "jammed": True}
+
+    monkeypatch.setattr(Simulator, "advance", jams)
+    (j,) = ensure_dataset(old, "steady", 3, [1], tmp_path, progress=False, **kw)
+    assert read_run(j).attrs["meta"]["jammed"] is True
+    monkeypatch.setattr(Simulator, "advance", real)
+    (j2,) = ensure_dataset(cfg, "steady", 3, [1], tmp_path, progress=False, **kw)
+    run = read_run(j2)
+    assert j2 == j and not run.attrs["meta"]["jammed"] and len(run.frames) == 3
+    assert run.config.jam_confirm_windows == 3

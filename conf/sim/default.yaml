@@ -27,6 +27,7 @@ aspect: 1.0
 skin: 0.4
 jam_rate: 0.0001
 jam_strain: 0.02
+jam_confirm_windows: 3
 max_overlap_abort: 0.2
 solver: auto
 refactor_iters: 5
