@@ -39,6 +39,12 @@ BACKENDS = ("auto", "qdldl", "cholmod")
 #: (CHOLMOD's supernodal factorisation ~4x cheaper)
 CHOLMOD_MIN_ORDER = 3 * 1000
 
+#: CG iterations allowed with the CHOLMOD backend (:attr:`ResistanceSolver.max_cg_iters`): a cost
+#: ratio measured once and fixed here, so the solver's decisions depend on iteration counts
+#: only, never on timings
+CHOLMOD_BREAK_EVEN_ITERS = 8
+
+
 
 @njit(cache=True)
 def _matvec2(indptr, indices, data, X, Y):
@@ -214,6 +220,9 @@ class _QdldlFactor:
     """qdldl's LDL^T (AMD ordering; symbolic analysis kept by ``update``), numba solves."""
 
     name = "qdldl"
+    #: a factorisation costs more CG iterations (~12 at N = 400, ~16 at N = 1600) than the cap
+    #: 3 * refactor_iters at the default refactor_iters = 5: no further cap
+    break_even_iters = None
 
     def __init__(self, indptr, indices):
         self._qd = None
@@ -254,6 +263,9 @@ class _CholmodFactor:
     the triangle's values in its own (column-sorted) order, ``self._order`` maps them."""
 
     name = "cholmod"
+    #: CG iterations that cost about a factorisation and its solve (measured ratio ~6 at
+    #: N = 400 and 1600, one thread; 8 leaves CG its chance): the CG cap
+    break_even_iters = CHOLMOD_BREAK_EVEN_ITERS
 
     def __init__(self, indptr, indices, perm=None):
         from cvxopt import matrix, spmatrix
@@ -276,12 +288,14 @@ class _CholmodFactor:
         self.R = np.asarray(self._Rm)
         self.Z = np.asarray(self._Zm)
 
-    @staticmethod
-    def _options():
+    def _options(self):
         from cvxopt import cholmod
 
         cholmod.options["supernodal"] = 2  # LL^T on supernodes (BLAS-3)
         cholmod.options["postorder"] = True
+        # a given permutation is used as it is (nmethods = 1); otherwise CHOLMOD's default
+        # (AMD here: the wheel's CHOLMOD has no METIS)
+        cholmod.options["nmethods"] = 0 if self._perm is None else 1
         return cholmod
 
     def _symbolic(self, cholmod):
@@ -412,6 +426,16 @@ class ResistanceSolver:
         """Stored nonzeros of the current factor (0 if none)."""
         return 0 if self._fac is None else self._fac.nnz
 
+    @property
+    def max_cg_iters(self) -> int:
+        """CG iterations allowed before a solve falls back to the factorisation:
+        ``3 * refactor_iters``, at most the backend's ``break_even_iters`` (the iterations that
+        cost about a factorisation and its solve: CG that has not converged by then is not
+        expected to pay; qdldl's factorisation costs more than 3 * refactor_iters)."""
+        cap = 3 * self.refactor_iters
+        be = None if self._fac is None else self._fac.break_even_iters
+        return cap if be is None else min(cap, be)
+
     def set_pattern(self, indptr, indices):
         self.indptr = np.ascontiguousarray(indptr, dtype=np.int64)
         self.indices = np.ascontiguousarray(indices, dtype=np.int64)
@@ -479,15 +503,19 @@ class ResistanceSolver:
             self._direct_left = max(self._direct_left - 1, 0)
             return self._factor_and_solve(data, Bt, Xt)
         it = self._fac.pcg(self.indptr, self.indices, data, Bt, Xt, self.rtol,
-                           3 * self.refactor_iters)
+                           self.max_cg_iters)
         if it < 0:
             self.cg_failures += 1
-            self._backoff = min(max(2 * self._backoff, 1), self.MAX_BACKOFF)
-            self._direct_left = self._backoff
+            self._back_off()
             return self._factor_and_solve(data, Bt, Xt)
-        self._backoff = 0
         self.cg_iters += it
+        self._backoff = 0
         # the stale factor has stopped paying: factor the next matrix afresh
         if it > self.refactor_iters:
             self._refactor_next = True
         return np.ascontiguousarray(Xt.T)
+
+    def _back_off(self):
+        """Direct solves for the next 1, 2, 4, ... (at most MAX_BACKOFF) solves."""
+        self._backoff = min(max(2 * self._backoff, 1), self.MAX_BACKOFF)
+        self._direct_left = self._backoff

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from fcn_env import ConfigError, SimConfig, Simulator
@@ -45,7 +46,7 @@ def test_backend_solve_paths_against_a_direct_solve(sim400, backend):
     """N = 400 resistance matrix R (phi = 0.76, sheared 0.004) and two random right-hand sides:
     the factorised path solves to round-off (relative residual <= 1e-12; measured ~6e-15 with
     both backends) and matches scipy's spsolve to 1e-10; the CG path, preconditioned by the
-    factor of R while solving R' (R's diagonal scaled by up to 1 %: a stale factor), converges to
+    factor of R while solving R' (R's diagonal scaled by up to 0.1 %: a stale factor), converges to
     its rtol = 1e-8 without a new factorisation."""
     sim = sim400
     rtol = 1e-8
@@ -61,7 +62,7 @@ def test_backend_solve_paths_against_a_direct_solve(sim400, backend):
     for c in range(2):
         assert np.linalg.norm(A @ X[c] - B[c]) <= 1e-12 * np.linalg.norm(B[c])
         assert np.abs(X[c] - Xd[c]).max() <= 1e-10 * np.abs(Xd[c]).max()
-    data2 = _diagonal_perturbed(s, sim.data, rng)
+    data2 = _diagonal_perturbed(s, sim.data, rng, scale=1e-3)
     X2 = s.solve(data2, B)
     A2 = s._csc(data2)
     assert s.n_factor == 1 and s.cg_iters > 1  # the reused-factor path ran
@@ -170,3 +171,56 @@ def test_solver_backend_field_choice_and_cache_key():
     keys = {b: sampling_key(SimConfig(solver_backend=b), "steady", 20, **kw) for b in BACKENDS}
     assert keys["auto"] == sampling_key(SimConfig(), "steady", 20, **kw)
     assert len(set(keys.values())) == 3
+
+
+def test_cholmod_with_a_given_ordering(sim400):
+    """A fill-reducing permutation handed to the CHOLMOD backend (here scipy's reverse
+    Cuthill-McKee of the pattern, a band ordering) is the one used: the factor holds other
+    nonzeros than with CHOLMOD's AMD (measured 59217 with AMD, 144780 with RCM at N = 400)
+    and still solves to round-off."""
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    def rcm(indptr, indices):
+        n = len(indptr) - 1
+        A = sp.csc_matrix((np.ones(len(indices)), indices, indptr), shape=(n, n))
+        return reverse_cuthill_mckee(A, symmetric_mode=True)
+
+    sim = sim400
+    nnz = {}
+    rng = np.random.default_rng(1)
+    B = rng.standard_normal((2, 3 * sim.n))
+    for name, perm in (("amd", None), ("rcm", rcm)):
+        s = ResistanceSolver("direct", backend="cholmod", perm=perm)
+        s.set_pattern(sim.indptr, sim.indices)
+        X = s.solve(sim.data, B)
+        A = s._csc(sim.data)
+        for c in range(2):
+            assert np.linalg.norm(A @ X[c] - B[c]) <= 1e-12 * np.linalg.norm(B[c])
+        nnz[name] = s.factor_nnz
+    assert nnz["amd"] > 0 and nnz["rcm"] > 1.5 * nnz["amd"], nnz
+
+
+def test_cholmod_caps_cg_at_the_cost_of_a_factorisation(sim400):
+    """With CHOLMOD, CG may take at most CHOLMOD_BREAK_EVEN_ITERS iterations (about what a
+    factorisation and its solve cost) before the solve falls back to factorising; with qdldl
+    the cap stays 3 * refactor_iters.  R's diagonal scaled by up to 2 % after factorising R,
+    rtol 1e-8: qdldl's CG converges in 12 iterations (measured); CHOLMOD's stops at the cap,
+    factorises the new matrix, solves it directly (residual at round-off) and backs off."""
+    from fcn_env.solver import CHOLMOD_BREAK_EVEN_ITERS
+
+    sim = sim400
+    rng = np.random.default_rng(0)
+    B = rng.standard_normal((2, 3 * sim.n))
+    seen = {}
+    for backend in ("qdldl", "cholmod"):
+        s = ResistanceSolver("auto", 5, 1e-8, backend=backend)
+        s.set_pattern(sim.indptr, sim.indices)
+        s.solve(sim.data, B)
+        data2 = _diagonal_perturbed(s, sim.data, np.random.default_rng(1), scale=0.02)
+        X = s.solve(data2, B)
+        A2 = s._csc(data2)
+        res = max(np.linalg.norm(A2 @ X[c] - B[c]) / np.linalg.norm(B[c]) for c in range(2))
+        assert res <= 1e-8
+        seen[backend] = (s.max_cg_iters, s.cg_iters, s.cg_failures, s.n_factor, res < 1e-12)
+    assert seen["qdldl"] == (15, 12, 0, 1, False), seen
+    assert seen["cholmod"] == (CHOLMOD_BREAK_EVEN_ITERS, 0, 1, 2, True), seen
