@@ -66,8 +66,14 @@ from pathlib import Path
 import numpy as np
 
 from fcn_gnn import beyond_specs as specs
+from fcn_gnn.evaluate import start_groups
 from fcn_gnn.features import FeatureMLP, pair_index, pair_target
-from fcn_gnn.metrics import binary_metrics, mcc_from_counts
+from fcn_gnn.metrics import (
+    binary_metrics,
+    mcc_from_counts,
+    mcc_interval,
+)
+from fcn_gnn.report import ci_text
 
 log = logging.getLogger("fcn_gnn.study.beyond")
 
@@ -262,43 +268,21 @@ def _row(train_p, test_p, model, m, n_particles, n_train, jammed, model_dir, lev
     return r
 
 
-def confusion_by_graph(labels, preds) -> np.ndarray:
-    """(G, 4) float ``(tp, fp, tn, fn)`` of each graph's labels and predictions."""
-    from fcn_gnn.metrics import confusion
-
-    return np.array([confusion(t, p) for t, p in zip(labels, preds, strict=True)], dtype=float)
-
-
-def pooled_mcc(counts) -> np.ndarray:
-    """MCC of summed confusion counts ``(..., 4)`` (0 where undefined), vectorised over the
-    leading axes (e.g. bootstrap resamples)."""
-    tp, fp, tn, fn = (counts[..., k] for k in range(4))
-    den = np.sqrt((tp + fp) * (tp + fn) * (tn + fp) * (tn + fn))
-    return np.where(den > 0, (tp * tn - fp * fn) / np.where(den > 0, den, 1.0), 0.0)
-
-
-def mcc_interval(labels, preds, n_boot: int = 2000, seed: int = 0) -> list:
-    """95 % percentile-bootstrap interval of the pooled MCC over graphs (the graphs resampled
-    with replacement, their confusion counts summed; seeded like the accuracy's)."""
-    c = confusion_by_graph(labels, preds)
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, len(c), size=(int(n_boot), len(c)))
-    m = pooled_mcc(c[idx].sum(1))
-    return [float(np.quantile(m, 0.025)), float(np.quantile(m, 0.975))]
-
-
-def _metrics(labels, preds):
-    m = binary_metrics(labels, preds)
-    m["mcc_ci"] = mcc_interval(labels, preds)
+def _metrics(labels, preds, graphs=None):
+    """Node or pair metrics with ``mcc_ci``; with ``graphs`` both intervals resample their
+    independent starts (fcn_gnn.metrics)."""
+    groups = start_groups(graphs) if graphs is not None else None
+    m = binary_metrics(labels, preds, groups=groups)
+    m["mcc_ci"] = mcc_interval(labels, preds, groups=groups)
     return m
 
 
 def _metrics_node(preds, graphs):
-    return _metrics([_np(g.y) > 0.5 for g in graphs], preds)
+    return _metrics([_np(g.y) > 0.5 for g in graphs], preds, graphs)
 
 
 def _metrics_edge(preds, graphs, target="frictional"):
-    return _metrics([pair_target(g, target)[1] for g in graphs], preds)
+    return _metrics([pair_target(g, target)[1] for g in graphs], preds, graphs)
 
 
 def _cfg(scale, extra=()):
@@ -898,10 +882,10 @@ def markdown(study: str, rows) -> str:
             cs = []
             for m in models:
                 r = by.get(m)
+                over = r.get("ci_over") if r is not None else None
                 cs.append("–" if r is None or r["accuracy"] is None else
-                          f"{r['accuracy']:.4f} [{r['accuracy_ci'][0]:.3f}, "
-                          f"{r['accuracy_ci'][1]:.3f}] / {r['mcc']:.3f} "
-                          f"[{r['mcc_ci'][0]:.3f}, {r['mcc_ci'][1]:.3f}]")
+                          f"{r['accuracy']:.4f} {ci_text(r['accuracy_ci'], over)} / "
+                          f"{r['mcc']:.3f} {ci_text(r['mcc_ci'], over)}")
             prev = f"{any_r['prevalence']:.3f}"
         lines.append(f"| {inputs} | {tr} | {te} | {prev} | " + " | ".join(cs) +
                      f" | {any_r['n_graphs']} |")
@@ -1062,12 +1046,11 @@ def _cell(r, acc=True) -> str:
         return "–"
     if r["jammed"] or r["mcc"] is None:
         return "shear-jammed"
-    lo, hi = r["mcc_ci"]
-    m = f"{r['mcc']:.3f} [{lo:.3f}, {hi:.3f}]"
+    over = r.get("ci_over")
+    m = f"{r['mcc']:.3f} {ci_text(r['mcc_ci'], over)}"
     if not acc:
         return m
-    alo, ahi = r["accuracy_ci"]
-    return f"{r['accuracy']:.4f} [{alo:.3f}, {ahi:.3f}] / {m}"
+    return f"{r['accuracy']:.4f} {ci_text(r['accuracy_ci'], over)} / {m}"
 
 
 def _noise_tables(rows, models, phis) -> list:
@@ -1135,7 +1118,7 @@ def _findings(study: str, rows) -> list:
             others = ", ".join(f"{m} {max(r['mcc'] for r in v):.3f}" for m, v in cands.items()
                                if v and m != "deepgcn")
             out.append(f"At σ_x = 1e-2 a, test φ = {phi:g}: best DeepGCN ({mix}) MCC "
-                       f"{best['mcc']:.3f} [{best['mcc_ci'][0]:.3f}, {best['mcc_ci'][1]:.3f}], "
+                       f"{best['mcc']:.3f} {ci_text(best['mcc_ci'], best.get('ci_over'))}, "
                        f"accuracy {best['accuracy']:.4f}; {others}"
                        + (f"; the issue's goal MCC ≥ 0.8 is {'met' if best['mcc'] >= 0.8 else 'not met'}"
                           if study == "noise" else "") + ".")
@@ -1148,8 +1131,8 @@ def _findings(study: str, rows) -> list:
             d = at["deepgcn"][0]
             out.append(f"Clean positions, test φ = {phi:g} (sliding fraction "
                        f"{d['prevalence']:.3f}): " + ", ".join(
-                           f"{m} {v[0]['mcc']:.3f} [{v[0]['mcc_ci'][0]:.3f}, "
-                           f"{v[0]['mcc_ci'][1]:.3f}]" for m, v in at.items() if v) + ".")
+                           f"{m} {v[0]['mcc']:.3f} {ci_text(v[0]['mcc_ci'], v[0].get('ci_over'))}"
+                           for m, v in at.items() if v) + ".")
         return [" ".join(out) + "\n"] if out else []
     if study == "future":
         wins, ties, losses = [], [], []
@@ -1159,7 +1142,9 @@ def _findings(study: str, rows) -> list:
                 continue
             lab = (f"φ = {r['test']['phi']:g}, σ/σ0 = {r['test']['stress']:g}, "
                    f"Δγ = {r['test']['delta_strain']:g} ({r['mcc']:.3f} vs {p['mcc']:.3f})")
-            if r["mcc_ci"][0] > p["mcc_ci"][1]:
+            if None in (*r["mcc_ci"], *p["mcc_ci"]):  # a single test start: no interval
+                ties.append(lab)
+            elif r["mcc_ci"][0] > p["mcc_ci"][1]:
                 wins.append(lab)
             elif r["mcc_ci"][1] < p["mcc_ci"][0]:
                 losses.append(lab)
@@ -1210,7 +1195,7 @@ def _variant_lines(d: Path, rows) -> list:
             base = next((r for r in rows if r["model"] == "deepgcn" and r["train"] == v["train"]
                          and r["test"] == v["test"]), None)
             fmt = lambda r: "–" if r is None or r["mcc"] is None else (  # noqa: E731
-                f"{r['mcc']:.3f} [{r['mcc_ci'][0]:.3f}, {r['mcc_ci'][1]:.3f}] / "
+                f"{r['mcc']:.3f} {ci_text(r['mcc_ci'], r.get('ci_over'))} / "
                 f"{r['accuracy']:.4f}")
             out.append(f"| {v['train']['noise_sigma']:g} | {v['test']['phi']:g} | "
                        f"{v['test']['noise_sigma']:g} | {fmt(base)} | {fmt(v)} |")

@@ -14,14 +14,24 @@ import numpy as np
 
 from fcn_gnn.metrics import binary_metrics
 
-__all__ = ["evaluate", "evaluate_model", "rheology_summary", "rheology_by_start"]
+__all__ = ["evaluate", "evaluate_model", "rheology_summary", "rheology_by_start",
+           "start_groups"]
+
+
+def start_groups(graphs) -> list | None:
+    """The independent start of every graph, ``(run seed, packing seed)``, for intervals that
+    resample starts; None when a graph does not say (then intervals resample graphs)."""
+    if not all(hasattr(g, "seed") and hasattr(g, "packing_seed") for g in graphs):
+        return None
+    return [(int(g.seed.item()), int(g.packing_seed.item())) for g in graphs]
 
 
 def evaluate_model(predict, graphs) -> dict:
-    """Metrics of a predictor (callable graph -> bool array, or a list of predictions)."""
+    """Metrics of a predictor (callable graph -> bool array, or a list of predictions); the
+    accuracy interval resamples the graphs' independent starts (:func:`start_groups`)."""
     preds = predict if isinstance(predict, list) else [predict(g) for g in graphs]
     labels = [g.y.numpy() > 0.5 for g in graphs]
-    return binary_metrics(labels, preds)
+    return binary_metrics(labels, preds, groups=start_groups(graphs))
 
 
 def rheology_summary(graphs) -> dict:
@@ -51,7 +61,7 @@ def rheology_by_start(graphs) -> dict:
     "Z": ..., "Z_mu": ..., "n_starts": k}`` (None where undefined)."""
     starts: dict = {}
     for g in graphs:
-        key = (int(g.seed.item()), int(g.packing_seed.item()))
+        key = (int(g.seed.item()), int(g.packing_seed.item()))  # as start_groups
         n = int(g.num_nodes)
         z = 2.0 * int(np.asarray(g.fcn_states).reshape(-1).size) / max(n, 1)
         starts.setdefault(key, []).append((float(g.eta_r.item()), z, float(g.z_mu.item())))

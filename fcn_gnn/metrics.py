@@ -2,8 +2,13 @@
 
 ``accuracy`` follows the paper: for every graph, the fraction of correctly classified
 particles, averaged over graphs (not over all particles pooled); ``accuracy_ci_low`` /
-``accuracy_ci_high`` are its 95 % percentile-bootstrap interval over graphs (2000 resamples of
-the graphs with replacement, seeded: the same predictions give the same interval).  The other metrics are
+``accuracy_ci_high`` are its 95 % percentile-bootstrap interval (2000 resamples, seeded: the
+same predictions give the same interval).  The frames of one start (one packing sheared on)
+are correlated, so when the graphs' starts are given (``groups``) the bootstrap resamples
+*starts* with replacement and keeps each start's frames together (a cluster bootstrap;
+``ci_over = "starts"``, ``n_starts``); without them it resamples graphs (``ci_over =
+"graphs"``).  With fewer than two starts there is no interval over starts (None).  ``mcc_ci``
+of :func:`mcc_interval` resamples the same way.  The other metrics are
 pooled over all particles of the test set: precision, recall, F1, balanced accuracy,
 Matthews correlation coefficient (MCC) and the prevalence of the positive (frictional)
 class.  Degenerate ratios (0/0) are reported as ``0.0`` except MCC, which is ``0.0`` by
@@ -17,8 +22,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["METRIC_NAMES", "binary_metrics", "bootstrap_ci", "confusion", "mcc_from_counts",
-           "per_graph_accuracy"]
+__all__ = ["METRIC_NAMES", "binary_metrics", "bootstrap_ci", "cluster_resample_sums",
+           "confusion", "confusion_by_graph", "mcc_from_counts", "mcc_interval",
+           "per_graph_accuracy", "pooled_mcc"]
 
 #: keys of the dict returned by :func:`binary_metrics`, in table order
 METRIC_NAMES = (
@@ -35,6 +41,8 @@ METRIC_NAMES = (
     "predicted_prevalence",
     "n_graphs",
     "n_nodes",
+    "n_starts",
+    "ci_over",
 )
 
 
@@ -77,24 +85,81 @@ def per_graph_accuracy(y_true: Sequence, y_pred: Sequence) -> np.ndarray:
                      for t, p in zip(y_true, y_pred, strict=True)])
 
 
-def bootstrap_ci(values, n_boot: int = 2000, level: float = 0.95, seed: int = 0) -> tuple:
-    """Percentile-bootstrap interval of the mean of ``values`` (resampled with replacement)."""
-    v = np.asarray(values, dtype=np.float64).ravel()
-    if v.size == 0:
-        raise ValueError("bootstrap_ci needs at least one value")
+def cluster_resample_sums(values, groups=None, n_boot: int = 2000, seed: int = 0):
+    """Bootstrap resamples of the sums of ``values`` (G, ...) over units drawn with replacement:
+    the graphs themselves (``groups`` None) or the clusters named by ``groups`` (G hashable
+    labels, e.g. a graph's start), each cluster's rows kept together.  Returns ``(sums, counts,
+    n_units)``: (n_boot, ...) summed values, (n_boot,) rows per resample, and the number of
+    units resampled."""
+    v = np.asarray(values, dtype=np.float64)
+    if v.shape[0] == 0:
+        raise ValueError("a bootstrap needs at least one value")
+    if groups is None:
+        cl = v
+        sizes = np.ones(v.shape[0])
+    else:
+        groups = list(groups)
+        if len(groups) != v.shape[0]:
+            raise ValueError(f"{len(groups)} group labels for {v.shape[0]} values")
+        labels = {g: k for k, g in enumerate(dict.fromkeys(groups))}
+        idx = np.array([labels[g] for g in groups])
+        cl = np.zeros((len(labels), *v.shape[1:]))
+        np.add.at(cl, idx, v)
+        sizes = np.bincount(idx, minlength=len(labels)).astype(np.float64)
+    rng = np.random.default_rng(seed)
+    draw = rng.integers(0, len(cl), size=(int(n_boot), len(cl)))
+    return cl[draw].sum(1), sizes[draw].sum(1), len(cl)
+
+
+def bootstrap_ci(values, n_boot: int = 2000, level: float = 0.95, seed: int = 0,
+                 groups=None) -> tuple:
+    """Percentile-bootstrap interval of the mean of ``values``: the values resampled with
+    replacement, or with ``groups`` (one label per value) the groups, each group's values kept
+    together (the mean of a resample is over all its values).  ``(None, None)`` when
+    ``groups`` holds fewer than two groups (nothing to resample)."""
     if not 0.0 < level < 1.0:
         raise ValueError(f"bootstrap_ci level={level!r} is invalid: must lie in (0, 1)")
-    rng = np.random.default_rng(seed)
-    means = v[rng.integers(0, v.size, size=(int(n_boot), v.size))].mean(1)
+    v = np.asarray(values, dtype=np.float64).ravel()
+    sums, counts, units = cluster_resample_sums(v, groups, n_boot, seed)
+    if groups is not None and units < 2:
+        return None, None
+    means = sums / counts
     a = (1.0 - level) / 2.0
     return float(np.quantile(means, a)), float(np.quantile(means, 1.0 - a))
 
 
-def binary_metrics(y_true: Sequence, y_pred: Sequence) -> dict:
+def confusion_by_graph(labels, preds) -> np.ndarray:
+    """(G, 4) float ``(tp, fp, tn, fn)`` of each graph's labels and predictions."""
+    return np.array([confusion(t, p) for t, p in zip(labels, preds, strict=True)], dtype=float)
+
+
+def pooled_mcc(counts) -> np.ndarray:
+    """MCC of summed confusion counts ``(..., 4)`` (0 where undefined), vectorised over the
+    leading axes (e.g. bootstrap resamples)."""
+    tp, fp, tn, fn = (counts[..., k] for k in range(4))
+    den = np.sqrt((tp + fp) * (tp + fn) * (tn + fp) * (tn + fn))
+    return np.where(den > 0, (tp * tn - fp * fn) / np.where(den > 0, den, 1.0), 0.0)
+
+
+def mcc_interval(labels, preds, n_boot: int = 2000, seed: int = 0, groups=None) -> list:
+    """95 % percentile-bootstrap interval of the pooled MCC: graphs (or, with ``groups``, the
+    starts, each start's graphs together) resampled with replacement, their confusion counts
+    summed; seeded like the accuracy's.  ``[None, None]`` with fewer than two groups."""
+    sums, _, units = cluster_resample_sums(confusion_by_graph(labels, preds), groups, n_boot,
+                                           seed)
+    if groups is not None and units < 2:
+        return [None, None]
+    m = pooled_mcc(sums)
+    return [float(np.quantile(m, 0.025)), float(np.quantile(m, 0.975))]
+
+
+def binary_metrics(y_true: Sequence, y_pred: Sequence, groups: Sequence | None = None) -> dict:
     """Metrics of per-graph predictions.
 
     ``y_true`` and ``y_pred`` are sequences (one entry per graph) of binary arrays of the
-    same length; a single pair of arrays is treated as one graph.
+    same length; a single pair of arrays is treated as one graph.  ``groups``: the
+    independent start of every graph (any hashable label); the accuracy's interval then
+    resamples starts (see the module docstring).
     """
     if isinstance(y_true, np.ndarray) and y_true.dtype != object:
         y_true, y_pred = [y_true], [y_pred]
@@ -119,7 +184,9 @@ def binary_metrics(y_true: Sequence, y_pred: Sequence) -> dict:
     f1 = _ratio(2 * precision * recall, precision + recall)
     # balanced accuracy over the classes that are present
     present = [r for r, d in ((recall, tp + fn), (specificity, tn + fp)) if d > 0]
-    lo, hi = bootstrap_ci(per_graph)
+    if groups is not None and len(groups) != len(y_true):
+        raise ValueError(f"{len(groups)} start labels for {len(y_true)} graphs")
+    lo, hi = bootstrap_ci(per_graph, groups=groups)
     return {
         "accuracy": float(np.mean(per_graph)),
         "accuracy_ci_low": lo,
@@ -134,4 +201,6 @@ def binary_metrics(y_true: Sequence, y_pred: Sequence) -> dict:
         "predicted_prevalence": _ratio(tp + fp, n),
         "n_graphs": len(y_true),
         "n_nodes": n,
+        "n_starts": None if groups is None else len(set(groups)),
+        "ci_over": "graphs" if groups is None else "starts",
     }

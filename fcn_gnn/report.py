@@ -31,13 +31,17 @@ __all__ = ["atomic_text", "write_metrics", "metrics_markdown", "write_plots", "S
 CSV_FIELDS = ["condition", "param", "value", "model"] + list(METRIC_NAMES)
 #: keys of every row of ``results/<study>/summary.json`` (``model_dir`` only on deepgcn rows):
 #: ``train``/``test`` every parameter of the condition; ``accuracy`` the paper's (per graph,
-#: averaged over graphs) with ``accuracy_ci`` its 95 % bootstrap interval over graphs; ``mcc``
+#: averaged over graphs) with ``accuracy_ci`` its 95 % bootstrap interval; ``mcc``
 #: and ``prevalence`` pooled over particles; ``n_graphs`` scored test graphs; ``n_particles``
 #: the system size N; ``n_train_graphs`` the training split (validation graphs excluded);
 #: ``jammed`` true where the test condition shear-jams (metrics null)
 SUMMARY_KEYS = ("train", "test", "inputs", "model", "accuracy", "accuracy_ci", "mcc",
                 "prevalence", "n_graphs", "n_particles", "n_train_graphs", "jammed",
                 "model_dir")
+#: keys of rows scored since 2026-12-17: ``ci_over`` ("starts": ``accuracy_ci`` and ``mcc_ci``
+#: resample independent starts, or "graphs") and ``n_starts`` (independent test starts); rows
+#: scored before lack them and their intervals are over graphs
+OPTIONAL_SUMMARY_KEYS = ("ci_over", "n_starts")
 
 
 def atomic_text(path: Path, text: str) -> None:
@@ -94,9 +98,23 @@ def _cond_label(d: dict, param: str) -> str:
 def _check_rows(rows, extra_keys=()) -> None:
     for i, r in enumerate(rows):
         want = set(SUMMARY_KEYS) - ({"model_dir"} if r.get("model") != "deepgcn" else set())
-        if set(r) - set(extra_keys) != want:
+        if set(r) - set(extra_keys) - set(OPTIONAL_SUMMARY_KEYS) != want:
             raise ValueError(f"summary row {i} has keys {sorted(r)}; expected {sorted(want)}"
                              + (f" plus any of {sorted(extra_keys)}" if extra_keys else ""))
+
+
+def ci_text(ci, over=None, digits: int = 3) -> str:
+    """``[lo, hi]`` of an interval; ``†`` marks one over graphs (rows written before intervals
+    resampled independent starts); ``[n/a]`` where fewer than two starts give none."""
+    if ci is None or ci[0] is None:
+        return "[n/a]"
+    return f"[{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]" + ("" if over == "starts" else "†")
+
+
+#: the note under every table whose intervals may be over graphs
+CI_NOTE = ("Intervals: 95 % percentile bootstrap over independent starts (each start's frames "
+           "resampled together); † marks an interval over graphs, from rows scored before "
+           "2026-12-17 (frames of one start are correlated, so those are too narrow).")
 
 
 def summary_markdown(rows, param: str) -> str:
@@ -107,7 +125,7 @@ def summary_markdown(rows, param: str) -> str:
     for inputs in sorted({r["inputs"] for r in rows}, key=lambda s: (s != "paper", s)):
         sub = [r for r in rows if r["inputs"] == inputs]
         out.append(f"**inputs = {inputs}** (accuracy = mean over graphs [95 % bootstrap "
-                   "interval] / MCC)\n")
+                   f"interval] / MCC; {CI_NOTE})\n")
         out.append("| train | test | prevalence | " + " | ".join(models) + " | graphs |")
         out.append("|---|---|---|" + "---|" * len(models) + "---|")
         keyf = lambda r: (json.dumps(r["train"], sort_keys=True), r["test"].get(param, 0))  # noqa: E731
@@ -134,8 +152,8 @@ def summary_markdown(rows, param: str) -> str:
                     if r is None:
                         cells.append("–")
                         continue
-                    lo, hi = r["accuracy_ci"]
-                    cells.append(f"{r['accuracy']:.4f} [{lo:.3f}, {hi:.3f}] / {r['mcc']:.3f}")
+                    cells.append(f"{r['accuracy']:.4f} "
+                                 f"{ci_text(r['accuracy_ci'], r.get('ci_over'))} / {r['mcc']:.3f}")
                 prev = _fmt(any_r["prevalence"], 3)
             out.append(f"| {train_l} | {test_l} | {prev} | " + " | ".join(cells) +
                        f" | {any_r['n_graphs']} |")
@@ -157,7 +175,7 @@ def write_summary(rows, out_dir: Path, param: str, extra_keys=(), markdown=None)
     fields = ([f"train.{k}" for k in tkeys] + [f"test.{k}" for k in skeys] +
               ["inputs", "model", "accuracy", "accuracy_ci_low", "accuracy_ci_high", "mcc",
                "prevalence", "n_graphs", "n_particles", "n_train_graphs", "jammed", "model_dir",
-               *extra_keys])
+               *OPTIONAL_SUMMARY_KEYS, *extra_keys])
     buf = io.StringIO()
     w = csv.DictWriter(buf, fields)
     w.writeheader()
@@ -167,7 +185,8 @@ def write_summary(rows, out_dir: Path, param: str, extra_keys=(), markdown=None)
                     **{f"test.{k}": r["test"].get(k) for k in skeys},
                     **{k: r.get(k) for k in ("inputs", "model", "accuracy", "mcc", "prevalence",
                                              "n_graphs", "n_particles", "n_train_graphs",
-                                             "jammed", "model_dir", *extra_keys)},
+                                             "jammed", "model_dir", "ci_over", "n_starts",
+                                             *extra_keys)},
                     "accuracy_ci_low": ci[0], "accuracy_ci_high": ci[1]})
     atomic_text(out_dir / "summary.csv", buf.getvalue())
     atomic_text(out_dir / "summary.md",

@@ -270,8 +270,12 @@ def _model_complete(model_dir: Path) -> bool:
 def _row(train_p, test_p, inputs, model, m, n_particles, n_train, jammed, model_dir):
     row = {"train": train_p, "test": test_p, "inputs": inputs, "model": model,
            "accuracy": None if m is None else float(m["accuracy"]),
-           "accuracy_ci": None if m is None else [float(m["accuracy_ci_low"]),
-                                                  float(m["accuracy_ci_high"])],
+           "accuracy_ci": None if m is None or m["accuracy_ci_low"] is None
+           else [float(m["accuracy_ci_low"]), float(m["accuracy_ci_high"])],
+           # the interval resamples independent starts (fcn_gnn.metrics), or graphs where the
+           # graphs do not name their start
+           "ci_over": None if m is None else m.get("ci_over", "graphs"),
+           "n_starts": None if m is None else m.get("n_starts"),
            "mcc": None if m is None else float(m["mcc"]),
            "prevalence": None if m is None else float(m["prevalence"]),
            "n_graphs": 0 if m is None else int(m["n_graphs"]),

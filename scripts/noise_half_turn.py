@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 def paired(labels, plain, sym, n_boot=2000, seed=0) -> dict:
     """Pooled MCC of both predictions, their 95 % intervals and that of the difference, from
     one bootstrap over graphs."""
-    from fcn_gnn.beyond import confusion_by_graph, pooled_mcc
+    from fcn_gnn.metrics import confusion_by_graph, pooled_mcc
 
     a, b = confusion_by_graph(labels, plain), confusion_by_graph(labels, sym)
     idx = np.random.default_rng(seed).integers(0, len(a), size=(n_boot, len(a)))

@@ -24,6 +24,7 @@ from fcn_gnn.features import (
     node_features,
     pair_index,
 )
+from fcn_gnn.metrics import mcc_interval
 from fcn_gnn.report import SUMMARY_KEYS
 from fcn_gnn.study import StudyError
 
@@ -47,10 +48,15 @@ def _rows(results, study):
 
 def _check_keys(r, extra=()):
     want = set(SUMMARY_KEYS) - ({"model_dir"} if r["model"] != "deepgcn" else set())
-    assert set(r) == want | {"level", "mcc_ci", *extra}, r
+    assert set(r) == want | {"level", "mcc_ci", "ci_over", "n_starts", *extra}, r
     if r["mcc"] is not None:
+        # intervals resample independent starts: none from a single start
+        assert r["ci_over"] == "starts" and r["n_starts"] >= 1
         lo, hi = r["mcc_ci"]
-        assert -1.0 <= lo <= hi <= 1.0
+        if r["n_starts"] < 2:
+            assert lo is None and hi is None and r["accuracy_ci"] is None
+        else:
+            assert -1.0 <= lo <= hi <= 1.0
 
 
 def test_noise_study_rows_models_and_outputs(smoke):
@@ -68,8 +74,9 @@ def test_noise_study_rows_models_and_outputs(smoke):
             assert r["train"]["noise_sigma"] == levels
         else:  # a per-level model is tested at its own level only
             assert r["train"]["noise_sigma"] == r["test"]["noise_sigma"]
-        lo, hi = r["accuracy_ci"]
-        assert 0.0 <= lo <= r["accuracy"] <= hi <= 1.0
+        if r["n_starts"] >= 2:
+            lo, hi = r["accuracy_ci"]
+            assert 0.0 <= lo <= r["accuracy"] <= hi <= 1.0
     assert {r["model"] for r in rows} == {"deepgcn", "features_mlp", "gap_fitted",
                                            "gap_exact", "majority"}
     out = results / "noise"
@@ -323,12 +330,12 @@ def test_feature_mlp_learns_the_clean_rule(smoke):
 def test_mcc_interval_brackets_the_pooled_mcc():
     rng = np.random.default_rng(1)
     labels = [rng.random(50) < 0.4 for _ in range(30)]
-    assert beyond.mcc_interval(labels, labels) == [1.0, 1.0]
+    assert mcc_interval(labels, labels) == [1.0, 1.0]
     noisy = [np.where(rng.random(50) < 0.2, ~t, t) for t in labels]
-    lo, hi = beyond.mcc_interval(labels, noisy)
+    lo, hi = mcc_interval(labels, noisy)
     m = beyond._metrics(labels, noisy)["mcc"]
     assert lo < m < hi and hi - lo < 0.2
-    lo, hi = beyond.mcc_interval(labels, [rng.random(50) < 0.4 for _ in range(30)])
+    lo, hi = mcc_interval(labels, [rng.random(50) < 0.4 for _ in range(30)])
     assert lo < 0.0 < hi
 
 
@@ -339,8 +346,7 @@ def test_doc_is_generated_from_the_summaries(smoke, tmp_path):
         assert f"python -m fcn_gnn.beyond {s}" in doc
     r = next(r for r in _rows(results, "edges") if r["model"] == "gap_fitted"
              and r["test"]["noise_sigma"] == 1e-2 and r["test"]["phi"] == 0.74)
-    lo, hi = r["mcc_ci"]
-    assert f"| 0.01 | {r['prevalence']:.3f} |" in doc and f"{r['mcc']:.3f} [{lo:.3f}, {hi:.3f}]" in doc
+    assert f"| 0.01 | {r['prevalence']:.3f} |" in doc and f"{r['mcc']:.3f} [n/a]" in doc
     assert "mcc_vs_noise.png" in doc and "| N | simulator CPU-s per unit strain" in doc
     assert "Not run yet" not in doc
     # scripts/noise_half_turn.py's table, where present, goes under the noise study

@@ -50,13 +50,14 @@ def test_smoke_study_writes_every_output_with_the_issue_keys(smoke):
     assert len(rows) == 2 * 2 * 2 * 4 == len(res["rows"])
     for r in rows:
         want = set(SUMMARY_KEYS) - ({"model_dir"} if r["model"] != "deepgcn" else set())
-        assert set(r) == want, r
+        assert set(r) == want | {"ci_over", "n_starts"}, r
+        # the interval resamples independent starts; the smoke grid tests one start: none
+        assert r["ci_over"] == "starts" and r["n_starts"] == 1 and r["accuracy_ci"] is None
         for side in ("train", "test"):
             assert set(r[side]) == {"phi", "stress", "mu_s", "mu_r"}
         assert r["inputs"] in ("paper", "engineered")
         assert r["jammed"] is False and r["n_particles"] == 40
-        lo, hi = r["accuracy_ci"]
-        assert 0.0 <= lo <= r["accuracy"] <= hi <= 1.0
+        assert 0.0 <= r["accuracy"] <= 1.0
         assert r["n_graphs"] == 2 and r["n_train_graphs"] == 9  # 3 of 4 starts x 3 frames
     assert {r["model"] for r in rows} == {"deepgcn", "gap_exact", "gap_fitted", "majority"}
     # on clean positions the exact CLM rule reproduces the simulator's labels
@@ -287,8 +288,7 @@ def test_studies_doc_is_generated_from_the_summaries(smoke, tmp_path):
     rows = _load_rows(results)
     r = next(r for r in rows if r["model"] == "gap_fitted" and r["inputs"] == "paper"
              and r["test"]["phi"] == 0.74 and r["train"]["phi"] == 0.7)
-    lo, hi = r["accuracy_ci"]
-    assert f"{r['accuracy']:.4f} [{lo:.3f}, {hi:.3f}] / {r['mcc']:.3f}" in text
+    assert f"{r['accuracy']:.4f} [n/a] / {r['mcc']:.3f}" in text  # one test start: no interval
     assert "](../demo/accuracy_vs_phi.png)" in text and "| training |" in text
 
 
