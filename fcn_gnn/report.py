@@ -125,7 +125,7 @@ def summary_markdown(rows, param: str) -> str:
     for inputs in sorted({r["inputs"] for r in rows}, key=lambda s: (s != "paper", s)):
         sub = [r for r in rows if r["inputs"] == inputs]
         out.append(f"**inputs = {inputs}** (accuracy = mean over graphs [95 % bootstrap "
-                   f"interval] / MCC; {CI_NOTE})\n")
+                   f"interval] / MCC)\n\n{CI_NOTE}\n")
         out.append("| train | test | prevalence | " + " | ".join(models) + " | graphs |")
         out.append("|---|---|---|" + "---|" * len(models) + "---|")
         keyf = lambda r: (json.dumps(r["train"], sort_keys=True), r["test"].get(param, 0))  # noqa: E731
