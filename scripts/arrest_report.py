@@ -1,0 +1,163 @@
+"""Arrest near jamming, classified with confirmation: writes docs/arrest.md and
+docs/bench/arrest_summary.json from the runs of ``scripts/bench_convergence.py run``.
+
+The runs (issue 19 section 1): the same scenes, packings (seeds) and settings as the earlier
+convergence runs near jamming, sheared again under the arrest monitor (fcn_env.arrest: a window
+that meets the jamming criterion is a candidate, arrested only when ``jam_confirm_windows``
+further windows meet it too; a window that flows in between is a slow episode and the run goes
+on).  Each start is set beside its earlier classification by the criterion alone (the first
+window below the threshold stopped the run)::
+
+    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench_convergence.py run \\
+        --scenes phi0.80_s10 --integrators euler_implicit --disp-max 5e-4 \\
+        --seeds 11 12 13 14 15 16 17 18 19 --out docs/bench/arrest_n400
+    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench_convergence.py run \\
+        --scenes phi0.80_s100 --integrators euler_implicit --disp-max 5e-4 \\
+        --seeds 11 12 13 --n-particles 1600 --out docs/bench/arrest_n1600
+    python scripts/arrest_report.py
+
+Counts per scene: ``n_starts``, ``n_arrested``, ``n_resumed_episodes`` (slow episodes that met the
+criterion and flowed again, over all starts), the strain at arrest (median and range), and the
+viscosity of the starts that flowed through the whole run (mean and standard error over them).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from fcn_env.fileio import atomic_write_text  # noqa: E402
+
+#: (folder of the new runs, folder of the earlier runs of the same starts, N)
+SETS = (("arrest_n400", "convergence", 400), ("arrest_n1600", "convergence_n1600", 1600))
+
+
+def _runs(folder: Path) -> list:
+    return [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))
+            if not p.name.endswith(".partial.json")]
+
+
+def _end_strain(r) -> float:
+    return float(r["strain_at_window_start"] + max(r["strain_measured"], 0.0))
+
+
+def _mean_se(v):
+    v = np.asarray([x for x in v if x is not None], dtype=float)
+    if v.size == 0:
+        return None, None
+    return float(v.mean()), (float(v.std(ddof=1) / np.sqrt(v.size)) if v.size > 1 else None)
+
+
+def start_rows(new_dir: Path, old_dir: Path, n: int) -> list:
+    """One row per start of the new runs with the earlier run of the same start beside it."""
+    old = {(r["scene"], r["integrator"], r["disp_max"], r["seed"]): r for r in _runs(old_dir)}
+    rows = []
+    for r in _runs(new_dir):
+        o = old.get((r["scene"], r["integrator"], r["disp_max"], r["seed"]))
+        eps = r.get("resumed_episodes", [])
+        rows.append(dict(
+            scene=r["scene"], n_particles=n, seed=r["seed"], disp_max=r["disp_max"],
+            state=r.get("arrest_state", "arrested" if r["jammed"] else "flowing"),
+            strain_at_arrest=r.get("strain_at_arrest"), end_strain=_end_strain(r),
+            window_strains=r.get("arrest_window_strains", []),
+            n_resumed_episodes=len(eps),
+            episode_strains=[[e["start_strain"], e["end_strain"]] for e in eps],
+            eta_g=r["eta_g"] if not r["jammed"] else None, Z_mu=r["Z_mu"],
+            cpu_s=r["cpu_warmup"] + r["cpu_window"],
+            old_jammed=None if o is None else bool(o["jammed"]),
+            old_end_strain=None if o is None else _end_strain(o)))
+    return rows
+
+
+def summary(rows) -> list:
+    out = []
+    for scene, n in sorted({(r["scene"], r["n_particles"]) for r in rows}):
+        rs = [r for r in rows if r["scene"] == scene and r["n_particles"] == n]
+        arrested = [r for r in rs if r["state"] == "arrested"]
+        flowing = [r for r in rs if r["state"] != "arrested"]
+        at = sorted(r["strain_at_arrest"] for r in arrested if r["strain_at_arrest"] is not None)
+        eta, eta_se = _mean_se([r["eta_g"] for r in flowing])
+        out.append(dict(
+            scene=scene, n_particles=n, n_starts=len(rs), n_arrested=len(arrested),
+            n_resumed_episodes=sum(r["n_resumed_episodes"] for r in rs),
+            starts_with_resumed_episodes=sum(r["n_resumed_episodes"] > 0 for r in rs),
+            strain_at_arrest_median=float(np.median(at)) if at else None,
+            strain_at_arrest_range=[at[0], at[-1]] if at else None,
+            eta_g_flowing=eta, eta_g_flowing_se=eta_se, n_flowing=len(flowing),
+            old_n_jammed=sum(bool(r["old_jammed"]) for r in rs if r["old_jammed"] is not None),
+            old_n_compared=sum(r["old_jammed"] is not None for r in rs),
+            cpu_s=sum(r["cpu_s"] for r in rs)))
+    return out
+
+
+def _g(x, fmt="{:.3g}"):
+    return "–" if x is None else fmt.format(x)
+
+
+def markdown(rows, summ) -> str:
+    lines = ["# Shear arrest near jamming, confirmed", "",
+             "Generated by `python scripts/arrest_report.py` from the runs listed in its "
+             "docstring (`scripts/bench_convergence.py run`, converged settings: implicit "
+             "tangential springs, disp_max = 5e-4; warm-up 1 strain, then a window of 2).  "
+             "A start is **arrested** when the mean shear rate stayed below jam_rate·σ over a "
+             "window of jam_strain = 0.02 at that rate (the criterion) and over the "
+             "jam_confirm_windows = 3 windows after it (fcn_env.arrest); a window that flows "
+             "again in between makes a **resumed** slow episode, logged, and the run goes on.  "
+             "'earlier' is the same start (same packing, settings and step) classified by the "
+             "criterion alone, which stopped the run at the first window below the threshold (those "
+             "runs date from 2026-12-15/16: the solver changed since at round-off level, and the "
+             "dynamics near jamming are chaotic, so the two trajectories part; compare counts, "
+             "not strains).  "
+             "η_g = σ·T/Δγ over the window of the starts that flowed through it (mean ± standard "
+             "error over those starts).  CPU-s: process time of a start, on a 2-core machine "
+             "shared with other jobs.", "",
+             "| scene | N | starts | arrested | earlier: jammed | resumed episodes (starts) | "
+             "γ at arrest, median (range) | η_g of flowing starts | CPU-s |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for s in summ:
+        rng = s["strain_at_arrest_range"]
+        at = "–" if rng is None else (f"{s['strain_at_arrest_median']:.2f} "
+                                      f"({rng[0]:.2f}–{rng[1]:.2f})")
+        eta = ("–" if s["eta_g_flowing"] is None else
+               f"{s['eta_g_flowing']:.4g} ± {_g(s['eta_g_flowing_se'])} ({s['n_flowing']})")
+        lines.append(f"| {s['scene']} | {s['n_particles']} | {s['n_starts']} | "
+                     f"{s['n_arrested']} | {s['old_n_jammed']} of {s['old_n_compared']} | "
+                     f"{s['n_resumed_episodes']} ({s['starts_with_resumed_episodes']}) | {at} | "
+                     f"{eta} | {s['cpu_s']:.0f} |")
+    lines += ["", "Per start (Δγ per window: the strain of the candidate window and of the "
+              "confirmation windows; episodes: strain where the criterion was met → strain "
+              "where the sample flowed again):", "",
+              "| scene | N | seed | state | γ at arrest / end | Δγ per window | resumed episodes | "
+              "earlier | η_g | Z_μ |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in sorted(rows, key=lambda r: (r["scene"], r["n_particles"], r["seed"])):
+        w = ", ".join(f"{x:.1e}" for x in r["window_strains"]) or "–"
+        eps = "; ".join(f"{a:.3f}→{b:.3f}" for a, b in r["episode_strains"]) or "–"
+        g = r["strain_at_arrest"] if r["state"] == "arrested" else r["end_strain"]
+        old = ("–" if r["old_jammed"] is None else
+               (f"jammed at {r['old_end_strain']:.3f}" if r["old_jammed"] else "flowing"))
+        lines.append(f"| {r['scene']} | {r['n_particles']} | {r['seed']} | {r['state']} | "
+                     f"{g:.3f} | {w} | {eps} | {old} | {_g(r['eta_g'], '{:.4g}')} | "
+                     f"{_g(r['Z_mu'], '{:.3f}')} |")
+    return "\n".join(lines) + "\n"
+
+
+def main():
+    rows = []
+    for new, old, n in SETS:
+        if (ROOT / "docs" / "bench" / new).is_dir():
+            rows += start_rows(ROOT / "docs" / "bench" / new, ROOT / "docs" / "bench" / old, n)
+    summ = summary(rows)
+    atomic_write_text(ROOT / "docs" / "bench" / "arrest_summary.json",
+                      json.dumps({"scenes": summ, "starts": rows}, indent=1))
+    atomic_write_text(ROOT / "docs" / "arrest.md", markdown(rows, summ))
+    print(markdown(rows, summ))
+
+
+if __name__ == "__main__":
+    main()
