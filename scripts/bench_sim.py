@@ -7,6 +7,10 @@ Each section writes ``docs/bench/<section>.json``; ``report`` turns them into
     ... scaling | convergence | rheology | hard | all
     python scripts/bench_sim.py report
 
+The scaling benchmark (issue 20) takes ``--sizes 400,1600,6400 --phis 0.80 --variants
+default,qdldl --repeats 2 --state-dir DIR --tag threads2``; ``scaling-report`` rewrites only its
+section of docs/benchmarks.md; ``ordering`` compares CHOLMOD's AMD with METIS (pymetis).
+
 CPU time is ``time.process_time`` of this process (one thread); medians are over blocks of
 strain inside one run.
 """
@@ -19,6 +23,7 @@ import os
 import platform
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -98,7 +103,7 @@ def with_solver(sim, mode, **changes):
     # the pieces built from the config at construction follow the new values
     sim.model = ForceModel.from_config(sim.config, sim.radii, sim.box)
     sim._integrate = INTEGRATORS[sim.config.integrator]
-    sim.solver = ResistanceSolver(mode, sim.config.refactor_iters, sim.config.solver_rtol)
+    sim.solver = ResistanceSolver.from_config(sim.config)
     sim.solver.set_pattern(sim.indptr, sim.indices)
     return sim
 
@@ -182,18 +187,321 @@ def sec_terms(args):
     save("terms", out)
 
 
+#: the scaling benchmark's scenes: phi -> disp_max converged there (docs/convergence.md: the
+#: default 2e-3 at phi = 0.76, 5e-4 near jamming), sigma/sigma0 = 10, other fields at defaults
+SCALING_PHIS = {0.76: 2e-3, 0.80: 5e-4}
+#: measured strain window per N and phi (kept short at 6400 for cost: about 300-700 steps each)
+SCALING_WINDOW = {0.76: {400: 0.05, 1600: 0.03, 6400: 0.01},
+                  0.80: {400: 0.01, 1600: 0.006, 6400: 0.002}}
+#: warm-up strain from the random packing (shorter at 6400 for cost: it is said in the table)
+SCALING_WARMUP = {400: 0.2, 1600: 0.2, 6400: 0.05}
+#: solver variants measured on the same warmed state, one change at a time against the default
+SCALING_VARIANTS = {"default": {}, "qdldl": {"solver_backend": "qdldl"},
+                    "cholmod": {"solver_backend": "cholmod"},
+                    "direct": {"solver": "direct"}}
+
+
+def measure_steps(sim, strain):
+    """Counters and the split of a step over ``strain``: CPU (process) and wall time per step,
+    steps per strain, factorisations and CG iterations per step, pair-list rebuilds per
+    strain, phase CPU ms per step (the solve split into factorisation and the rest)."""
+    for k in sim.timings:
+        sim.timings[k] = 0.0
+    s = sim.solver
+    c0 = (s.n_factor, s.n_solve, s.cg_iters, s.cg_failures, s.n_pattern, s.factor_time)
+    st0, g0 = sim.steps, sim.strain
+    t, w = time.process_time(), time.perf_counter()
+    r = sim.advance(strain=strain)
+    cpu, wall = time.process_time() - t, time.perf_counter() - w
+    n = max(sim.steps - st0, 1)
+    g = max(sim.strain - g0, 1e-300)
+    ph = {k: 1e3 * v / n for k, v in sim.timings.items()}
+    fact = 1e3 * (s.factor_time - c0[5]) / n
+    split = {"list": ph["neighbors"], "contacts": ph["contacts"], "assembly": ph["assembly"],
+             "factorisation": fact, "solves": ph["solve"] - fact,
+             "stress and integration": ph["stress"] + ph["integrate"]}
+    split["other (Python)"] = 1e3 * cpu / n - sum(split.values())
+    return {"ms_per_step": 1e3 * cpu / n, "wall_ms_per_step": 1e3 * wall / n,
+            "cpu_s_per_strain": cpu / g, "wall_s_per_strain": wall / g,
+            "steps": sim.steps - st0, "strain": sim.strain - g0, "steps_per_strain": n / g,
+            "factorizations_per_step": (s.n_factor - c0[0]) / n,
+            "cg_iterations_per_step": (s.cg_iters - c0[2]) / n,
+            "cg_iterations_per_solve": (s.cg_iters - c0[2]) / max(s.n_solve - c0[1], 1),
+            "cg_failures": s.cg_failures - c0[3],
+            "list_rebuilds_per_strain": (s.n_pattern - c0[4]) / g,
+            "split_ms_per_step": split, "backend": s.backend_used, "jammed": bool(r["jammed"])}
+
+
 def sec_scaling(args):
+    """ms/step against N at phi = 0.76 and 0.80 (sigma/sigma0 = 10, converged disp_max), each
+    solver variant from the same warmed state, variants alternated ``--repeats`` times."""
+    import tempfile
+
+    sizes = [int(x) for x in args.sizes.split(",")]
+    variants = args.variants.split(",")
+    unknown = sorted(set(variants) - set(SCALING_VARIANTS))
+    if unknown:
+        raise SystemExit(f"--variants: unknown {unknown}; allowed: {sorted(SCALING_VARIANTS)}")
+    name = "scaling" if args.tag == "" else f"scaling_{args.tag}"
+    old = _load(name) or {}
+    out = old if old.get("format") == 2 else {"format": 2, "runs": {}}
+    out["threads"] = {k: os.environ.get(k) for k in ("OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS")}
+    out["load_average"] = os.getloadavg()
+    tmp = Path(args.state_dir) if args.state_dir else Path(tempfile.mkdtemp(prefix="scaling_"))
+    tmp.mkdir(parents=True, exist_ok=True)
+    for phi, dm in SCALING_PHIS.items():
+        if args.phis and f"{phi:.2f}" not in args.phis.split(","):
+            continue
+        for n in sizes:
+            key = f"phi={phi:.2f},N={n}"
+            print(key, flush=True)
+            cfg = SimConfig(n_particles=n, phi=phi, stress=10.0, disp_max=dm, seed=7)
+            state = tmp / f"{key}.h5"
+            t = time.process_time()
+            if state.exists():  # a warmed state kept by --state-dir (same config: checked)
+                sim = Simulator.load(state)
+                if sim.config != cfg:
+                    raise SystemExit(f"{state}: config differs from {cfg}; remove the file")
+                warm_cpu = old.get("runs", {}).get(key, {}).get("warmup_cpu_s", float("nan"))
+            else:
+                sim = warm(cfg, SCALING_WARMUP.get(n, 0.05))
+                warm_cpu = time.process_time() - t
+                sim.save(state)
+            window = SCALING_WINDOW[phi].get(n, SCALING_WINDOW[phi][6400])
+            reps = {v: [] for v in variants}
+            for _ in range(args.repeats):
+                for v in variants:
+                    ch = dict(SCALING_VARIANTS[v])
+                    s = with_solver(Simulator.load(state), ch.pop("solver", "auto"), **ch)
+                    reps[v].append(measure_steps(s, window))
+                    print(" ", v, f"{reps[v][-1]['ms_per_step']:.2f} ms/step", flush=True)
+            A = sim.solver._csc(sim.data)
+            res = {"config": cfg.to_dict(), "warmup_strain": SCALING_WARMUP.get(n, 0.05),
+                   "warmup_cpu_s": warm_cpu, "window": window, "n_unknowns": int(A.shape[0]),
+                   "nnz": int(A.nnz), "variants": {}}
+            prev = out["runs"].get(key, {})
+            if args.state_dir and prev.get("window") == window:  # same state: keep the others
+                res["variants"] = {v: m for v, m in prev["variants"].items() if v not in reps}
+            for v, runs in reps.items():
+                med = dict(runs[0])
+                for k in ("ms_per_step", "wall_ms_per_step", "cpu_s_per_strain",
+                          "wall_s_per_strain"):
+                    med[k] = float(np.median([r[k] for r in runs]))
+                    med[k + "_runs"] = [r[k] for r in runs]
+                med["split_ms_per_step"] = {
+                    k: float(np.median([r["split_ms_per_step"][k] for r in runs]))
+                    for k in runs[0]["split_ms_per_step"]}
+                res["variants"][v] = med
+            out["runs"][key] = res
+            save(name, out)
+            if not args.state_dir:
+                state.unlink()
+
+
+def _metis_particle_order(indptr, indices):
+    """Nested dissection (METIS through pymetis) of the particle graph, each particle's three
+    unknowns kept together: the fill-reducing permutation of the 3 N unknowns."""
+    import pymetis
+    import scipy.sparse as sp
+
+    n = len(indptr) - 1
+    cols = np.repeat(np.arange(n), np.diff(indptr))
+    g = sp.csr_matrix((np.ones(len(indices)), (indices // 3, cols // 3)), shape=(n // 3,) * 2)
+    g.setdiag(0)
+    g.eliminate_zeros()
+    g.sort_indices()
+    order, _ = pymetis.nested_dissection(adjacency=pymetis.CSRAdjacency(g.indptr, g.indices))
+    order = np.asarray(order, dtype=np.int64)
+    return (3 * order[:, None] + np.arange(3)[None, :]).ravel()
+
+
+def _median_ms(fn, k=7):
+    ts = []
+    for _ in range(k):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(ts))
+
+
+def sec_ordering(args):
+    """CHOLMOD with its AMD against METIS nested dissection of the particle graph (pymetis, not
+    a dependency: ``pip install pymetis``) on the resistance matrix of phi = 0.76 after strain
+    0.02: stored factor entries, numeric factorisation and two-column solve (median ms)."""
+    from fcn_env.solver import ResistanceSolver
+
     out = {}
-    for n in (100, 400, 1600, 6400):
-        print("N", n, flush=True)
-        cfg = SimConfig(**{**REFERENCE, "n_particles": n})
-        t = time.process_time()
-        sim = warm(cfg, 0.2)
-        w = time.process_time() - t
-        res = measure(sim, 0.1 if n < 6400 else 0.05, n_blocks=2)
-        res["warmup_cpu_s"] = w
-        out[str(n)] = res
-    save("scaling", out)
+    rng = np.random.default_rng(0)
+    for n in [int(x) for x in args.sizes.split(",")]:
+        sim = warm(SimConfig(n_particles=n, phi=0.76, stress=10.0, seed=7), 0.02)
+        B = rng.standard_normal((3 * n, 2))
+        row = {}
+        for name, perm in (("AMD (CHOLMOD)", None), ("METIS ND (particles)", _metis_particle_order)):
+            s = ResistanceSolver("direct", backend="cholmod", perm=perm)
+            t = time.perf_counter()
+            s.set_pattern(sim.indptr, sim.indices)
+            s.factorize(sim.data)  # the first one includes the symbolic analysis
+            first = 1e3 * (time.perf_counter() - t)
+            f, A, X = s._fac, s._csc(sim.data), np.empty_like(B)
+            row[name] = {"first_factorisation_ms": first,
+                         "numeric_ms": _median_ms(partial(f.factorize, A)),
+                         "solve2_ms": _median_ms(partial(f.solve, B, X)),
+                         "factor_entries": s.factor_nnz}
+            print(n, name, row[name], flush=True)
+        out[str(n)] = row
+    save("ordering", out)
+
+
+def ordering_lines(od):
+    L = ["Fill-reducing ordering (`python scripts/bench_sim.py ordering --sizes 1600,6400`, "
+         "needs `pip install pymetis`): CHOLMOD's AMD against METIS nested dissection of the "
+         "particle graph (a particle's three unknowns together), φ = 0.76 after strain 0.02, "
+         "medians of 7 (wall ms, one thread).", "",
+         "| N | ordering | factor entries | first factorisation (with analysis) ms | numeric ms | two-column solve ms |",
+         "|---|---|---|---|---|---|"]
+    for n, row in od.items():
+        for name, r in row.items():
+            L.append(f"| {n} | {name} | {r['factor_entries']} | {r['first_factorisation_ms']:.1f} | "
+                     f"{r['numeric_ms']:.1f} | {r['solve2_ms']:.2f} |")
+    return L + [""]
+
+
+def _fit_exponent(ns, ys):
+    """Least-squares slope of log y against log N."""
+    return float(np.polyfit(np.log(ns), np.log(ys), 1)[0])
+
+
+def scaling_lines(sc, fig_path=None):
+    """The 'Cost against N' section of docs/benchmarks.md from ``scaling.json`` (format 2);
+    draws the log-log plot to ``fig_path`` when given."""
+    L = ["## Cost against N", "",
+         "σ/σ0 = 10, μs = 0.5, CLM, all other fields at their defaults, seed 7; disp_max 2e-3 at "
+         "φ = 0.76 and 5e-4 at φ = 0.80 (the converged step of each, docs/convergence.md).  Each "
+         "N is warmed up from its random packing (strain 0.2; 0.05 at N = 6400, for cost), saved, "
+         "and every solver variant continues from that same state over the window given; "
+         "variants alternate, ms/step is the median over the repeats (CPU time of the process, "
+         "one thread unless said).  `default`: the current defaults (solver 'auto' with "
+         "solver_backend 'auto': qdldl below N = 1000, CHOLMOD from there on, whose CG is "
+         "capped at 8 iterations); `qdldl`: "
+         "factorisations by qdldl (what every N used before); `cholmod`: CHOLMOD at every N; "
+         "`direct`: a fresh factorisation every step.  Split of a step (CPU ms): list = "
+         "pair-list rebuilds, solves = the CG iterations and triangular solves.", "",
+         "`python scripts/bench_sim.py scaling --sizes 400,1600,6400 --repeats 2` "
+         "(`--phis 0.80` for one scene, `--variants default,qdldl`), then "
+         "`python scripts/bench_sim.py scaling-report`.", ""]
+    meta = sc.get("load_average")
+    runs = sc["runs"]
+    windows = "; ".join(f"{k}: {r['window']:g} (warm-up {r['warmup_strain']:g})"
+                        for k, r in runs.items())
+    L += [f"Measured strain windows: {windows}.", ""]
+    if meta:
+        L += [f"Load average when the last of the runs merged here started: {meta[0]:.1f} "
+              "(2 cores, shared with other work).", ""]
+    L += ["| φ | N | variant | ms/step | ms/step runs | steps/strain | CPU s/strain | factorisations/step | CG it./step | list rebuilds/strain | list | contacts | assembly | factorisation | solves | stress+integr. | other |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    series = {}
+    for key, r in runs.items():
+        phi = float(key.split(",")[0].split("=")[1])
+        n = r["config"]["n_particles"]
+        for v in sorted(r["variants"], key=list(SCALING_VARIANTS).index):
+            m = r["variants"][v]
+            sp = m["split_ms_per_step"]
+            runs_txt = " / ".join(f"{x:.2f}" for x in m["ms_per_step_runs"])
+            L.append(f"| {phi:.2f} | {n} | {v}{' (jammed)' if m['jammed'] else ''} | "
+                     f"{m['ms_per_step']:.2f} | {runs_txt} | {m['steps_per_strain']:.0f} | "
+                     f"{m['cpu_s_per_strain']:.0f} | {m['factorizations_per_step']:.3f} | "
+                     f"{m['cg_iterations_per_step']:.2f} | {m['list_rebuilds_per_strain']:.0f} | "
+                     + " | ".join(f"{sp[k]:.3f}" for k in (
+                         "list", "contacts", "assembly", "factorisation", "solves",
+                         "stress and integration", "other (Python)")) + " |")
+            series.setdefault((phi, v), []).append((n, m["ms_per_step"]))
+    L.append("")
+    fits = []
+    for (phi, v), pts in sorted(series.items()):
+        pts = sorted(pts)
+        if len(pts) >= 2:
+            ns, ys = zip(*pts, strict=True)
+            ratios = ", ".join(f"{ys[i + 1] / ys[i]:.1f}× ({ns[i]}→{ns[i + 1]})"
+                               for i in range(len(ns) - 1))
+            fits.append(f"φ = {phi:.2f}, {v}: ms/step ∝ N^{_fit_exponent(ns, ys):.2f}; "
+                        f"per 4× N: {ratios}")
+    L += ["Fitted exponents (least squares over the sizes measured) and the step-cost ratios:",
+          ""] + [f"- {f}" for f in fits] + [""]
+    if fig_path is not None:
+        import matplotlib
+        import matplotlib.ticker
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(5, 3.6))
+        for (phi, v), pts in sorted(series.items()):
+            if v not in ("default", "qdldl") or len(pts) < 2:
+                continue
+            ns, ys = zip(*sorted(pts), strict=True)
+            ax.loglog(ns, ys, "o-" if v == "default" else "s--",
+                      label=f"φ={phi:.2f} {v} (N^{_fit_exponent(ns, ys):.2f})")
+        ns = sorted({n for pts in series.values() for n, _ in pts})
+        base = min(y for pts in series.values() for n, y in pts if n == ns[0])
+        ax.loglog(ns, [base * n / ns[0] for n in ns], "k:", lw=0.8, label="∝ N")
+        ax.set_xticks(ns, [str(n) for n in ns])
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.set_xlabel("N")
+        ax.set_ylabel("CPU ms per step")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(fig_path, dpi=120)
+        plt.close(fig)
+        L += [f"![cost against N](figures/{Path(fig_path).name})", ""]
+    return L
+
+
+def scaling_extras():
+    """What follows the scaling table: the 2-thread run, the ordering table, the notes."""
+    L = []
+    for tag in ("threads2",):
+        t2 = _load(f"scaling_{tag}")
+        if t2 and t2.get("format") == 2:
+            L += thread_lines(t2, _load("scaling"))
+    od = _load("ordering")
+    if od:
+        L += ordering_lines(od)
+    notes = OUT / "scaling_notes.md"
+    if notes.exists():
+        L += [notes.read_text().rstrip("\n"), ""]
+    return L
+
+
+def thread_lines(t2, t1):
+    """2 threads (OPENBLAS_NUM_THREADS=2 for CHOLMOD's BLAS) against the 1-thread table."""
+    L = ["Two threads (`OPENBLAS_NUM_THREADS=2 NUMBA_NUM_THREADS=2 python scripts/bench_sim.py "
+         "scaling --tag threads2 ...`, same states and windows): CPU is the process's CPU time "
+         "(both threads), wall the elapsed time; the 1-thread figures from the table above.", "",
+         "| φ | N | variant | 1 thread CPU ms/step | 1 thread wall ms/step | 2 threads CPU ms/step | 2 threads wall ms/step | 2 threads wall s/strain |",
+         "|---|---|---|---|---|---|---|---|"]
+    for key, r in t2["runs"].items():
+        for v, m in r["variants"].items():
+            one = (t1 or {}).get("runs", {}).get(key, {}).get("variants", {}).get(v)
+            a = f"{one['ms_per_step']:.2f} | {one['wall_ms_per_step']:.2f}" if one else "– | –"
+            L.append(f"| {key.split(',')[0][4:]} | {r['config']['n_particles']} | {v} | {a} | "
+                     f"{m['ms_per_step']:.2f} | {m['wall_ms_per_step']:.2f} | "
+                     f"{m['wall_s_per_strain']:.0f} |")
+    return L + [""]
+
+
+def sec_scaling_report(args):
+    """Rewrite only the 'Cost against N' section of docs/benchmarks.md (and its plot)."""
+    sc = _load("scaling")
+    if not sc or sc.get("format") != 2:
+        raise SystemExit("docs/bench/scaling.json (format 2) missing: run the scaling section")
+    FIG.mkdir(parents=True, exist_ok=True)
+    lines = scaling_lines(sc, FIG / "scaling.png") + scaling_extras()
+    doc = ROOT / "docs" / "benchmarks.md"
+    text = doc.read_text().split("\n")
+    start = text.index("## Cost against N")
+    end = next(i for i in range(start + 1, len(text)) if text[i].startswith("## "))
+    atomic_write_text(doc, "\n".join(text[:start] + lines + text[end:]))
+    print(f"wrote the scaling section of {doc}")
 
 
 def sec_convergence(args):
@@ -423,26 +731,8 @@ def sec_report(args):
             L.append(f"| {name} | {v['ms_per_step']:.3f} | {v['contacts_ms']:.4f} | {v['steps']} |")
         L.append("")
     sc = _load("scaling")
-    if sc:
-        L += ["## Cost against N", "", "| N | ms/step | steps/strain | CPU s/strain | ms/step/N ×10³ |",
-              "|---|---|---|---|---|"]
-        ns = sorted(int(k) for k in sc)
-        for n in ns:
-            v = sc[str(n)]
-            L.append(f"| {n} | {v['ms_per_step']:.2f} | {v['steps_per_strain_median']:.0f} | {v['cpu_s_per_strain_median']:.1f} | {1e3 * v['ms_per_step'] / n:.2f} |")
-        L += ["", "(`python scripts/bench_sim.py scaling`; warm-up strain 0.2, measured over 0.1, "
-              "0.05 for N = 6400.)", ""]
-        fig, ax = plt.subplots(figsize=(4, 3))
-        ax.loglog(ns, [sc[str(n)]["ms_per_step"] for n in ns], "o-")
-        ax.loglog(ns, [sc["400"]["ms_per_step"] * n / 400 for n in ns], "k--", lw=0.8,
-                  label="∝ N")
-        ax.set_xlabel("N")
-        ax.set_ylabel("ms per step")
-        ax.legend()
-        fig.tight_layout()
-        fig.savefig(FIG / "scaling.png", dpi=120)
-        plt.close(fig)
-        L += ["![cost against N](figures/scaling.png)", ""]
+    if sc and sc.get("format") == 2:
+        L += scaling_lines(sc, FIG / "scaling.png") + scaling_extras()
     cv = _load("convergence")
     if cv:
         L += ["## Speed against error", "",
@@ -599,6 +889,7 @@ def sec_report(args):
 
 
 SECTIONS = {"reference": sec_reference, "terms": sec_terms, "scaling": sec_scaling,
+            "scaling-report": sec_scaling_report, "ordering": sec_ordering,
             "seeds": sec_seeds, "convergence": sec_convergence,
             "rheology": sec_rheology, "hard": sec_hard, "report": sec_report}
 
@@ -614,6 +905,14 @@ def main(argv=None):
                     help="reference: keep the variants of the last run")
     ap.add_argument("--disp-max", type=float, default=2e-3, help="rheology: disp_max")
     ap.add_argument("--sigmas", default="10,100", help="rheology: comma-separated sigma/sigma0")
+    ap.add_argument("--sizes", default="400,1600,6400", help="scaling: comma-separated N")
+    ap.add_argument("--phis", default="", help="scaling: only these phi (e.g. 0.80)")
+    ap.add_argument("--variants", default=",".join(SCALING_VARIANTS),
+                    help=f"scaling: solver variants, of {','.join(SCALING_VARIANTS)}")
+    ap.add_argument("--repeats", type=int, default=2, help="scaling: alternations of variants")
+    ap.add_argument("--tag", default="", help="scaling: write scaling_<tag>.json instead")
+    ap.add_argument("--state-dir", default="",
+                    help="scaling: keep the warmed states here and reuse them (default: none)")
     args = ap.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     if args.section == "all":
