@@ -9,6 +9,7 @@
 #   rheology_interval  strain between rheology records (frame_interval, warmup_strain, strains:
 #                      multiples of it); episode: the env's strain_per_step
 #   strains, frames_after, steady_from   strains mode (fcn_gnn/sample.py)
+#   max_strain         arrest: strain after which a start that has not arrested flowed
 #   protocol.*         episode: target stress sigma/sigma0 per env step (fcn_gnn/episodes.py):
 #                      kind = constant | step | ramp | oscillation; stress (null: sim.stress);
 #                      step: stress_after, step_strain; ramp: stress_end, ramp_start, ramp_end;
@@ -18,7 +19,7 @@ defaults:
   - sim: default          # presets: phi_sigma, sliding_friction, rolling_friction, strain, tiny
   - _self_
 
-mode: steady              # steady | transient | strains | episode
+mode: steady              # steady | transient | strains | episode | arrest
 n_frames: 400             # frames per run (transient: independent starts per run)
 seeds: 0                  # a packing seed or a list of them ([0,1,2]); one file per seed
 cache_dir: ${oc.env:FCN_CACHE,data/cache}  # $FCN_CACHE or data/cache (relative: from the launch dir); shared with fcn_gnn.train

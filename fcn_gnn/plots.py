@@ -174,7 +174,41 @@ def study_accuracy(rows, param: str, groups, path) -> Path:
     """Accuracy against the test parameter in the paper's form: one panel per group (columns)
     and input set (rows); the DeepGCN solid, one colour per training condition; gap_fitted and
     majority (fitted on that training condition) dashed/dotted in its colour; gap_exact dashed
-    black; jammed test conditions marked 'J' at the bottom."""
+    black; jammed test conditions without scores marked 'J' at the bottom; test conditions of
+    arrested starts (rows ``state: "arrested"``) as unconnected markers of their own
+    (:data:`ARRESTED_MARKERS`: a star for the DeepGCN)."""
+    fig = _accuracy_figure(rows, param, groups)
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    return path
+
+
+#: markers of the scores on arrested test conditions (shear-jammed states), per model
+ARRESTED_MARKERS = {"deepgcn": "*", "gap_fitted": "x", "majority": "+", "gap_exact": "*"}
+
+
+def _is_arrested(r) -> bool:
+    return r.get("state") == "arrested"
+
+
+def _arrested_points(ax, sub, tr, model, col, label) -> bool:
+    """Scores of ``model`` trained on ``tr`` on the arrested test conditions of ``sub``, as
+    markers (gid ``arrested``); True when there were any."""
+    pts = sorted((float(r["test"][ax._fcn_param]), r["accuracy"]) for r in sub
+                 if r["train"] == tr and r["model"] == model and _is_arrested(r)
+                 and r["accuracy"] is not None)
+    if not pts:
+        return False
+    exact = model == "gap_exact"
+    ax.plot(*zip(*pts, strict=True), ls="none", marker=ARRESTED_MARKERS[model],
+            ms=10 if model == "deepgcn" or exact else 7, color="k" if exact else col,
+            mfc="none" if exact else col, gid="arrested",
+            label=f"{'gap_exact' if exact else model + ', train ' + label}, arrested")
+    return True
+
+
+def _accuracy_figure(rows, param: str, groups):
+    """The figure of :func:`study_accuracy` (not saved)."""
     inputs = sorted({r["inputs"] for r in rows}, key=lambda s: (s != "paper", s))
     groups = [(lab, f) for lab, f in groups
               if any(_matches(r["test"], f) for r in rows)] or [("all", {})]
@@ -188,22 +222,26 @@ def study_accuracy(rows, param: str, groups, path) -> Path:
     for ii, inp in enumerate(inputs):
         for gi, (lab, fixed) in enumerate(groups):
             ax = axes[ii, gi]
+            ax._fcn_param = param
             sub = [r for r in rows if r["inputs"] == inp and _matches(r["test"], fixed)]
             trains = []
             for r in sub:
                 if r["train"] not in trains:
                     trains.append(r["train"])
             xs_all = sorted({float(r["test"][param]) for r in sub})
-            exact_done = False
+            exact_done = arrested_exact_done = False
             for ti, tr in enumerate(trains):
                 col = colours[ti % len(colours)]
                 label = f"{param}={tr[param]:g}"
                 for model in ("deepgcn", "gap_fitted", "majority", "gap_exact"):
+                    if not (model == "gap_exact" and arrested_exact_done):
+                        arrested_exact_done |= (_arrested_points(ax, sub, tr, model, col, label)
+                                                and model == "gap_exact")
                     if model == "gap_exact" and exact_done:
                         continue
                     pts = sorted((float(r["test"][param]), r["accuracy"]) for r in sub
                                  if r["train"] == tr and r["model"] == model
-                                 and not r["jammed"])
+                                 and not _is_arrested(r) and r["accuracy"] is not None)
                     if not pts:
                         continue
                     kw = dict(marker="o" if model == "deepgcn" else None, ms=4)
@@ -218,7 +256,8 @@ def study_accuracy(rows, param: str, groups, path) -> Path:
                         ax.plot(*zip(*pts, strict=True), color=col, ls=_DASH[model], lw=1,
                                 label=f"{model}, train {label}")
                 ax.axvline(float(tr[param]), color=col, lw=0.6, alpha=0.4)
-            jammed_x = sorted({float(r["test"][param]) for r in sub if r["jammed"]})
+            jammed_x = sorted({float(r["test"][param]) for r in sub
+                               if r["jammed"] and r["accuracy"] is None})
             for x in jammed_x:
                 ax.annotate("J", (x, 0.0), xycoords=("data", "axes fraction"), ha="center",
                             va="bottom", color="r")
@@ -233,9 +272,7 @@ def study_accuracy(rows, param: str, groups, path) -> Path:
             ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=6)
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    return path
+    return fig
 
 
 def study_rheology(rheology: dict, param: str, groups, path) -> Path:

@@ -40,8 +40,11 @@ SUMMARY_KEYS = ("train", "test", "inputs", "model", "accuracy", "accuracy_ci", "
                 "model_dir")
 #: keys of rows scored since 2026-12-17: ``ci_over`` ("starts": ``accuracy_ci`` and ``mcc_ci``
 #: resample independent starts, or "graphs") and ``n_starts`` (independent test starts); rows
-#: scored before lack them and their intervals are over graphs
-OPTIONAL_SUMMARY_KEYS = ("ci_over", "n_starts")
+#: scored before lack them and their intervals are over graphs.  Since the arrest rule 2
+#: (``fcn_gnn.study.RULE_VERSION``): ``state`` ("flowing": frames of flowing starts;
+#: "arrested": frames at confirmed arrest, a shear-jammed state, scored although ``jammed``),
+#: ``n_arrested`` (starts of the test condition that arrested), ``n_resumed_episodes``
+OPTIONAL_SUMMARY_KEYS = ("ci_over", "n_starts", "state", "n_arrested", "n_resumed_episodes")
 
 
 def atomic_text(path: Path, text: str) -> None:
@@ -135,15 +138,18 @@ def summary_markdown(rows, param: str) -> str:
         seen = {}
         for r in sorted(sub, key=keyf):
             seen.setdefault((json.dumps(r["train"], sort_keys=True),
-                             json.dumps(r["test"], sort_keys=True)), {})[r["model"]] = r
-        for (tr, te), by_model in seen.items():
+                             json.dumps(r["test"], sort_keys=True),
+                             r.get("state", "flowing")), {})[r["model"]] = r
+        for (tr, te, state), by_model in seen.items():
             tr, te = json.loads(tr), json.loads(te)
             train_l = ", ".join(f"{k}={tr[k]:g}" for k in tr if k in varying)
             test_l = ", ".join(f"{k}={te[k]:g}" for k in te if te[k] != tr.get(k))
             test_l = test_l or "(training condition)"
             any_r = next(iter(by_model.values()))
-            if any_r["jammed"]:
-                cells = ["shear-jammed"] * len(models)
+            if state == "arrested":
+                test_l += f" (arrested: {any_r.get('n_arrested')} starts)"
+            if any_r["accuracy"] is None and (any_r["jammed"] or state == "arrested"):
+                cells = ["shear-jammed" if any_r["jammed"] else "no start arrested"] * len(models)
                 prev = "–"
             else:
                 cells = []
@@ -185,7 +191,7 @@ def write_summary(rows, out_dir: Path, param: str, extra_keys=(), markdown=None)
                     **{f"test.{k}": r["test"].get(k) for k in skeys},
                     **{k: r.get(k) for k in ("inputs", "model", "accuracy", "mcc", "prevalence",
                                              "n_graphs", "n_particles", "n_train_graphs",
-                                             "jammed", "model_dir", "ci_over", "n_starts",
+                                             "jammed", "model_dir", *OPTIONAL_SUMMARY_KEYS,
                                              *extra_keys)},
                     "accuracy_ci_low": ci[0], "accuracy_ci_high": ci[1]})
     atomic_text(out_dir / "summary.csv", buf.getvalue())

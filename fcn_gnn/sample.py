@@ -29,6 +29,22 @@ Modes
     constant protocol at the config's stress it writes the same frames as ``steady`` with the
     same seed (``tests/test_episodes.py``).  ``meta["frame_target_stress"]`` holds the
     target stress each frame was sheared under; the rheology adds ``target_stress``.
+``arrest``
+    The frictional contact network of a shear-jammed state (issue 19 section 2): one start per
+    run (``n_frames = 1``), from the packing of the run seed, sheared under the config's stress
+    until the arrest is *confirmed* (``Simulator.advance`` stops on it: a candidate window and
+    ``jam_confirm_windows`` more, ``fcn_env.arrest``) or until ``max_strain``.  An arrested
+    start writes ONE frame: the configuration at confirmed arrest, observed like any frame
+    (:func:`frame_from_sim`).  A start still flowing (or with a candidate not yet confirmed) at
+    ``max_strain`` writes no frame: it is a flowing start of the condition, recorded as such
+    (``meta["arrest_starts"]``).  The arrested state is static (``tests/test_arrested_states.py``:
+    shearing on for several windows moves no particle by more than 1e-6 a and changes no
+    label), so nothing is gained by waiting longer.  Resumable like ``steady`` (``.simckpt``).
+
+Every mode records per start, in ``meta["arrest_starts"]``, the arrest state at the start's end
+(``state``: ``"flowing"``, ``"candidate"`` or ``"arrested"``), ``strain_at_arrest`` (None unless
+arrested), ``strain_end``, ``packing_seed``, ``start`` (index in the run) and the slow episodes
+that resumed (``n_resumed_episodes``, ``resumed_episodes`` as ``[start strain, end strain]``).
 
 All record a rheology series every ``rheology_interval`` of strain: ``strain`` and ``time``
 at the end of the interval, ``shear_rate`` (the interval mean, strain/time) and ``eta_r``
@@ -103,13 +119,14 @@ __all__ = ["MODES", "SamplingSpec", "canonical_mode_kwargs", "canonical_sim", "c
 
 log = logging.getLogger(__name__)
 
-MODES = ("steady", "transient", "strains", "episode")
+MODES = ("steady", "transient", "strains", "episode", "arrest")
 _MODE_KWARGS = {
     "steady": ("warmup_strain", "frame_interval", "rheology_interval"),
     "transient": ("target_strain", "rheology_interval"),
     "strains": ("strains", "frames_after", "steady_from", "frame_interval",
                 "rheology_interval"),
     "episode": ("warmup_strain", "frame_interval", "rheology_interval", "protocol"),
+    "arrest": ("max_strain", "rheology_interval"),
 }
 _RHEO_KEYS = ("strain", "time", "shear_rate", "eta_r", "Z", "Z_mu", "substeps")
 
@@ -135,6 +152,8 @@ class SamplingSpec:
     #: episode mode: a :class:`fcn_gnn.episodes.Protocol` (or a mapping of its fields, or None
     #: for a constant stress at the config's); stored as a Protocol
     protocol: Any = None
+    #: arrest mode: strain after which a start that has not arrested counts as flowing
+    max_strain: float = 3.0
 
     def __post_init__(self):
         if self.mode not in MODES:
@@ -143,7 +162,8 @@ class SamplingSpec:
                 or self.n_frames < 1:
             raise ValueError(f"n_frames={self.n_frames!r} is invalid: must be an integer >= 1")
         for name, lo_open in (("rheology_interval", True), ("frame_interval", True),
-                              ("target_strain", True), ("warmup_strain", False)):
+                              ("target_strain", True), ("warmup_strain", False),
+                              ("max_strain", True)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or v < 0 or (lo_open and v == 0):
@@ -154,6 +174,12 @@ class SamplingSpec:
             self.increments("warmup_strain")
         if self.mode == "strains":
             self._check_strains()
+        if self.mode == "arrest":
+            self.increments("max_strain")
+            if self.n_frames != 1:
+                raise ValueError(f"n_frames={self.n_frames!r} is invalid for mode='arrest': one "
+                                 "start per run (the packing of the run seed) writes at most "
+                                 "one frame; allowed: 1 (more starts = more seeds)")
         if self.mode == "episode":
             object.__setattr__(self, "protocol", Protocol.from_value(self.protocol))
         elif self.protocol is not None:
@@ -365,7 +391,7 @@ class _Checkpointer:
             log.warning("%s: checkpoint of another config; starting afresh", self.partial)
             return None
         sim = None
-        if spec.mode in ("steady", "episode"):
+        if spec.mode in ("steady", "episode", "arrest"):
             if not self.simckpt.exists():
                 return None
             from fcn_env.simulator import Simulator
@@ -394,6 +420,19 @@ def _rheo_arrays(rheo: dict) -> dict:
     for k, v in rheo.items():
         out[k] = np.asarray(v, dtype=np.int64 if k in ("substeps", "start") else np.float64)
     return out
+
+
+def arrest_record(sim, start: int = 0) -> dict:
+    """The arrest classification of one start at its end (module docstring): state, strain at
+    arrest (None unless arrested), strain reached, packing seed, and every slow episode that
+    resumed (``[start, end]`` strains) from ``sim.arrest`` (:class:`fcn_env.arrest.ArrestMonitor`,
+    checkpointed with the simulator, so a resumed run gives the same record)."""
+    a = sim.arrest
+    eps = [[float(e.start_strain), float(e.end_strain)] for e in a.episodes]
+    return {"start": int(start), "packing_seed": int(sim.config.seed), "state": a.state,
+            "strain_at_arrest": float(a.arrest_strain) if a.arrested else None,
+            "strain_end": float(sim.state.strain), "n_resumed_episodes": len(eps),
+            "resumed_episodes": eps}
 
 
 def frame_from_sim(sim) -> Frame:
@@ -451,7 +490,8 @@ def sample_run(sim_config: SimConfig, mode: str, n_frames: int, progress: bool =
 
 def _sample(sim_config, spec, progress, ckpt) -> RunData:
     run_mode = {"steady": _sample_steady, "transient": _sample_transient,
-                "strains": _sample_strains, "episode": _sample_episode}[spec.mode]
+                "strains": _sample_strains, "episode": _sample_episode,
+                "arrest": _sample_arrest}[spec.mode]
     frames, rheo, meta = run_mode(sim_config, spec, progress, ckpt)
     attrs = {"meta": meta, "complete": True, "fcn_env_version": fcn_env.__version__}
     return RunData(config=sim_config, attrs=attrs, frames=frames, rheology=_rheo_arrays(rheo))
@@ -517,8 +557,8 @@ def _sample_steady(cfg, spec, progress, ckpt):
                     ckpt.save(cfg, frames, rheo, meta, sim=sim)
     finally:
         bar.close()
-    meta.update(increments_done=done, n_frames_written=len(frames),
-                **_elapsed(cpu_before, cpu0, wall_before, wall0))
+    meta.update(increments_done=done, n_frames_written=len(frames), arrest_starts=[
+        arrest_record(sim)], **_elapsed(cpu_before, cpu0, wall_before, wall0))
     return frames, rheo, meta
 
 
@@ -532,7 +572,7 @@ def _sample_transient(cfg, spec, progress, ckpt):
         log.info("resuming %s with %d of %d starts done", ckpt.partial, len(frames), spec.n_frames)
     else:
         frames, rheo, meta = [], {}, _base_meta(cfg, spec)
-        meta["jammed_starts"] = []
+        meta.update(jammed_starts=[], arrest_starts=[])
     cpu_before, wall_before = meta["cpu_time"], meta["wall_time"]
     bar = _bar(spec.n_frames, f"transient seed={cfg.seed}", progress, initial=len(frames))
     try:
@@ -553,6 +593,7 @@ def _sample_transient(cfg, spec, progress, ckpt):
                                 sim.state.strain, spec.target_strain)
                     break
             frames.append(frame_from_sim(sim))
+            meta.setdefault("arrest_starts", []).append(arrest_record(sim, k))
             bar.update(1)
             if ckpt is not None and ckpt.due() and len(frames) < spec.n_frames:
                 meta.update(**_elapsed(cpu_before, cpu0, wall_before, wall0))
@@ -577,7 +618,7 @@ def _sample_strains(cfg, spec, progress, ckpt):
         log.info("resuming %s with %d of %d starts done", ckpt.partial, first, spec.n_frames)
     else:
         frames, rheo, meta, first = [], {}, _base_meta(cfg, spec), 0
-        meta.update(jammed_starts=[], frame_strains=[], frame_starts=[])
+        meta.update(jammed_starts=[], frame_strains=[], frame_starts=[], arrest_starts=[])
     cpu_before, wall_before = meta["cpu_time"], meta["wall_time"]
     bar = _bar(spec.n_frames, f"strains seed={cfg.seed}", progress, initial=first)
     try:
@@ -598,6 +639,7 @@ def _sample_strains(cfg, spec, progress, ckpt):
                     frames.append(frame_from_sim(sim))
                     meta["frame_strains"].append(todo.pop(0)[1])
                     meta["frame_starts"].append(k)
+            meta.setdefault("arrest_starts", []).append(arrest_record(sim, k))
             meta["starts_done"] = k + 1
             bar.update(1)
             if ckpt is not None and ckpt.due() and k + 1 < spec.n_frames:
@@ -679,10 +721,52 @@ def _sample_episode(cfg, spec, progress, ckpt):
                     meta.update(increments_done=done,
                                 **_elapsed(cpu_before, cpu0, wall_before, wall0))
                     ckpt.save(cfg, frames, rheo, meta, sim=env.unwrapped.sim)
+        meta["arrest_starts"] = [arrest_record(env.unwrapped.sim)]
     finally:
         bar.close()
         env.close()
     meta.update(increments_done=done, n_frames_written=len(frames),
+                **_elapsed(cpu_before, cpu0, wall_before, wall0))
+    return frames, rheo, meta
+
+
+def _sample_arrest(cfg, spec, progress, ckpt):
+    """arrest mode (module docstring): shear the packing of ``cfg.seed`` until confirmed arrest
+    or ``max_strain``; one frame at confirmed arrest, none for a start that flows."""
+    from fcn_env.simulator import Simulator
+
+    total = spec.increments("max_strain")
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    resumed = ckpt.load(cfg, spec) if ckpt is not None else None
+    if resumed is not None:
+        frames, rheo, meta, sim = resumed
+        done = int(meta["increments_done"])
+        log.info("resuming %s at strain %.4g", ckpt.partial, sim.state.strain)
+    else:
+        frames, rheo, meta, done = [], {}, _base_meta(cfg, spec), 0
+        sim = Simulator(cfg)
+    cpu_before, wall_before = meta["cpu_time"], meta["wall_time"]
+    bar = _bar(total, f"arrest seed={cfg.seed}", progress, initial=done)
+    try:
+        while done < total and not sim.jammed:
+            res = _advance_and_record(rheo, sim, spec.rheology_interval)
+            done += 1
+            meta["substeps"] += int(res["steps"])
+            bar.update(1)
+            if not sim.jammed and ckpt is not None and ckpt.due():
+                meta.update(increments_done=done,
+                            **_elapsed(cpu_before, cpu0, wall_before, wall0))
+                ckpt.save(cfg, frames, rheo, meta, sim=sim)
+    finally:
+        bar.close()
+    if sim.jammed:  # the configuration at confirmed arrest
+        frames = [frame_from_sim(sim)]
+        meta.update(jammed=True, jammed_at_strain=float(sim.state.strain))
+    else:
+        log.info("seed %d still %s at max_strain %.4g: a flowing start, no frame", cfg.seed,
+                 sim.arrest.state, spec.max_strain)
+    meta.update(increments_done=done, n_frames_written=len(frames),
+                arrest_starts=[arrest_record(sim)],
                 **_elapsed(cpu_before, cpu0, wall_before, wall0))
     return frames, rheo, meta
 
@@ -710,7 +794,10 @@ def _check_cached(path: Path, cfg: SimConfig, spec: SamplingSpec, verify: str) -
     if meta.get("sampling") != spec.relevant():
         raise DatasetError(f"{path}: sampled with {meta.get('sampling')}, expected "
                            f"{spec.relevant()}")
-    if (meta.get("jammed") or meta.get("jammed_starts")) \
+    # a start with a slow episode that resumed would have stopped there under another
+    # confirmation (the criterion alone), so it is as stale as one that jammed
+    resumed = any(r.get("n_resumed_episodes") for r in meta.get("arrest_starts", []))
+    if (meta.get("jammed") or meta.get("jammed_starts") or resumed) \
             and run.config.jam_confirm_windows != cfg.jam_confirm_windows:
         # a start that stopped on a candidate arrest might have flowed on: sample it again
         raise StaleRunError(f"{path}: shear-jammed under jam_confirm_windows="

@@ -33,6 +33,19 @@ Protocol (paper scale, DESIGN.md section 6 and the paper-studies issue):
   (sampler mode ``strains``: one frame per start at each strain) and at gamma = 1, 2, 5 from 20
   starts with 4 frames each (at gamma and 0.05, 0.10, 0.15 after it), 80 graphs per strain.
 * ``smoke``: a tiny grid (N = 40, a few frames) for tests of the study runner.
+* Arrested conditions (issue 19 section 2; names end in ``_arrested``): the paper's grid points
+  where N = 400 shear-jams, sampled as the frictional contact network of the jammed state
+  (sampler mode ``arrest``, :data:`ARREST`: one frame per start at confirmed arrest, a start
+  still flowing at ``max_strain = 3`` gives none).  Each start is an independent packing:
+  test conditions :data:`ARRESTED_TEST_SEEDS` (80 starts), the training condition
+  :data:`ARRESTED_TRAIN_SEEDS` (160 starts, split 128 / 32 by start).  They are sampled at the
+  converged near-jamming step ``disp_max = 5e-4`` (:data:`NEAR_JAMMING_SIM`,
+  docs/convergence.md; the flowing conditions keep 2e-3).  ``phi_sigma``: test phi = 0.80 at
+  sigma/sigma0 = 10, 50, 100 (for the phi = 0.70 training conditions, and the phi = 0.80 ones
+  of the same group); ``mu_s``: test phi = 0.80 at mu_s = 0.5, 1, 10 and train at phi = 0.80,
+  mu_s = 0.5 from arrested starts.  Only these, resumable, 2 processes::
+
+      python -m fcn_gnn.studies sample phi_sigma mu_s --only '_arrested$' --workers 2
 
 A test condition of the strain study selects its frames from runs that hold several strains
 (``Condition.select``: the listed strain and the window of frames after it).
@@ -42,8 +55,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["BASE_SIM", "CONVERGED", "STEADY", "TRAIN_SEEDS", "TEST_SEEDS", "Condition", "Study", "STUDIES",
-           "check_disjoint"]
+__all__ = ["ARREST", "ARRESTED_TEST_SEEDS", "ARRESTED_TRAIN_SEEDS", "BASE_SIM", "CONVERGED",
+           "NEAR_JAMMING_SIM", "STEADY", "TRAIN_SEEDS", "TEST_SEEDS", "Condition", "Study",
+           "STUDIES", "check_disjoint", "is_arrested"]
 
 #: the simulator's default, converged time stepping (implicit tangential springs, the spring
 #: cap on sticking rolling springs only; docs/convergence.md)
@@ -56,6 +70,15 @@ STEADY = dict(mode="steady", n_frames=20, warmup_strain=1.0, frame_interval=0.05
               rheology_interval=0.01)
 TRAIN_SEEDS = tuple(range(20))
 TEST_SEEDS = tuple(range(1000, 1004))
+#: arrested conditions (sampler mode ``arrest``): one frame per start, at confirmed arrest; a
+#: start that has not arrested by ``max_strain`` (strain units) flowed and gives no frame
+ARREST = dict(mode="arrest", n_frames=1, max_strain=3.0, rheology_interval=0.01)
+#: the converged time step near jamming (docs/convergence.md): max displacement per step, in a
+NEAR_JAMMING_SIM = dict(disp_max=5e-4)
+#: independent starts (= packing seeds) of arrested test / training conditions: disjoint from
+#: TRAIN_SEEDS and from each other (check_disjoint)
+ARRESTED_TEST_SEEDS = tuple(range(1000, 1080))
+ARRESTED_TRAIN_SEEDS = tuple(range(2000, 2160))
 
 
 @dataclass(frozen=True)
@@ -94,6 +117,12 @@ class Condition:
         if self.sampling.get("noise_sigma"):
             out["noise_sigma"] = float(self.sampling["noise_sigma"])
         return out
+
+    @property
+    def arrested(self) -> bool:
+        """A condition of arrested starts (sampler mode ``arrest``): its frames are shear-jammed
+        states, its rows ``state: "arrested"``."""
+        return is_arrested(self.sampling)
 
     def data_key(self) -> str:
         """Cache key of the condition's data (:func:`fcn_gnn.sample.sampling_key`)."""
@@ -143,14 +172,17 @@ class Study:
                 if role is not None and r != role:
                     continue
                 for over in lst:
-                    sim = {k: v for k, v in {**BASE_SIM, **self.base, **fixed, **over}.items()
+                    # "_sim": SimConfig fields left out of the name (e.g. the time step)
+                    sim = {k: v for k, v in {**BASE_SIM, **self.base, **fixed, **over,
+                                             **over.get("_sim", {})}.items()
                            if not k.startswith("_")}
                     samp = {**sampling, **over.get("_sampling", {})}
                     name = _name(r, {**fixed, **over})
                     if name in seen:
                         continue
                     seen.add(name)
-                    out.append(Condition(self.name, r, name, sim, samp, tuple(seeds),
+                    out.append(Condition(self.name, r, name, sim, samp,
+                                         tuple(over.get("_seeds", seeds)),
                                          dict(over.get("_select", {}))))
         return out
 
@@ -160,7 +192,19 @@ def _name(role, over) -> str:
         return f"{role}_{over['_label']}"
     parts = [f"{k}{v:g}" if isinstance(v, (int, float)) else f"{k}{v}"
              for k, v in sorted(over.items()) if not k.startswith("_")]
-    return f"{role}_" + "_".join(parts)
+    return f"{role}_" + "_".join(parts) + over.get("_suffix", "")
+
+
+def is_arrested(sampling: dict) -> bool:
+    """Sampling of arrested starts (mode ``arrest``, :data:`ARREST`)."""
+    return sampling.get("mode") == "arrest"
+
+
+def arrested(over: dict, seeds=ARRESTED_TEST_SEEDS) -> dict:
+    """The condition ``over`` sampled from arrested starts (:data:`ARREST`) at the near-jamming
+    step (:data:`NEAR_JAMMING_SIM`), from ``seeds``, named ``<name>_arrested``."""
+    return {**over, "_sampling": dict(ARREST), "_sim": dict(NEAR_JAMMING_SIM),
+            "_seeds": tuple(seeds), "_suffix": "_arrested"}
 
 
 def check_disjoint(conditions) -> None:
@@ -190,16 +234,24 @@ _STRAINS_STEADY = dict(mode="strains", n_frames=5, strains=[1.0, 2.0, 5.0], fram
 _PHI_TEST = [{"phi": p} for p in (0.70, 0.72, 0.74, 0.76, 0.78, 0.80)]
 _MU_S_TEST = [{"mu_s": m} for m in (0.01, 0.1, 0.5, 1.0, 10.0)]
 
+#: the paper's grid points where N = 400 shear-jams: their arrested conditions
+_PHI_ARRESTED_STRESSES = (10.0, 50.0, 100.0)
+_MU_S_ARRESTED = (0.5, 1.0, 10.0)
+
 STUDIES = {
     "phi_sigma": Study(
         "phi_sigma", "phi", base=dict(critical_load=1.0, mu_s=0.5, mu_r=0.0),
-        groups=tuple(({"stress": s}, [{"phi": 0.70}, {"phi": 0.80}], _PHI_TEST)
+        groups=tuple(({"stress": s}, [{"phi": 0.70}, {"phi": 0.80}],
+                      _PHI_TEST + ([arrested({"phi": 0.80})] if s in _PHI_ARRESTED_STRESSES
+                                   else []))
                      for s in (10.0, 5.0, 50.0, 100.0))),
     "mu_s": Study(
         "mu_s", "mu_s", base=dict(critical_load=0.0, mu_r=0.0),
         groups=(({"phi": 0.70}, [{"mu_s": 0.01}, {"mu_s": 10.0}], _MU_S_TEST),
                 ({"phi": 0.76}, [{"mu_s": 0.01}, {"mu_s": 10.0}], _MU_S_TEST),
-                ({"phi": 0.80}, [{"mu_s": 0.01}, {"mu_s": 0.5}], _MU_S_TEST))),
+                ({"phi": 0.80}, [{"mu_s": 0.01}, {"mu_s": 0.5},
+                                 arrested({"mu_s": 0.5}, ARRESTED_TRAIN_SEEDS)],
+                 _MU_S_TEST + [arrested({"mu_s": m}) for m in _MU_S_ARRESTED]))),
     "mu_r": Study(
         "mu_r", "mu_r", base=dict(critical_load=0.0, phi=0.70, mu_s=0.5),
         groups=(({}, [{"mu_r": 0.0}, {"mu_r": 0.01}],

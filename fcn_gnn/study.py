@@ -35,8 +35,20 @@ the holder's PID (it does not wait).  The lock covers everything the runner writ
 (rows, models, runs/ checkpoints and histories, summaries, figures, cost.json, study.log);
 under it, temporary files left by killed writers are removed.
 
-A test condition is reported ``jammed`` (metrics null) when at least half of its starts
-shear-jammed (``meta["jammed"]`` of steady runs, ``meta["jammed_starts"]`` otherwise).
+Arrest (issue 19; rule :data:`RULE_VERSION` = 2): a condition keeps the frames of its flowing
+starts whatever the others do (and the frames its arrested starts wrote while they flowed); a
+test condition is reported ``jammed`` (metrics null) only when no start flows (every start
+arrested: ``meta["arrest_starts"]`` of the run files, or ``meta["jammed"]`` /
+``meta["jammed_starts"]`` of files that predate it).  Its FCN rows then come from its
+arrested condition (``fcn_gnn.studies``: sampler mode ``arrest``, one frame per start at
+confirmed arrest), whose rows carry ``state: "arrested"`` and accuracies (``jammed`` true there
+too when no start of it flowed).  Rows carry ``state`` ("flowing" or "arrested": what the
+scored frames are), ``n_arrested`` (starts of the test condition that arrested) and
+``n_resumed_episodes``; ``rheology.json`` the same per condition with the strains at arrest.
+Rows files written under rule 1 (a condition was jammed when half its starts jammed, and all
+its frames were dropped) that hold a jammed test condition are not finished: the next sitting
+evaluates them again, reloading the model (never retraining a complete model folder).
+``--no-train`` makes sure of it: a job without a complete model is skipped, not trained.
 
 Parallelism: ``--jobs`` training jobs at once (joblib processes) with ``--threads`` torch
 threads each; on this 2-core machine ``--jobs 2 --threads 1`` (the default) is the faster of
@@ -62,7 +74,7 @@ from fcn_gnn.studies import STUDIES, Condition, check_disjoint
 log = logging.getLogger("fcn_gnn.study")
 
 __all__ = ["StudyError", "run_study", "main", "INPUT_SETS", "job_done", "data_keys",
-           "results_lock", "RESULTS_LOCK"]
+           "results_lock", "RESULTS_LOCK", "RULE_VERSION", "arrest_counts"]
 
 ROOT = Path(__file__).resolve().parents[1]
 INPUT_SETS = ("paper", "engineered")
@@ -70,6 +82,11 @@ INPUT_SETS = ("paper", "engineered")
 #: edge encoder computes the surface gap from r and the radii inside the model (issue 8 §3);
 #: ``--model INPUTS=NAME`` chooses another (e.g. paper=deepgcn, the paper's linear encoder)
 DEFAULT_MODELS = {"paper": "deepgcn_gap", "engineered": "deepgcn"}
+
+
+#: version of the rule that classifies conditions as jammed (module docstring), recorded in every
+#: rows file: 1 (no record) = jammed when half the starts jammed, 2 = only when no start flows
+RULE_VERSION = 2
 
 
 class StudyError(ValueError):
@@ -130,21 +147,43 @@ def _paths(cond: Condition, cache_dir, sample: bool, on_corrupt: str = "raise"):
                           verify="header", on_corrupt=on_corrupt, **samp)
 
 
-def _jammed(paths) -> tuple[bool, int, int]:
-    """(jammed, jammed starts, starts) of a condition's runs (module docstring)."""
+def _starts_of(meta: dict) -> list:
+    """Per start of a run: ``(state, strain at arrest, resumed episodes)`` from its
+    ``meta["arrest_starts"]``; files that predate it give arrested / flowing by ``jammed``
+    (steady, episode) or ``jammed_starts`` (one start per frame otherwise), no episodes."""
+    if "arrest_starts" in meta:
+        return [(r["state"], r.get("strain_at_arrest"), int(r.get("n_resumed_episodes", 0)))
+                for r in meta["arrest_starts"]]
+    samp = meta.get("sampling", {})
+    if samp.get("mode") in ("steady", "episode"):
+        return [("arrested" if meta.get("jammed") else "flowing",
+                 meta.get("jammed_at_strain"), 0)]
+    jam = set(meta.get("jammed_starts", []))
+    return [("arrested" if k in jam else "flowing", None, 0)
+            for k in range(int(samp.get("n_frames", 1)))]
+
+
+def arrest_counts(paths) -> dict:
+    """``n_starts``, ``n_arrested`` (starts whose end state is a confirmed arrest),
+    ``n_resumed_episodes`` (slow episodes that flowed again, all starts) and
+    ``strain_at_arrest`` (per arrested start, None where a file predates the record) of a
+    condition's run files."""
     from fcn_gnn.io import read_run
 
-    n_j = n = 0
-    for p in paths:
-        meta = read_run(p, frames=False).attrs.get("meta", {})
-        mode = meta.get("sampling", {}).get("mode")
-        if mode == "steady":
-            n += 1
-            n_j += int(bool(meta.get("jammed")))
-        else:
-            n += int(meta.get("sampling", {}).get("n_frames", 1))
-            n_j += len(meta.get("jammed_starts", []))
-    return (n > 0 and 2 * n_j >= n), n_j, n
+    starts = [s for p in paths for s in _starts_of(read_run(p, frames=False).attrs.get(
+        "meta", {}))]
+    arrested = [s for s in starts if s[0] == "arrested"]
+    return {"n_starts": len(starts), "n_arrested": len(arrested),
+            "n_resumed_episodes": int(sum(s[2] for s in starts)),
+            "strain_at_arrest": [s[1] for s in arrested]}
+
+
+def _jammed(paths) -> tuple[bool, int, int]:
+    """(jammed, arrested starts, starts) of a condition's runs: jammed when no start flows
+    (rule 2, module docstring)."""
+    c = arrest_counts(paths)
+    n_j, n = c["n_arrested"], c["n_starts"]
+    return (n > 0 and n_j == n), n_j, n
 
 
 def _graphs(cond: Condition, paths, gkw: dict) -> list:
@@ -247,6 +286,8 @@ def job_done(rows_path: Path, model_dir: Path, test_names, cfg_hash=None,
             have = rec.get("data_keys") or {}
             if any(have.get(name) != k for name, k in keys.items()):
                 return False
+        if _old_rule(rec):
+            return False
         doc_path = Path(model_dir) / "model.json"
         if rec.get("model_json_sha256") != sha256_file(doc_path):
             return False
@@ -258,6 +299,14 @@ def job_done(rows_path: Path, model_dir: Path, test_names, cfg_hash=None,
     return set(test_names) <= set(rec.get("tests", []))
 
 
+def _old_rule(rec: dict) -> bool:
+    """A rows file written under an older jammed rule whose classification may change: one
+    with a jammed test condition (rule 1 dropped every frame of a condition half of whose
+    starts jammed)."""
+    return int(rec.get("rule_version", 1)) < RULE_VERSION and any(
+        r.get("jammed") for r in rec.get("rows", []))
+
+
 def _model_complete(model_dir: Path) -> bool:
     try:
         doc = json.loads((Path(model_dir) / "model.json").read_text())
@@ -267,7 +316,10 @@ def _model_complete(model_dir: Path) -> bool:
 
 
 # ---------------------------------------------------------------------------- one job
-def _row(train_p, test_p, inputs, model, m, n_particles, n_train, jammed, model_dir):
+def _row(train_p, test_p, inputs, model, m, n_particles, n_train, jammed, model_dir,
+         arrest=None):
+    """One summary row (fcn_gnn.report.SUMMARY_KEYS); ``arrest``: ``state``, ``n_arrested``,
+    ``n_resumed_episodes`` of the test condition (optional keys)."""
     row = {"train": train_p, "test": test_p, "inputs": inputs, "model": model,
            "accuracy": None if m is None else float(m["accuracy"]),
            "accuracy_ci": None if m is None or m["accuracy_ci_low"] is None
@@ -283,6 +335,8 @@ def _row(train_p, test_p, inputs, model, m, n_particles, n_train, jammed, model_
            "jammed": bool(jammed)}
     if model == "deepgcn":
         row["model_dir"] = model_dir
+    if arrest is not None:
+        row.update({k: arrest[k] for k in ("state", "n_arrested", "n_resumed_episodes")})
     return row
 
 
@@ -335,10 +389,11 @@ def _train_job(job: dict) -> dict:
         paths = _paths(c, job["cache_dir"], True, cfg.data.on_corrupt)
         jammed, n_j, n = _jammed(paths)
         g = _graphs(c, paths, load_kw)
-        if not g and not jammed:
+        if not g and not jammed and not c.arrested:  # arrested: every start flowed, no frame
             raise StudyError(f"{study}: test condition {c.name} has no frames in {paths[0].parent} "
-                             f"although fewer than half of its {n} starts jammed ({n_j})")
-        test_data.append((c, g, jammed, n_j, n))
+                             f"although {n - n_j} of its {n} starts flow")
+        arrest = {**arrest_counts(paths), "state": "arrested" if c.arrested else "flowing"}
+        test_data.append((c, g, jammed, n_j, n, arrest))
     data_cpu, data_wall = time.process_time() - c0, time.perf_counter() - w0
 
     device = pick_device(str(tcfg.device))
@@ -356,6 +411,9 @@ def _train_job(job: dict) -> dict:
         old_key = None
     stale = stamp.is_file() and stamp.read_text().split() not in (
         stamp_val.split(), [legacy, train_key])
+    if (stale or (old_key is not None and old_key != train_key)) and job.get("no_train"):
+        raise StudyError(f"{study}/{key}: --no-train, but the trainer config or the training "
+                         "data changed since the model was made: it would be trained afresh")
     if stale or (old_key is not None and old_key != train_key):
         import shutil
 
@@ -366,6 +424,9 @@ def _train_job(job: dict) -> dict:
         shutil.rmtree(model_dir, ignore_errors=True)
     run_dir.mkdir(parents=True, exist_ok=True)
     stamp.write_text(stamp_val + "\n")
+    if job.get("no_train") and not _model_complete(model_dir):
+        raise StudyError(f"{study}/{key}: --no-train, but the model folder {model_dir} is not "
+                         "complete")
     if _model_complete(model_dir):  # trained in an earlier sitting: evaluate only
         from fcn_gnn.predict import FCNPredictor
 
@@ -404,28 +465,37 @@ def _train_job(job: dict) -> dict:
 
     c2, w2 = time.process_time(), time.perf_counter()
     baselines = make_baselines(list(cfg.baselines), tr)
-    scored = [(c.name, None, None, g) for c, g, jammed, _, _ in test_data if g and not jammed]
+    # a flowing condition none of whose starts flows has no FCN rows (its arrested condition
+    # has them); an arrested condition scores its frames at arrest
+    scored = [(c.name, None, None, g) for c, g, jammed, _, _, _ in test_data
+              if g and (c.arrested or not jammed)]
     ev = evaluate(model, scored, baselines, device, int(tcfg.eval_batch_size))
     param = STUDIES[study].param
     tp = train_c.params(param)
     n_part = int(train_c.sim["n_particles"])
     rows, rheo = [], {}
     rel_model = _rel(model_dir)
-    for c, g, jammed, n_j, n in test_data:
+    for c, g, jammed, n_j, n, arrest in test_data:
+        scores = bool(g) and (c.arrested or not jammed)
         for m in ["deepgcn", *cfg.baselines]:
-            met = None if (jammed or not g) else ev["conditions"][c.name]["models"][m]
+            met = ev["conditions"][c.name]["models"][m] if scores else None
+            # an arrested condition without frames: every start flowed (not jammed)
             r = _row(tp, c.params(param), inputs, m, met, c.sim["n_particles"], len(tr),
-                     jammed or not g, rel_model)
+                     jammed if c.arrested else (jammed or not g), rel_model, arrest)
             if met is None:
                 r["n_graphs"] = len(g)
             rows.append(r)
         rheo[c.name] = {"role": "test", "params": c.params(param), "jammed": bool(jammed),
-                        "jammed_starts": n_j, "starts": n, **rheology_by_start(g)}
-    # a training condition trains on the frames its starts reached before any shear-jammed;
-    # how many jammed is recorded as for a test condition
+                        "jammed_starts": n_j, "starts": n, **_arrest_entry(arrest),
+                        **rheology_by_start(g)}
+    # a training condition trains on the frames of its flowing starts and those its arrested
+    # starts wrote before they arrested (or, arrested, on its frames at arrest)
     t_jam, t_nj, t_n = _jammed(train_paths)
     rheo[train_c.name] = {"role": "train", "params": tp, "jammed": bool(t_jam),
-                          "jammed_starts": t_nj, "starts": t_n, **rheology_by_start(graphs)}
+                          "jammed_starts": t_nj, "starts": t_n,
+                          **_arrest_entry({**arrest_counts(train_paths), "state": "arrested"
+                                           if train_c.arrested else "flowing"}),
+                          **rheology_by_start(graphs)}
     eval_cpu, eval_wall = time.process_time() - c2, time.perf_counter() - w2
     rec = {"study": study, "train": train_c.name, "inputs": inputs,
            "model_config": job["model_config"],
@@ -436,11 +506,21 @@ def _train_job(job: dict) -> dict:
                     "evaluation": {"cpu_s": eval_cpu, "wall_s": eval_wall},
                     "threads": int(job["threads"])},
            "model_json_sha256": sha256_file(model_dir / "model.json"), "config_hash": chash,
-           "data_keys": data_keys([train_c, *tests])}
+           "data_keys": data_keys([train_c, *tests]), "rule_version": RULE_VERSION}
     _atomic_json(rows_path, rec)  # written last: marks the job finished
     log.info("%s/%s done: training %.0f CPU-s / %.0f s, evaluation %.0f CPU-s", study, key,
              train_cpu, train_wall, eval_cpu)
     return rec["cost"]
+
+
+def _arrest_entry(arrest: dict) -> dict:
+    """The arrest record of a condition in ``rheology.json``: state, counts, strains at
+    arrest (their mean and range where known)."""
+    gam = [g for g in arrest["strain_at_arrest"] if g is not None]
+    return {"state": arrest["state"], "n_arrested": arrest["n_arrested"],
+            "n_resumed_episodes": arrest["n_resumed_episodes"],
+            "strain_at_arrest": arrest["strain_at_arrest"],
+            "strain_at_arrest_mean": float(np.mean(gam)) if gam else None}
 
 
 # ---------------------------------------------------------------------------- the study
@@ -494,12 +574,14 @@ def results_lock(out):
 def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
               threads: int = 1, sample_workers: int = 2, inputs=INPUT_SETS, groups=None,
               sample: bool = True, overrides=(), console: bool = True,
-              models: dict | None = None) -> dict:
+              models: dict | None = None, train: bool = True) -> dict:
     """Run (or complete) study ``name``; returns ``{"rows": [...], "cost": {...},
     "skipped_jobs": [...], "ran_jobs": [...], "missing_data": [...]}`` (module docstring).
 
     The results folder ``results_dir/name`` is locked for the whole run
-    (:func:`results_lock`): a second process on it stops at once with a :class:`StudyError`."""
+    (:func:`results_lock`): a second process on it stops at once with a :class:`StudyError`.
+    ``train=False`` (``--no-train``): only evaluate models whose folders are complete (a job
+    without one is skipped and logged; one whose config or data changed is an error)."""
     if name not in STUDIES:
         raise StudyError(f"study {name!r} is unknown: allowed {sorted(STUDIES)}")
     for opt, v in (("jobs", jobs), ("threads", threads), ("sample_workers", sample_workers)):
@@ -509,11 +591,11 @@ def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
     check_disjoint(STUDIES[name].conditions())
     with results_lock(Path(results_dir) / name):
         return _run_study(name, results_dir, cache_dir, jobs, threads, sample_workers, inputs,
-                          groups, sample, overrides, console, models)
+                          groups, sample, overrides, console, models, train)
 
 
 def _run_study(name, results_dir, cache_dir, jobs, threads, sample_workers, inputs, groups,
-               sample, overrides, console, models) -> dict:
+               sample, overrides, console, models, train=True) -> dict:
     """:func:`run_study` under the results folder's lock (arguments checked there)."""
     study = STUDIES[name]
     cache_dir = Path(cache_dir or os.environ.get("FCN_CACHE", "data/cache"))
@@ -583,11 +665,16 @@ def _run_study(name, results_dir, cache_dir, jobs, threads, sample_workers, inpu
                     skipped.append(key)
                     log.info("%s/%s finished in an earlier sitting: skipped", name, key)
                     continue
+                if not train and not _model_complete(mdir):
+                    log.warning("%s/%s: --no-train and no complete model folder: skipped",
+                                name, key)
+                    continue
                 todo.append({"study": name, "inputs": i, "train": tc, "tests": tests_ok,
                              "cfg": plain,
                              "model_dir": str(mdir), "run_dir": str(out / "runs" / key),
                              "rows_path": str(rpath), "cache_dir": str(cache_dir),
                              "threads": threads, "log_file": str(log_file), "key": key,
+                             "no_train": not train,
                              "model_config": models[i]})
     t0 = time.perf_counter()
     if todo:
@@ -791,6 +878,9 @@ def main(argv=None) -> int:
                     help="run only this group (repeatable), e.g. stress10; default: all")
     ap.add_argument("--no-sample", action="store_true",
                     help="do not sample; skip conditions whose data are not in the cache")
+    ap.add_argument("--no-train", action="store_true",
+                    help="evaluate only: jobs whose model folder is complete are evaluated "
+                         "(e.g. on newly sampled arrested conditions), others skipped")
     ap.add_argument("--bench-parallel", metavar="TRAIN_CONDITION", default=None,
                     help="only measure 2 jobs x 1 thread against 1 job x 2 threads on this "
                          "cached training condition (prints JSON)")
@@ -809,7 +899,8 @@ def main(argv=None) -> int:
                                  f"{list(INPUT_SETS)} and NAME a file of conf/model/")
             models[k] = v
         res = run_study(a.name, a.results, a.cache_dir, a.jobs, a.threads, a.sample_workers,
-                        a.inputs, a.group, not a.no_sample, a.overrides, models=models)
+                        a.inputs, a.group, not a.no_sample, a.overrides, models=models,
+                        train=not a.no_train)
     except (StudyError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

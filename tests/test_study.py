@@ -50,7 +50,10 @@ def test_smoke_study_writes_every_output_with_the_issue_keys(smoke):
     assert len(rows) == 2 * 2 * 2 * 4 == len(res["rows"])
     for r in rows:
         want = set(SUMMARY_KEYS) - ({"model_dir"} if r["model"] != "deepgcn" else set())
-        assert set(r) == want | {"ci_over", "n_starts"}, r
+        assert set(r) == want | {"ci_over", "n_starts", "state", "n_arrested",
+                                 "n_resumed_episodes"}, r
+        # no start of the smoke grid arrests (arrest rule 2: fcn_gnn.study.RULE_VERSION)
+        assert (r["state"], r["n_arrested"], r["n_resumed_episodes"]) == ("flowing", 0, 0)
         # the interval resamples independent starts; the smoke grid tests one start: none
         assert r["ci_over"] == "starts" and r["n_starts"] == 1 and r["accuracy_ci"] is None
         for side in ("train", "test"):

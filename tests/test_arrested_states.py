@@ -1,0 +1,291 @@
+"""The FCN of a shear-jammed state (issue 19 section 2) and the per-start arrest record of every
+sampler mode (section 1, study level): smoke scale, N = 40."""
+
+import json
+
+import numpy as np
+import pytest
+
+from fcn_env import SimConfig, Simulator
+from fcn_gnn.io import read_run
+from fcn_gnn.sample import ensure_dataset, sample_run, sampling_key
+
+# tests/test_arrest.py's arresting case: dense, very frictional, tiny: arrests at gamma ~ 0.017
+ARRESTS = dict(n_particles=40, phi=0.83, stress=1000.0, mu_s=10.0, mu_r=10.0, jam_strain=1e-3,
+               seed=0)
+# a dilute-ish start that flows through the whole max_strain
+FLOWS = dict(n_particles=40, phi=0.70, stress=10.0, seed=0)
+ARREST_KW = dict(max_strain=0.1, rheology_interval=0.01)
+
+
+def _shear_to_arrest(cfg, dg=0.01, max_strain=0.1):
+    """Independently of the sampler: the same increments until confirmed arrest."""
+    sim = Simulator(cfg)
+    while sim.state.strain < max_strain - 1e-12 and not sim.jammed:
+        sim.advance(strain=dg)
+    return sim
+
+
+def test_arrest_mode_writes_one_frame_at_confirmed_arrest_labelled_as_observed():
+    cfg = SimConfig(**ARRESTS)
+    run = sample_run(cfg, "arrest", 1, progress=False, **ARREST_KW)
+    meta = run.attrs["meta"]
+    (f,) = run.frames
+    (rec,) = meta["arrest_starts"]
+    assert rec["state"] == "arrested" and meta["jammed"]
+    assert rec["strain_at_arrest"] < 0.05 and rec["packing_seed"] == 0
+    assert rec["n_resumed_episodes"] == 0 and rec["resumed_episodes"] == []
+    sim = _shear_to_arrest(cfg)
+    assert sim.jammed
+    o = sim.observe()
+    assert f.strain == pytest.approx(sim.state.strain, abs=1e-12)
+    np.testing.assert_array_equal(f.node_labels, np.asarray(o.node_labels))
+    np.testing.assert_array_equal(f.contact_states, np.asarray(o.contact_states))
+    np.testing.assert_allclose(f.positions, sim.state.positions, rtol=0, atol=1e-12)
+    assert f.packing_seed == 0
+    # the network holds: the frame has frictional (sticking) contacts
+    assert np.count_nonzero(f.contact_states == 2) > 0
+
+
+def test_arrested_state_is_static_so_waiting_gains_nothing():
+    sim = _shear_to_arrest(SimConfig(**ARRESTS))
+    assert sim.jammed
+    o0, x0 = sim.observe(), np.array(sim.state.positions)
+    g0 = float(sim.state.strain)
+    # several more criterion windows under the same stress (the arrest does not stop it)
+    t_window = ARRESTS["jam_strain"] / (sim.config.jam_rate * ARRESTS["stress"])
+    sim.advance(time=5 * t_window, stop_on_jam=False)
+    o1 = sim.observe()
+    assert sim.jammed and sim.arrest.episodes == []
+    assert abs(float(sim.state.strain) - g0) < 1e-6
+    box = np.asarray(sim.state.box)
+    d = np.asarray(sim.state.positions) - x0
+    d -= np.round(d / box) * box  # periodic images
+    assert np.abs(d).max() < 1e-6  # in units of a
+    np.testing.assert_array_equal(np.asarray(o1.node_labels), np.asarray(o0.node_labels))
+
+
+def test_flowing_start_writes_no_frame_and_is_recorded_flowing(tmp_path):
+    cfg = SimConfig(**FLOWS)
+    kw = dict(max_strain=0.02, rheology_interval=0.01)
+    (path,) = ensure_dataset(cfg, "arrest", 1, [3], tmp_path, progress=False, **kw)
+    run = read_run(path)
+    (rec,) = run.attrs["meta"]["arrest_starts"]
+    assert run.frames == [] and rec["state"] == "flowing" and rec["strain_at_arrest"] is None
+    assert rec["strain_end"] == pytest.approx(0.02) and rec["packing_seed"] == 3
+    assert not run.attrs["meta"]["jammed"]
+    assert len(run.rheology["strain"]) == 2
+    # the cached file is reused (the same key), and the mode has its own key
+    assert ensure_dataset(cfg, "arrest", 1, [3], tmp_path, progress=False, **kw) == [path]
+    assert sampling_key(cfg, "arrest", 1, **kw) != sampling_key(
+        cfg, "arrest", 1, max_strain=0.03, rheology_interval=0.01)
+
+
+def test_arrest_mode_values_are_refused_by_name():
+    cfg = SimConfig(**FLOWS)
+    with pytest.raises(ValueError, match="n_frames=2 is invalid for mode='arrest'"):
+        sample_run(cfg, "arrest", 2, progress=False, **ARREST_KW)
+    with pytest.raises(ValueError, match="max_strain=0.015 must be a whole multiple"):
+        sample_run(cfg, "arrest", 1, progress=False, max_strain=0.015, rheology_interval=0.01)
+    with pytest.raises(ValueError, match="max_strain=-1"):
+        sample_run(cfg, "arrest", 1, progress=False, max_strain=-1.0)
+
+
+def test_arrest_run_resumes_identically(tmp_path, monkeypatch):
+    """Interrupted after its first checkpoint, the run resumes from the simulator checkpoint
+    and writes the same frame and record as an uninterrupted run."""
+    import fcn_gnn.sample as smp
+
+    cfg = SimConfig(**ARRESTS)
+    ref = sample_run(cfg, "arrest", 1, progress=False, **ARREST_KW)
+    real = smp._advance_and_record
+    calls = {"n": 0}
+
+    def crash_after_checkpoint(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(smp, "_advance_and_record", crash_after_checkpoint)
+    with pytest.raises(KeyboardInterrupt):
+        ensure_dataset(cfg, "arrest", 1, [0], tmp_path, progress=False, checkpoint_seconds=0.0,
+                       **ARREST_KW)
+    key_dir = tmp_path / sampling_key(cfg, "arrest", 1, **ARREST_KW)
+    assert (key_dir / "seed_0.h5.simckpt").exists()
+    monkeypatch.setattr(smp, "_advance_and_record", real)
+    (path,) = ensure_dataset(cfg, "arrest", 1, [0], tmp_path, progress=False, **ARREST_KW)
+    run = read_run(path)
+    np.testing.assert_array_equal(run.frames[0].positions, ref.frames[0].positions)
+    np.testing.assert_array_equal(run.frames[0].node_labels, ref.frames[0].node_labels)
+    assert run.attrs["meta"]["arrest_starts"] == ref.attrs["meta"]["arrest_starts"]
+
+
+@pytest.mark.parametrize("mode,kw", [
+    ("steady", dict(warmup_strain=0.01, frame_interval=0.01, rheology_interval=0.01)),
+    ("transient", dict(target_strain=0.02, rheology_interval=0.01)),
+    ("strains", dict(strains=[0.01, 0.02], rheology_interval=0.01)),
+    ("episode", dict(warmup_strain=0.01, frame_interval=0.01, rheology_interval=0.01)),
+])
+def test_every_mode_records_each_starts_arrest_state(mode, kw):
+    run = sample_run(SimConfig(**ARRESTS), mode, 2, progress=False, **kw)
+    recs = run.attrs["meta"]["arrest_starts"]
+    per_run = mode in ("steady", "episode")
+    assert len(recs) == (1 if per_run else 2)
+    assert [r["start"] for r in recs] == list(range(len(recs)))
+    for r in recs:
+        assert r["state"] in ("flowing", "candidate", "arrested")
+        assert set(r) == {"start", "packing_seed", "state", "strain_at_arrest", "strain_end",
+                          "n_resumed_episodes", "resumed_episodes"}
+        assert (r["strain_at_arrest"] is None) == (r["state"] != "arrested")
+        assert r["n_resumed_episodes"] == len(r["resumed_episodes"])
+
+
+# ---------------------------------------------------------------------------- study level
+FAST = ["trainer.max_epochs=2", "trainer.patience=100", "model.hidden=8"]
+_ARR_SIM = {k: v for k, v in ARRESTS.items() if k not in ("n_particles", "phi", "seed")}
+
+
+def _mini_study():
+    """The smoke grid's phi = 0.70 training condition tested on two flowing conditions (two
+    starts each) and on an arrested one (three starts of tests/test_arrest.py's case)."""
+    from fcn_gnn.studies import STUDIES, Study
+
+    smoke = STUDIES["smoke"]
+    arrested = {"phi": 0.83, "_sim": _ARR_SIM, "_seeds": (1000, 1002, 1005),
+                "_sampling": dict(mode="arrest", n_frames=1, max_strain=0.1,
+                                  rheology_interval=0.01), "_suffix": "_arrested"}
+    return Study("arrest_smoke", "phi", base=smoke.base, train_sampling=smoke.train_sampling,
+                 test_sampling=smoke.test_sampling, train_seeds=smoke.train_seeds,
+                 test_seeds=(1000, 1001),
+                 groups=(({}, [{"phi": 0.70}], [{"phi": 0.70}, {"phi": 0.74}, arrested]),))
+
+
+def _mark_arrested(path):
+    """Rewrite a cached steady run as if its start had arrested after its frames."""
+    from fcn_gnn.io import write_run
+
+    run = read_run(path)
+    meta = dict(run.attrs["meta"], jammed=True, jammed_at_strain=0.08)
+    meta["arrest_starts"] = [dict(meta["arrest_starts"][0], state="arrested",
+                                  strain_at_arrest=0.08)]
+    write_run(path, run.config, run.frames, run.rheology, meta, complete=True)
+
+
+@pytest.fixture(scope="module")
+def arrest_study(tmp_path_factory):
+    import fcn_gnn.study as study_mod
+    from fcn_gnn.studies import STUDIES
+
+    cache = tmp_path_factory.mktemp("arrest_cache")
+    results = tmp_path_factory.mktemp("arrest_results")
+    study = _mini_study()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setitem(STUDIES, study.name, study)
+        by = {c.name: c for c in study.conditions()}
+        # test_phi0.7: one of its two starts arrested; test_phi0.74: both
+        mark = [study_mod._paths(by["test_phi0.7"], cache, True)[1],
+                *study_mod._paths(by["test_phi0.74"], cache, True)]
+        for p in mark:
+            _mark_arrested(p)
+        res = study_mod.run_study(study.name, results, cache, jobs=1, inputs=["paper"],
+                                  overrides=FAST, console=False)
+        yield study, results / study.name, cache, res, mp
+
+
+def _rows_of(rows, test_name, study):
+    c = next(c for c in study.conditions() if c.name == test_name)
+    state = "arrested" if c.arrested else "flowing"
+    return [r for r in rows if r["test"] == c.params("phi") and r["state"] == state]
+
+
+def test_condition_with_a_flowing_start_keeps_its_frames_and_is_not_jammed(arrest_study):
+    study, out, _, res, _ = arrest_study
+    rows = _rows_of(res["rows"], "test_phi0.7", study)
+    assert len(rows) == 4  # deepgcn + 3 baselines
+    for r in rows:
+        # rule 1 called it jammed (half its starts) and dropped its frames
+        assert r["jammed"] is False and r["accuracy"] is not None
+        assert r["n_graphs"] == 4 and r["n_starts"] == 2  # both starts' frames are scored
+        assert (r["state"], r["n_arrested"], r["n_resumed_episodes"]) == ("flowing", 1, 0)
+    rheo = json.loads((out / "rheology.json").read_text())
+    assert rheo["test_phi0.7"]["n_arrested"] == 1 and rheo["test_phi0.7"]["starts"] == 2
+    assert rheo["test_phi0.7"]["strain_at_arrest"] == [0.08]
+
+
+def test_all_arrested_is_jammed_and_the_arrested_condition_has_scores(arrest_study):
+    study, out, _, res, _ = arrest_study
+    for r in _rows_of(res["rows"], "test_phi0.74", study):
+        assert r["jammed"] is True and r["accuracy"] is None and r["n_arrested"] == 2
+    arr = _rows_of(res["rows"], "test_phi0.83_arrested", study)
+    assert {r["model"] for r in arr} == {"deepgcn", "gap_exact", "gap_fitted", "majority"}
+    for r in arr:
+        assert r["state"] == "arrested" and r["jammed"] is True
+        assert r["n_arrested"] == 3 and r["n_graphs"] == 3 and r["n_starts"] == 3
+        assert 0.0 <= r["accuracy"] <= 1.0 and r["accuracy_ci"] is not None
+    # the exact CLM rule reproduces the labels of the arrested network too
+    assert next(r for r in arr if r["model"] == "gap_exact")["accuracy"] == 1.0
+    rheo = json.loads((out / "rheology.json").read_text())["test_phi0.83_arrested"]
+    assert rheo["state"] == "arrested" and rheo["n_arrested"] == 3
+    assert all(0 < g < 0.1 for g in rheo["strain_at_arrest"])
+    md = (out / "summary.md").read_text()
+    assert "shear-jammed" in md and "(arrested: 3 starts)" in md
+    summary = json.loads((out / "summary.json").read_text())
+    assert {r["state"] for r in summary} == {"flowing", "arrested"}
+
+
+def test_accuracy_figure_marks_arrested_points_with_their_own_marker(arrest_study):
+    from fcn_gnn.plots import ARRESTED_MARKERS, _accuracy_figure
+
+    _, _, _, res, _ = arrest_study
+    fig = _accuracy_figure(res["rows"], "phi", [("all", {})])
+    lines = fig.axes[0].get_lines()
+    arr = [ln for ln in lines if ln.get_gid() == "arrested"]
+    assert {ln.get_marker() for ln in arr} == set(ARRESTED_MARKERS.values())
+    assert all(list(ln.get_xdata()) == [0.83] for ln in arr)
+    # the flowing lines do not run through the arrested point
+    assert all(0.83 not in list(ln.get_xdata()) for ln in lines if ln.get_gid() != "arrested")
+
+
+def test_old_rule_rows_are_recomputed_without_retraining(arrest_study, monkeypatch):
+    import fcn_gnn.fit as fit_mod
+    import fcn_gnn.study as study_mod
+    from fcn_env.fileio import sha256_file
+
+    study, out, cache, res, _ = arrest_study
+    key = "train_phi0.7__paper"
+    rows_path, model_dir = out / "rows" / f"{key}.json", out / "models" / key
+    weights_file = model_dir / json.loads((model_dir / "model.json").read_text())["weights"]["file"]
+    weights = sha256_file(weights_file)
+    model_json = sha256_file(model_dir / "model.json")
+    rec = json.loads(rows_path.read_text())
+    assert rec["rule_version"] == study_mod.RULE_VERSION
+    # as rule 1 wrote it: no rule version, test_phi0.7 jammed without scores
+    old = dict(rec, rows=[dict(r, jammed=True, accuracy=None) if r["test"]["phi"] == 0.7
+                          else r for r in rec["rows"]])
+    old.pop("rule_version")
+    rows_path.write_text(json.dumps(old))
+    tests = [c.name for c in study.conditions("test")]
+    assert not study_mod.job_done(rows_path, model_dir, tests)
+    # a rule-1 record without any jammed condition stays finished
+    clean = dict(rec, rows=[dict(r, jammed=False) for r in rec["rows"]])
+    clean.pop("rule_version")
+    (out / "clean.json").write_text(json.dumps(clean))
+    assert study_mod.job_done(out / "clean.json", model_dir, tests)
+
+    def no_training(*a, **k):
+        raise AssertionError("retrained a complete model")
+
+    monkeypatch.setattr(fit_mod, "fit", no_training)
+    res2 = study_mod.run_study(study.name, out.parent, cache, jobs=1, inputs=["paper"],
+                               overrides=FAST, console=False, train=False)
+    assert res2["ran_jobs"] == [key]
+    new = json.loads(rows_path.read_text())
+    assert new["rule_version"] == study_mod.RULE_VERSION and new["fit"] == {"reloaded": True}
+    assert new["rows"] == rec["rows"]  # the same model scores the same
+    assert sha256_file(model_dir / "model.json") == model_json
+    assert sha256_file(weights_file) == weights
+    # now finished: a third sitting skips it
+    res3 = study_mod.run_study(study.name, out.parent, cache, jobs=1, inputs=["paper"],
+                               overrides=FAST, console=False, train=False)
+    assert res3["skipped_jobs"] == [key] and res3["ran_jobs"] == []
