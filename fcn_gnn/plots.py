@@ -278,18 +278,27 @@ def _accuracy_figure(rows, param: str, groups):
 def study_rheology(rheology: dict, param: str, groups, path) -> Path:
     """eta_r = sigma/<shear rate>, Z and Z_mu of every condition of a study against ``param``,
     standard errors over independent starts as error bars, one line per group (paper's
-    Figs. 3, 5, 7, 9); jammed conditions as open markers."""
+    Figs. 3, 5, 7, 9); jammed conditions as open markers; conditions of arrested starts (``state``
+    "arrested": Z and Z_mu of the network at arrest, no viscosity) as stars off the lines."""
     fig, axes = _figure(12.0, 3.5, 3)
     groups = list(groups) or [("all", {})]
-    any_jam = False
+    any_jam = any_arr = False
     for gi, (lab, fixed) in enumerate(groups):
-        pts = {}
+        pts, arr = {}, []
         for e in rheology.values():
-            if _matches(e["params"], fixed) and param in e["params"]:
+            if _matches(e["params"], fixed) and param in e["params"] and _is_arrested(e):
+                arr.append((float(e["params"][param]), e))
+            elif _matches(e["params"], fixed) and param in e["params"]:
                 x = float(e["params"][param])
                 if x not in pts or (e.get("n_starts") or 0) > (pts[x].get("n_starts") or 0):
                     pts[x] = e  # train and test condition at one x: the one with more starts
         xs = sorted(pts)
+        for ax, key in ((axes[1], "Z"), (axes[2], "Z_mu")):
+            sel = [(x, e[key]) for x, e in arr if e.get(key) is not None]
+            if sel:
+                ax.plot(*zip(*sel, strict=True), ls="none", marker="*", ms=10, color=f"C{gi}",
+                        gid="arrested", label="arrested starts" if not any_arr else None)
+                any_arr = True
         if not xs:
             continue
         for ax, key, label in ((axes[0], "eta_r", r"$\eta_r = \sigma/\langle\dot\gamma\rangle$"),
@@ -304,7 +313,7 @@ def study_rheology(rheology: dict, param: str, groups, path) -> Path:
             if jam:  # labelled once, in the first panel's legend
                 first = key == "eta_r" and not any_jam
                 ax.scatter(*zip(*jam, strict=True), s=80, facecolors="none", edgecolors="r",
-                           zorder=3, label="≥ half the starts jammed" if first else None)
+                           zorder=3, label="shear-jammed" if first else None)
                 any_jam = any_jam or first
             _xscale(ax, xs)
             ax.set_xlabel(param)

@@ -486,16 +486,16 @@ def _train_job(job: dict) -> dict:
                 r["n_graphs"] = len(g)
             rows.append(r)
         rheo[c.name] = {"role": "test", "params": c.params(param), "jammed": bool(jammed),
-                        "jammed_starts": n_j, "starts": n, **_arrest_entry(arrest),
-                        **rheology_by_start(g)}
+                        "jammed_starts": n_j, "starts": n, **rheology_by_start(g),
+                        **_arrest_entry(arrest)}
     # a training condition trains on the frames of its flowing starts and those its arrested
     # starts wrote before they arrested (or, arrested, on its frames at arrest)
     t_jam, t_nj, t_n = _jammed(train_paths)
     rheo[train_c.name] = {"role": "train", "params": tp, "jammed": bool(t_jam),
                           "jammed_starts": t_nj, "starts": t_n,
+                          **rheology_by_start(graphs),
                           **_arrest_entry({**arrest_counts(train_paths), "state": "arrested"
-                                           if train_c.arrested else "flowing"}),
-                          **rheology_by_start(graphs)}
+                                           if train_c.arrested else "flowing"})}
     eval_cpu, eval_wall = time.process_time() - c2, time.perf_counter() - w2
     rec = {"study": study, "train": train_c.name, "inputs": inputs,
            "model_config": job["model_config"],
@@ -515,9 +515,11 @@ def _train_job(job: dict) -> dict:
 
 def _arrest_entry(arrest: dict) -> dict:
     """The arrest record of a condition in ``rheology.json``: state, counts, strains at
-    arrest (their mean and range where known)."""
+    arrest (and their mean where known); an arrested condition has no viscosity (its frames'
+    instantaneous creep rates are noise about 0, of either sign): ``eta_r`` None."""
     gam = [g for g in arrest["strain_at_arrest"] if g is not None]
-    return {"state": arrest["state"], "n_arrested": arrest["n_arrested"],
+    none = {"eta_r": None, "eta_r_err": None} if arrest["state"] == "arrested" else {}
+    return {**none, "state": arrest["state"], "n_arrested": arrest["n_arrested"],
             "n_resumed_episodes": arrest["n_resumed_episodes"],
             "strain_at_arrest": arrest["strain_at_arrest"],
             "strain_at_arrest_mean": float(np.mean(gam)) if gam else None}

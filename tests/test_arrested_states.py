@@ -226,7 +226,8 @@ def test_all_arrested_is_jammed_and_the_arrested_condition_has_scores(arrest_stu
     # the exact CLM rule reproduces the labels of the arrested network too
     assert next(r for r in arr if r["model"] == "gap_exact")["accuracy"] == 1.0
     rheo = json.loads((out / "rheology.json").read_text())["test_phi0.83_arrested"]
-    assert rheo["state"] == "arrested" and rheo["n_arrested"] == 3
+    assert rheo["state"] == "arrested" and rheo["n_arrested"] == 3 and rheo["eta_r"] is None
+    assert rheo["Z_mu"] > 0  # the frictional network of the jammed state
     assert all(0 < g < 0.1 for g in rheo["strain_at_arrest"])
     md = (out / "summary.md").read_text()
     assert "shear-jammed" in md and "(arrested: 3 starts)" in md
@@ -245,6 +246,26 @@ def test_accuracy_figure_marks_arrested_points_with_their_own_marker(arrest_stud
     assert all(list(ln.get_xdata()) == [0.83] for ln in arr)
     # the flowing lines do not run through the arrested point
     assert all(0.83 not in list(ln.get_xdata()) for ln in lines if ln.get_gid() != "arrested")
+
+
+def test_rheology_figure_draws_arrested_conditions_off_the_flowing_lines(arrest_study):
+    from matplotlib.figure import Figure
+
+    import fcn_gnn.plots as plots
+
+    _, out, _, _, _ = arrest_study
+    rheo = json.loads((out / "rheology.json").read_text())
+    figs = []
+    real = Figure.savefig
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(Figure, "savefig", lambda self, *a, **k: (figs.append(self),
+                                                             real(self, *a, **k)))
+        plots.study_rheology(rheo, "phi", [("all", {})], out / "rheo_test.png")
+    zmu = figs[0].axes[2].get_lines()
+    (star,) = [ln for ln in zmu if ln.get_gid() == "arrested"]
+    assert list(star.get_xdata()) == [0.83] and star.get_marker() == "*"
+    flowing = [ln for ln in zmu if ln.get_gid() != "arrested" and len(ln.get_xdata())]
+    assert flowing and all(0.83 not in list(ln.get_xdata()) for ln in flowing)
 
 
 def test_old_rule_rows_are_recomputed_without_retraining(arrest_study, monkeypatch):
