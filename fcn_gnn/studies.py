@@ -47,6 +47,15 @@ Protocol (paper scale, DESIGN.md section 6 and the paper-studies issue):
 
       python -m fcn_gnn.studies sample phi_sigma mu_s --only '_arrested$' --workers 2
 
+  then evaluate the committed models on them without training anything::
+
+      python -m fcn_gnn.study phi_sigma --no-sample --no-train
+
+  Cost measured 2026-12-17 (test_phi0.8_stress100_arrested, seeds 1000 and 1001, one core,
+  load ~6.5 on 2 cores): 142 and 79 CPU-s per start, arrest at gamma 0.48 (after one slow
+  episode that resumed) and 0.24; about 300 CPU-s per unit strain, so a start that flows to
+  ``max_strain`` costs ~900 CPU-s.
+
 A test condition of the strain study selects its frames from runs that hold several strains
 (``Condition.select``: the listed strain and the window of frames after it).
 """
