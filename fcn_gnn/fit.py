@@ -281,12 +281,10 @@ def run_epoch(model, graphs, device, loss_fn, optimizer=None, batch_size=16, see
 def predict_graphs(model, graphs, device, batch_size=8):
     """List of (N_g,) bool numpy predictions, one per graph, in order (the predictor's
     concatenation batching, :func:`fcn_gnn.predict.concat_logits`: about 2x PyG's collation
-    on a CPU, docs/training.md)."""
+    on a CPU, docs/training.md; it cuts any ``batch_size`` into cache-sized pieces)."""
     from fcn_gnn.predict import concat_logits
 
     model.eval()
-    if torch.device(device).type == "cpu":  # on a CPU batches beyond 8 graphs are slower
-        batch_size = min(int(batch_size), 8)
     return [lg > 0.0 for lg in concat_logits(model, graphs, device, batch_size)]
 
 

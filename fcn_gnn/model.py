@@ -42,7 +42,7 @@ import torch
 from torch import nn
 from torch_geometric.nn import DeepGCNLayer, GENConv
 
-__all__ = ["DeepGCN", "GapRBFEncoder", "AGGREGATIONS", "EDGE_ENCODERS", "GAP_TRANSFORMS"]
+__all__ = ["DeepGCN", "GapRBFEncoder", "softmax_aggregate", "AGGREGATIONS", "EDGE_ENCODERS", "GAP_TRANSFORMS"]
 
 #: aggregations accepted by :class:`DeepGCN` (those of GENConv)
 AGGREGATIONS = ("softmax", "powermean", "mean", "max", "add", "sum")
@@ -151,8 +151,12 @@ class GapRBFEncoder(nn.Module):
         if self.centres.numel():
             # exp of an argument clamped at -50 (e^-50 ~ 2e-22, i.e. 0 to the MLP): arguments
             # that underflow to subnormal floats make exp ~10x slower on x86 CPUs
-            q = (0.5 * ((u - self.centres) * self.inv_width).square()).clamp_max_(50.0)
-            cols.append(torch.exp(q.neg_()))
+            if torch.is_grad_enabled():
+                q = (0.5 * ((u - self.centres) * self.inv_width).square()).clamp_max_(50.0)
+                cols.append(torch.exp(q.neg_()))
+            else:  # the same operations in place: one (E, num_rbf) tensor instead of five
+                q = (u - self.centres).mul_(self.inv_width).square_().mul_(0.5)
+                cols.append(q.clamp_max_(50.0).neg_().exp_())
         cols.append(torch.stack([a_src + a_dst, (a_src - a_dst).abs()], 1).to(u.dtype))
         if self.raw_features:
             cols.append(edge_attr_raw if edge_attr is None else edge_attr)
@@ -286,12 +290,8 @@ class DeepGCN(nn.Module):
         self.head.reset_parameters()
 
     # ------------------------------------------------------------------ forward
-    def forward(self, x, edge_index, edge_attr):
-        if x.shape[1] != self.node_dim:
-            raise ValueError(f"DeepGCN expects {self.node_dim} node features, got {x.shape[1]}")
-        if edge_attr.shape[1] != self.edge_dim:
-            raise ValueError(f"DeepGCN expects {self.edge_dim} edge features, "
-                             f"got {edge_attr.shape[1]}")
+    def _encode(self, x, edge_index, edge_attr):
+        """``(h, e)``: the encoded (standardised if fitted) node and edge features."""
         x_raw, e_raw = x, edge_attr
         if self.standardize:
             x = (x - self.node_mean) / self.node_std
@@ -301,6 +301,15 @@ class DeepGCN(nn.Module):
             e = self.edge_encoder(edge_attr)
         else:
             e = self.edge_encoder(x_raw, edge_index, e_raw, edge_attr)
+        return h, e
+
+    def forward(self, x, edge_index, edge_attr):
+        if x.shape[1] != self.node_dim:
+            raise ValueError(f"DeepGCN expects {self.node_dim} node features, got {x.shape[1]}")
+        if edge_attr.shape[1] != self.edge_dim:
+            raise ValueError(f"DeepGCN expects {self.edge_dim} edge features, "
+                             f"got {edge_attr.shape[1]}")
+        h, e = self._encode(x, edge_index, edge_attr)
         h = self.layers[0].conv(h, edge_index, e)
         for layer in self.layers[1:]:
             h = layer(h, edge_index, e)
@@ -309,3 +318,72 @@ class DeepGCN(nn.Module):
         h = nn.functional.dropout(h, p=self.dropout, training=self.training)
         out = self.head(h)
         return out.squeeze(-1) if out.shape[-1] == 1 else out
+
+    # ------------------------------------------------------------------ inference
+    @torch.inference_mode()
+    def infer(self, x, edge_index, edge_attr):
+        """Logits of :meth:`forward` in eval mode, computed for inference (no autograd).
+
+        The same function as ``forward`` up to float32 round-off (the softmax's division is
+        done per node after the sum instead of per edge; the labels ``logit > 0`` agree):
+        the edges are sorted by destination once (stable, so each node's terms are summed in
+        the same order), and the ``softmax`` aggregation of GENConv runs as in-place
+        operations on one message tensor of the edges (:func:`softmax_aggregate`) instead of
+        PyG's chain of fresh (E, hidden) tensors and gathers.  Fewer and smaller temporaries
+        matter on a CPU: each large fresh tensor is new memory from the OS (page faults)
+        and a pass through memory.  Other aggregations use GENConv itself.  Raises like
+        ``forward`` on wrong feature counts; the model must be in eval mode.
+        """
+        if self.training:
+            raise RuntimeError("DeepGCN.infer needs eval mode (model.eval()): it has no dropout")
+        if x.shape[1] != self.node_dim or edge_attr.shape[1] != self.edge_dim:
+            return self(x, edge_index, edge_attr)  # forward names the wrong dimension
+        perm = torch.argsort(edge_index[1], stable=True)
+        edge_index, edge_attr = edge_index[:, perm], edge_attr[perm]
+        h, e = self._encode(x, edge_index, edge_attr)
+        src, dst = edge_index[0].contiguous(), edge_index[1].contiguous()
+        h = _conv(self.layers[0].conv, h, edge_index, src, dst, e)
+        for layer in self.layers[1:]:
+            h = h + _conv(layer.conv, layer.act(layer.norm(h)), edge_index, src, dst, e)
+        first = self.layers[0]
+        out = self.head(first.act(first.norm(h)))
+        return out.squeeze(-1) if out.shape[-1] == 1 else out
+
+
+#: GENConv submodules that :func:`softmax_aggregate`'s caller (``_conv``) does not replicate
+_GENCONV_EXTRAS = ("lin_src", "lin_edge", "lin_aggr_out", "msg_norm", "lin_dst")
+
+
+def _conv(conv, h, edge_index, src, dst, e):
+    """``conv(h, edge_index, e)`` of a GENConv in eval mode, with :func:`softmax_aggregate`
+    where its aggregation is a softmax and it has no input/output projections."""
+    from torch_geometric.nn.aggr import SoftmaxAggregation
+
+    agg = conv.aggr_module
+    if (not isinstance(agg, SoftmaxAggregation) or agg.channels != 1
+            or any(hasattr(conv, k) for k in _GENCONV_EXTRAS)):
+        return conv(h, edge_index, e)
+    out = softmax_aggregate(h, src, dst, e, agg.t, conv.eps)
+    return conv.mlp(out.add_(h))
+
+
+def softmax_aggregate(h, src, dst, e, t, eps):
+    """GENConv's message ``m = relu(h[src] + e) + eps`` aggregated at ``dst`` with PyG's
+    ``SoftmaxAggregation``: ``sum_k m_k softmax_k(t m_k)`` over each node's incoming edges
+    (nodes without edges get 0), in place on one (E, C) message tensor.
+
+    Args:
+        h: (N, C) node features; e: (E, C) edge features (ordered like ``src``/``dst``).
+        src, dst: (E,) int64 source and destination of each edge, best sorted by ``dst``.
+        t: softmax temperature (float or a 1-element tensor); eps: GENConv's message offset.
+    Returns:
+        (N, C) float tensor.  Inference only (in-place operations, no autograd).
+    """
+    n, c = h.shape
+    msg = h.index_select(0, src).add_(e).relu_().add_(eps)
+    a = msg * t
+    idx = dst[:, None].expand(-1, c)
+    mx = a.new_zeros(n, c).scatter_reduce_(0, idx, a, "amax", include_self=False)
+    a.sub_(mx.index_select(0, dst)).exp_()
+    total = a.new_zeros(n, c).index_add_(0, dst, a).add_(1e-16)
+    return a.new_zeros(n, c).index_add_(0, dst, msg.mul_(a)).div_(total)

@@ -530,22 +530,50 @@ def concat_graphs(graphs) -> tuple:
     return x, ei, ea
 
 
+#: most edges :func:`concat_logits` gives the model at once (about 8 graphs of N = 400 at the
+#: paper's max_gap 0.5): larger batches are cut into pieces of this size, whose (E, hidden)
+#: tensors stay in cache and are reused by the allocator instead of fresh memory from the OS
+CHUNK_EDGES = 16384
+
+
+def batch_chunks(sizes, batch_size: int, max_edges: int = CHUNK_EDGES) -> list[tuple[int, int]]:
+    """``[(start, stop), ...]``: consecutive slices of graphs with ``sizes[k]`` edges each, at
+    most ``batch_size`` graphs and (unless one graph alone exceeds it) ``max_edges`` edges
+    per slice, covering every graph once in order.  ValueError on a ``batch_size`` < 1."""
+    if isinstance(batch_size, bool) or int(batch_size) != batch_size or batch_size < 1:
+        raise ValueError(f"batch_size={batch_size!r} is invalid: must be an integer >= 1")
+    out, start, edges = [], 0, 0
+    for k, n_e in enumerate(sizes):
+        if k > start and (k - start >= batch_size or edges + int(n_e) > max_edges):
+            out.append((start, k))
+            start, edges = k, 0
+        edges += int(n_e)
+    if start < len(sizes):
+        out.append((start, len(sizes)))
+    return out
+
+
 def concat_logits(model, graphs, device, batch_size: int = 8) -> list[np.ndarray]:
     """Logits of ``model`` (in eval mode) on many graphs, batched by concatenating only
     ``x``, ``edge_index`` (offset) and ``edge_attr`` (no PyG collation of other attributes),
-    under ``torch.inference_mode``: one (N_g,) float64 array per graph, in order.  Small
-    batches are fastest on a CPU (the tensors of a few N = 400 graphs stay in cache:
-    docs/benchmarks_training.md).  The trainer's evaluation and :class:`FCNPredictor` use it."""
+    under ``torch.inference_mode``: one (N_g,) float64 array per graph, in order.
+
+    A batch is evaluated in pieces of at most :data:`CHUNK_EDGES` edges
+    (:func:`batch_chunks`; the result does not depend on the batching), with the model's
+    :meth:`~fcn_gnn.model.DeepGCN.infer` where it has one (its ``forward`` otherwise): large
+    batches used to be slower per graph on a CPU (docs/benchmarks.md, "Inference").  The
+    trainer's evaluation and :class:`FCNPredictor` use it."""
     import torch
 
     out = []
     graphs = list(graphs)
+    run = getattr(model, "infer", model)
     with torch.inference_mode():
-        for s in range(0, len(graphs), int(batch_size)):
-            chunk = graphs[s:s + int(batch_size)]
+        for s, e in batch_chunks([int(g.edge_index.shape[1]) for g in graphs], batch_size):
+            chunk = graphs[s:e]
             sizes = [int(g.x.shape[0]) for g in chunk]
             x, ei, ea = concat_graphs(chunk)
-            lg = model(x.to(device), ei.to(device), ea.to(device))
+            lg = run(x.to(device), ei.to(device), ea.to(device))
             out.extend(np.split(lg.double().cpu().numpy(), np.cumsum(sizes)[:-1]))
     return out
 
