@@ -278,10 +278,49 @@ def _grid_markdown(study) -> str:
     return "\n".join(lines) + "\n"
 
 
+def near_jamming_markdown(summary_path: Path) -> str:
+    """The opening statement of docs/studies.md: the arrest counts near jamming measured with
+    confirmation (``docs/bench/arrest_summary.json``, written by ``scripts/arrest_report.py``);
+    empty when that file does not exist."""
+    summary_path = Path(summary_path)
+    if not summary_path.is_file():
+        return ""
+    scenes = json.loads(summary_path.read_text())["scenes"]
+    out = ["**Near jamming, measured.**  A sample counts as shear-arrested only when the mean "
+           "shear rate stays below 10⁻⁴·σ over a window of strain 0.02 at that rate and over "
+           "the three windows after it (fcn_env.arrest); a window that flows in between is a "
+           "slow episode, logged, and the run goes on.  Converged step (implicit springs, "
+           "disp_max = 5e-4), warm-up 1 strain and a window of 2, the same packings as the "
+           "earlier runs that used the criterion alone:"]
+    for sc in scenes:
+        phi, stress = sc["scene"].removeprefix("phi").split("_s")
+        eta = ("" if sc["eta_g_flowing"] is None else
+               f"; η_r of the flowing starts {sc['eta_g_flowing']:.4g}"
+               + (f" ± {sc['eta_g_flowing_se']:.2g}" if sc["eta_g_flowing_se"] else ""))
+        at = ("" if sc["strain_at_arrest_median"] is None else
+              f", at γ = {sc['strain_at_arrest_median']:.2f} (median)")
+        out.append(f"φ = {phi}, σ/σ0 = {stress}, N = {sc['n_particles']}: "
+                   f"{sc['n_arrested']} of {sc['n_starts']} starts arrest{at}, "
+                   f"{sc['n_resumed_episodes']} slow episodes resumed in "
+                   f"{sc['starts_with_resumed_episodes']} starts (the criterion alone had called "
+                   f"{sc['old_n_jammed']} of {sc['old_n_compared']} of these starts jammed)"
+                   f"{eta}; {sc['cpu_s'] / 60:.0f} CPU-min.")
+    flowed_on = sum(max(sc["old_n_jammed"] - sc["n_arrested"], 0) for sc in scenes)
+    out.append((f"{flowed_on} starts that the criterion alone called jammed flowed on after a "
+                "slow episode.  " if flowed_on else "") +
+               "Per start, the commands and the Δγ of the confirmation windows: "
+               "[arrest.md](arrest.md).  The paper's flowing φ = 0.80 data come from a coarser "
+               "step, which fluidises dense frictional samples (docs/convergence.md).")
+    return " ".join(out[:1]) + "\n\n" + "\n".join(f"* {x}" for x in out[1:-1]) + "\n\n" \
+        + out[-1] + "\n"
+
+
 def write_studies_doc(results_dir: Path, doc_path: Path, studies) -> Path:
-    """Regenerate ``docs/studies.md``: per study its command, table, figures and cost."""
+    """Regenerate ``docs/studies.md``: per study its command, table, figures and cost; it
+    opens with the near-jamming statement (:func:`near_jamming_markdown`)."""
     results_dir, doc_path = Path(results_dir), Path(doc_path)
-    parts = [_DOC_HEAD]
+    parts = [_DOC_HEAD.replace("\n\nStudies beyond the paper", "\n\n" + near_jamming_markdown(
+        doc_path.parent / "bench" / "arrest_summary.json") + "\nStudies beyond the paper", 1)]
     for name, study in studies.items():
         if name == "smoke":
             continue
