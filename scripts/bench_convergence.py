@@ -66,6 +66,14 @@ SEEDS = (11, 12, 13)
 #: what the runs near jamming show (their numbers are in the table above; the step-limit
 #: measurements in docs/benchmarks.md, python scripts/bench_step_limits.py)
 NEAR_JAMMING = (
+    "**Correction (2026-12-17): the 'jammed' counts in this table used the jamming criterion "
+    "alone**, which stopped a run at the first window whose mean shear rate fell below "
+    "10⁻⁴·σ.  Rerun from the same packings with the arrest confirmed over three more windows "
+    "([arrest.md](arrest.md), `python scripts/arrest_report.py`), 1 of the 9 N = 400 starts at "
+    "σ/σ0 = 10, disp_max 5e-4 arrests and 8 flow through γ = 3 (η_g = 1609 ± 120 over those 8); "
+    "the criterion alone had called 7 of them jammed, mostly slow episodes that flow on.  At "
+    "σ/σ0 = 100 and N = 1600 the first start rerun with confirmation flowed to γ = 1 (its window "
+    "is still running).  The text below is the earlier reading of these rows.  "
     "**Near jamming (φ = 0.80).**  At σ/σ0 = 10 and N = 400 most starts shear-jam under every "
     "converged scheme: 2 of 3 at each disp_max of 2e-3, 1e-3 and the capped explicit springs, "
     "and 7 of 9 at disp_max 5e-4 ('γ at jam': 3 during the warm-up, 4 in the window; which "
