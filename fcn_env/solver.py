@@ -111,6 +111,15 @@ def _cg_start(B, Q, R, bn, rtol, active):
     return active[0] or active[1]
 
 
+@njit(cache=True, inline="always")
+def _col_dot(A, B, c):
+    """<A[:, c], B[:, c]>, summed in row order (the CG kernels' one dot product)."""
+    s = 0.0
+    for k in range(A.shape[0]):
+        s += A[k, c] * B[k, c]
+    return s
+
+
 @njit(cache=True)
 def _cg_direction(R, Z, P, rz, active, first):
     """P = Z + beta P for each active column (P = Z on the first sweep); rz = <R, Z>."""
@@ -118,9 +127,7 @@ def _cg_direction(R, Z, P, rz, active, first):
     for c in range(2):
         if not active[c]:
             continue
-        s = 0.0
-        for k in range(n):
-            s += R[k, c] * Z[k, c]
+        s = _col_dot(R, Z, c)
         beta = 0.0 if first else s / rz[c]
         rz[c] = s
         for k in range(n):
@@ -134,10 +141,7 @@ def _cg_update(P, Q, X, R, rz, bn, rtol, active):
     for c in range(2):
         if not active[c]:
             continue
-        pq = 0.0
-        for k in range(n):
-            pq += P[k, c] * Q[k, c]
-        alpha = rz[c] / pq
+        alpha = rz[c] / _col_dot(P, Q, c)
         t = 0.0
         for k in range(n):
             X[k, c] += alpha * P[k, c]
