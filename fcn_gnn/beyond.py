@@ -1251,7 +1251,7 @@ def write_doc(results_dir="results", doc_path="docs/beyond.md") -> Path:
         parts += _findings(study, rows)
         if study == "noise":
             parts += _variant_lines(d, rows)
-            if (d / "half_turn.md").is_file():  # scripts/noise_half_turn.py
+            if (d / "half_turn.md").is_file():  # scripts/results/noise_half_turn.py
                 parts += ["### Half-turn averaging\n", (d / "half_turn.md").read_text()]
         if study in ("noise", *_PAIR_STUDIES):
             phis = sorted({r["test"]["phi"] for r in rows}, reverse=True)

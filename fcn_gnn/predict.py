@@ -30,7 +30,7 @@ A model folder holds three files:
 weights are finite, and reads them with ``torch.load(..., weights_only=True)`` (no unpickling
 of arbitrary objects); every problem raises :class:`ModelFolderError` naming the file.  A
 folder without ``checksums.json`` (written before they were recorded) is refused with the
-command that records them (``scripts/stamp_model_folders.py``: it checks the weights against
+command that records them (``scripts/maintenance/stamp_model_folders.py``: it checks the weights against
 ``model.json`` and leaves both files unchanged).  Predictions whose logits are not finite
 (damaged or diverged weights) raise instead of returning labels.
 
@@ -245,7 +245,7 @@ def write_checksums(model_dir) -> Path:
     ``model_dir/checksums.json`` (atomically); returns that path.
 
     :func:`save_model` calls it last.  Call it by hand only for a folder known to be unchanged
-    since it was written (``scripts/stamp_model_folders.py`` does, for folders written before
+    since it was written (``scripts/maintenance/stamp_model_folders.py`` does, for folders written before
     the checksums were recorded, after checking the weights against ``model.json``).
     """
     model_dir = Path(model_dir)
@@ -275,7 +275,7 @@ def verify_checksums(model_dir, doc: dict | None = None) -> None:
             f"{cpath}: missing, so {MODEL_JSON} and {doc['weights']['file']} are not covered by "
             f"checksums (a folder written before fcn_gnn recorded them, or copied without it); "
             f"if the folder is unchanged since it was written, record them with: python "
-            f"scripts/stamp_model_folders.py {model_dir}")
+            f"scripts/maintenance/stamp_model_folders.py {model_dir}")
     try:
         rec = json.loads(cpath.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:

@@ -280,7 +280,7 @@ def _grid_markdown(study) -> str:
 
 def near_jamming_markdown(summary_path: Path) -> str:
     """The opening statement of docs/studies.md: the arrest counts near jamming measured with
-    confirmation (``docs/bench/arrest_summary.json``, written by ``scripts/arrest_report.py``);
+    confirmation (``docs/bench/arrest_summary.json``, written by ``scripts/results/arrest_report.py``);
     empty when that file does not exist."""
     summary_path = Path(summary_path)
     if not summary_path.is_file():

@@ -349,7 +349,7 @@ def test_doc_is_generated_from_the_summaries(smoke, tmp_path):
     assert f"| 0.01 | {r['prevalence']:.3f} |" in doc and f"{r['mcc']:.3f} [n/a]" in doc
     assert "mcc_vs_noise.png" in doc and "| N | simulator CPU-s per unit strain" in doc
     assert "Not run yet" not in doc
-    # scripts/noise_half_turn.py's table, where present, goes under the noise study
+    # scripts/results/noise_half_turn.py's table, where present, goes under the noise study
     extra = results / "noise" / "half_turn.md"
     extra.write_text("| model | test φ |\n")
     try:
@@ -362,7 +362,7 @@ def test_doc_is_generated_from_the_summaries(smoke, tmp_path):
 def test_half_turn_paired_bootstrap():
     import importlib.util
 
-    path = Path(__file__).resolve().parents[1] / "scripts" / "noise_half_turn.py"
+    path = Path(__file__).resolve().parents[1] / "scripts" / "results" / "noise_half_turn.py"
     spec = importlib.util.spec_from_file_location("noise_half_turn", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
@@ -440,7 +440,7 @@ def test_job_hashes_leave_the_cache_path_out(tmp_path, monkeypatch):
 
 
 def test_rehash_script_restamps_legacy_records(smoke, tmp_path, monkeypatch):
-    """scripts/rehash_records.py turns records stamped with the legacy hash (rows, model
+    """scripts/maintenance/rehash_records.py turns records stamped with the legacy hash (rows, model
     metas, and the checksums of the model.json files that change) back into finished jobs
     under the new hash, wherever the cache lies."""
     import importlib.util
@@ -476,7 +476,7 @@ def test_rehash_script_restamps_legacy_records(smoke, tmp_path, monkeypatch):
                                                           cache))
     monkeypatch.setenv("FCN_CACHE", str(cache))
     spec_ = importlib.util.spec_from_file_location(
-        "rehash_records", Path(__file__).resolve().parents[1] / "scripts/rehash_records.py")
+        "rehash_records", Path(__file__).resolve().parents[1] / "scripts/maintenance/rehash_records.py")
     mod = importlib.util.module_from_spec(spec_)
     spec_.loader.exec_module(mod)
     assert mod.main(["--results", str(out), "--scale", "smoke"]) == 0

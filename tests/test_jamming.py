@@ -43,7 +43,7 @@ def test_blow_up_stops_with_diagnosis():
 ], ids=["phi0.80-sigma100", "F0=0-mu_s10", "mu_r0.5", "kn-x10"])
 def test_hard_cases_stay_finite_with_small_overlaps(changes):
     """Short versions of the benchmark's hard cases (the 2-strain runs are in
-    scripts/bench_sim.py hard): finite state, mean overlap < 0.5% a, max < 5% a."""
+    scripts/bench/bench_sim.py hard): finite state, mean overlap < 0.5% a, max < 5% a."""
     cfg = SimConfig(**{"n_particles": 100, "phi": 0.76, "stress": 10.0, "seed": 4, **changes})
     sim = Simulator(cfg)
     sim.advance(strain=0.03)

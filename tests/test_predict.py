@@ -300,7 +300,7 @@ def test_an_edited_model_json_is_refused(tmp_path):
                              r"checksums\.json: does not cover model\.json"),
                             (lambda: c.write_text("{"), r"checksums\.json: not valid JSON"),
                             (c.unlink, r"checksums\.json: missing.*"
-                                       r"scripts/stamp_model_folders\.py")):
+                                       r"scripts/maintenance/stamp_model_folders\.py")):
         damage()
         with pytest.raises(ModelFolderError, match=message):
             FCNPredictor.load(tmp_path / "m")

@@ -4,7 +4,7 @@
   the likely cause, exits non-zero on the command line and writes no model folder;
 * trainer values that were taken silently or refused without naming the key
   (``trainer.checkpoint_every=0``, ``trainer.optimizer.lr=-1``, ...) are refused by name;
-* nothing in the repository unpickles (``scripts/ablate_model.py``'s graph cache included);
+* nothing in the repository unpickles (``scripts/results/ablate_model.py``'s graph cache included);
 * cache keys and job hashes: ``stress=10`` and ``stress=10.0`` are one key, and the digests of
   configs written with floats are those of 845cc14 (regression anchors);
 * ``data.on_corrupt=regenerate`` exists (trainer and study) and the advice names it;
@@ -185,7 +185,7 @@ def test_nothing_in_the_repository_unpickles():
 
 
 def _ablate():
-    sys.path.insert(0, str(ROOT / "scripts"))
+    sys.path.insert(0, str(ROOT / "scripts" / "results"))
     import ablate_model
 
     return ablate_model
@@ -341,7 +341,7 @@ def test_bench_train_on_an_empty_cache_says_what_to_sample(tmp_path, monkeypatch
     """845cc14 ended in a divide-by-zero warning and 'needs at least 2 runs to split, got 0'."""
     import warnings
 
-    sys.path.insert(0, str(ROOT / "scripts"))
+    sys.path.insert(0, str(ROOT / "scripts" / "bench"))
     import bench_train
 
     monkeypatch.setattr(sys, "argv", [

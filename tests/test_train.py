@@ -418,12 +418,12 @@ def test_loop_batches_equal_pyg_collation():
 
 
 def test_fast_trainer_is_the_benchmarked_schedule():
-    """conf/trainer/fast.yaml composes to the trainer node that scripts/bench_train.py measured
+    """conf/trainer/fast.yaml composes to the trainer node that scripts/bench/bench_train.py measured
     as paper_gap_h32_cosine30_lr1e-2 (docs/benchmarks_training_schedule.md)."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("bench_train",
-                                                  ROOT / "scripts" / "bench_train.py")
+                                                  ROOT / "scripts" / "bench" / "bench_train.py")
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
     measured = [o for o in bench.CONFIGS["paper_gap_h32_cosine30_lr1e-2"][1]

@@ -1,6 +1,6 @@
 """Explicit against implicit springs (tangential, or rolling), measured in one run.
 
-The reference scene of ``scripts/bench_sim.py`` (N = 400, phi = 0.76, sigma/sigma0 = 10,
+The reference scene of ``scripts/bench/bench_sim.py`` (N = 400, phi = 0.76, sigma/sigma0 = 10,
 mu_s = 0.5, CLM, kn = 1e4, seed 1) is warmed by ``--warmup`` strain with the default springs and
 saved; from that one state every rule shears ``--strain``, ``--repeats`` times in alternation
 (medians reported, so drifting machine load hits every rule alike):
@@ -18,8 +18,8 @@ strain, factorisations per step, eta_g over the window).  eta_g of one short win
 state is not a converged viscosity (docs/convergence.md has those): it shows that the rules
 follow the same trajectory statistics over the window.
 
-    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench_springs.py
-    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench_springs.py --scene rolling
+    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench/bench_springs.py
+    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench/bench_springs.py --scene rolling
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ import numpy as np  # noqa: E402
 from fcn_env import SimConfig, Simulator  # noqa: E402
 from fcn_env.fileio import atomic_write_text  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 REFERENCE = dict(n_particles=400, phi=0.76, stress=10.0, mu_s=0.5, mu_r=0.0, critical_load=1.0,
                  kn=10_000.0, kt_ratio=0.5, lub_delta=1e-3, lub_max_gap=0.5, integrator="euler",
                  seed=1)
@@ -131,7 +131,7 @@ def main(argv=None):
                warmup_jammed=bool(warm.jammed), strain=a.strain,
                repeats=a.repeats, rows=rows, load_before=load0, load_after=os.getloadavg()[0],
                date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-               command="python scripts/bench_springs.py " + " ".join(argv or []))
+               command="python scripts/bench/bench_springs.py " + " ".join(argv or []))
     atomic_write_text(out_path, json.dumps(out, indent=1))
     print(f"wrote {out_path}")
     print("| rule | CPU-s/strain | × vs explicit cap | steps/strain | factorisations/step | η_g |")

@@ -8,7 +8,7 @@ they had, so that tools reading ``results/*/summary.json`` see one schema (run o
   had numbers only when it was scored on frames of flowing starts (fcn_gnn.study).
 
 Only missing keys are added; rows that already carry them, the rows files' config hashes and
-rule versions, and every number are left as they are.  ``python scripts/stamp_legacy_rows.py``
+rule versions, and every number are left as they are.  ``python scripts/maintenance/stamp_legacy_rows.py``
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from pathlib import Path
 
 from fcn_env.fileio import atomic_write_text
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: studies whose rows carry ``state`` (fcn_gnn.study); the beyond studies have no arrested rows
 PAPER_STUDIES = ("phi_sigma", "mu_s", "mu_r", "strain")
 

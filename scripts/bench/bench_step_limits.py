@@ -1,6 +1,6 @@
 """Which limit sets the time step near jamming, and what disp_max costs there.
 
-The phi = 0.80 scene of ``scripts/bench_springs.py`` (N = 400, sigma/sigma0 = 10, mu_s = 0.5,
+The phi = 0.80 scene of ``scripts/bench/bench_springs.py`` (N = 400, sigma/sigma0 = 10, mu_s = 0.5,
 CLM, kn = 1e4, packing seed 12) is sheared with the default stepping (implicit tangential
 springs, disp_max 1e-3) for ``--warmup`` strain (2 by default: the first unit of strain flows
 easily, eta_r ~ 470, the second reaches the dense, jam-prone state, eta_r ~ 1200).  From that
@@ -15,7 +15,7 @@ eta_g of one window from one state is a trajectory statistic, not a converged vi
 
 Writes ``docs/bench/step_limits.json`` and ``docs/bench/sections/07_step_limits.md``.
 
-    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench_step_limits.py --no-slip
+    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench/bench_step_limits.py --no-slip
 """
 
 from __future__ import annotations
@@ -33,8 +33,8 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 from fcn_env import SimConfig, Simulator  # noqa: E402
 from fcn_env.fileio import atomic_write_text  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "scripts"))
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "scripts" / "bench"))  # bench_springs
 from bench_springs import REFERENCE  # noqa: E402
 
 #: bench_springs' reference scene at phi = 0.80, packing seed 12
@@ -124,7 +124,7 @@ def main(argv=None):
     out = dict(scene=SCENE, warm=warm, strain=a.strain, rows=rows, load_before=load0,
                load_after=os.getloadavg()[0],
                date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-               command=" ".join(["python scripts/bench_step_limits.py",
+               command=" ".join(["python scripts/bench/bench_step_limits.py",
                                  *(sys.argv[1:] if argv is None else argv)]))
     atomic_write_text(Path(a.out), json.dumps(out, indent=1))
     md = markdown(out)

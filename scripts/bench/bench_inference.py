@@ -1,6 +1,6 @@
 """Inference speed of a trained model folder, measured in one run (writes docs/bench/inference.json).
 
-    python scripts/bench_inference.py [--model results/phi_sigma/models/train_phi0.7_stress10__paper]
+    python scripts/bench/bench_inference.py [--model results/phi_sigma/models/train_phi0.7_stress10__paper]
 
 Graphs: the phi_sigma study's test condition at phi = 0.70, sigma/sigma0 = 10 (N = 400, 4 starts
 x 20 frames) from the cache, built with the model's own graph settings.  Ways measured, each
@@ -37,8 +37,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "scripts"))
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "scripts" / "bench"))  # bench_train
+sys.path.insert(0, str(ROOT / "scripts" / "results"))  # ablate_model
 
 
 SWEEP_BATCHES = (8, 32, 128, 256)
@@ -152,7 +153,7 @@ def main(argv=None):
                batch_sweep=sweep,
                load_before_after=os.getloadavg()[0], torch=torch.__version__,
                date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-               command="python scripts/bench_inference.py "
+               command="python scripts/bench/bench_inference.py "
                + " ".join(sys.argv[1:] if argv is None else argv))
     atomic_write_text(Path(a.out), json.dumps(out, indent=1))
     print("| way | graphs / wall s | graphs / CPU s |\n|---|---|---|")

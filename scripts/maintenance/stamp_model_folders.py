@@ -11,8 +11,8 @@ as they are.  ``model.json`` and ``weights.pt`` are not changed.  Stamp only fol
 unchanged since they were written (e.g. committed ones: ``git status`` clean).  Folders that
 already have ``checksums.json`` are verified, not re-stamped.
 
-    python scripts/stamp_model_folders.py results            # every model folder below
-    python scripts/stamp_model_folders.py DIR [DIR ...] [--dry-run]
+    python scripts/maintenance/stamp_model_folders.py results            # every model folder below
+    python scripts/maintenance/stamp_model_folders.py DIR [DIR ...] [--dry-run]
 """
 
 from __future__ import annotations

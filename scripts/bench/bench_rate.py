@@ -1,7 +1,7 @@
 """Rate control against stress control: impose the mean shear rate a stress-controlled run
 measured and compare the mean stress with the imposed one (same kn, set explicitly).
 
-    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench_rate.py PHI F0 [STRAIN]
+    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench/bench_rate.py PHI F0 [STRAIN]
 
 N = 100, sigma/sigma0 = 10, kn = 1e4, disp_max = 2e-3, spring_dt_fraction = None, warm-up 0.5
 then STRAIN (default 2) measured in 5 blocks.  Prints <rate>, eta_r of the stress run and

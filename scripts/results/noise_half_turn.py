@@ -9,7 +9,7 @@ and writes ``results/noise/half_turn.json`` and ``half_turn.md`` (included in do
 by ``python -m fcn_gnn.beyond docs``).  The MCC difference has a paired 95 % bootstrap
 interval (the same resampled graphs for both).
 
-    python scripts/noise_half_turn.py [--phis 0.70 0.78]
+    python scripts/results/noise_half_turn.py [--phis 0.70 0.78]
 
 Reads (samples if missing) the test data from the cache (``FCN_CACHE`` or data/cache).
 """
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 
@@ -95,7 +95,7 @@ def main(argv=None) -> int:
                 print(f"phi {phi:g} {name:22s} σ_x {test_lev:g}: MCC {r['mcc_plain']:.3f} -> "
                       f"{r['mcc_half_turn']:.3f} (Δ {r['delta']:+.3f} "
                       f"[{r['delta_ci'][0]:+.3f}, {r['delta_ci'][1]:+.3f}])", flush=True)
-    meta = {"command": "python scripts/noise_half_turn.py --phis "
+    meta = {"command": "python scripts/results/noise_half_turn.py --phis "
                        + " ".join(f"{p:g}" for p in a.phis),
             "date": time.strftime("%Y-%m-%d %H:%M"), "cpu_s": time.process_time() - c0}
     (res / "half_turn.json").write_text(json.dumps({"_meta": meta, "rows": rows}, indent=1))

@@ -1,8 +1,8 @@
 """Benchmark the trainer's loop and inference (writes docs/benchmarks_training.md and
 docs/bench/bench_train.json).
 
-    python scripts/bench_train.py                                  # every configuration
-    python scripts/bench_train.py --configs engineered_linear,paper_gap --threads 1
+    python scripts/bench/bench_train.py                                  # every configuration
+    python scripts/bench/bench_train.py --configs engineered_linear,paper_gap --threads 1
 
 Data: the ``phi_sigma`` study's runs in the cache (N = 400, phi = 0.70, sigma/sigma0 = 10,
 CLM, mu_s = 0.5; 20 starts x 20 frames split 320 / 80 by start as the trainer does), tested on
@@ -15,7 +15,7 @@ validation loss, checkpoints every epoch) on the same graphs, so their times com
 the run.  Inference is measured three ways on the test graphs:
 
 * ``fcn_gnn.fit.predict_graphs``: the trainer's evaluation (concatenation of the three tensors
-  the model reads, at most 8 graphs per batch on a CPU; ``scripts/bench_inference.py`` compares
+  the model reads, at most 8 graphs per batch on a CPU; ``scripts/bench/bench_inference.py`` compares
   it with PyG collation);
 * :meth:`fcn_gnn.FCNPredictor.predict_graphs`: concatenation of the three tensors the model
   reads, batch 8, ``torch.inference_mode``, with 1 and 2 torch threads;
@@ -36,9 +36,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "scripts"))
+sys.path.insert(0, str(ROOT / "scripts" / "results"))  # ablate_model
 
 #: name -> (description, Hydra overrides of conf/train.yaml)
 CONFIGS = {
@@ -278,7 +278,7 @@ def main():
         print(f"{c}: {r['train_time_s']:.0f} s, {r['epochs_run']} epochs, test acc "
               f"{r['test']['accuracy']:.4f}, inference {r['inference_graphs_per_s']}", flush=True)
     load1 = os.getloadavg()
-    meta = {"command": "python scripts/bench_train.py " + " ".join(sys.argv[1:]),
+    meta = {"command": "python scripts/bench/bench_train.py " + " ".join(sys.argv[1:]),
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
             "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, torch "
                        f"{torch.__version__}, no GPU",

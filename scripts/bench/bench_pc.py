@@ -1,6 +1,6 @@
 """Predictor–corrector against Euler: order on smooth and full scenes, spring stiffness, rheology.
 
-    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench_pc.py [--seeds 1,2]
+    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench/bench_pc.py [--seeds 1,2]
 
 Writes ``docs/bench/predictor_corrector.json`` and prints the tables of the
 "Predictor–corrector" section of docs/benchmarks.md.  About 5 CPU-minutes.
@@ -27,7 +27,7 @@ from fcn_env.fileio import atomic_write_text  # noqa: E402
 from fcn_env.geometry import periodic_difference_x  # noqa: E402
 from fcn_env.neighbors import pair_separations  # noqa: E402
 
-OUT = Path(__file__).resolve().parents[1] / "docs" / "bench" / "predictor_corrector.json"
+OUT = Path(__file__).resolve().parents[2] / "docs" / "bench" / "predictor_corrector.json"
 DMS = (4e-3, 2e-3, 1e-3, 5e-4, 2.5e-4)
 #: the time-step rule without a spring cap, where the SimConfig has one
 NO_CAP = ({"spring_dt_fraction": None}

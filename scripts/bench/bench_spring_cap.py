@@ -8,7 +8,7 @@ cap (``spring_dt_fraction`` = 1 and 0.5), and the implicit tangential springs
 (``springs="implicit"``, no cap) at disp_max 4e-3 ... 5e-4.  Writes ``docs/bench/spring_cap.json`` and prints a
 Markdown table: eta_g = sigma/<gamma_dot> over the window, median dt, the cap, steps, CPU s.
 
-    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench_spring_cap.py
+    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench/bench_spring_cap.py
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from fcn_gnn.io import read_run  # noqa: E402
 from fcn_gnn.sample import ensure_dataset  # noqa: E402
 from fcn_gnn.studies import STUDIES  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: (label, disp_max, spring_dt_fraction, springs)
 RULES = (("disp_max 2e-3, no cap", 2e-3, None, "explicit"),
          ("disp_max 5e-4, no cap", 5e-4, None, "explicit"),
@@ -78,7 +78,7 @@ def main(argv=None):
                          steps=int(sim.steps - n0), cpu_s=cpu))
     out = dict(run_file=str(path), frame_strain=float(fr.strain), settle=a.settle,
                window=a.strain, rows=rows, date=time.strftime("%Y-%m-%d %H:%M"),
-               command="python scripts/bench_spring_cap.py")
+               command="python scripts/bench/bench_spring_cap.py")
     atomic_write_text(Path(a.out), json.dumps(out, indent=1))
     print("| rule | η_g | median dt | spring cap | steps | CPU s |\n|---|---|---|---|---|---|")
     for r in rows:

@@ -11,8 +11,8 @@ Measures, through the real code path (:func:`fcn_gnn.sample.ensure_dataset`, fre
 
 Usage::
 
-    python scripts/bench_sampling.py                 # 40 steady frames, 8 transient starts
-    python scripts/bench_sampling.py --frames 400    # the full dataset (long)
+    python scripts/bench/bench_sampling.py                 # 40 steady frames, 8 transient starts
+    python scripts/bench/bench_sampling.py --frames 400    # the full dataset (long)
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
@@ -122,7 +122,7 @@ def main(argv=None):
     lines = [
         "# Sampling benchmarks",
         "",
-        f"Produced by `python scripts/bench_sampling.py --frames {args.frames} --starts "
+        f"Produced by `python scripts/bench/bench_sampling.py --frames {args.frames} --starts "
         f"{args.starts}` on {time.strftime('%Y-%m-%d')}; fcn_env {fcn_env.__version__} at "
         f"commit {rev}, "
         f"Python {platform.python_version()}, {platform.processor() or platform.machine()}, "

@@ -3,9 +3,9 @@
 Each section writes ``docs/bench/<section>.json``; ``report`` turns them into
 ``docs/benchmarks.md`` and the plots in ``docs/figures/``.  Run on an otherwise idle machine::
 
-    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench_sim.py reference
+    OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench/bench_sim.py reference
     ... scaling | convergence | rheology | hard | all
-    python scripts/bench_sim.py report
+    python scripts/bench/bench_sim.py report
 
 The scaling benchmark (issue 20) takes ``--sizes 400,1600,6400 --phis 0.80 --variants
 default,qdldl --repeats 2 --state-dir DIR --tag threads2``; ``scaling-report`` rewrites only its
@@ -36,7 +36,7 @@ from fcn_env.analysis import block_average  # noqa: E402
 from fcn_env.fileio import atomic_write_text  # noqa: E402
 from fcn_env.geometry import periodic_difference_x  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 OUT = ROOT / "docs" / "bench"
 FIG = ROOT / "docs" / "figures"
 
@@ -353,7 +353,7 @@ def sec_ordering(args):
 
 
 def ordering_lines(od):
-    L = ["Fill-reducing ordering (`python scripts/bench_sim.py ordering --sizes 1600,6400`, "
+    L = ["Fill-reducing ordering (`python scripts/bench/bench_sim.py ordering --sizes 1600,6400`, "
          "needs `pip install pymetis`): CHOLMOD's AMD against METIS nested dissection of the "
          "particle graph (a particle's three unknowns together), φ = 0.76 after strain 0.02, "
          "medians of 7 (wall ms, one thread).", "",
@@ -386,9 +386,9 @@ def scaling_lines(sc, fig_path=None):
          "factorisations by qdldl (what every N used before); `cholmod`: CHOLMOD at every N; "
          "`direct`: a fresh factorisation every step.  Split of a step (CPU ms): list = "
          "pair-list rebuilds, solves = the CG iterations and triangular solves.", "",
-         "`python scripts/bench_sim.py scaling --sizes 400,1600,6400 --repeats 2` "
+         "`python scripts/bench/bench_sim.py scaling --sizes 400,1600,6400 --repeats 2` "
          "(`--phis 0.80` for one scene, `--variants default,qdldl`), then "
-         "`python scripts/bench_sim.py scaling-report`.", ""]
+         "`python scripts/bench/bench_sim.py scaling-report`.", ""]
     meta = sc.get("load_average")
     runs = sc["runs"]
     windows = "; ".join(f"{k}: {r['window']:g} (warm-up {r['warmup_strain']:g})"
@@ -474,7 +474,7 @@ def scaling_extras():
 
 def thread_lines(t2, t1):
     """2 threads (OPENBLAS_NUM_THREADS=2 for CHOLMOD's BLAS) against the 1-thread table."""
-    L = ["Two threads (`OPENBLAS_NUM_THREADS=2 NUMBA_NUM_THREADS=2 python scripts/bench_sim.py "
+    L = ["Two threads (`OPENBLAS_NUM_THREADS=2 NUMBA_NUM_THREADS=2 python scripts/bench/bench_sim.py "
          "scaling --tag threads2 ...`, same states and windows): CPU is the process's CPU time "
          "(both threads), wall the elapsed time; the 1-thread figures from the table above.", "",
          "| φ | N | variant | 1 thread CPU ms/step | 1 thread wall ms/step | 2 threads CPU ms/step | 2 threads wall ms/step | 2 threads wall s/strain |",
@@ -653,7 +653,7 @@ def sec_report(args):
     L = ["# Benchmarks", "",
          "All numbers measured on the project's 2-core CI machine class (one thread, "
          "`OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1`), CPU time of the process.  "
-         "Regenerate with `python scripts/bench_sim.py all && python scripts/bench_sim.py report`.",
+         "Regenerate with `python scripts/bench/bench_sim.py all && python scripts/bench/bench_sim.py report`.",
          "",
          "**Provenance.**  Each table below is only as current as its JSON in `docs/bench/` "
          "(its `_meta` names date and command).  The reference scene's main table is measured "
@@ -676,7 +676,7 @@ def sec_report(args):
               "N = 400, φ = 0.76, σ/σ0 = 10, μs = 0.5, μr = 0, CLM (F0 = 1), kn = 10⁴ F0/a, "
               "kt = 0.5 kn, δ = 1e-3, ξ_max = 0.5, contact dashpot = lubrication at contact, "
               f"disp_max = 1e-3 a, Euler; warm-up to strain 1, measured over Δγ = {ref['strain']:g} "
-              "in 5 blocks (`python scripts/bench_sim.py reference`).", "",
+              "in 5 blocks (`python scripts/bench/bench_sim.py reference`).", "",
               "| quantity | value |", "|---|---|",
               f"| CPU s per unit strain (median of blocks) | **{r['cpu_s_per_strain_median']:.1f}** |",
               f"| speed-up over the reference C++ LF-DEM (110 CPU-s/strain, measured here by the issue author) | {110 / r['cpu_s_per_strain_median']:.1f}× |",
@@ -725,7 +725,7 @@ def sec_report(args):
               "The reference state sheared by Δγ = 0.1 with a term's machinery off (as the "
               "scene needs) and switched on with an inert value (μr = 1e-9: rolling springs "
               "tracked and capped at ~0; F0 = 1 + 1e-12: same branch, for scale).  "
-              "`python scripts/bench_sim.py terms`.", "",
+              "`python scripts/bench/bench_sim.py terms`.", "",
               "| term | ms/step | contact springs ms/step | steps |", "|---|---|---|---|"]
         for name, v in tr.items():
             L.append(f"| {name} | {v['ms_per_step']:.3f} | {v['contacts_ms']:.4f} | {v['steps']} |")
@@ -740,7 +740,7 @@ def sec_report(args):
               f"agreement and largest position error after Δγ = {cv['short_strain']} against a "
               f"predictor–corrector run at disp_max = 2.5e-4; η_r and Z_μ over the following "
               f"Δγ = {cv['long_strain']} (block averages).  "
-              "`python scripts/bench_sim.py convergence`.", "",
+              "`python scripts/bench/bench_sim.py convergence`.", "",
               "| integrator | disp_max | CPU s/strain | η_r ± s.e. | Z_μ | label agreement Δγ=0.05 | position error Δγ=0.05 | position error Δγ=0.005 |",
               "|---|---|---|---|---|---|---|---|"]
         pts = {}
@@ -772,7 +772,7 @@ def sec_report(args):
         L += ["### η_r against disp_max over independent starts", "",
               "Three packings (seeds 21–23) of the reference scene per disp_max, Euler, warm-up "
               "0.5, measured over Δγ = 1.5; mean ± standard error over the three runs "
-              "(`python scripts/bench_sim.py seeds`).  This separates the bias of a coarse step "
+              "(`python scripts/bench/bench_sim.py seeds`).  This separates the bias of a coarse step "
               "from run-to-run scatter, which the single-start table above cannot.", "",
               "| disp_max | η_r (3 runs) | Z_μ | CPU s/strain |", "|---|---|---|---|"]
         for dm, v in sd.items():
@@ -822,7 +822,7 @@ def sec_report(args):
               "η_r and Z_μ are strain-weighted block averages (mean ± standard error of 4 "
               "blocks) after a warm-up.  Z_μ counts all particles (LF-DEM's convention); "
               "Z_nr and Z_μ,nr count non-rattlers only (particles with ≥ 2 frictional contacts), "
-              f"taken from the final frame.  `python scripts/bench_sim.py rheology --disp-max {dm:g}`."
+              f"taken from the final frame.  `python scripts/bench/bench_sim.py rheology --disp-max {dm:g}`."
               + ("  **This step size biases η_r low** (see Speed against error): the table is "
                  "kept to show by how much near jamming." if dm > 1e-3 else ""), "",
               "| σ/σ0 | φ | η_r | Z_μ | Z | Z_μ,nr | mean / max overlap (a) | CPU s/strain |",
@@ -863,7 +863,7 @@ def sec_report(args):
               f"N = 400, up to {' / '.join(f'{t:g}' for t in targets)} strain units each, "
               f"seed 4, {settings}; a run stops when it shear-jams, and its η_r is then "
               "not given (the shear rate has fallen to ~0) "
-              "(`python scripts/bench_sim.py hard --strain 2`).",
+              "(`python scripts/bench/bench_sim.py hard --strain 2`).",
               "", "| case | kn | outcome | strain | mean overlap | max overlap | η_r (last) | CPU s |",
               "|---|---|---|---|---|---|---|---|"]
         for name, v in hd.items():

@@ -1,7 +1,7 @@
 """Ablation of the DeepGCN on the paper's inputs (issue 8 section 3): what each design choice buys.
 
-    python scripts/ablate_model.py                          # every variant, seed 0
-    python scripts/ablate_model.py --variants paper,gap_rbf --seeds 0,1
+    python scripts/results/ablate_model.py                          # every variant, seed 0
+    python scripts/results/ablate_model.py --variants paper,gap_rbf --seeds 0,1
 
 Data: the ``phi_sigma`` study's sampled runs in the cache (``fcn_gnn.studies``): training
 condition phi = 0.70, sigma/sigma0 = 10 (20 starts x 20 frames, split 80/20 by start as the
@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 BASE = dict(hidden=64, num_layers=2, dropout=0.1, aggr="softmax", learn_t=True, mlp_layers=2)
@@ -405,7 +405,7 @@ def main():
         results[name] = {"what": what, "model": kw, "train_options": topt,
                          "n_parameters": int(sum(p.numel() for p in model.parameters())),
                          "runs": runs}
-    meta = {"command": "python scripts/ablate_model.py " + " ".join(sys.argv[1:]),
+    meta = {"command": "python scripts/results/ablate_model.py " + " ".join(sys.argv[1:]),
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
             "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores (shared), "
                        f"torch {torch.__version__}, {args.threads} thread(s)",

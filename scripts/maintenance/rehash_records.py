@@ -9,7 +9,7 @@ cache path of the sitting that made them) with the location-free hash, and the m
 that change with a model.json.  Nothing else in a record changes; records that match neither
 hash are listed and left alone.
 
-    FCN_CACHE=/work/main/data/cache python scripts/rehash_records.py [--results results]
+    FCN_CACHE=/work/main/data/cache python scripts/maintenance/rehash_records.py [--results results]
         [--dry-run]
 """
 
