@@ -3,7 +3,7 @@
     OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench/bench_pc.py [--seeds 1,2]
 
 Writes ``docs/bench/predictor_corrector.json`` and prints the tables of the
-"Predictor–corrector" section of docs/benchmarks.md.  About 5 CPU-minutes.
+"Predictor–corrector" section of docs/benchmarks/simulator.md.  About 5 CPU-minutes.
 """
 
 from __future__ import annotations

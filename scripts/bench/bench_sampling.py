@@ -1,4 +1,4 @@
-"""Benchmark the dataset sampler and write docs/benchmarks_sampling.md.
+"""Benchmark the dataset sampler and write docs/benchmarks/sampling.md.
 
 Measures, through the real code path (:func:`fcn_gnn.sample.ensure_dataset`, fresh cache):
 
@@ -88,7 +88,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--frames", type=int, default=40, help="steady frames to sample (400 = full)")
     ap.add_argument("--starts", type=int, default=8, help="transient starts to sample")
-    ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks_sampling.md"))
+    ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks" / "sampling.md"))
     args = ap.parse_args(argv)
     if args.frames < 2:
         ap.error("--frames must be >= 2 (the per-frame cost needs two frames)")

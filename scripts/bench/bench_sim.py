@@ -1,7 +1,7 @@
 """Simulator benchmarks: speed, speed against error, rheology curves and hard cases.
 
 Each section writes ``docs/bench/<section>.json``; ``report`` turns them into
-``docs/benchmarks.md`` and the plots in ``docs/figures/``.  Run on an otherwise idle machine::
+``docs/benchmarks/simulator.md`` and the plots in ``docs/benchmarks/figures/``.  Run on an otherwise idle machine::
 
     OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench/bench_sim.py reference
     ... scaling | convergence | rheology | hard | all
@@ -9,7 +9,7 @@ Each section writes ``docs/bench/<section>.json``; ``report`` turns them into
 
 The scaling benchmark (issue 20) takes ``--sizes 400,1600,6400 --phis 0.80 --variants
 default,qdldl --repeats 2 --state-dir DIR --tag threads2``; ``scaling-report`` rewrites only its
-section of docs/benchmarks.md; ``ordering`` compares CHOLMOD's AMD with METIS (pymetis).
+section of docs/benchmarks/simulator.md; ``ordering`` compares CHOLMOD's AMD with METIS (pymetis).
 
 CPU time is ``time.process_time`` of this process (one thread); medians are over blocks of
 strain inside one run.
@@ -38,7 +38,9 @@ from fcn_env.geometry import periodic_difference_x  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = ROOT / "docs" / "bench"
-FIG = ROOT / "docs" / "figures"
+DOCS = ROOT / "docs" / "benchmarks"
+PAGE = DOCS / "simulator.md"
+FIG = DOCS / "figures"
 
 REFERENCE = dict(n_particles=400, phi=0.76, stress=10.0, mu_s=0.5, mu_r=0.0, critical_load=1.0,
                  kn=10_000.0, kt_ratio=0.5, lub_delta=1e-3, lub_max_gap=0.5, disp_max=1e-3,
@@ -372,7 +374,7 @@ def _fit_exponent(ns, ys):
 
 
 def scaling_lines(sc, fig_path=None):
-    """The 'Cost against N' section of docs/benchmarks.md from ``scaling.json`` (format 2);
+    """The 'Cost against N' section of docs/benchmarks/simulator.md from ``scaling.json`` (format 2);
     draws the log-log plot to ``fig_path`` when given."""
     L = ["## Cost against N", "",
          "σ/σ0 = 10, μs = 0.5, CLM, all other fields at their defaults, seed 7; disp_max 2e-3 at "
@@ -490,13 +492,13 @@ def thread_lines(t2, t1):
 
 
 def sec_scaling_report(args):
-    """Rewrite only the 'Cost against N' section of docs/benchmarks.md (and its plot)."""
+    """Rewrite only the 'Cost against N' section of docs/benchmarks/simulator.md (and its plot)."""
     sc = _load("scaling")
     if not sc or sc.get("format") != 2:
         raise SystemExit("docs/bench/scaling.json (format 2) missing: run the scaling section")
     FIG.mkdir(parents=True, exist_ok=True)
     lines = scaling_lines(sc, FIG / "scaling.png") + scaling_extras()
-    doc = ROOT / "docs" / "benchmarks.md"
+    doc = PAGE
     text = doc.read_text().split("\n")
     start = text.index("## Cost against N")
     end = next(i for i in range(start + 1, len(text)) if text[i].startswith("## "))
@@ -667,7 +669,7 @@ def sec_report(args):
          "implicitly (`springs=\"auto\"` with Euler): its speed against the explicit rules is "
          "in the section 'Implicit springs on the reference scene'.  The hard cases were "
          "rerun with the current defaults on 2026-12-17.  Converged rheology: "
-         "[convergence.md](convergence.md).",
+         "[convergence.md](../convergence.md).",
          ""]
     ref = _load("reference")
     if ref:
@@ -878,14 +880,14 @@ def sec_report(args):
         L.append("")
     # the sampler's and the trainer's benchmark pages (written by their own scripts) are
     # embedded so that all measured numbers are on this page, one heading level down
-    for extra in ("benchmarks_sampling.md", "benchmarks_training.md"):
-        p = ROOT / "docs" / extra
+    for extra in ("sampling.md", "training.md"):
+        p = DOCS / extra
         if p.exists():
             for line in p.read_text().splitlines():
                 L.append("#" + line if line.startswith("#") else line)
             L += ["", f"(From [{extra}]({extra}).)", ""]
-    (ROOT / "docs" / "benchmarks.md").write_text("\n".join(L))
-    print("wrote docs/benchmarks.md")
+    PAGE.write_text("\n".join(L))
+    print(f"wrote {PAGE.relative_to(ROOT)}")
 
 
 SECTIONS = {"reference": sec_reference, "terms": sec_terms, "scaling": sec_scaling,

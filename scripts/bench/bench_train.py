@@ -1,4 +1,4 @@
-"""Benchmark the trainer's loop and inference (writes docs/benchmarks_training.md and
+"""Benchmark the trainer's loop and inference (writes docs/benchmarks/training.md and
 docs/bench/bench_train.json).
 
     python scripts/bench/bench_train.py                                  # every configuration
@@ -216,7 +216,7 @@ def main():
                     help="comma-separated caches searched after --cache")
     ap.add_argument("--test", default="test_phi0.7_stress10",
                     help="test condition (falls back to 4 starts of train_phi0.8_stress10)")
-    ap.add_argument("--out", default=str(ROOT / "docs/benchmarks_training.md"))
+    ap.add_argument("--out", default=str(ROOT / "docs/benchmarks/training.md"))
     ap.add_argument("--json", default=str(ROOT / "docs/bench/bench_train.json"))
     ap.add_argument("--run-dir", default=str(ROOT / "outputs/bench_train"))
     args = ap.parse_args()
