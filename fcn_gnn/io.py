@@ -170,15 +170,6 @@ def make_frame(state, observation, packing_seed: int = -1) -> Frame:
     )
 
 
-def __getattr__(name):
-    # ``frame_from_sim`` (it observes a simulator) moved to fcn_gnn.sample; old imports work
-    if name == "frame_from_sim":
-        from fcn_gnn.sample import frame_from_sim
-
-        return frame_from_sim
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 # ---------------------------------------------------------------------------- writing
 def _json_default(o):
     if isinstance(o, np.generic):

@@ -94,11 +94,11 @@ def test_arrest_mode_values_are_refused_by_name():
 def test_arrest_run_resumes_identically(tmp_path, monkeypatch):
     """Interrupted after its first checkpoint, the run resumes from the simulator checkpoint
     and writes the same frame and record as an uninterrupted run."""
-    import fcn_gnn.sample as smp
+    import fcn_gnn.sample.record as smp
 
     cfg = SimConfig(**ARRESTS)
     ref = sample_run(cfg, "arrest", 1, progress=False, **ARREST_KW)
-    real = smp._advance_and_record
+    real = smp.advance_and_record
     calls = {"n": 0}
 
     def crash_after_checkpoint(*a, **k):
@@ -107,13 +107,13 @@ def test_arrest_run_resumes_identically(tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(*a, **k)
 
-    monkeypatch.setattr(smp, "_advance_and_record", crash_after_checkpoint)
+    monkeypatch.setattr(smp, "advance_and_record", crash_after_checkpoint)
     with pytest.raises(KeyboardInterrupt):
         ensure_dataset(cfg, "arrest", 1, [0], tmp_path, progress=False, checkpoint_seconds=0.0,
                        **ARREST_KW)
     key_dir = tmp_path / sampling_key(cfg, "arrest", 1, **ARREST_KW)
     assert (key_dir / "seed_0.h5.simckpt").exists()
-    monkeypatch.setattr(smp, "_advance_and_record", real)
+    monkeypatch.setattr(smp, "advance_and_record", real)
     (path,) = ensure_dataset(cfg, "arrest", 1, [0], tmp_path, progress=False, **ARREST_KW)
     run = read_run(path)
     np.testing.assert_array_equal(run.frames[0].positions, ref.frames[0].positions)

@@ -40,13 +40,13 @@ from fcn_gnn.episodes import Protocol, make_env
 from fcn_gnn.io import IncompleteRunError, read_run
 from fcn_gnn.sample import (
     SamplingSpec,
-    _key_content,
     ensure_dataset,
     frame_from_sim,
     run_path,
     sample_run,
     sampling_key,
 )
+from fcn_gnn.sample.cache import key_content
 
 ROOT = Path(__file__).resolve().parent.parent
 # dense enough for frictional contacts within 0.02 strain
@@ -211,7 +211,7 @@ def test_episode_keys_and_other_modes_keys():
                              **KW)
     for mode, kw in (("steady", KW), ("transient", {"target_strain": 0.02})):
         # the existing modes hash exactly what they hashed before the episode mode existed
-        rel = _key_content(CFG, SamplingSpec(mode=mode, n_frames=3, **kw))["sampling"]
+        rel = key_content(CFG, SamplingSpec(mode=mode, n_frames=3, **kw))["sampling"]
         assert "protocol" not in rel
     step = Protocol(kind="step", stress_after=20, step_strain=0.02)
     p = run_path("/c", CFG, "episode", 3, 0, protocol=step, **KW)

@@ -17,16 +17,16 @@ import numpy as np
 import pytest
 
 import fcn_env
-import fcn_gnn.sample as sample_mod
+import fcn_gnn.sample.cache as cache_mod
+import fcn_gnn.sample.record as record_mod
 from fcn_env import SimConfig, Simulator
 from fcn_gnn.io import (
     DatasetError,
     IncompleteRunError,
-    frame_from_sim,
     read_run,
     write_run,
 )
-from fcn_gnn.sample import ensure_dataset, sample_run, sampling_key, start_seed
+from fcn_gnn.sample import ensure_dataset, frame_from_sim, sample_run, sampling_key, start_seed
 
 ROOT = Path(__file__).resolve().parent.parent
 CFG = SimConfig(n_particles=16, phi=0.6, stress=10.0)
@@ -215,7 +215,7 @@ def test_strains_mode_leaves_the_other_modes_keys_alone(tmp_path):
 def test_strains_run_resumes_identically(tmp_path, monkeypatch):
     ref = ensure_dataset(CFG, "strains", 3, [0], tmp_path / "ref", progress=False, **STRAINS)[0]
     calls = {"n": 0}
-    real = sample_mod.frame_from_sim
+    real = record_mod.frame_from_sim
 
     def interrupting(sim):
         calls["n"] += 1
@@ -223,7 +223,7 @@ def test_strains_run_resumes_identically(tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(sim)
 
-    monkeypatch.setattr(sample_mod, "frame_from_sim", interrupting)
+    monkeypatch.setattr(record_mod, "frame_from_sim", interrupting)
     with pytest.raises(KeyboardInterrupt):
         ensure_dataset(CFG, "strains", 3, [0], tmp_path / "c", progress=False,
                        checkpoint_seconds=0, **STRAINS)
@@ -267,7 +267,7 @@ def test_ensure_dataset_writes_and_reuses(tmp_path, monkeypatch):
     def boom(*a, **k):
         raise AssertionError("must not resample a cached run")
 
-    monkeypatch.setattr(sample_mod, "sample_run", boom)
+    monkeypatch.setattr(cache_mod, "run_spec", boom)
     assert ensure_dataset(CFG, "steady", 2, [0, 1], tmp_path, progress=False, **STEADY) == paths
     # another condition, mode or spec is another key
     assert sampling_key(CFG.replace(phi=0.61), "steady", 2, **STEADY) != key
@@ -302,7 +302,7 @@ def test_incomplete_file_is_regenerated(tmp_path):
 def test_interrupted_run_resumes_identically(tmp_path, monkeypatch, mode, kw, n):
     ref = ensure_dataset(CFG, mode, n, [0], tmp_path / "ref", progress=False, **kw)[0]
     calls = {"n": 0}
-    real = sample_mod.frame_from_sim
+    real = record_mod.frame_from_sim
 
     def interrupting(sim):
         calls["n"] += 1
@@ -310,7 +310,7 @@ def test_interrupted_run_resumes_identically(tmp_path, monkeypatch, mode, kw, n)
             raise KeyboardInterrupt
         return real(sim)
 
-    monkeypatch.setattr(sample_mod, "frame_from_sim", interrupting)
+    monkeypatch.setattr(record_mod, "frame_from_sim", interrupting)
     with pytest.raises(KeyboardInterrupt):
         ensure_dataset(CFG, mode, n, [0], tmp_path / "c", progress=False,
                        checkpoint_seconds=0, **kw)
