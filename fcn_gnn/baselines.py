@@ -28,6 +28,12 @@ Models:
     graph uses those of the nearest level.
 ``majority``
     The training split's majority class for every particle.
+``persistence``
+    (:class:`Persistence`, the future-strain study of :mod:`fcn_gnn.beyond`) the labels the
+    graph carries for its own strain (``y_now``) as the prediction for a later one.
+
+Pair-level baselines (which pairs are frictional, which contacts slide) are in
+:mod:`fcn_gnn.edge_models`.
 """
 
 from __future__ import annotations
@@ -36,17 +42,21 @@ import numpy as np
 
 from fcn_gnn.metrics import mcc_from_counts
 
-__all__ = ["BASELINES", "GapExact", "GapFitted", "Majority", "make_baselines"]
+__all__ = ["BASELINES", "GapExact", "GapFitted", "Majority", "Persistence", "as_numpy",
+           "graph_scalar", "make_baselines"]
 
 
-def _np(t):
+def as_numpy(t) -> np.ndarray:
+    """A torch tensor (detached, on the CPU) or an array-like as a numpy array."""
     return t.detach().cpu().numpy() if hasattr(t, "detach") else np.asarray(t)
 
 
-def _scalar(data, name):
+def graph_scalar(data, name: str) -> float:
+    """The graph attribute ``name`` (a one-element tensor or array, e.g. ``kn``, ``F0``,
+    ``noise_sigma``) as a float; KeyError naming it when the graph lacks it."""
     if not hasattr(data, name) or getattr(data, name) is None:
         raise KeyError(f"graph has no attribute {name!r} (built by fcn_gnn.dataset?)")
-    v = _np(getattr(data, name)).ravel()
+    v = as_numpy(getattr(data, name)).ravel()
     return float(v[0])
 
 
@@ -73,14 +83,14 @@ class GapExact(Baseline):
 
     def predict(self, data) -> np.ndarray:
         n = int(data.num_nodes)
-        if not _scalar(data, "frictional"):
+        if not graph_scalar(data, "frictional"):
             return np.zeros(n, dtype=bool)
-        kn, f0 = _scalar(data, "kn"), _scalar(data, "F0")
-        ov = _np(data.overlap).astype(np.float64)
-        src, dst = _np(data.edge_index)
+        kn, f0 = graph_scalar(data, "kn"), graph_scalar(data, "F0")
+        ov = as_numpy(data.overlap).astype(np.float64)
+        src, dst = as_numpy(data.edge_index)
         k = np.full(ov.shape, kn)
-        if _scalar(data, "lfdem"):
-            rad = _np(data.radius).astype(np.float64)
+        if graph_scalar(data, "lfdem"):
+            rad = as_numpy(data.radius).astype(np.float64)
             k *= 0.5 * (rad[src] + rad[dst])
         return _node_any(n, src, (ov > 0.0) & (k * ov > f0))
 
@@ -94,7 +104,7 @@ class Majority(Baseline):
     def fit(self, graphs) -> Majority:
         pos = tot = 0
         for g in graphs:
-            y = _np(g.y)
+            y = as_numpy(g.y)
             pos += int(np.sum(y > 0.5))
             tot += y.size
         if tot == 0:
@@ -137,9 +147,11 @@ class GapFitted(Baseline):
         k = 1 if self.radii is None else len(self.radii)
         return k * (k + 1) // 2
 
-    def _edge_class(self, data):
-        ei = _np(data.edge_index)
-        ri = self._radius_index(_np(data.radius))
+    def edge_class(self, data) -> np.ndarray:
+        """(2m,) size-pair class of every edge (index of the unordered pair of radius
+        classes)."""
+        ei = as_numpy(data.edge_index)
+        ri = self._radius_index(as_numpy(data.radius))
         a, b = ri[ei[0]], ri[ei[1]]
         lo, hi = np.minimum(a, b), np.maximum(a, b)
         k = 1 if self.radii is None else len(self.radii)
@@ -150,10 +162,10 @@ class GapFitted(Baseline):
         """(N, n_classes) largest overlap over each node's edges of each class (-inf: none)."""
         n = int(data.num_nodes)
         m = np.full((n, self.n_classes), -np.inf)
-        ov = _np(data.overlap).astype(np.float64)
+        ov = as_numpy(data.overlap).astype(np.float64)
         if ov.size:
-            src = _np(data.edge_index)[0]
-            np.maximum.at(m, (src, self._edge_class(data)), ov)
+            src = as_numpy(data.edge_index)[0]
+            np.maximum.at(m, (src, self.edge_class(data)), ov)
         return m
 
     # fit ----------------------------------------------------------------------
@@ -161,14 +173,14 @@ class GapFitted(Baseline):
         graphs = list(graphs)
         if not graphs:
             raise ValueError("GapFitted.fit needs at least one training graph")
-        radii = np.unique(np.round(np.concatenate([_np(g.radius) for g in graphs]), 6))
+        radii = np.unique(np.round(np.concatenate([as_numpy(g.radius) for g in graphs]), 6))
         self.radii = radii if len(radii) <= self.max_radii else None
-        levels = sorted({_scalar(g, "noise_sigma") for g in graphs})
+        levels = sorted({graph_scalar(g, "noise_sigma") for g in graphs})
         self.thresholds = {}
         for s in levels:
-            sub = [g for g in graphs if _scalar(g, "noise_sigma") == s]
+            sub = [g for g in graphs if graph_scalar(g, "noise_sigma") == s]
             m = np.concatenate([self._node_class_max(g) for g in sub])
-            y = np.concatenate([_np(g.y) > 0.5 for g in sub])
+            y = np.concatenate([as_numpy(g.y) > 0.5 for g in sub])
             self.thresholds[s] = self._fit_thresholds(m, y)
         return self
 
@@ -213,7 +225,7 @@ class GapFitted(Baseline):
     def predict(self, data) -> np.ndarray:
         if not self.thresholds:
             raise RuntimeError("GapFitted.predict called before fit")
-        s = _scalar(data, "noise_sigma")
+        s = graph_scalar(data, "noise_sigma")
         level = min(self.thresholds, key=lambda x: abs(x - s))
         thr = self.thresholds[level]
         return (self._node_class_max(data) > thr[None, :]).any(1)
@@ -221,6 +233,16 @@ class GapFitted(Baseline):
     def describe(self) -> dict:
         return {"radii": None if self.radii is None else self.radii.tolist(),
                 "thresholds": {str(k): v.tolist() for k, v in self.thresholds.items()}}
+
+
+class Persistence(Baseline):
+    """The labels of the graph's own strain (``y_now``, set by the future-strain study on a
+    graph whose ``y`` are the labels a strain later) as the prediction: knowing the FCN now."""
+
+    name = "persistence"
+
+    def predict(self, data) -> np.ndarray:
+        return as_numpy(data.y_now) > 0.5
 
 
 BASELINES = {"gap_exact": GapExact, "gap_fitted": GapFitted, "majority": Majority}

@@ -13,7 +13,18 @@ from __future__ import annotations
 
 from fcn_gnn.studies import STEADY, STUDIES, Study
 
-__all__ = ["NOISE_LEVELS", "SCALES", "spec", "sampled_conditions"]
+__all__ = ["NOISE_LEVELS", "PAIR_STUDIES", "SCALES", "STUDY_MODELS", "STUDY_NAMES",
+           "data_study", "spec", "sampled_conditions"]
+
+STUDY_NAMES = ("noise", "edges", "sliding", "future", "size")
+#: the studies that read the noise study's conditions and node models
+PAIR_STUDIES = ("edges", "sliding")
+#: the models of each study, in table order
+STUDY_MODELS = {"noise": ["deepgcn", "features_mlp", "gap_fitted", "gap_exact", "majority"],
+                "edges": ["deepgcn", "features_mlp", "gap_fitted", "gap_exact", "majority"],
+                "sliding": ["deepgcn", "features_mlp", "gap_fitted", "majority"],
+                "future": ["deepgcn", "persistence", "rule_now", "features_mlp", "majority"],
+                "size": ["deepgcn", "gap_exact", "gap_fitted", "majority"]}
 
 #: positional noise sigma_x of the noise and edge studies (units of the small radius a)
 NOISE_LEVELS = (1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2)
@@ -104,6 +115,11 @@ def spec(study: str, scale: str = "full") -> dict:
         return {"models": None, "train": sm[1][0], "tests": [sm[2][0],
                                                              *big.conditions("test")]}
     raise ValueError(f"study={study!r} is invalid: allowed ['noise', 'edges', 'future', 'size']")
+
+
+def data_study(study: str) -> str:
+    """The study whose conditions ``study`` reads (the pair studies read the noise study's)."""
+    return "noise" if study in PAIR_STUDIES else study
 
 
 def sampled_conditions(study: str, scale: str = "full") -> list:

@@ -24,7 +24,7 @@ import numpy as np
 
 __all__ = ["METRIC_NAMES", "binary_metrics", "bootstrap_ci", "cluster_resample_sums",
            "confusion", "confusion_by_graph", "mcc_from_counts", "mcc_interval",
-           "per_graph_accuracy", "pooled_mcc"]
+           "paired_mcc", "per_graph_accuracy", "pooled_mcc"]
 
 #: keys of the dict returned by :func:`binary_metrics`, in table order
 METRIC_NAMES = (
@@ -69,6 +69,8 @@ def confusion(y_true, y_pred) -> tuple[int, int, int, int]:
 
 
 def mcc_from_counts(tp: int, fp: int, tn: int, fn: int) -> float:
+    """Matthews correlation coefficient of confusion counts (0 where a row or column of the
+    confusion matrix is empty); pass Python ints (numpy int64 products overflow)."""
     den = (tp + fp) * (tp + fn) * (tn + fp) * (tn + fn)
     if den == 0:
         return 0.0
@@ -149,17 +151,44 @@ def mcc_interval(labels, preds, n_boot: int = 2000, seed: int = 0, groups=None) 
                                            seed)
     if groups is not None and units < 2:
         return [None, None]
-    m = pooled_mcc(sums)
-    return [float(np.quantile(m, 0.025)), float(np.quantile(m, 0.975))]
+    return _interval95(pooled_mcc(sums))
 
 
-def binary_metrics(y_true: Sequence, y_pred: Sequence, groups: Sequence | None = None) -> dict:
+def _interval95(v) -> list:
+    """``[2.5 %, 97.5 %]`` quantiles of bootstrap values."""
+    return [float(np.quantile(v, 0.025)), float(np.quantile(v, 0.975))]
+
+
+def paired_mcc(labels, preds_a, preds_b, n_boot: int = 2000, seed: int = 0,
+               groups=None) -> dict:
+    """Pooled MCCs of two predictions of the same graphs (``a``, ``b``), their 95 %
+    percentile-bootstrap intervals and that of the difference ``b - a``, all from one
+    resampling (the same graphs, or with ``groups`` the same starts, for both): ``{"mcc_a",
+    "mcc_a_ci", "mcc_b", "mcc_b_ci", "delta", "delta_ci"}``; intervals ``[None, None]`` with
+    fewer than two groups."""
+    a, b = confusion_by_graph(labels, preds_a), confusion_by_graph(labels, preds_b)
+    sums, _, units = cluster_resample_sums(np.concatenate([a, b], axis=1), groups, n_boot,
+                                           seed)
+    ma, mb = pooled_mcc(sums[:, :4]), pooled_mcc(sums[:, 4:])
+    pa, pb = float(pooled_mcc(a.sum(0))), float(pooled_mcc(b.sum(0)))
+    if groups is not None and units < 2:
+        ci_a = ci_b = ci_d = [None, None]
+    else:
+        ci_a, ci_b, ci_d = _interval95(ma), _interval95(mb), _interval95(mb - ma)
+    return {"mcc_a": pa, "mcc_a_ci": ci_a, "mcc_b": pb, "mcc_b_ci": ci_b, "delta": pb - pa,
+            "delta_ci": ci_d}
+
+
+def binary_metrics(y_true: Sequence, y_pred: Sequence, groups: Sequence | None = None,
+                   mcc_ci: bool = False) -> dict:
     """Metrics of per-graph predictions.
 
     ``y_true`` and ``y_pred`` are sequences (one entry per graph) of binary arrays of the
     same length; a single pair of arrays is treated as one graph.  ``groups``: the
     independent start of every graph (any hashable label); the accuracy's interval then
-    resamples starts (see the module docstring).
+    resamples starts (see the module docstring).  ``mcc_ci``: add the key ``mcc_ci``, the
+    MCC's interval (:func:`mcc_interval`, resampled like the accuracy's), after
+    :data:`METRIC_NAMES`.
     """
     if isinstance(y_true, np.ndarray) and y_true.dtype != object:
         y_true, y_pred = [y_true], [y_pred]
@@ -187,7 +216,7 @@ def binary_metrics(y_true: Sequence, y_pred: Sequence, groups: Sequence | None =
     if groups is not None and len(groups) != len(y_true):
         raise ValueError(f"{len(groups)} start labels for {len(y_true)} graphs")
     lo, hi = bootstrap_ci(per_graph, groups=groups)
-    return {
+    out = {
         "accuracy": float(np.mean(per_graph)),
         "accuracy_ci_low": lo,
         "accuracy_ci_high": hi,
@@ -204,3 +233,6 @@ def binary_metrics(y_true: Sequence, y_pred: Sequence, groups: Sequence | None =
         "n_starts": None if groups is None else len(set(groups)),
         "ci_over": "graphs" if groups is None else "starts",
     }
+    if mcc_ci:
+        out["mcc_ci"] = mcc_interval(y_true, y_pred, groups=groups)
+    return out

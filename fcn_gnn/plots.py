@@ -6,6 +6,10 @@
 * ``rheology_vs_<param>.png``: mean eta_r and Z_mu of the conditions (Figs. 3, 5, 7, 9);
 * ``snapshot_val.png``, ``snapshot_<test>.png``: FCN snapshots with misclassified
   particles in red (Fig. 4c-n style), drawn by :func:`fcn_env.render.draw_fcn`.
+
+Figures of a study: :func:`study_accuracy` and :func:`study_rheology` (the paper studies,
+:mod:`fcn_gnn.study`), :func:`beyond_figure` (the studies beyond the paper,
+:mod:`fcn_gnn.beyond`).
 """
 
 from __future__ import annotations
@@ -14,14 +18,18 @@ import math
 from pathlib import Path
 
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
-__all__ = ["plot_history", "plot_vs_param", "plot_rheology", "plot_snapshot", "make_all"]
+from fcn_env.fileio import atomic_write
+from fcn_env.render import draw_fcn
+from fcn_gnn.beyond_specs import PAIR_STUDIES, STUDY_MODELS
+
+__all__ = ["BEYOND_FIGURES", "beyond_figure", "plot_history", "plot_vs_param", "plot_rheology",
+           "plot_snapshot", "make_all", "study_accuracy", "study_rheology"]
 
 
 def _figure(w=8.0, h=3.5, ncols=2):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     fig = Figure(figsize=(w, h))
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, ncols)
@@ -118,8 +126,6 @@ def plot_rheology(metrics: dict, param: str, path) -> Path:
 
 def plot_snapshot(graph, predicted, path, title=None) -> Path:
     """FCN of one graph: frictional contacts, FCN particles outlined, errors in red."""
-    from fcn_env.render import draw_fcn
-
     fig, (ax,) = _figure(5.0, 5.0, 1)
     pairs = graph.fcn_pairs.numpy().reshape(-1, 2)
     fr = graph.fcn_states.numpy() >= 2
@@ -212,9 +218,6 @@ def _accuracy_figure(rows, param: str, groups):
     inputs = sorted({r["inputs"] for r in rows}, key=lambda s: (s != "paper", s))
     groups = [(lab, f) for lab, f in groups
               if any(_matches(r["test"], f) for r in rows)] or [("all", {})]
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     fig = Figure(figsize=(4.2 * len(groups), 3.4 * len(inputs)))
     FigureCanvasAgg(fig)
     axes = np.atleast_2d(fig.subplots(len(inputs), len(groups), squeeze=False))
@@ -324,4 +327,128 @@ def study_rheology(rheology: dict, param: str, groups, path) -> Path:
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=120)
+    return path
+
+
+# ---------------------------------------------------------------------------- beyond studies
+#: file name of each beyond study's figure (:func:`beyond_figure`)
+BEYOND_FIGURES = {"noise": "mcc_vs_noise.png", "edges": "edge_mcc_vs_noise.png",
+                  "sliding": "sliding_mcc_vs_noise.png", "future": "mcc_vs_delta_strain.png",
+                  "size": "accuracy_vs_n_particles.png"}
+
+
+def _panels(n: int, w: float, h: float = 3.6):
+    """A figure of ``n`` panels in a row, ``w`` x ``h`` inches each: ``(fig, axes[0])``."""
+    fig = Figure(figsize=(w * n, h))
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(1, n, squeeze=False)[0]
+
+
+def _noise_mcc_figure(study: str, ok, models, colours):
+    """MCC against sigma_x, a panel per test phi (0.70, 0.76, 0.80 where there are more); the
+    per-level models solid, the mixture model dotted; sliding: clean inputs as thin lines."""
+    phis = sorted({r["test"]["phi"] for r in ok})
+    phis = [p for p in phis if round(p, 2) in (0.70, 0.76, 0.80)] or phis
+    fig, axes = _panels(len(phis), 4.2)
+    for ax, phi in zip(axes, phis, strict=True):
+        for m in models:
+            clean = [r["mcc"] for r in ok if r["model"] == m and r["test"]["phi"] == phi
+                     and r["test"]["noise_sigma"] == 0]
+            if clean and study == "sliding":  # clean inputs (no place on the log axis)
+                ax.axhline(clean[0], color=colours[m], lw=0.8, alpha=0.5)
+            for mix, ls in ((False, "-"), (True, ":")):
+                pts = sorted((r["test"]["noise_sigma"], r["mcc"]) for r in ok
+                             if r["model"] == m and r["test"]["phi"] == phi
+                             and isinstance(r["train"]["noise_sigma"], list) == mix
+                             and r["test"]["noise_sigma"] > 0)
+                if pts:
+                    x, y = zip(*pts, strict=True)
+                    ax.plot(x, y, ls, marker="o", ms=3, color=colours[m],
+                            label=m + (" (mixture)" if mix else ""))
+        ax.set_xscale("log")
+        ax.set_xlabel(r"$\sigma_x / a$")
+        ax.set_ylabel("MCC (sliding | frictional contact)" if study == "sliding"
+                      else f"MCC ({ok[0]['level']} level)")
+        ax.set_title(f"test $\\phi$ = {phi:g}" + (" (thin lines: clean positions)"
+                                                   if study == "sliding" else ""))
+        ax.set_ylim(-0.05, 1.02)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    return fig
+
+
+def _future_mcc_figure(ok, models, colours):
+    """MCC against delta_strain, a panel per (test phi, stress); persistence dashed."""
+    panels = sorted({(r["test"]["phi"], r["test"]["stress"]) for r in ok})
+    fig, axes = _panels(max(len(panels), 1), 4.2)
+    for ax, (phi, s) in zip(axes, panels, strict=True):
+        for m in models:
+            pts = sorted((r["test"]["delta_strain"], r["mcc"]) for r in ok
+                         if r["model"] == m and r["test"]["phi"] == phi
+                         and r["test"]["stress"] == s)
+            if pts:  # persistence dashed: on clean data rule_now lies on top of it
+                x, y = zip(*pts, strict=True)
+                ax.plot(x, y, "--" if m == "persistence" else "-",
+                        marker="x" if m == "persistence" else "o", ms=4, color=colours[m],
+                        label=m, zorder=3 if m == "persistence" else 2)
+        ax.set_xscale("log")
+        ax.set_xlabel(r"$\Delta\gamma$")
+        ax.set_ylabel("MCC")
+        ax.set_title(f"$\\phi$ = {phi:g}, $\\sigma/\\sigma_0$ = {s:g}")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    return fig
+
+
+def _size_accuracy_figure(ok, models, colours):
+    """Accuracy, and the error rate 1 - accuracy on a log scale (0 left out), against N;
+    the DeepGCN per input set (engineered dashed)."""
+    fig = Figure(figsize=(9.0, 3.6))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2)
+    sizes = sorted({r["test"]["n_particles"] for r in ok})
+    for k, ax in enumerate(axes):
+        for inputs in sorted({r["inputs"] for r in ok}):
+            for m in models:
+                if m != "deepgcn" and inputs != "paper":
+                    continue
+                pts = sorted((r["test"]["n_particles"],
+                              r["accuracy"] if k == 0 else 1.0 - r["accuracy"])
+                             for r in ok if r["model"] == m and r["inputs"] == inputs)
+                pts = [p for p in pts if k == 0 or p[1] > 0]
+                if pts:
+                    x, y = zip(*pts, strict=True)
+                    ax.plot(x, y, "-" if inputs == "paper" else "--", marker="o", ms=3,
+                            color=colours[m], label=m + (
+                                f" ({inputs})" if m == "deepgcn" else ""))
+        ax.set_xscale("log")
+        ax.set_xticks(sizes, [str(n) for n in sizes])
+        ax.minorticks_off()
+        ax.set_xlabel("N (test; trained at 400)")
+        ax.set_ylabel("accuracy" if k == 0 else "1 - accuracy")
+        if k == 1:
+            ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    return fig
+
+
+def beyond_figure(study: str, rows, out: Path) -> Path:
+    """The figure of a study beyond the paper (:data:`BEYOND_FIGURES` in ``out``): noise,
+    edges, sliding: MCC against sigma_x; future: MCC against delta_strain; size: accuracy
+    against N (one colour per model of :data:`fcn_gnn.beyond_specs.STUDY_MODELS`); rows
+    without scores (shear-jammed) left out.  Written atomically."""
+    ok = [r for r in rows if r["mcc"] is not None]
+    models = STUDY_MODELS[study]
+    colours = {m: f"C{i}" for i, m in enumerate(models)}
+    if study in ("noise", *PAIR_STUDIES):
+        fig = _noise_mcc_figure(study, ok, models, colours)
+    elif study == "future":
+        fig = _future_mcc_figure(ok, models, colours)
+    else:
+        fig = _size_accuracy_figure(ok, models, colours)
+    fig.tight_layout()
+    path = Path(out) / BEYOND_FIGURES[study]
+    with atomic_write(path, suffix=".tmp.png") as tmp:
+        fig.savefig(tmp, dpi=110)
     return path

@@ -13,7 +13,9 @@ from noise_stats import assert_isotropic_gaussian
 
 from fcn_env.geometry import min_image_array
 from fcn_gnn import beyond
+from fcn_gnn.beyond_report import write_doc
 from fcn_gnn.beyond_specs import spec
+from fcn_gnn.edge_models import EdgeFitted, EdgeMajority, EdgeRule, pair_scores
 from fcn_gnn.features import (
     COUNT_THRESHOLDS,
     N_NODE_FEATURES,
@@ -24,7 +26,7 @@ from fcn_gnn.features import (
     node_features,
     pair_index,
 )
-from fcn_gnn.metrics import mcc_interval
+from fcn_gnn.metrics import binary_metrics, mcc_interval
 from fcn_gnn.report import SUMMARY_KEYS
 from fcn_gnn.study import StudyError
 
@@ -98,18 +100,18 @@ def test_noise_models_load_and_reproduce_their_rows(smoke):
                and r["train"]["noise_sigma"] == lev and r["test"]["phi"] == 0.74)
     pred = FCNPredictor.load(row["model_dir"])
     cond = next(c for c in sp["tests"] if c.sim["phi"] == 0.74)
-    graphs, _ = beyond._graphs(cond, cache, lev, beyond.TEST_NOISE_SEED)
-    m = beyond._metrics_node(pred.predict_graphs(graphs), graphs)
+    graphs, _ = beyond.condition_graphs(cond, cache, lev, beyond.TEST_NOISE_SEED)
+    m = beyond.node_scores(pred.predict_graphs(graphs), graphs)
     assert m["accuracy"] == pytest.approx(row["accuracy"], abs=1e-12)
     assert m["mcc"] == pytest.approx(row["mcc"], abs=1e-12)
     # the noisy inputs differ from the clean ones by noise of std sigma in each coordinate:
     # every graph of the condition under 5 noise seeds (the rows' and 4 more), Lees-Edwards
     # minimum image (wrapped particles count), n = 5 x 2 graphs x 40 = 400 per axis: std within
     # 5 standard errors (18 %), means and x-y correlation within 5 of 0
-    clean, _ = beyond._graphs(cond, cache)
+    clean, _ = beyond.condition_graphs(cond, cache)
     d = []
     for seed in range(beyond.TEST_NOISE_SEED, beyond.TEST_NOISE_SEED + 5):
-        noisy, _ = beyond._graphs(cond, cache, lev, seed)
+        noisy, _ = beyond.condition_graphs(cond, cache, lev, seed)
         for g, c in zip(noisy, clean, strict=True):
             d.append(min_image_array((g.pos - c.pos).numpy(), g.box.numpy().ravel(),
                                      float(g.shift)))
@@ -139,23 +141,23 @@ def test_edge_study_rule_is_exact_on_clean_pairs_and_not_under_noise(smoke):
 def test_edge_baselines_against_hand_counts(smoke):
     _, cache, _ = smoke
     sp = spec("noise", "smoke")
-    graphs, _ = beyond._graphs(sp["train"], cache)
+    graphs, _ = beyond.condition_graphs(sp["train"], cache)
     g = graphs[0]
     p = pair_index(g)
     ei = g.edge_index.numpy()
     assert np.all(ei[0, p] < ei[1, p]) and 2 * len(p) == ei.shape[1]
     # the rule on clean pairs is the simulator's state: frictional pairs = contacts with state >= 2
-    pred = beyond.EdgeRule().predict(g)
+    pred = EdgeRule().predict(g)
     assert np.array_equal(pred, edge_labels_of(g))
     assert int(pred.sum()) == int(np.sum(g.fcn_states.numpy() >= 2))
-    fitted = beyond.EdgeFitted().fit(graphs)
+    fitted = EdgeFitted().fit(graphs)
     # scored on held-out graphs (the test conditions: the same stress, so the same CLM
     # threshold).  The fit cuts between training overlaps, exact over every cut, so a held-out
     # clean pair can only be misclassified if its overlap lies between its size class's fitted
     # threshold and the exact one F0 / (kn abar)
     thr = fitted.thresholds[0.0]
     assert thr.shape == (3,)
-    held = [h for c in sp["tests"] for h in beyond._graphs(c, cache)[0]]
+    held = [h for c in sp["tests"] for h in beyond.condition_graphs(c, cache)[0]]
     assert held
     for h in held:
         p = pair_index(h)
@@ -168,9 +170,9 @@ def test_edge_baselines_against_hand_counts(smoke):
         wrong = fitted.predict(h) != edge_labels_of(h)
         between = (ov > np.minimum(fit, exact)) & (ov <= np.maximum(fit, exact))
         assert not np.any(wrong & ~between)
-    m = beyond._metrics_edge([fitted.predict(x) for x in held], held)
+    m = pair_scores([fitted.predict(x) for x in held], held)
     assert m["mcc"] > 0.9
-    maj = beyond.EdgeMajority().fit(graphs)
+    maj = EdgeMajority().fit(graphs)
     assert not maj.label and not maj.predict(g).any()
 
 
@@ -184,7 +186,7 @@ def test_sliding_study_rows_score_the_frictional_contacts(smoke):
     # prevalence = sliding fraction of the clean simulation's frictional contacts (hand count)
     sp = spec("noise", "smoke")
     cond = sp["tests"][0]
-    graphs, _ = beyond._graphs(cond, cache, 0.0, beyond.TEST_NOISE_SEED)
+    graphs, _ = beyond.condition_graphs(cond, cache, 0.0, beyond.TEST_NOISE_SEED)
     st = np.concatenate([g.fcn_states.numpy() for g in graphs])
     r = next(r for r in rows if r["model"] == "majority" and r["test"]["noise_sigma"] == 0
              and r["test"]["phi"] == cond.sim["phi"])
@@ -199,7 +201,7 @@ def test_pair_target_sliding_against_the_contact_list(smoke):
     from fcn_gnn.features import pair_states_of, pair_target
 
     _, cache, _ = smoke
-    graphs, _ = beyond._graphs(spec("noise", "smoke")["train"], cache)
+    graphs, _ = beyond.condition_graphs(spec("noise", "smoke")["train"], cache)
     g = graphs[0]
     rows, y = pair_target(g, "sliding")
     ei = g.edge_index.numpy()[:, pair_index(g)]
@@ -211,9 +213,9 @@ def test_pair_target_sliding_against_the_contact_list(smoke):
     assert y.tolist() == [states[(int(ei[0, k]), int(ei[1, k]))] == 3 for k in want]
     assert np.array_equal(pair_states_of(g) >= 2, edge_labels_of(g))
     # the fitted threshold predicts sliding below it; majority = sticking when most stick
-    fitted = beyond.EdgeFitted("sliding").fit(graphs)
+    fitted = EdgeFitted("sliding").fit(graphs)
     assert fitted.predict(g).shape == y.shape
-    maj = beyond.EdgeMajority("sliding").fit(graphs)
+    maj = EdgeMajority("sliding").fit(graphs)
     all_y = np.concatenate([pair_target(x, "sliding")[1] for x in graphs])
     assert maj.label == bool(2 * all_y.sum() > all_y.size)
     mlp = FeatureMLP("edge", target="sliding", max_epochs=2).fit(graphs)
@@ -239,7 +241,7 @@ def test_future_study_pairs_and_baselines(smoke):
         assert a["accuracy"] == b["accuracy"] and a["mcc"] == b["mcc"]
         assert a["accuracy"] < 1.0  # the network has something to beat
     tr, te, k = spec("future", "smoke")["by_stress"][10.0][0.02]
-    raw, _ = beyond._graphs(te[0], cache)
+    raw, _ = beyond.condition_graphs(te[0], cache)
     pairs = beyond._future_pairs(raw, k)
     assert len(pairs) == len(raw) - k  # one start
     by_frame = {int(g.frame.item()): g for g in raw}
@@ -291,7 +293,7 @@ def test_errors_name_the_parameter(tmp_path):
 
 def test_node_features_against_brute_force(smoke):
     _, cache, _ = smoke
-    g = beyond._graphs(spec("noise", "smoke")["train"], cache, 1e-3, 0)[0][0]
+    g = beyond.condition_graphs(spec("noise", "smoke")["train"], cache, 1e-3, 0)[0][0]
     f = node_features(g)
     n = int(g.num_nodes)
     assert f.shape == (n, N_NODE_FEATURES) and np.isfinite(f).all()
@@ -318,10 +320,10 @@ def test_node_features_against_brute_force(smoke):
 def test_feature_mlp_learns_the_clean_rule(smoke):
     _, cache, _ = smoke
     sp = spec("noise", "smoke")
-    graphs, _ = beyond._graphs(sp["train"], cache)
-    tests, _ = beyond._graphs(sp["tests"][1], cache)
+    graphs, _ = beyond.condition_graphs(sp["train"], cache)
+    tests, _ = beyond.condition_graphs(sp["tests"][1], cache)
     mlp = FeatureMLP("node", max_epochs=80, patience=20).fit(graphs)
-    m = beyond._metrics_node([mlp.predict(g) for g in tests], tests)
+    m = beyond.node_scores([mlp.predict(g) for g in tests], tests)
     maj = tests[0].y.numpy().mean()
     assert m["accuracy"] > max(maj, 1 - maj) + 0.05, m
     assert mlp.info["n_features"] == N_NODE_FEATURES
@@ -333,7 +335,7 @@ def test_mcc_interval_brackets_the_pooled_mcc():
     assert mcc_interval(labels, labels) == [1.0, 1.0]
     noisy = [np.where(rng.random(50) < 0.2, ~t, t) for t in labels]
     lo, hi = mcc_interval(labels, noisy)
-    m = beyond._metrics(labels, noisy)["mcc"]
+    m = binary_metrics(labels, noisy)["mcc"]
     assert lo < m < hi and hi - lo < 0.2
     lo, hi = mcc_interval(labels, [rng.random(50) < 0.4 for _ in range(30)])
     assert lo < 0.0 < hi
@@ -341,7 +343,7 @@ def test_mcc_interval_brackets_the_pooled_mcc():
 
 def test_doc_is_generated_from_the_summaries(smoke, tmp_path):
     results, _, _ = smoke
-    doc = beyond.write_doc(results, tmp_path / "docs" / "beyond.md").read_text()
+    doc = write_doc(results, tmp_path / "docs" / "beyond.md").read_text()
     for s in beyond.STUDY_NAMES:
         assert f"python -m fcn_gnn.beyond {s}" in doc
     r = next(r for r in _rows(results, "edges") if r["model"] == "gap_fitted"
@@ -350,10 +352,11 @@ def test_doc_is_generated_from_the_summaries(smoke, tmp_path):
     assert "mcc_vs_noise.png" in doc and "| N | simulator CPU-s per unit strain" in doc
     assert "Not run yet" not in doc
     # scripts/results/noise_half_turn.py's table, where present, goes under the noise study
-    extra = results / "noise" / "half_turn.md"
-    extra.write_text("| model | test φ |\n")
+    extra = results / "noise" / "half_turn.json"
+    extra.write_text(json.dumps({"_meta": {"command": "x", "date": "d", "cpu_s": 1.0},
+                                 "rows": []}))
     try:
-        doc = beyond.write_doc(results, tmp_path / "docs" / "beyond.md").read_text()
+        doc = write_doc(results, tmp_path / "docs" / "beyond.md").read_text()
     finally:
         extra.unlink()
     assert doc.index("### Half-turn averaging") < doc.index("## edges")
@@ -371,7 +374,7 @@ def test_half_turn_paired_bootstrap():
     noisy = [np.where(rng.random(80) < 0.25, ~t, t) for t in labels]
     same = mod.paired(labels, noisy, noisy)
     assert same["delta"] == 0.0 and same["delta_ci"] == [0.0, 0.0]
-    assert same["mcc_plain"] == pytest.approx(beyond._metrics(labels, noisy)["mcc"])
+    assert same["mcc_plain"] == pytest.approx(binary_metrics(labels, noisy)["mcc"])
     better = [np.where(rng.random(80) < 0.1, ~t, t) for t in labels]
     r = mod.paired(labels, noisy, better)
     assert r["delta"] > 0 and 0 < r["delta_ci"][0] < r["delta"] < r["delta_ci"][1]
@@ -396,7 +399,7 @@ def test_changed_sampling_of_a_spec_condition_reruns_the_job(tmp_path, monkeypat
     from fcn_gnn import beyond_specs
 
     def hashes():
-        return {j["key"]: j["hash"] for j in beyond._jobs("noise", "smoke", tmp_path, tmp_path)}
+        return {j["key"]: j["hash"] for j in beyond.study_jobs("noise", "smoke", tmp_path, tmp_path)}
 
     before = hashes()
     assert hashes() == before
@@ -416,7 +419,7 @@ def test_pair_job_hashes_do_not_depend_on_how_the_results_path_is_spelled(tmp_pa
     monkeypatch.chdir(tmp_path)
 
     def hashes(s, out):
-        return {j["key"]: j["hash"] for j in beyond._jobs(s, "smoke", out, tmp_path)}
+        return {j["key"]: j["hash"] for j in beyond.study_jobs(s, "smoke", out, tmp_path)}
 
     for s in ("edges", "sliding"):
         rel = hashes(s, Path("r") / s)
@@ -431,7 +434,7 @@ def test_job_hashes_leave_the_cache_path_out(tmp_path, monkeypatch):
     def jobs(cache):
         monkeypatch.setenv("FCN_CACHE", cache)
         return {j["key"]: (j["hash"], j["legacy_hash"], j["cfg"]["data"]["cache_dir"])
-                for j in beyond._jobs("noise", "smoke", tmp_path / "noise", tmp_path)}
+                for j in beyond.study_jobs("noise", "smoke", tmp_path / "noise", tmp_path)}
 
     a, b = jobs("/somewhere/cache"), jobs("/elsewhere/cache")
     assert {k: v[2] for k, v in a.items()} != {k: v[2] for k, v in b.items()}
@@ -454,7 +457,7 @@ def test_rehash_script_restamps_legacy_records(smoke, tmp_path, monkeypatch):
     for s in ("noise", "edges"):
         shutil.copytree(results / s, out / s)
     monkeypatch.setenv("FCN_CACHE", str(cache))
-    jobs = beyond._jobs("noise", "smoke", out / "noise", cache)
+    jobs = beyond.study_jobs("noise", "smoke", out / "noise", cache)
     assert all(beyond._done(j) for j in jobs)
     for j in jobs:  # what a record of the legacy hashing looks like
         rows, mj = Path(j["rows_path"]), Path(j["model_dir"]) / "model.json"
@@ -472,7 +475,7 @@ def test_rehash_script_restamps_legacy_records(smoke, tmp_path, monkeypatch):
         rec["model_json_sha256"] = sha256_file(mix)
         rows.write_text(json.dumps(rec))
     monkeypatch.setenv("FCN_CACHE", "/another/cache")  # the legacy hashes no longer match
-    assert not any(beyond._done(j) for j in beyond._jobs("noise", "smoke", out / "noise",
+    assert not any(beyond._done(j) for j in beyond.study_jobs("noise", "smoke", out / "noise",
                                                           cache))
     monkeypatch.setenv("FCN_CACHE", str(cache))
     spec_ = importlib.util.spec_from_file_location(
@@ -481,7 +484,7 @@ def test_rehash_script_restamps_legacy_records(smoke, tmp_path, monkeypatch):
     spec_.loader.exec_module(mod)
     assert mod.main(["--results", str(out), "--scale", "smoke"]) == 0
     monkeypatch.setenv("FCN_CACHE", "/another/cache")
-    moved = beyond._jobs("noise", "smoke", out / "noise", cache)
+    moved = beyond.study_jobs("noise", "smoke", out / "noise", cache)
     assert all(beyond._done(j) for j in moved)
     for j in moved:
         meta = json.loads((Path(j["model_dir"]) / "model.json").read_text())["meta"]
@@ -500,7 +503,7 @@ def test_more_noise_draws_rerun_the_noise_and_edge_jobs(tmp_path, monkeypatch):
 
     def hashes():
         return {j["key"]: j["hash"] for s in ("noise", "edges")
-                for j in beyond._jobs(s, "smoke", tmp_path, tmp_path)}
+                for j in beyond.study_jobs(s, "smoke", tmp_path, tmp_path)}
 
     before, key_before = hashes(), beyond._noise_data_key(real("noise", "smoke"))
     monkeypatch.setattr(beyond_specs, "spec",
@@ -551,16 +554,16 @@ def test_future_job_whose_training_starts_all_jam_is_reported_untrainable(smoke,
     shear-jammed early) gets no model and no fitted baseline; persistence, which needs no
     training, is evaluated on the tests, and a rerun counts the job as done."""
     results, cache, _ = smoke
-    jobs = beyond._jobs("future", "smoke", tmp_path, cache)
+    jobs = beyond.study_jobs("future", "smoke", tmp_path, cache)
     job = jobs[0]
-    real = beyond._graphs
+    real = beyond.condition_graphs
 
     def no_training_frames(cond, cache_dir, *a, **kw):
         if cond.name == job["train"].name:
             return [], True
         return real(cond, cache_dir, *a, **kw)
 
-    monkeypatch.setattr(beyond, "_graphs", no_training_frames)
+    monkeypatch.setattr(beyond, "condition_graphs", no_training_frames)
     rec = beyond._job_future(job)
     assert rec["fit"] == {"untrainable": True}
     assert rec["rows"] and {r["model"] for r in rec["rows"]} == {"persistence"}
@@ -573,3 +576,13 @@ def test_future_job_whose_training_starts_all_jam_is_reported_untrainable(smoke,
     Path(job["rows_path"]).parent.mkdir(parents=True, exist_ok=True)
     Path(job["rows_path"]).write_text(json.dumps(rec))
     assert beyond._done(job)
+
+
+def test_committed_half_turn_table_is_rendered_from_its_json():
+    """docs/beyond.md's half-turn table comes from results/noise/half_turn.json (the package
+    renders it; scripts/results/noise_half_turn.py writes the JSON and the same table)."""
+    from fcn_gnn.beyond_report import half_turn_markdown
+
+    d = Path(__file__).resolve().parents[1] / "results" / "noise"
+    assert half_turn_markdown(json.loads((d / "half_turn.json").read_text())) == (
+        d / "half_turn.md").read_text()

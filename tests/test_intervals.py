@@ -8,7 +8,14 @@ import torch
 from torch_geometric.data import Data
 
 from fcn_gnn.evaluate import evaluate_model, start_groups
-from fcn_gnn.metrics import binary_metrics, bootstrap_ci, mcc_interval
+from fcn_gnn.metrics import (
+    binary_metrics,
+    bootstrap_ci,
+    confusion_by_graph,
+    mcc_interval,
+    paired_mcc,
+    pooled_mcc,
+)
 from fcn_gnn.report import ci_text
 
 
@@ -92,3 +99,31 @@ def test_group_labels_must_match_the_graphs():
     labels, preds, groups = _starts(n_starts=2)
     with pytest.raises(ValueError, match="start labels"):
         binary_metrics(labels, preds, groups=groups[:-1])
+
+
+def test_paired_mcc_resamples_starts_and_keeps_the_graph_draws():
+    """The paired MCC interval (two predictions of the same graphs, one resampling): over
+    graphs it is the committed half-turn bootstrap (the same draws); over starts, repeating
+    each start's frames leaves it unchanged; with one start there is none."""
+    labels, preds, groups = _starts()
+    other = [np.where(np.random.default_rng(k).random(t.size) < 0.05, ~p, p)
+             for k, (t, p) in enumerate(zip(labels, preds, strict=True))]
+    r = paired_mcc(labels, preds, other)
+    a, b = confusion_by_graph(labels, preds), confusion_by_graph(labels, other)
+    idx = np.random.default_rng(0).integers(0, len(a), size=(2000, len(a)))
+    d = pooled_mcc(b[idx].sum(1)) - pooled_mcc(a[idx].sum(1))
+    assert r["delta_ci"] == [float(np.quantile(d, 0.025)), float(np.quantile(d, 0.975))]
+    assert r["mcc_a"] == pytest.approx(binary_metrics(labels, preds)["mcc"], abs=1e-12)
+    assert r["mcc_a_ci"] == mcc_interval(labels, preds)
+    k = 4
+    rep = lambda x: [v for v in x for _ in range(k)]  # noqa: E731
+    s1 = paired_mcc(labels, preds, other, groups=groups)
+    sk = paired_mcc(rep(labels), rep(preds), rep(other), groups=rep(groups))
+    assert sk["delta_ci"] == pytest.approx(s1["delta_ci"], rel=1e-9)
+    assert s1["mcc_b_ci"] == mcc_interval(labels, other, groups=groups)
+    one = paired_mcc(labels[:5], preds[:5], other[:5], groups=groups[:5])
+    assert one["delta_ci"] == [None, None] and one["delta"] == pytest.approx(
+        one["mcc_b"] - one["mcc_a"])
+    m = binary_metrics(labels, preds, groups=groups, mcc_ci=True)
+    assert m["mcc_ci"] == mcc_interval(labels, preds, groups=groups)
+    assert list(m)[-1] == "mcc_ci" and "mcc_ci" not in binary_metrics(labels, preds)

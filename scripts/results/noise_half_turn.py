@@ -5,8 +5,9 @@ FCN of a configuration and of its half-turn are the same particles; the DeepGCN 
 invariant (its edge features carry the signed separation).  This script evaluates every saved
 model of ``results/noise`` (each level's own model at its level, the mixture model and the
 σ_x = 1e-2 variants at 1e-2) on the noise study's test graphs, plain and half-turn averaged,
-and writes ``results/noise/half_turn.json`` and ``half_turn.md`` (included in docs/beyond.md
-by ``python -m fcn_gnn.beyond docs``).  The MCC difference has a paired 95 % bootstrap
+and writes ``results/noise/half_turn.json`` (whose table
+:func:`fcn_gnn.beyond_report.half_turn_markdown` puts in docs/beyond.md, ``python -m
+fcn_gnn.beyond docs``) and that table as ``half_turn.md``.  The MCC difference has a paired 95 % bootstrap
 interval (the same resampled graphs for both).
 
     python scripts/results/noise_half_turn.py [--phis 0.70 0.78]
@@ -24,29 +25,28 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
+from fcn_gnn.beyond import TEST_NOISE_SEED, condition_graphs  # noqa: E402
+from fcn_gnn.beyond_report import half_turn_markdown  # noqa: E402
+from fcn_gnn.beyond_specs import NOISE_LEVELS, spec  # noqa: E402
+from fcn_gnn.metrics import paired_mcc  # noqa: E402
+from fcn_gnn.predict import FCNPredictor  # noqa: E402
 
-def paired(labels, plain, sym, n_boot=2000, seed=0) -> dict:
+
+def paired(labels, plain, sym) -> dict:
     """Pooled MCC of both predictions, their 95 % intervals and that of the difference, from
-    one bootstrap over graphs."""
-    from fcn_gnn.metrics import confusion_by_graph, pooled_mcc
-
-    a, b = confusion_by_graph(labels, plain), confusion_by_graph(labels, sym)
-    idx = np.random.default_rng(seed).integers(0, len(a), size=(n_boot, len(a)))
-    ma, mb = pooled_mcc(a[idx].sum(1)), pooled_mcc(b[idx].sum(1))
-    q = lambda v: [float(np.quantile(v, 0.025)), float(np.quantile(v, 0.975))]  # noqa: E731
-    pa, pb = float(pooled_mcc(a.sum(0))), float(pooled_mcc(b.sum(0)))
-    return {"mcc_plain": pa, "mcc_plain_ci": q(ma), "mcc_half_turn": pb,
-            "mcc_half_turn_ci": q(mb), "delta": pb - pa, "delta_ci": q(mb - ma)}
+    one bootstrap over graphs (:func:`fcn_gnn.metrics.paired_mcc`), under this file's keys."""
+    r = paired_mcc(labels, plain, sym)
+    return {"mcc_plain": r["mcc_a"], "mcc_plain_ci": r["mcc_a_ci"], "mcc_half_turn": r["mcc_b"],
+            "mcc_half_turn_ci": r["mcc_b_ci"], "delta": r["delta"], "delta_ci": r["delta_ci"]}
 
 
 def models(res: Path) -> list:
     """(name, train level, model folder) of every saved noise model."""
-    from fcn_gnn.beyond_specs import NOISE_LEVELS
-
     out = [(f"noise{lev:g}", lev, res / "models" / f"train_phi0.8_noise{lev:g}")
            for lev in NOISE_LEVELS]
     out.append(("noisemix", "mix", res / "models" / "train_phi0.8_noisemix"))
@@ -60,13 +60,7 @@ def main(argv=None) -> int:
     ap.add_argument("--phis", type=float, nargs="+", default=[0.70, 0.78])
     ap.add_argument("--results", default=str(ROOT / "results" / "noise"))
     a = ap.parse_args(argv)
-    import torch
-
     torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "1")))
-    from fcn_gnn.beyond import TEST_NOISE_SEED, _graphs
-    from fcn_gnn.beyond_specs import spec
-    from fcn_gnn.predict import FCNPredictor
-
     res = Path(a.results)
     cache = os.environ.get("FCN_CACHE", str(ROOT / "data" / "cache"))
     tests = {round(c.sim["phi"], 2): c for c in spec("noise")["tests"]}
@@ -81,7 +75,7 @@ def main(argv=None) -> int:
             pred = FCNPredictor.load(d)
             # the mixture model at the goal level, every other model at its own level
             for test_lev in ([0.01] if lev == "mix" else [lev]):
-                g, jammed = _graphs(cond, cache, test_lev, TEST_NOISE_SEED)
+                g, jammed = condition_graphs(cond, cache, test_lev, TEST_NOISE_SEED)
                 if jammed or not g:
                     continue
                 y = [np.asarray(x.y) > 0.5 for x in g]
@@ -99,21 +93,7 @@ def main(argv=None) -> int:
                        + " ".join(f"{p:g}" for p in a.phis),
             "date": time.strftime("%Y-%m-%d %H:%M"), "cpu_s": time.process_time() - c0}
     (res / "half_turn.json").write_text(json.dumps({"_meta": meta, "rows": rows}, indent=1))
-    lines = ["Half-turn averaging (`FCNPredictor.predict(..., symmetrize=True)`, "
-             "`python -m fcn_gnn.predict --symmetrize`): the logits of a configuration "
-             "averaged with those of its half-turn r → −r, a symmetry of simple shear that "
-             "the DeepGCN's signed edge features do not have; the saved models, no "
-             f"retraining.  `{meta['command']}` ({meta['date']}; evaluation {meta['cpu_s']:.0f} CPU-s, test data cached); "
-             "test graphs as above; Δ with its paired 95 % bootstrap interval over graphs.", "",
-             "| model | test φ | σ_x | MCC plain [95 %] | MCC half-turn averaged [95 %] | Δ [95 %] |",
-             "|---|---|---|---|---|---|"]
-    ci = lambda v: f"[{v[0]:.3f}, {v[1]:.3f}]"  # noqa: E731
-    for r in rows:
-        lines.append(f"| {r['model']} | {r['test_phi']:g} | {r['test_noise_sigma']:g} | "
-                     f"{r['mcc_plain']:.3f} {ci(r['mcc_plain_ci'])} | {r['mcc_half_turn']:.3f} "
-                     f"{ci(r['mcc_half_turn_ci'])} | {r['delta']:+.3f} "
-                     f"[{r['delta_ci'][0]:+.3f}, {r['delta_ci'][1]:+.3f}] |")
-    (res / "half_turn.md").write_text("\n".join(lines) + "\n")
+    (res / "half_turn.md").write_text(half_turn_markdown({"_meta": meta, "rows": rows}))
     print(f"wrote {res / 'half_turn.json'} and {res / 'half_turn.md'}")
     return 0
 
