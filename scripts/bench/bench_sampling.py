@@ -32,6 +32,7 @@ import numpy as np  # noqa: E402
 
 import fcn_env  # noqa: E402
 import fcn_gnn.sample as sample_mod  # noqa: E402
+import fcn_gnn.sample.record as record_mod  # noqa: E402  (looks frame_from_sim up)
 from fcn_env import SimConfig  # noqa: E402
 from fcn_gnn.io import read_run  # noqa: E402
 
@@ -39,15 +40,15 @@ from fcn_gnn.io import read_run  # noqa: E402
 def _timed_frames():
     """Wrap the sampler's frame snapshot to log (cpu, wall) at every frame."""
     stamps = []
-    real = sample_mod.frame_from_sim
+    real = record_mod.frame_from_sim
 
     def wrapped(sim):
         out = real(sim)
         stamps.append((time.process_time(), time.perf_counter()))
         return out
 
-    sample_mod.frame_from_sim = wrapped
-    return stamps, lambda: setattr(sample_mod, "frame_from_sim", real)
+    record_mod.frame_from_sim = wrapped
+    return stamps, lambda: setattr(record_mod, "frame_from_sim", real)
 
 
 def bench_steady(cfg, n_frames, cache):
