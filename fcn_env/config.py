@@ -42,21 +42,15 @@ class ConfigError(ValueError):
 #: disks (size ratio 1.4) jam near phi_J ~ 0.84, the largest value the generator is asked for.
 PHI_MAX = 0.84
 
-#: Fields added after dataset format 2 (fcn_gnn.io), each with the value under which the
-#: simulator behaves as it did before the field existed.  A stored config that lacks such a
-#: field was made with that value (:meth:`SimConfig.from_stored`), and a config holding it
-#: hashes as if the field did not exist (fcn_gnn.sample cache keys).
+#: Fields added after the first stored configs (run files of format 2, checkpoints), each with
+#: the value under which the simulator behaves as it did before the field existed: a stored
+#: config that lacks such a field was made with that value (:meth:`SimConfig.from_stored`).
 LEGACY_VALUES = {"spring_dt_fraction": None, "springs": "explicit", "rolling_springs": "explicit",
                  # "auto" is qdldl below N = 1000 as before, bit for bit; above, CHOLMOD, whose
                  # results agree with qdldl's to solver_rtol (fcn_env.solver.CHOLMOD_MIN_ORDER)
-                 "solver_backend": "auto"}
-
-#: SimConfig fields whose stored absence means a value other than today's default, though the
-#: field does not enter cache keys (fcn_gnn.sample.KEY_INERT_FIELDS): a file written before the
-#: field existed was made with that value (:meth:`SimConfig.from_stored`).  The arrest
-#: confirmation only changes runs in which a candidate arrest fired; the sampler resamples a
-#: cached run that shear-jammed under another confirmation rule.
-STORED_VALUES = {"jam_confirm_windows": 0}
+                 "solver_backend": "auto",
+                 # 0: a candidate arrest stops the run (the criterion alone, as before)
+                 "jam_confirm_windows": 0}
 
 #: contact laws of :mod:`fcn_env.contacts`
 CONTACT_LAWS = ("lfdem", "unscaled")
@@ -571,8 +565,6 @@ class SimConfig:
     @classmethod
     def from_stored(cls, d: dict) -> SimConfig:
         """A config read back from a file: fields the file predates take their legacy value
-        (:data:`LEGACY_VALUES`, :data:`STORED_VALUES`), not today's default; unknown keys raise
-        as in from_dict."""
-        old = {**LEGACY_VALUES, **STORED_VALUES}
-        return cls.from_dict({**{k: v for k, v in old.items() if k not in d}, **d})
+        (:data:`LEGACY_VALUES`), not today's default; unknown keys raise as in from_dict."""
+        return cls.from_dict({**{k: v for k, v in LEGACY_VALUES.items() if k not in d}, **d})
 

@@ -73,9 +73,9 @@ def canonical_mode_kwargs(mode_kwargs: dict) -> dict:
 
 
 #: SimConfig fields added after dataset format 2 with the value that reproduces the data
-#: made before they existed (the simulator's fcn_env.config.LEGACY_VALUES, which also reads
-#: old files): a config holding that value hashes as if the field did not exist, so data
-#: sampled before the field was added keep their key.
+#: made before they existed (the simulator's :data:`fcn_env.config.LEGACY_VALUES`, with which
+#: it reads old files): a config holding that value hashes as if the field did not exist, so
+#: data sampled before the field was added keep their key.
 KEY_LEGACY_VALUES: dict = dict(LEGACY_VALUES)
 
 #: SimConfig fields that do nothing in some configs, with the test that says so: a config where
@@ -85,7 +85,7 @@ KEY_INERT_FIELDS: dict = {"rolling_springs": lambda c: c["mu_r"] == 0.0,
                           # cache checks those against it when it reads them
                           # (fcn_gnn.sample's StaleRunError), so flowing runs keep their keys;
                           # a stored config that predates it reads as 0
-                          # (fcn_env.config.STORED_VALUES)
+                          # (fcn_env.config.LEGACY_VALUES)
                           "jam_confirm_windows": lambda c: True}
 
 
