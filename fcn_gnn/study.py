@@ -58,54 +58,79 @@ the two ways to use both cores (docs/studies.md).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import logging
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from joblib import Parallel, delayed
+from omegaconf import OmegaConf
 
-from fcn_env.fileio import FolderLockedError, folder_lock, remove_stale_tmps, sha256_file
-from fcn_gnn.studies import STUDIES, Condition, check_disjoint
+from fcn_gnn import report, schema
+from fcn_gnn.dataset import check_on_corrupt
+from fcn_gnn.fit import fit
+from fcn_gnn.jobs import (
+    ROOT,
+    RULE_VERSION,
+    StudyError,
+    arrest_counts,
+    atomic_json,
+    condition_graphs,
+    condition_paths,
+    condition_run_paths,
+    config_hash,
+    config_hashes,
+    data_keys,
+    job_done,
+    model_complete,
+)
+from fcn_gnn.runner import (
+    RESULTS_LOCK,
+    open_results,
+    results_lock,
+    run_files_cpu,
+    run_jobs,
+    sittings,
+)
+from fcn_gnn.schema import graph_kwargs
+from fcn_gnn.studies import STUDIES, check_disjoint, sample_conditions
+from fcn_gnn.study_job import run_job
+from fcn_gnn.trainer import build_model, training_split
 
 log = logging.getLogger("fcn_gnn.study")
 
-__all__ = ["StudyError", "run_study", "main", "INPUT_SETS", "job_done", "data_keys",
-           "results_lock", "RESULTS_LOCK", "RULE_VERSION", "arrest_counts"]
+__all__ = ["StudyError", "run_study", "main", "INPUT_SETS", "DEFAULT_MODELS",
+           "compose_train_cfg", "write_outputs", "bench_parallel", "RULE_VERSION",
+           # transitional: the job layer moved to fcn_gnn.jobs / fcn_gnn.runner; these names
+           # stay importable from here until beyond.py (H3), tests/test_beyond.py,
+           # tests/test_resume_kill.py, tests/test_arrested_states.py and
+           # scripts/maintenance/rehash_records.py import them from there
+           "job_done", "data_keys", "config_hash", "config_hashes", "results_lock",
+           "RESULTS_LOCK", "arrest_counts"]
 
-ROOT = Path(__file__).resolve().parents[1]
 INPUT_SETS = ("paper", "engineered")
 #: model config (conf/model/) of each input set: the paper's inputs go to the DeepGCN whose
 #: edge encoder computes the surface gap from r and the radii inside the model (issue 8 §3);
 #: ``--model INPUTS=NAME`` chooses another (e.g. paper=deepgcn, the paper's linear encoder)
 DEFAULT_MODELS = {"paper": "deepgcn_gap", "engineered": "deepgcn"}
 
-
-#: version of the rule that classifies conditions as jammed (module docstring), recorded in every
-#: rows file: 1 (no record) = jammed when half the starts jammed, 2 = only when no start flows
-RULE_VERSION = 2
-
-
-class StudyError(ValueError):
-    """A study cannot run as asked (names the study, the option or file, and what is allowed)."""
-
-
-# ---------------------------------------------------------------------------- helpers
-def _atomic_json(path: Path, obj) -> None:
-    from fcn_gnn.report import atomic_text
-
-    atomic_text(path, json.dumps(obj, indent=1) + "\n")
-
-
-def _rel(path: Path) -> str:
-    path = Path(path).resolve()
-    try:
-        return str(path.relative_to(ROOT))
-    except ValueError:
-        return str(path)
+# transitional: private names beyond.py (H3), tests/test_arrested_states.py (H4a) and
+# scripts/maintenance/rehash_records.py still import from here; remove when they import the
+# public ones of fcn_gnn.jobs / fcn_gnn.runner
+from fcn_gnn.jobs import atomic_json as _atomic_json  # noqa: E402, F401
+from fcn_gnn.jobs import condition_jammed as _jammed  # noqa: E402, F401
+from fcn_gnn.jobs import condition_paths as _paths  # noqa: E402, F401
+from fcn_gnn.jobs import hash_in as _hash_in  # noqa: E402, F401
+from fcn_gnn.jobs import model_complete as _model_complete  # noqa: E402, F401
+from fcn_gnn.jobs import rel_path as _rel  # noqa: E402, F401
+from fcn_gnn.jobs import summary_row as _row  # noqa: E402, F401
+from fcn_gnn.runner import setup_logging as _setup_logging  # noqa: E402, F401
 
 
 def _group_label(fixed: dict) -> str:
@@ -116,11 +141,6 @@ def compose_train_cfg(inputs: str, overrides=(), model: str | None = None):
     """The trainer config of one input set: ``conf/train.yaml`` + ``+inputs=NAME`` +
     ``model=MODEL`` (default :data:`DEFAULT_MODELS`) + ``overrides``, validated by the
     schema."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    from fcn_gnn import schema
-
     if inputs not in INPUT_SETS:
         raise StudyError(f"inputs={inputs!r} is invalid: allowed {list(INPUT_SETS)}")
     schema.register()
@@ -131,448 +151,7 @@ def compose_train_cfg(inputs: str, overrides=(), model: str | None = None):
     return schema.validate(cfg)
 
 
-def _paths(cond: Condition, cache_dir, sample: bool, on_corrupt: str = "raise"):
-    """Run files of a condition (sampling what is missing when ``sample``), or None when
-    ``sample`` is false and some file is not in the cache; ``on_corrupt``: ``data.on_corrupt``
-    (:func:`fcn_gnn.sample.ensure_dataset`)."""
-    from fcn_gnn.sample import ensure_dataset, run_path
-
-    samp = dict(cond.sampling)
-    mode, n_frames = samp.pop("mode"), samp.pop("n_frames")
-    cfg = cond.sim_config()
-    if not sample and not all(run_path(cache_dir, cfg, mode, n_frames, s, **samp).is_file()
-                              for s in cond.seeds):
-        return None
-    return ensure_dataset(cfg, mode, n_frames, list(cond.seeds), cache_dir, progress=False,
-                          verify="header", on_corrupt=on_corrupt, **samp)
-
-
-def _starts_of(meta: dict) -> list:
-    """Per start of a run: ``(state, strain at arrest, resumed episodes)`` from its
-    ``meta["arrest_starts"]``; files that predate it give arrested / flowing by ``jammed``
-    (steady, episode) or ``jammed_starts`` (one start per frame otherwise), no episodes."""
-    if "arrest_starts" in meta:
-        return [(r["state"], r.get("strain_at_arrest"), int(r.get("n_resumed_episodes", 0)))
-                for r in meta["arrest_starts"]]
-    samp = meta.get("sampling", {})
-    if samp.get("mode") in ("steady", "episode"):
-        return [("arrested" if meta.get("jammed") else "flowing",
-                 meta.get("jammed_at_strain"), 0)]
-    jam = set(meta.get("jammed_starts", []))
-    return [("arrested" if k in jam else "flowing", None, 0)
-            for k in range(int(samp.get("n_frames", 1)))]
-
-
-def arrest_counts(paths) -> dict:
-    """``n_starts``, ``n_arrested`` (starts whose end state is a confirmed arrest),
-    ``n_resumed_episodes`` (slow episodes that flowed again, all starts) and
-    ``strain_at_arrest`` (per arrested start, None where a file predates the record) of a
-    condition's run files."""
-    from fcn_gnn.io import read_run
-
-    starts = [s for p in paths for s in _starts_of(read_run(p, frames=False).attrs.get(
-        "meta", {}))]
-    arrested = [s for s in starts if s[0] == "arrested"]
-    return {"n_starts": len(starts), "n_arrested": len(arrested),
-            "n_resumed_episodes": int(sum(s[2] for s in starts)),
-            "strain_at_arrest": [s[1] for s in arrested]}
-
-
-def _jammed(paths) -> tuple[bool, int, int]:
-    """(jammed, arrested starts, starts) of a condition's runs: jammed when no start flows
-    (rule 2, module docstring)."""
-    c = arrest_counts(paths)
-    n_j, n = c["n_arrested"], c["n_starts"]
-    return (n > 0 and n_j == n), n_j, n
-
-
-def _graphs(cond: Condition, paths, gkw: dict) -> list:
-    from fcn_gnn.dataset import FCNDataset
-
-    ds = FCNDataset.from_runs(paths, name=cond.name, allow_empty=True, **gkw)
-    graphs = ds.graphs
-    if cond.select:
-        lo = float(cond.select["strain"]) - 1e-6
-        hi = float(cond.select["strain"]) + float(cond.select.get("window", 0.0)) + 1e-6
-        graphs = [g for g in graphs if lo <= float(g.strain.item()) <= hi]
-    return graphs
-
-
-#: settings that do not change what a job computes (left out of its config hash)
-_HASH_IGNORED = {"trainer": ("progress", "resume", "tensorboard", "num_threads", "device",
-                             "eval_batch_size"), "<root>": ("output_dir", "plots", "notes"),
-                 "data": ("on_corrupt",)}
-
-
-#: keys added after models were committed, by section, with the value that trains as before:
-#: a config holding that value hashes as if the key did not exist
-_HASH_INERT_DEFAULTS = {"trainer": {"scheduler": {}}, "data": {"half_turn_augment": False}}
-
-
-#: where the data lie, not what they are (their identity is the jobs' data keys): left out of
-#: the hash, so that moving the cache (``$FCN_CACHE``) reruns nothing
-_HASH_LOCATIONS = {"data": ("cache_dir",)}
-
-
-def _canonical_data(data) -> None:
-    """In place: the conditions' ``sim`` and ``mode_kwargs`` of a config's ``data`` node with
-    the integers of float fields as floats (:func:`fcn_gnn.sample.canonical_sim`), so that
-    ``data.sim.stress=10`` hashes as ``10.0`` (floats hash as they always did)."""
-    from fcn_gnn.sample import canonical_mode_kwargs, canonical_sim
-
-    if not isinstance(data, dict):
-        return
-    conds = [data, data.get("sampling"), data.get("train"), *(data.get("tests") or [])]
-    for node in (n for n in conds if isinstance(n, dict)):
-        for k, canon in (("sim", canonical_sim), ("mode_kwargs", canonical_mode_kwargs)):
-            if isinstance(node.get(k), dict):
-                node[k] = canon(node[k])
-
-
-def config_hash(cfg: dict, legacy: bool = False) -> str:
-    """SHA-256 of a job's trainer config (a plain dict) without :data:`_HASH_IGNORED` and
-    :data:`_HASH_LOCATIONS`.  ``legacy=True``: the hash of records made before the locations
-    were left out (they hold the cache path of their sitting; :func:`config_hashes`)."""
-    c = json.loads(json.dumps(cfg))
-    _canonical_data(c.get("data"))
-    if not legacy:
-        for section, keys in _HASH_LOCATIONS.items():
-            for k in keys:
-                if isinstance(c.get(section), dict):
-                    c[section].pop(k, None)
-    for k in _HASH_IGNORED["<root>"]:
-        c.pop(k, None)
-    for section in ("trainer", "data"):
-        for k in _HASH_IGNORED[section]:
-            if isinstance(c.get(section), dict):
-                c[section].pop(k, None)
-    for section, inert in _HASH_INERT_DEFAULTS.items():  # added later: old hashes hold
-        for k, v in inert.items():
-            if k in c.get(section, {}) and c[section][k] == v:
-                c[section].pop(k)
-    from fcn_gnn.sample import content_digest
-
-    return content_digest(c)
-
-
-def config_hashes(cfg: dict) -> tuple:
-    """``(hash, legacy hash)`` of a config: a record holding either was made with it (the
-    legacy one only under the cache path of that record's sitting)."""
-    return config_hash(cfg), config_hash(cfg, legacy=True)
-
-
-def _hash_in(recorded, wanted) -> bool:
-    return recorded in ((wanted,) if isinstance(wanted, str) else tuple(wanted))
-
-
-def data_keys(conditions) -> dict:
-    """``{condition name: cache key of its data}`` (:func:`fcn_gnn.sample.sampling_key`): what a
-    finished job records, so that a job whose data would now be sampled differently (another
-    time-step rule, another protocol) is run again rather than skipped."""
-    return {c.name: c.data_key() for c in conditions}
-
-
-def job_done(rows_path: Path, model_dir: Path, test_names, cfg_hash=None,
-             keys: dict | None = None) -> bool:
-    """A finished job: rows file readable, covering ``test_names``, made with the config of
-    hash ``cfg_hash`` (if given; a str or the tuple of :func:`config_hashes`) from the data of
-    cache keys ``keys`` (if given: every listed condition recorded with that key), and a model
-    folder whose ``model.json`` and weights match the recorded checksums."""
-    try:
-        rec = json.loads(Path(rows_path).read_text())
-        if cfg_hash is not None and not _hash_in(rec.get("config_hash"), cfg_hash):
-            return False
-        if keys is not None:
-            have = rec.get("data_keys") or {}
-            if any(have.get(name) != k for name, k in keys.items()):
-                return False
-        if _old_rule(rec):
-            return False
-        doc_path = Path(model_dir) / "model.json"
-        if rec.get("model_json_sha256") != sha256_file(doc_path):
-            return False
-        doc = json.loads(doc_path.read_text())
-        if sha256_file(Path(model_dir) / doc["weights"]["file"]) != doc["weights"]["sha256"]:
-            return False
-    except (OSError, ValueError, KeyError, TypeError):
-        return False
-    return set(test_names) <= set(rec.get("tests", []))
-
-
-def _old_rule(rec: dict) -> bool:
-    """A rows file written under an older jammed rule whose classification may change: one
-    with a jammed test condition (rule 1 dropped every frame of a condition half of whose
-    starts jammed)."""
-    return int(rec.get("rule_version", 1)) < RULE_VERSION and any(
-        r.get("jammed") for r in rec.get("rows", []))
-
-
-def _model_complete(model_dir: Path) -> bool:
-    try:
-        doc = json.loads((Path(model_dir) / "model.json").read_text())
-        return sha256_file(Path(model_dir) / doc["weights"]["file"]) == doc["weights"]["sha256"]
-    except (OSError, ValueError, KeyError, TypeError):
-        return False
-
-
-# ---------------------------------------------------------------------------- one job
-def _row(train_p, test_p, inputs, model, m, n_particles, n_train, jammed, model_dir,
-         arrest=None):
-    """One summary row (fcn_gnn.report.SUMMARY_KEYS); ``arrest``: ``state``, ``n_arrested``,
-    ``n_resumed_episodes`` of the test condition (optional keys)."""
-    row = {"train": train_p, "test": test_p, "inputs": inputs, "model": model,
-           "accuracy": None if m is None else float(m["accuracy"]),
-           "accuracy_ci": None if m is None or m["accuracy_ci_low"] is None
-           else [float(m["accuracy_ci_low"]), float(m["accuracy_ci_high"])],
-           # the interval resamples independent starts (fcn_gnn.metrics), or graphs where the
-           # graphs do not name their start
-           "ci_over": None if m is None else m.get("ci_over", "graphs"),
-           "n_starts": None if m is None else m.get("n_starts"),
-           "mcc": None if m is None else float(m["mcc"]),
-           "prevalence": None if m is None else float(m["prevalence"]),
-           "n_graphs": 0 if m is None else int(m["n_graphs"]),
-           "n_particles": int(n_particles), "n_train_graphs": int(n_train),
-           "jammed": bool(jammed)}
-    if model == "deepgcn":
-        row["model_dir"] = model_dir
-    if arrest is not None:
-        row.update({k: arrest[k] for k in ("state", "n_arrested", "n_resumed_episodes")})
-    return row
-
-
-def _train_job(job: dict) -> dict:
-    """Train (or resume, or reload) one model and evaluate it; writes the rows file."""
-    import torch
-    from hydra.utils import instantiate
-    from omegaconf import OmegaConf
-
-    from fcn_gnn.baselines import make_baselines
-    from fcn_gnn.dataset import split_train_val
-    from fcn_gnn.evaluate import evaluate, rheology_by_start
-    from fcn_gnn.fit import fit, pick_device, predict_graphs, seed_everything
-    from fcn_gnn.schema import graph_kwargs, validate
-
-    _setup_logging(job["log_file"], console=False)
-    torch.set_num_threads(int(job["threads"]))
-    cfg = validate(OmegaConf.create(job["cfg"]))
-    tcfg = cfg.trainer
-    study, inputs = job["study"], job["inputs"]
-    train_c: Condition = job["train"]
-    tests: list = job["tests"]
-    key = f"{train_c.name}__{inputs}"
-    model_dir, run_dir, rows_path = Path(job["model_dir"]), Path(job["run_dir"]), Path(
-        job["rows_path"])
-    gkw = graph_kwargs(cfg)
-    load_kw = dict(gkw, noise_seed=int(cfg.data.noise_seed))
-    c0, w0 = time.process_time(), time.perf_counter()
-    train_paths = _paths(train_c, job["cache_dir"], True, cfg.data.on_corrupt)
-    graphs = _graphs(train_c, train_paths, load_kw)
-    if len(graphs) < 2:
-        t_jam, t_nj, t_n = _jammed(train_paths)
-        if t_n and t_nj == t_n:  # every start shear-jammed: a result to report, not an error
-            log.warning("%s/%s: all %d starts of training condition %s shear-jammed (%d "
-                        "frames): no model", study, key, t_n, train_c.name, len(graphs))
-            import shutil
-
-            # a model and rows of an earlier sampling of this condition are stale now
-            rows_path.unlink(missing_ok=True)
-            shutil.rmtree(model_dir, ignore_errors=True)
-            return {"untrainable": {"train": train_c.name, "inputs": inputs,
-                                    "jammed_starts": t_nj, "starts": t_n,
-                                    "frames": len(graphs)}}
-        raise StudyError(f"{study}: training condition {train_c.name} has {len(graphs)} frames "
-                         f"(its runs shear-jammed?): cannot train")
-    tr, va = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,
-                             cfg.data.split_by)
-    test_data = []
-    for c in tests:
-        paths = _paths(c, job["cache_dir"], True, cfg.data.on_corrupt)
-        jammed, n_j, n = _jammed(paths)
-        g = _graphs(c, paths, load_kw)
-        if not g and not jammed and not c.arrested:  # arrested: every start flowed, no frame
-            raise StudyError(f"{study}: test condition {c.name} has no frames in {paths[0].parent} "
-                             f"although {n - n_j} of its {n} starts flow")
-        arrest = {**arrest_counts(paths), "state": "arrested" if c.arrested else "flowing"}
-        test_data.append((c, g, jammed, n_j, n, arrest))
-    data_cpu, data_wall = time.process_time() - c0, time.perf_counter() - w0
-
-    device = pick_device(str(tcfg.device))
-    seed = int(cfg.seed)
-    c1, w1 = time.process_time(), time.perf_counter()
-    chash, legacy = config_hashes(job["cfg"])
-    # the stamp covers the trainer config and the training data's cache key: a change of
-    # either drops the checkpoints and the model (never resume or reuse across them)
-    train_key = data_keys([train_c])[train_c.name]
-    stamp_val = f"{chash} {train_key}"
-    stamp = run_dir / "config_hash"
-    try:  # a model from an earlier sitting (perhaps committed) records its training data
-        old_key = json.loads(rows_path.read_text()).get("data_keys", {}).get(train_c.name)
-    except (OSError, ValueError, AttributeError):
-        old_key = None
-    stale = stamp.is_file() and stamp.read_text().split() not in (
-        stamp_val.split(), [legacy, train_key])
-    if (stale or (old_key is not None and old_key != train_key)) and job.get("no_train"):
-        raise StudyError(f"{study}/{key}: --no-train, but the trainer config or the training "
-                         "data changed since the model was made: it would be trained afresh")
-    if stale or (old_key is not None and old_key != train_key):
-        import shutil
-
-        log.warning("%s/%s: the trainer config or the training data changed since the last "
-                    "sitting (%s -> %s): training afresh", study, key,
-                    stamp.read_text().strip() if stale else old_key, stamp_val)
-        shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
-        shutil.rmtree(model_dir, ignore_errors=True)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    stamp.write_text(stamp_val + "\n")
-    if job.get("no_train") and not _model_complete(model_dir):
-        raise StudyError(f"{study}/{key}: --no-train, but the model folder {model_dir} is not "
-                         "complete")
-    if _model_complete(model_dir):  # trained in an earlier sitting: evaluate only
-        from fcn_gnn.predict import FCNPredictor
-
-        model = FCNPredictor.load(model_dir).model.to(device)
-        fit_info = {"reloaded": True}
-        log.info("%s/%s: model folder complete, evaluating without retraining", study, key)
-    else:
-        seed_everything(seed, bool(tcfg.deterministic))
-        g0 = tr[0]
-        model = instantiate(cfg.model, node_dim=int(g0.x.shape[1]),
-                            edge_dim=int(g0.edge_attr.shape[1])).to(device)
-        if getattr(model, "standardize", False):
-            model.fit_scaler(tr)
-            model.to(device)
-        OmegaConf.set_struct(cfg, False)
-        cfg.trainer.resume = "auto"
-        fit_info = fit(model, tr, va, cfg.trainer, run_dir, seed, device,
-                       json.dumps(OmegaConf.to_container(cfg, resolve=True)))
-        fit_info = {k: v for k, v in fit_info.items() if k != "history"}
-        if fit_info["resumed_from_epoch"]:
-            log.info("%s/%s: resumed training at epoch %d", study, key,
-                     fit_info["resumed_from_epoch"])
-        from fcn_gnn.predict import save_model
-
-        val_acc = float(np.mean([np.mean(p == (g.y.numpy() > 0.5)) for p, g in zip(
-            predict_graphs(model, va, device), va, strict=True)]))
-        save_model(model_dir, model.cpu(), graph_kwargs=gkw, meta={
-            "study": study, "train_condition": train_c.name,
-            "train": train_c.params(STUDIES[study].param), "sim": train_c.sim,
-            "sampling": train_c.sampling, "inputs": inputs, "model_config": job["model_config"],
-            "n_train_graphs": len(tr),
-            "n_val_graphs": len(va), "val_accuracy": val_acc,
-            "best_epoch": fit_info["best_epoch"], "epochs_run": fit_info["epochs_run"]})
-        model.to(device)
-    train_cpu, train_wall = time.process_time() - c1, time.perf_counter() - w1
-
-    c2, w2 = time.process_time(), time.perf_counter()
-    baselines = make_baselines(list(cfg.baselines), tr)
-    # a flowing condition none of whose starts flows has no FCN rows (its arrested condition
-    # has them); an arrested condition scores its frames at arrest
-    scored = [(c.name, None, None, g) for c, g, jammed, _, _, _ in test_data
-              if g and (c.arrested or not jammed)]
-    ev = evaluate(model, scored, baselines, device, int(tcfg.eval_batch_size))
-    param = STUDIES[study].param
-    tp = train_c.params(param)
-    n_part = int(train_c.sim["n_particles"])
-    rows, rheo = [], {}
-    rel_model = _rel(model_dir)
-    for c, g, jammed, n_j, n, arrest in test_data:
-        scores = bool(g) and (c.arrested or not jammed)
-        for m in ["deepgcn", *cfg.baselines]:
-            met = ev["conditions"][c.name]["models"][m] if scores else None
-            # an arrested condition without frames: every start flowed (not jammed)
-            r = _row(tp, c.params(param), inputs, m, met, c.sim["n_particles"], len(tr),
-                     jammed if c.arrested else (jammed or not g), rel_model, arrest)
-            if met is None:
-                r["n_graphs"] = len(g)
-            rows.append(r)
-        rheo[c.name] = {"role": "test", "params": c.params(param), "jammed": bool(jammed),
-                        "jammed_starts": n_j, "starts": n, **rheology_by_start(g),
-                        **_arrest_entry(arrest)}
-    # a training condition trains on the frames of its flowing starts and those its arrested
-    # starts wrote before they arrested (or, arrested, on its frames at arrest)
-    t_jam, t_nj, t_n = _jammed(train_paths)
-    rheo[train_c.name] = {"role": "train", "params": tp, "jammed": bool(t_jam),
-                          "jammed_starts": t_nj, "starts": t_n,
-                          **rheology_by_start(graphs),
-                          **_arrest_entry({**arrest_counts(train_paths), "state": "arrested"
-                                           if train_c.arrested else "flowing"})}
-    eval_cpu, eval_wall = time.process_time() - c2, time.perf_counter() - w2
-    rec = {"study": study, "train": train_c.name, "inputs": inputs,
-           "model_config": job["model_config"],
-           "tests": [c.name for c in tests], "rows": rows, "rheology": rheo,
-           "n_particles": n_part, "fit": fit_info,
-           "cost": {"graphs": {"cpu_s": data_cpu, "wall_s": data_wall},
-                    "training": {"cpu_s": train_cpu, "wall_s": train_wall},
-                    "evaluation": {"cpu_s": eval_cpu, "wall_s": eval_wall},
-                    "threads": int(job["threads"])},
-           "model_json_sha256": sha256_file(model_dir / "model.json"), "config_hash": chash,
-           "data_keys": data_keys([train_c, *tests]), "rule_version": RULE_VERSION}
-    _atomic_json(rows_path, rec)  # written last: marks the job finished
-    log.info("%s/%s done: training %.0f CPU-s / %.0f s, evaluation %.0f CPU-s", study, key,
-             train_cpu, train_wall, eval_cpu)
-    return rec["cost"]
-
-
-def _arrest_entry(arrest: dict) -> dict:
-    """The arrest record of a condition in ``rheology.json``: state, counts, strains at
-    arrest (and their mean where known); an arrested condition has no viscosity (its frames'
-    instantaneous creep rates are noise about 0, of either sign): ``eta_r`` None."""
-    gam = [g for g in arrest["strain_at_arrest"] if g is not None]
-    none = {"eta_r": None, "eta_r_err": None} if arrest["state"] == "arrested" else {}
-    return {**none, "state": arrest["state"], "n_arrested": arrest["n_arrested"],
-            "n_resumed_episodes": arrest["n_resumed_episodes"],
-            "strain_at_arrest": arrest["strain_at_arrest"],
-            "strain_at_arrest_mean": float(np.mean(gam)) if gam else None}
-
-
 # ---------------------------------------------------------------------------- the study
-def _setup_logging(log_file, console=True):
-    root = logging.getLogger("fcn_gnn")
-    root.setLevel(logging.INFO)
-    if log_file is not None and not any(getattr(h, "_fcn_study", None) == str(log_file)
-                                        for h in root.handlers):
-        Path(log_file).parent.mkdir(parents=True, exist_ok=True)
-        fh = logging.FileHandler(log_file)
-        fh.setFormatter(logging.Formatter("%(asctime)s %(process)d %(name)s %(levelname)s "
-                                          "%(message)s"))
-        fh._fcn_study = str(log_file)
-        root.addHandler(fh)
-    if console and not any(getattr(h, "_fcn_console", False) for h in root.handlers):
-        sh = logging.StreamHandler(sys.stderr)
-        sh.setFormatter(logging.Formatter("%(asctime)s %(message)s", "%H:%M:%S"))
-        # quiet console: the runner's own lines and warnings (everything goes to study.log)
-        sh.addFilter(lambda r: r.name.startswith("fcn_gnn.study") or r.levelno >= logging.WARNING)
-        sh._fcn_console = True
-        root.addHandler(sh)
-
-
-#: the lock file of a results folder, relative to it (in ``runs/``, which git ignores)
-RESULTS_LOCK = Path("runs") / ".study.lock"
-
-
-def _nested_results(folder: Path) -> bool:
-    """A results folder of its own inside another (e.g. ``noise/variants/<v>/noise``)."""
-    return (Path(folder) / RESULTS_LOCK).exists()
-
-
-@contextlib.contextmanager
-def results_lock(out):
-    """Hold the exclusive lock of results folder ``out`` (``out/runs/.study.lock``,
-    :func:`fcn_env.fileio.folder_lock`) for a study run; another process holding it is a
-    :class:`StudyError` naming the folder and its PID (no waiting).  Under the lock the
-    temporary files of killed writers are removed from ``out`` (nested results folders
-    excepted): no other study process writes there while it is held."""
-    out = Path(out)
-    try:
-        with folder_lock(out / RESULTS_LOCK, what=f"results folder {out}"):
-            gone = remove_stale_tmps(out, recursive=True, prune=_nested_results)
-            if gone:
-                log.info("%s: removed %d temporary files of killed writers", out, len(gone))
-            yield out
-    except FolderLockedError as e:
-        raise StudyError(str(e)) from None
-
-
 def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
               threads: int = 1, sample_workers: int = 2, inputs=INPUT_SETS, groups=None,
               sample: bool = True, overrides=(), console: bool = True,
@@ -581,9 +160,10 @@ def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
     "skipped_jobs": [...], "ran_jobs": [...], "missing_data": [...]}`` (module docstring).
 
     The results folder ``results_dir/name`` is locked for the whole run
-    (:func:`results_lock`): a second process on it stops at once with a :class:`StudyError`.
-    ``train=False`` (``--no-train``): only evaluate models whose folders are complete (a job
-    without one is skipped and logged; one whose config or data changed is an error)."""
+    (:func:`fcn_gnn.runner.results_lock`): a second process on it stops at once with a
+    :class:`StudyError`.  ``train=False`` (``--no-train``): only evaluate models whose folders
+    are complete (a job without one is skipped and logged; one whose config or data changed
+    is an error)."""
     if name not in STUDIES:
         raise StudyError(f"study {name!r} is unknown: allowed {sorted(STUDIES)}")
     for opt, v in (("jobs", jobs), ("threads", threads), ("sample_workers", sample_workers)):
@@ -596,25 +176,70 @@ def run_study(name: str, results_dir="results", cache_dir=None, jobs: int = 2,
                           groups, sample, overrides, console, models, train)
 
 
+def _selected_groups(name: str, groups) -> list:
+    """The study's ``(fixed, trains, tests)`` groups, only those labelled in ``groups``."""
+    grouped = STUDIES[name].group_conditions()
+    labels = [_group_label(f) for f, _, _ in grouped]
+    if groups is None:
+        return grouped
+    bad = [g for g in groups if g not in labels]
+    if bad:
+        raise StudyError(f"groups {bad} are not groups of study {name!r}: allowed {labels}")
+    return [g for g, lab in zip(grouped, labels, strict=True) if lab in groups]
+
+
+def _sample(needed: list, cache_dir: Path, sample: bool, workers: int, on_corrupt: str):
+    """Sample the conditions ``needed`` into the cache; ``(cost, missing)``: sampling cost, and
+    without ``sample`` the names of the conditions not (fully) in the cache."""
+    if not sample:
+        missing = [c.name for c in needed if condition_paths(c, cache_dir, False) is None]
+        if missing:
+            log.warning("no sampling (--no-sample): conditions not (fully) in the cache are "
+                        "skipped: %s", missing)
+        return {"cpu_s": 0.0, "wall_s": 0.0, "runs": 0}, missing
+    t0 = time.perf_counter()
+    res = sample_conditions(needed, cache_dir, workers, log=log.info, on_corrupt=on_corrupt)
+    return {"cpu_s": float(sum(r[3] for r in res)), "wall_s": time.perf_counter() - t0,
+            "runs": len(res)}, []
+
+
+def _define_jobs(name, grouped, missing, cfgs, models, out, base: dict, train: bool):
+    """``(todo, skipped)``: the job dictionaries of every training condition x input set of
+    ``grouped`` not finished yet (:mod:`fcn_gnn.study_job`), and the keys of finished ones."""
+    todo, skipped = [], []
+    for _, trains, tests in grouped:
+        tests_ok = [c for c in tests if c.name not in missing]
+        for tc in trains:
+            if tc.name in missing or not tests_ok:
+                continue
+            for i, cfg in cfgs.items():
+                key = f"{tc.name}__{i}"
+                mdir, rpath = out / "models" / key, out / "rows" / f"{key}.json"
+                plain = OmegaConf.to_container(cfg, resolve=True)
+                if job_done(rpath, mdir, [c.name for c in tests_ok], config_hashes(plain),
+                            data_keys([tc, *tests_ok])):
+                    skipped.append(key)
+                    log.info("%s/%s finished in an earlier sitting: skipped", name, key)
+                    continue
+                if not train and not model_complete(mdir):
+                    log.warning("%s/%s: --no-train and no complete model folder: skipped",
+                                name, key)
+                    continue
+                todo.append({**base, "inputs": i, "train": tc, "tests": tests_ok,
+                             "cfg": plain, "model_dir": str(mdir),
+                             "run_dir": str(out / "runs" / key), "rows_path": str(rpath),
+                             "key": key, "no_train": not train, "model_config": models[i]})
+    return todo, skipped
+
+
 def _run_study(name, results_dir, cache_dir, jobs, threads, sample_workers, inputs, groups,
                sample, overrides, console, models, train=True) -> dict:
     """:func:`run_study` under the results folder's lock (arguments checked there)."""
-    study = STUDIES[name]
     cache_dir = Path(cache_dir or os.environ.get("FCN_CACHE", "data/cache"))
     out = Path(results_dir) / name
-    out.mkdir(parents=True, exist_ok=True)
-    log_file = out / "study.log"
-    (out / "runs").mkdir(exist_ok=True)  # checkpoints and histories: not for git
-    (out / "runs" / ".gitignore").write_text("*\n")
-    _setup_logging(log_file, console=console)
+    log_file = open_results(out, console)
     t_start, c_start = time.perf_counter(), time.process_time()
-    grouped = study.group_conditions()
-    labels = [_group_label(f) for f, _, _ in grouped]
-    if groups is not None:
-        bad = [g for g in groups if g not in labels]
-        if bad:
-            raise StudyError(f"groups {bad} are not groups of study {name!r}: allowed {labels}")
-        grouped = [g for g, lab in zip(grouped, labels, strict=True) if lab in groups]
+    grouped = _selected_groups(name, groups)
     inputs = list(inputs)
     for i in inputs:
         if i not in INPUT_SETS:
@@ -625,81 +250,24 @@ def _run_study(name, results_dir, cache_dir, jobs, threads, sample_workers, inpu
                                      *overrides], models[i]) for i in inputs}
     # data.on_corrupt (the same overrides for every input set): what sampling does with a
     # cached file that fails its checks
-    from fcn_gnn.dataset import check_on_corrupt
-
     on_corrupt = check_on_corrupt(cfgs[inputs[0]].data.on_corrupt) if inputs else "raise"
     log.info("study %s: %d groups, inputs %s (models %s), cache %s", name, len(grouped), inputs,
              {i: models[i] for i in inputs}, cache_dir)
-
-    # ---- sampling
     needed = {c.name: c for _, tr, te in grouped for c in [*tr, *te]}
-    samp = {"cpu_s": 0.0, "wall_s": 0.0, "runs": 0}
-    missing = []
-    if sample:
-        from fcn_gnn.studies import sample_conditions
-
-        t0 = time.perf_counter()
-        res = sample_conditions(list(needed.values()), cache_dir, sample_workers, log=log.info,
-                                on_corrupt=on_corrupt)
-        samp = {"cpu_s": float(sum(r[3] for r in res)), "wall_s": time.perf_counter() - t0,
-                "runs": len(res)}
-    else:
-        missing = [c.name for c in needed.values() if _paths(c, cache_dir, False) is None]
-        if missing:
-            log.warning("no sampling (--no-sample): conditions not (fully) in the cache are "
-                        "skipped: %s", missing)
-
-    # ---- jobs
-    from omegaconf import OmegaConf
-
-    todo, skipped = [], []
-    for _, trains, tests in grouped:
-        tests_ok = [c for c in tests if c.name not in missing]
-        for tc in trains:
-            if tc.name in missing or not tests_ok:
-                continue
-            for i in inputs:
-                key = f"{tc.name}__{i}"
-                mdir, rpath = out / "models" / key, out / "rows" / f"{key}.json"
-                plain = OmegaConf.to_container(cfgs[i], resolve=True)
-                if job_done(rpath, mdir, [c.name for c in tests_ok], config_hashes(plain),
-                            data_keys([tc, *tests_ok])):
-                    skipped.append(key)
-                    log.info("%s/%s finished in an earlier sitting: skipped", name, key)
-                    continue
-                if not train and not _model_complete(mdir):
-                    log.warning("%s/%s: --no-train and no complete model folder: skipped",
-                                name, key)
-                    continue
-                todo.append({"study": name, "inputs": i, "train": tc, "tests": tests_ok,
-                             "cfg": plain,
-                             "model_dir": str(mdir), "run_dir": str(out / "runs" / key),
-                             "rows_path": str(rpath), "cache_dir": str(cache_dir),
-                             "threads": threads, "log_file": str(log_file), "key": key,
-                             "no_train": not train,
-                             "model_config": models[i]})
+    samp, missing = _sample(list(needed.values()), cache_dir, sample, sample_workers,
+                            on_corrupt)
+    base = {"study": name, "cache_dir": str(cache_dir), "threads": threads,
+            "log_file": str(log_file)}
+    todo, skipped = _define_jobs(name, grouped, missing, cfgs, models, out, base, train)
     t0 = time.perf_counter()
     if todo:
         log.info("%d training jobs (%d at a time, %d torch threads each)", len(todo),
                  min(jobs, len(todo)), threads)
-        if jobs == 1 or len(todo) == 1:
-            results = [_train_job(j) for j in todo]
-        else:
-            import warnings
-
-            from joblib import Parallel, delayed
-
-            with warnings.catch_warnings():  # loky's note on workers it recycles: noise here
-                warnings.filterwarnings("ignore", message="A worker stopped while some jobs")
-                results = Parallel(n_jobs=min(jobs, len(todo)))(
-                    delayed(_train_job)(j) for j in todo)
-    else:
-        results = []
+    results = run_jobs(run_job, todo, jobs)
     jobs_wall = time.perf_counter() - t0
     # training conditions whose every start shear-jammed: no model, reported in cost.json
     untrainable = [r["untrainable"] for r in results if isinstance(r, dict) and "untrainable" in r]
-
-    # ---- report (every finished job of the study, this sitting's and earlier ones)
+    # report: every finished job of the study, this sitting's and earlier ones
     summary = write_outputs(name, out)
     sitting = {"finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                "wall_s": time.perf_counter() - t_start,
@@ -738,8 +306,6 @@ def _records(name: str, out: Path) -> list:
 
 def write_outputs(name: str, out: Path) -> list:
     """summary.{json,csv,md}, rheology.json and the figures from the finished jobs."""
-    from fcn_gnn import report
-
     study = STUDIES[name]
     recs = _records(name, out)
     rows = [r for rec in recs for r in rec["rows"]]
@@ -747,7 +313,7 @@ def write_outputs(name: str, out: Path) -> list:
     for rec in recs:
         rheo.update(rec["rheology"])
     report.write_summary(rows, out, study.param)
-    _atomic_json(out / "rheology.json", rheo)
+    atomic_json(out / "rheology.json", rheo)
     groups = [(_group_label(f), f) for f, _, _ in study.group_conditions()]
     if rows:
         report.study_figures(rows, rheo, out, study.param, groups)
@@ -755,71 +321,39 @@ def write_outputs(name: str, out: Path) -> list:
 
 
 def _write_cost(name: str, out: Path, sitting: dict, cache_dir: Path) -> dict:
-    from fcn_gnn.io import read_run
-    from fcn_gnn.sample import run_path
-
+    """``cost.json``: per phase the sums over finished jobs and sittings, and the simulation
+    CPU of every run file of the study in the cache."""
     path = out / "cost.json"
-    try:
-        old = json.loads(path.read_text())
-    except (OSError, ValueError):
-        old = {}
-    sittings = [*old.get("sittings", []), sitting]
+    sits = sittings(path, sitting)
     recs = _records(name, out)
     tot = {}
     for phase in ("graphs", "training", "evaluation"):
         tot[phase] = {k: float(sum(r["cost"][phase][k] for r in recs))
                       for k in ("cpu_s", "wall_s")}
-    tot["sampling"] = {k: float(sum(s["sampling"][k] for s in sittings))
+    tot["sampling"] = {k: float(sum(s["sampling"][k] for s in sits))
                        for k in ("cpu_s", "wall_s")}
     # simulation CPU of every run file of the study in the cache (whoever sampled it)
-    data_cpu, n_files = 0.0, 0
-    seen = set()
-    for c in STUDIES[name].conditions():
-        samp = dict(c.sampling)
-        mode, n_frames = samp.pop("mode"), samp.pop("n_frames")
-        for s in c.seeds:
-            p = run_path(cache_dir, c.sim_config(), mode, n_frames, s, **samp)
-            if p in seen or not p.is_file():
-                continue
-            seen.add(p)
-            try:
-                data_cpu += float(read_run(p, frames=False).attrs["meta"].get("cpu_time", 0.0))
-                n_files += 1
-            except Exception:  # noqa: BLE001 - an unreadable file is reported by sampling
-                pass
+    data_cpu, n_files = run_files_cpu(p for c in STUDIES[name].conditions()
+                                      for p in condition_run_paths(c, cache_dir))
     cost = {"study": name, **tot, "data_cpu_s": data_cpu, "data_files": n_files,
-            "jobs_finished": len(recs), "sittings": sittings,
+            "jobs_finished": len(recs), "sittings": sits,
             "note": "training/evaluation/graphs: sums over finished jobs (CPU of the job's "
                     "process, wall of the job); sampling: sums over sittings (CPU of the "
                     "sampler processes); data_cpu_s: simulation CPU recorded in the study's "
                     "run files"}
-    _atomic_json(path, cost)
+    atomic_json(path, cost)
     return cost
 
 
 # ---------------------------------------------------------------------------- parallel bench
 def _bench_fit(graphs, inputs_cfg: dict, threads: int, epochs: int) -> float:
-    import torch
-    from hydra.utils import instantiate
-    from omegaconf import OmegaConf
-
-    from fcn_gnn.dataset import split_train_val
-    from fcn_gnn.fit import fit, seed_everything
-    from fcn_gnn.schema import validate
-
     torch.set_num_threads(int(threads))
-    cfg = validate(OmegaConf.create(inputs_cfg))
+    cfg = schema.validate(OmegaConf.create(inputs_cfg))
     cfg.trainer.max_epochs, cfg.trainer.patience = int(epochs), 10**6
     cfg.trainer.checkpoint_every = int(epochs) + 1  # no checkpoint inside the timed run
-    tr, va = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,
-                             cfg.data.split_by)
-    seed_everything(0)
-    model = instantiate(cfg.model, node_dim=int(tr[0].x.shape[1]),
-                        edge_dim=int(tr[0].edge_attr.shape[1]))
-    if getattr(model, "standardize", False):
-        model.fit_scaler(tr)
-    import tempfile
-
+    cfg.seed = 0
+    tr, va = training_split(cfg, graphs)
+    model = build_model(cfg, tr, torch.device("cpu"))
     with tempfile.TemporaryDirectory() as d:
         t = time.perf_counter()
         fit(model, tr, va, cfg.trainer, Path(d), 0, torch.device("cpu"))
@@ -830,21 +364,15 @@ def bench_parallel(name: str, train_name: str, cache_dir, epochs: int = 5) -> di
     """Wall seconds to train the two input sets' models of one training condition for
     ``epochs`` epochs: two joblib jobs of one torch thread each against one after the other
     with two threads (the two ways ``run_study`` can use two cores)."""
-    from joblib import Parallel, delayed
-
-    from fcn_gnn.schema import graph_kwargs
-
     cond = next((c for c in STUDIES[name].conditions() if c.name == train_name), None)
     if cond is None:
         raise StudyError(f"{name}: no condition {train_name!r}")
-    paths = _paths(cond, cache_dir, False)
+    paths = condition_paths(cond, cache_dir, False)
     if paths is None:
         raise StudyError(f"{name}/{train_name}: data not in the cache {cache_dir}")
     cfgs = {i: compose_train_cfg(i, ["trainer.tensorboard=false", "trainer.progress=false"])
             for i in INPUT_SETS}
-    from omegaconf import OmegaConf
-
-    data = {i: _graphs(cond, paths, dict(graph_kwargs(c), noise_seed=0))
+    data = {i: condition_graphs(cond, paths, dict(graph_kwargs(c), noise_seed=0))
             for i, c in cfgs.items()}
     plain = {i: OmegaConf.to_container(c, resolve=True) for i, c in cfgs.items()}
     t = time.perf_counter()

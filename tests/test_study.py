@@ -16,6 +16,8 @@ import torch
 
 import fcn_gnn.fit as fit_mod
 import fcn_gnn.study as study_mod
+import fcn_gnn.study_job as job_mod
+from fcn_gnn.jobs import condition_graphs, condition_jammed, condition_paths
 from fcn_gnn.report import SUMMARY_KEYS
 from fcn_gnn.studies import STUDIES, check_disjoint
 from fcn_gnn.study import StudyError, run_study
@@ -90,7 +92,7 @@ def test_study_models_load_into_the_predictor_and_reproduce_the_rows(smoke, cach
     assert pred.meta["train_condition"] == "train_phi0.7" and pred.meta["inputs"] == "engineered"
     cond = next(c for c in STUDIES["smoke"].conditions() if c.name == "test_phi0.74")
     cfg = study_mod.compose_train_cfg("engineered", FAST)
-    graphs = study_mod._graphs(cond, study_mod._paths(cond, cache, False), graph_kwargs(cfg))
+    graphs = condition_graphs(cond, condition_paths(cond, cache, False), graph_kwargs(cfg))
     acc = np.mean([np.mean(pred.predict(g.pos.numpy(), g.radius.numpy(), g.box.numpy()[0],
                                         float(g.shift.item())) == (g.y.numpy() > 0.5))
                    for g in graphs])
@@ -203,7 +205,7 @@ def test_seed_overlap_guard_stops_before_anything_runs(tmp_path, monkeypatch):
 
 
 def test_jammed_test_condition_is_reported_not_dropped(tmp_path, cache, monkeypatch):
-    real = study_mod._jammed
+    real = condition_jammed
     # the cache key of test_phi0.74 (its runs' folder), as the sampler computes it
     from fcn_gnn.sample import run_path
 
@@ -211,7 +213,7 @@ def test_jammed_test_condition_is_reported_not_dropped(tmp_path, cache, monkeypa
     samp = dict(c.sampling)
     key = run_path(cache, c.sim_config(), samp.pop("mode"), samp.pop("n_frames"), 1000,
                    **samp).parent.name
-    monkeypatch.setattr(study_mod, "_jammed", lambda p: (True, 1, 1) if key in str(p[0])
+    monkeypatch.setattr(job_mod, "condition_jammed", lambda p: (True, 1, 1) if key in str(p[0])
                         else real(p))
     res = run_study("smoke", tmp_path, cache, jobs=1, inputs=["paper"], overrides=FAST,
                     console=False)
@@ -332,22 +334,22 @@ def test_strain_test_conditions_select_their_frames_from_shared_runs(tmp_path):
     b = Condition("demo", "test", "test_strain0.03", sim, samp, (1000,),
                   {"strain": 0.03, "window": 0.02})
     assert a.n_graphs == 2 and b.n_graphs == 6
-    pa = study_mod._paths(a, tmp_path, True)
-    assert study_mod._paths(b, tmp_path, False) == pa  # the same run file serves both
+    pa = condition_paths(a, tmp_path, True)
+    assert condition_paths(b, tmp_path, False) == pa  # the same run file serves both
     gkw = dict(node_features="radius", edge_features="paper", max_gap=0.5)
-    ga, gb = study_mod._graphs(a, pa, gkw), study_mod._graphs(b, pa, gkw)
+    ga, gb = condition_graphs(a, pa, gkw), condition_graphs(b, pa, gkw)
     assert len(ga) == a.n_graphs and len(gb) == b.n_graphs
     np.testing.assert_allclose([g.strain.item() for g in ga], [0.01, 0.01], atol=1e-9)
     np.testing.assert_allclose([g.strain.item() for g in gb], [0.03, 0.04, 0.05] * 2, atol=1e-9)
     assert len({int(g.packing_seed.item()) for g in gb}) == 2  # two independent starts
-    assert study_mod._jammed(pa) == (False, 0, 2)
+    assert condition_jammed(pa) == (False, 0, 2)
 
 
 def test_training_condition_whose_starts_all_jammed_is_reported(tmp_path, cache, monkeypatch):
     """A training condition whose every start shear-jammed before its first frame has no
     model: the runner reports it (result and cost.json) and finishes the other jobs."""
-    real_graphs, real_jammed = study_mod._graphs, study_mod._jammed
-    monkeypatch.setattr(study_mod, "_graphs", lambda c, p, kw: [] if c.name == "train_phi0.74"
+    real_graphs, real_jammed = condition_graphs, condition_jammed
+    monkeypatch.setattr(job_mod, "condition_graphs", lambda c, p, kw: [] if c.name == "train_phi0.74"
                         else real_graphs(c, p, kw))
 
     def jammed(paths):
@@ -361,7 +363,7 @@ def test_training_condition_whose_starts_all_jammed_is_reported(tmp_path, cache,
     samp = dict(c.sampling)
     mode, n = samp.pop("mode"), samp.pop("n_frames")
     jam_paths = [str(run_path(cache, c.sim_config(), mode, n, s, **samp)) for s in c.seeds]
-    monkeypatch.setattr(study_mod, "_jammed", jammed)
+    monkeypatch.setattr(job_mod, "condition_jammed", jammed)
     res = run_study("smoke", tmp_path, cache, jobs=1, inputs=["paper"], overrides=FAST,
                     console=False)
     assert res["untrainable"] == [{"train": "train_phi0.74", "inputs": "paper",

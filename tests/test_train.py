@@ -207,7 +207,7 @@ def test_constant_lr_keeps_committed_config_hashes(tmp_path, cache):
     """trainer.scheduler was added after the studies' models were committed: {} (constant rate)
     hashes as if the key did not exist, a schedule changes the hash; a schedule is given on the
     command line as a Hydra dict, and one without _target_ is refused."""
-    from fcn_gnn.study import config_hash
+    from fcn_gnn.jobs import config_hash
 
     base = {"trainer": {"max_epochs": 300, "optimizer": {"_target_": "torch.optim.Adam"}}}
     h0 = config_hash(base)
@@ -438,8 +438,8 @@ def test_half_turn_augment_doubles_the_training_split_only(tmp_path, cache):
     """data.half_turn_augment adds the half-turn of every training graph (same labels) and
     leaves validation and test graphs alone; the default keeps committed config hashes."""
     from fcn_gnn.datamodule import load_run_data
+    from fcn_gnn.jobs import config_hash
     from fcn_gnn.schema import validate
-    from fcn_gnn.study import config_hash
 
     base = load_run_data(validate(_tiny_quickstart(tmp_path, cache)))
     aug = load_run_data(validate(_tiny_quickstart(tmp_path, cache,
