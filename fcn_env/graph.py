@@ -8,7 +8,7 @@ Layout of a :class:`GraphObs` with ``m`` undirected pairs
 * ``edge_links`` (2m, 2) int64: rows ``0..m-1`` are the pairs ``(i, j)`` with ``i < j`` sorted
   lexicographically; rows ``m..2m-1`` are the same pairs reversed, ``(j, i)``, in the same
   order (so link ``k`` and link ``k + m`` are each other's reverse).  Column 0 is the
-  *source*, column 1 the *target*; ``to_pyg`` uses ``edge_index = edge_links.T`` (PyG's
+  *source*, column 1 the *target*; ``fcn_gnn.graphs.to_pyg`` uses ``edge_index = edge_links.T`` (PyG's
   source-to-target convention).
 * ``edges`` (2m, E) float32, features of link ``(src, dst)``:
 
@@ -35,41 +35,44 @@ coordinates, unwrapped trajectories): every public builder here wraps them into
 ``[0, Lx) x [0, Ly)`` under Lees-Edwards first (:func:`fcn_env.geometry.wrapped_positions`), so
 a graph is that of the wrapped configuration; NaN/inf positions or shift raise ValueError.
 
-Learning inputs (the trainer's dataset and the predictor build their graphs here too)
-------------------------------------------------------------------------------------
+Graph settings and observation noise
+------------------------------------
+* :class:`GraphSpec`: the one value of graph settings (node and edge feature sets, the cut-off
+  ``max_gap``, the positional noise ``noise``), checked once when it is made; the env builds
+  its observations with one, and :class:`fcn_gnn.graphs.InputSpec` (the learning inputs: the
+  extra edge columns, stored in model folders) holds one.
 * :func:`noisy_positions`: microscopy-like Gaussian noise on the positions (std ``sigma`` in
   units of the small radius a, per coordinate), wrapped back into the box; the graph is then
-  built from the noisy positions while labels stay those of the clean simulation.
-* :func:`edge_overlap`: ``a_src + a_dst - r`` of every link in float64 (positive = overlap).
-* :data:`EXTRA_EDGE_FEATURES`: columns appended after a feature set's own,
-  ``"overlap"`` = ``max(a_src + a_dst - r, 0) / overlap_scale`` (overlap in units of
-  ``overlap_scale``, 0 for a gap).
-* :func:`build_features`: :func:`build_graph` plus those extra columns, and the overlap.
-* :func:`to_pyg`: a :class:`GraphObs` as a ``torch_geometric.data.Data``.
+  built from the noisy positions while labels stay those of the clean simulation.  It stays
+  here because the env's ``obs_noise`` observation applies it; the trainer's dataset draws
+  its input noise with the same function.
+
+The learning inputs built on these graphs (the ``"overlap"`` edge column, ``to_pyg``) live in
+:mod:`fcn_gnn.graphs`.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
-from fcn_env.geometry import check_box_shift, check_disks, min_image_array, wrapped_positions
+from fcn_env.geometry import check_box_shift, check_disks, wrapped_positions
+from fcn_env.neighbors import check_cutoff, pairs_within
 
 __all__ = [
     "EDGE_FEATURES",
-    "EXTRA_EDGE_FEATURES",
     "NODE_FEATURES",
     "GraphObs",
-    "build_features",
+    "GraphSpec",
     "build_graph",
+    "check_noise",
     "edge_contact_states",
     "edge_labels",
-    "edge_overlap",
     "feature_names",
     "noisy_positions",
     "pairs_reference",
-    "to_pyg",
 ]
 
 #: edge feature sets and the names of their columns
@@ -83,9 +86,6 @@ NODE_FEATURES: dict[str, tuple[str, ...]] = {
     "radius": ("radius",),
     "radius+coordination": ("radius", "coordination"),
 }
-#: edge columns :func:`build_features` can append (computed from float64 positions):
-#: ``"overlap"`` = max(a_i + a_j - r_ij, 0) / overlap_scale (DESIGN §5: "the overlap scaled")
-EXTRA_EDGE_FEATURES: tuple[str, ...] = ("overlap",)
 
 
 class GraphObs(NamedTuple):
@@ -96,24 +96,83 @@ class GraphObs(NamedTuple):
     edge_links: np.ndarray  #: (2m, 2) int64, (source, target)
 
 
-def _check_option(name: str, value: str, table: dict) -> None:
-    if value not in table:
-        raise ValueError(f"{name}={value!r} is not supported; allowed: {sorted(table)}")
+def check_noise(sigma, label: str = "noise") -> float:
+    """``sigma`` (positional noise, units of a) as a float if it is a finite number >= 0, else
+    ValueError naming ``label`` and the value."""
+    try:
+        value = float(sigma)
+    except (TypeError, ValueError):
+        value = float("nan")
+    if not (np.isfinite(value) and value >= 0):
+        raise ValueError(f"{label}={sigma!r} is invalid: must be a finite number >= 0")
+    return value
+
+
+@dataclass(frozen=True)
+class GraphSpec:
+    """How a configuration becomes a graph: the one value of graph settings, checked once here.
+
+    Attributes:
+        node_features: a key of :data:`NODE_FEATURES`.
+        edge_features: a key of :data:`EDGE_FEATURES`.
+        max_gap: edges join pairs with reduced gap ``xi = 2h/(a_i + a_j) < max_gap`` (the
+            lubrication range; a finite number > 0, stored as a float).
+        noise: standard deviation of the Gaussian noise on the positions (units of a,
+            :func:`noisy_positions`) before the graph is built; 0 = clean positions.
+
+    ValueError names the setting, its value and what is allowed (``key=value is invalid:
+    ...``, so a caller may prefix where the value came from).
+    """
+
+    node_features: str = "radius"
+    edge_features: str = "paper"
+    max_gap: float = 0.5
+    noise: float = 0.0
+
+    def __post_init__(self):
+        for name, table in (("node_features", NODE_FEATURES), ("edge_features", EDGE_FEATURES)):
+            value = getattr(self, name)
+            if not isinstance(value, str) or value not in table:
+                raise ValueError(f"{name}={value!r} is invalid: allowed {sorted(table)}")
+        try:
+            gap = float(self.max_gap)
+        except (TypeError, ValueError):
+            gap = float("nan")
+        if not (np.isfinite(gap) and gap > 0):
+            raise ValueError(f"max_gap={self.max_gap!r} is invalid: must be a finite number > 0")
+        object.__setattr__(self, "max_gap", gap)
+        object.__setattr__(self, "noise", check_noise(self.noise))
+
+    def names(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """``(node column names, edge column names)`` of the graphs this spec builds."""
+        return NODE_FEATURES[self.node_features], EDGE_FEATURES[self.edge_features]
+
+    def build(self, positions, radii, box, shift) -> GraphObs:
+        """The graph of one configuration (:func:`build_graph` with these settings; the
+        positions as given: apply :meth:`observed` first for noisy inputs)."""
+        positions, radii, box, shift = _check_inputs(positions, radii, box, shift, self.max_gap)
+        pairs, dx, dy, r = pairs_within(positions, radii, box, shift, self.max_gap)
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        dx = np.asarray(dx, dtype=np.float64)
+        dy = np.asarray(dy, dtype=np.float64)
+        r = np.asarray(r, dtype=np.float64)
+        return _assemble(pairs, dx, dy, r, radii, self.node_features, self.edge_features)
+
+    def observed(self, positions, box, shift, rng) -> np.ndarray:
+        """The positions a graph of this spec is built from: :func:`noisy_positions` with
+        ``noise`` drawn from ``rng`` (a copy of ``positions``, no draw, when ``noise`` is 0)."""
+        return noisy_positions(positions, box, shift, self.noise, rng)
 
 
 def feature_names(node_features: str = "radius", edge_features: str = "paper"):
     """``(node column names, edge column names)`` of a feature choice."""
-    _check_option("node_features", node_features, NODE_FEATURES)
-    _check_option("edge_features", edge_features, EDGE_FEATURES)
-    return NODE_FEATURES[node_features], EDGE_FEATURES[edge_features]
+    return GraphSpec(node_features, edge_features).names()
 
 
 def _check_inputs(positions, radii, box, shift, max_gap):
     """Validated ``(positions, radii, box, shift)``: finite (N, 2) positions (not wrapped),
     radii > 0, a finite box and shift, ``max_gap`` > 0 and a box at least twice the cut-off
     (:func:`fcn_env.neighbors.check_cutoff`); ValueError naming the value otherwise."""
-    from fcn_env.neighbors import check_cutoff
-
     positions, radii, box = check_disks(positions, radii, box)
     lx, ly, shift = check_box_shift(box, shift)
     check_cutoff(radii, box, max_gap)
@@ -122,7 +181,8 @@ def _check_inputs(positions, radii, box, shift, max_gap):
 
 def build_graph(positions, radii, box, shift, max_gap: float = 0.5,
                 node_features: str = "radius", edge_features: str = "paper") -> GraphObs:
-    """Build the graph of one configuration (layout in the module docstring).
+    """Build the graph of one configuration (layout in the module docstring):
+    ``GraphSpec(node_features, edge_features, max_gap).build(...)``.
 
     Args:
         positions: (N, 2) particle centres in any periodic image (box-centred coordinates
@@ -135,17 +195,8 @@ def build_graph(positions, radii, box, shift, max_gap: float = 0.5,
         node_features: a key of :data:`NODE_FEATURES`.
         edge_features: a key of :data:`EDGE_FEATURES`.
     """
-    _check_option("node_features", node_features, NODE_FEATURES)
-    _check_option("edge_features", edge_features, EDGE_FEATURES)
-    positions, radii, box, shift = _check_inputs(positions, radii, box, shift, max_gap)
-    from fcn_env.neighbors import pairs_within
-
-    pairs, dx, dy, r = pairs_within(positions, radii, box, shift, float(max_gap))
-    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
-    dx = np.asarray(dx, dtype=np.float64)
-    dy = np.asarray(dy, dtype=np.float64)
-    r = np.asarray(r, dtype=np.float64)
-    return _assemble(pairs, dx, dy, r, radii, node_features, edge_features)
+    spec = GraphSpec(node_features=node_features, edge_features=edge_features, max_gap=max_gap)
+    return spec.build(positions, radii, box, shift)
 
 
 def _assemble(pairs, dx, dy, r, radii, node_features, edge_features) -> GraphObs:
@@ -187,9 +238,7 @@ def noisy_positions(positions, box, shift, sigma: float, rng) -> np.ndarray:
     :class:`numpy.random.Generator`), wrapped into ``[0, Lx) x [0, Ly)`` under Lees-Edwards (a
     point pushed above the box re-enters at ``y - Ly`` with ``x - shift``).  A new float64
     array; ``sigma = 0`` returns a copy without drawing."""
-    sigma = float(sigma)
-    if not (np.isfinite(sigma) and sigma >= 0):
-        raise ValueError(f"noise sigma={sigma!r} is invalid: must be a finite number >= 0")
+    sigma = check_noise(sigma, "noise sigma")
     pos = np.array(positions, dtype=np.float64, copy=True)
     if sigma == 0:
         return pos
@@ -199,49 +248,6 @@ def noisy_positions(positions, box, shift, sigma: float, rng) -> np.ndarray:
     shift = float(shift)
     pos = pos + rng.normal(0.0, sigma, size=pos.shape)
     return wrapped_positions(pos, (lx, ly), shift)
-
-
-def edge_overlap(positions, radii, edge_links, box, shift) -> np.ndarray:
-    """(2m,) float64 ``a_src + a_dst - r`` of every link (positive = overlap, negative = the
-    surface gap), with the Lees-Edwards minimum image of
-    :func:`fcn_env.geometry.min_image_array`; float64 throughout, so an overlap of 1e-4 a keeps
-    its digits.  Positions in any periodic image are wrapped into the box first."""
-    pos = wrapped_positions(positions, box, shift)
-    rad = np.asarray(radii, dtype=np.float64)
-    links = np.asarray(edge_links, dtype=np.int64).reshape(-1, 2)
-    d = min_image_array(pos[links[:, 0]] - pos[links[:, 1]], box, float(shift))
-    return rad[links[:, 0]] + rad[links[:, 1]] - np.hypot(d[:, 0], d[:, 1])
-
-
-def build_features(positions, radii, box, shift, max_gap: float = 0.5,
-                   node_features: str = "radius", edge_features: str = "paper",
-                   extra_edge_features=(), overlap_scale: float = 1e-3):
-    """The learning input of one configuration: ``(graph, overlap)``.
-
-    ``graph`` is :func:`build_graph`'s :class:`GraphObs` with the columns of
-    ``extra_edge_features`` (names from :data:`EXTRA_EDGE_FEATURES`, in the order given)
-    appended to ``edges`` (float32); ``overlap`` is :func:`edge_overlap` of its links (float64).
-    ``overlap_scale`` (units of a, > 0) is the unit of the ``"overlap"`` column.
-    """
-    extra_edge_features = tuple(extra_edge_features)
-    for name in extra_edge_features:
-        if name not in EXTRA_EDGE_FEATURES:
-            raise ValueError(f"extra_edge_features entry {name!r} is not supported; allowed: "
-                             f"{list(EXTRA_EDGE_FEATURES)}")
-    scale = float(overlap_scale)
-    if "overlap" in extra_edge_features and not (np.isfinite(scale) and scale > 0):
-        raise ValueError(f"overlap_scale={overlap_scale!r} is invalid: must be a finite "
-                         "number > 0 (units of a)")
-    positions = wrapped_positions(positions, box, shift)  # once, for the graph and overlaps
-    g = build_graph(positions, radii, box, shift, max_gap=max_gap, node_features=node_features,
-                    edge_features=edge_features)
-    overlap = edge_overlap(positions, radii, g.edge_links, box, shift)
-    extra = [np.maximum(overlap, 0.0) / scale for name in extra_edge_features
-             if name == "overlap"]
-    if extra:
-        edges = np.concatenate([g.edges, np.stack(extra, 1).astype(np.float32)], 1)
-        g = g._replace(edges=edges)
-    return g, overlap
 
 
 def pairs_reference(positions, radii, box, shift, max_gap):
@@ -326,25 +332,15 @@ def edge_labels(edge_links, contact_pairs, contact_states, missing: str = "raise
     return (states >= 2).astype(np.int8)
 
 
-def to_pyg(graph_obs: GraphObs, **extra):
-    """A ``torch_geometric.data.Data`` with ``x``, ``edge_index = edge_links.T``, ``edge_attr``.
+#: transitional: remove when fcn_gnn/dataset.py and tests/test_episodes.py (H4a) import these
+#: learning inputs from fcn_gnn.graphs, where they now live (read lazily, so importing
+#: fcn_env.graph never imports torch)
+_MOVED_TO_FCN_GNN = ("EXTRA_EDGE_FEATURES", "build_features", "edge_overlap", "to_pyg")
 
-    Extra keyword arguments become attributes; numpy arrays are converted to tensors
-    (e.g. ``y=node_labels``, ``edge_y=edge_labels``).
-    """
-    import torch
-    from torch_geometric.data import Data
 
-    def tensor(v):
-        if isinstance(v, np.ndarray):
-            return torch.from_numpy(np.ascontiguousarray(v))
-        return v
+def __getattr__(name):
+    if name in _MOVED_TO_FCN_GNN:  # transitional: see _MOVED_TO_FCN_GNN
+        import fcn_gnn.graphs
 
-    nodes, edges, links = graph_obs
-    data = Data(
-        x=torch.from_numpy(np.ascontiguousarray(nodes, dtype=np.float32)),
-        edge_index=torch.from_numpy(np.ascontiguousarray(np.asarray(links, dtype=np.int64).T)),
-        edge_attr=torch.from_numpy(np.ascontiguousarray(edges, dtype=np.float32)),
-        **{k: tensor(v) for k, v in extra.items()},
-    )
-    return data  # num_nodes is x's row count
+        return getattr(fcn_gnn.graphs, name)
+    raise AttributeError(f"module 'fcn_env.graph' has no attribute {name!r}")

@@ -10,8 +10,8 @@ from fcn_env.graph import (
     edge_contact_states,
     edge_labels,
     pairs_reference,
-    to_pyg,
 )
+from fcn_gnn.graphs import to_pyg
 
 
 def _random_config(n=40, phi=0.6, seed=0, shift_frac=0.37):
@@ -238,7 +238,7 @@ def test_pairs_within_positions_outside_the_box_match_brute_force(offset):
 
 @pytest.mark.parametrize("offset", [(0.5, 0.5), (-1.0, 1.0)])
 def test_build_graph_of_positions_outside_the_box_is_the_wrapped_graph(offset):
-    from fcn_env.graph import build_features
+    from fcn_gnn.graphs import build_features
 
     pos, radii, box, shift = _random_config(n=80, phi=0.72, seed=12, shift_frac=0.61)
     moved = pos + np.asarray(offset) * np.asarray(box)

@@ -32,8 +32,9 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from fcn_env.geometry import wrap_positions
-from fcn_env.graph import build_features, build_graph, pairs_reference
+from fcn_env.graph import build_graph, pairs_reference
 from fcn_env.neighbors import pairs_within
+from fcn_gnn.graphs import build_features
 
 settings.register_profile("graph-ci", max_examples=30, deadline=None, database=None,
                           suppress_health_check=[HealthCheck.too_slow])
