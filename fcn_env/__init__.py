@@ -5,8 +5,7 @@
 
 from fcn_env.config import ConfigError, SimConfig
 from fcn_env.simulator import Observation, SimState, SimulationError, Simulator
-
-__version__ = "0.1.0"
+from fcn_env.version import __version__
 
 __all__ = [
     "ConfigError",

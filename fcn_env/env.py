@@ -12,6 +12,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from fcn_env.checkpoint import physics_differences
 from fcn_env.config import ConfigError, SimConfig, as_real
 from fcn_env.graph import (
     EDGE_FEATURES,
@@ -28,12 +29,6 @@ __all__ = ["REWARDS", "ShearSuspensionEnv", "default_action_bounds"]
 _RAGGED_KEYS = ("edge_labels", "contact_state", "contact_pairs", "contact_states",
                 "normal_forces", "tangential_forces")
 _SIM_FIELDS = tuple(f.name for f in dataclasses.fields(SimConfig))
-#: SimConfig fields in which a checkpoint may differ from the env's config (reset option
-#: "checkpoint"): the packing seed (a checkpoint carries its own state) and knobs of cost only:
-#: the pair-list skin and the linear solver (its results agree to solver_rtol).  Every other
-#: field is physics (or the step rule, or the jamming criterion) and must match.
-CHECKPOINT_FREE_FIELDS = ("seed", "skin", "solver", "refactor_iters", "solver_rtol",
-                          "solver_backend")
 _RESET_OPTIONS = ("checkpoint", "adopt_config", "state", "stress", "packing_seed")
 
 
@@ -161,7 +156,7 @@ class ShearSuspensionEnv(gym.Env):
     ``{"checkpoint": path}`` (a :meth:`fcn_env.Simulator.save` file, resumed bit-identically
     with its own config).  A checkpoint whose physics differs from the env's config is refused,
     naming each differing field: every SimConfig field counts except
-    :data:`CHECKPOINT_FREE_FIELDS` (``seed``, which only picks the initial packing, and the
+    :data:`fcn_env.checkpoint.CHECKPOINT_FREE_FIELDS` (``seed``, which only picks the initial packing, and the
     cost-only knobs ``skin``, ``solver``, ``refactor_iters``, ``solver_rtol``).
     ``{"checkpoint": path, "adopt_config": True}`` takes the checkpoint's config instead and
     rebuilds the action space (the constructor's bounds, else :func:`default_action_bounds` of
@@ -500,7 +495,7 @@ class ShearSuspensionEnv(gym.Env):
 
     def _load_checkpoint(self, path, adopt):
         """:meth:`fcn_env.Simulator.load` of ``path``; unless ``adopt``, ValueError naming every
-        SimConfig field (outside :data:`CHECKPOINT_FREE_FIELDS`) in which the checkpoint's
+        SimConfig field (outside :data:`fcn_env.checkpoint.CHECKPOINT_FREE_FIELDS`) in which the checkpoint's
         config differs from the env's."""
         from fcn_env.simulator import Simulator
 
@@ -509,9 +504,7 @@ class ShearSuspensionEnv(gym.Env):
         sim = Simulator.load(path)
         if adopt:
             return sim
-        mine, theirs = self.config.to_dict(), sim.config.to_dict()
-        differ = [f"{k}={theirs[k]!r} in the checkpoint vs {mine[k]!r} in the env"
-                  for k in _SIM_FIELDS if k not in CHECKPOINT_FREE_FIELDS and mine[k] != theirs[k]]
+        differ = physics_differences(self.config, sim.config)
         if differ:
             raise ValueError(
                 f"reset option checkpoint={path!r} holds a simulation of another physics than "

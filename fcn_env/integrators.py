@@ -13,13 +13,13 @@ docs/benchmarks.md ("Predictor–corrector").
 
 from __future__ import annotations
 
-import math
 import time as _time
 
 from fcn_env import contacts
 from fcn_env.geometry import wrap_positions
+from fcn_env.timestep import limit_to_goal
 
-__all__ = ["euler", "predictor_corrector", "INTEGRATORS", "move", "next_spring_h"]
+__all__ = ["euler", "predictor_corrector", "INTEGRATORS", "move"]
 
 _cpu = _time.thread_time
 
@@ -33,32 +33,7 @@ def move(pos, ang, U, rate, y_affine, dt):
 
 
 def _limit_dt(sim, dt, gd, dt_limit, strain_goal):
-    if dt_limit is not None:
-        dt = min(dt, dt_limit)
-    if strain_goal is not None and gd > 0:
-        dt = min(dt, max(strain_goal - sim.strain, 0.0) / gd)
-    return dt
-
-
-#: implicit springs: the step h that the solve assumes moves on a ladder of this ratio, one rung
-#: up when the free step (disp_max and stability caps) allows h * ratio, down to the rung just
-#: above it when it falls below h / ratio; between, h stays fixed, so the matrix R + h K keeps
-#: its factor (a changing h forces a refactorisation almost every step: measured 379 factors in
-#: 643 steps against 35 in 3772 for explicit springs at phi = 0.80)
-SPRING_H_RATIO = 2.0 ** 0.25
-
-
-def next_spring_h(h, dt_free, h_min):
-    """The step the next implicit solve assumes, from this one's ``h`` and the free step
-    ``dt_free`` that the velocities allow (rung spacing :data:`SPRING_H_RATIO`, rungs at
-    ``h_min * ratio**k``)."""
-    q = SPRING_H_RATIO
-    if dt_free >= h * q:
-        return h * q
-    if dt_free < h / q:
-        k = math.ceil(math.log(max(dt_free, 1e-300) / h_min) / math.log(q) - 1e-9)
-        return h_min * q ** k
-    return h
+    return limit_to_goal(dt, gd, sim.strain, dt_limit, strain_goal)
 
 
 def euler(sim, dt_limit=None, strain_goal=None):
@@ -71,18 +46,18 @@ def euler(sim, dt_limit=None, strain_goal=None):
     t0 = _cpu()
     sim._X0[0] = ev.U_H
     sim._X0[1] = ev.U_C
-    dt_free = sim._timestep(ev, ev.vslip)
-    if sim._implicit:  # never step further than the solve assumed
-        if sim._spring_h < dt_free:
+    policy = sim.policy
+    b = pl.buf
+    dt_free, sim._limit = policy.free_step(ev, b.cstate, b.rcap, pl.psi)
+    if policy.implicit:  # never step further than the solve assumed
+        dt_free, sim._spring_h, binds = policy.ladder(dt_free, sim._spring_h)
+        if binds:
             sim._limit = "spring_h"
-        dt_free, sim._spring_h = min(dt_free, sim._spring_h), next_spring_h(
-            sim._spring_h, dt_free, sim._spring_h_min)
     dt = _limit_dt(sim, dt_free, ev.shear_rate, dt_limit, strain_goal)
     if dt < dt_free:
         sim._limit = "goal"
-    b = pl.buf
-    contacts.advance_springs(b.cstate, pl.xi, pl.psi, b.slip, b.roll, dt, sim.use_slide,
-                             sim.use_roll)
+    contacts.advance_springs(b.cstate, pl.xi, pl.psi, b.slip, b.roll, dt, policy.use_slide,
+                             policy.use_roll)
     move(sim.pos, sim.angles, ev.U, ev.shear_rate, sim.pos[:, 1].copy(), dt)
     pl.add_displacement(ev.U, dt)
     sim.strain += ev.shear_rate * dt
@@ -105,7 +80,8 @@ def predictor_corrector(sim, dt_limit=None, strain_goal=None):
     sim._X0[0] = ev0.U_H
     sim._X0[1] = ev0.U_C
     # the corrected shear rate is not known yet: the goal is met to O(dt^2) only
-    dt = _limit_dt(sim, sim._timestep(ev0, ev0.vslip), ev0.shear_rate, dt_limit, strain_goal)
+    dt_free, sim._limit = sim.policy.free_step(ev0, b.cstate, b.rcap, pl.psi)
+    dt = _limit_dt(sim, dt_free, ev0.shear_rate, dt_limit, strain_goal)
     fr0 = b.cstate >= 2
     slip0 = b.slip.copy()
     roll0 = b.roll.copy()

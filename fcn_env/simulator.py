@@ -21,18 +21,16 @@ Units are those of :mod:`fcn_env.config`; stresses leave the simulator in sigma0
 from __future__ import annotations
 
 import json
-import os
 import time as _time
 from dataclasses import dataclass, field
 
-import h5py
 import numpy as np
 
-from fcn_env import hydro, observables
+from fcn_env import checkpoint, hydro, observables
 from fcn_env.arrest import ArrestMonitor
+from fcn_env.checkpoint import check_array
 from fcn_env.config import ConfigError, SimConfig, given_box
 from fcn_env.evaluation import EvaluationError, ForceModel, evaluate
-from fcn_env.fileio import array_checksum, atomic_write
 from fcn_env.geometry import (
     bidisperse_radii,
     box_for,
@@ -45,33 +43,13 @@ from fcn_env.neighbors import find_pairs, pair_separations
 from fcn_env.packing import random_packing
 from fcn_env.pairlist import PairList
 from fcn_env.solver import ResistanceSolver
+from fcn_env.state import SimState, SimulationError
+from fcn_env.timestep import StepPolicy
 
 SIX_PI = observables.SIX_PI
 #: phase timers (``Simulator.timings``) count CPU time of this thread, so a busy machine does not
 #: inflate them; ``advance()`` reports wall time separately
 _cpu = _time.thread_time
-#: 2: windowed jamming state; 3: contact_law in config; 4: one group per stateful piece
-#: (simulator, pairlist, solver: their state_dict()) and a SHA-256 checksum of the whole state
-CHECKPOINT_FORMAT = 4
-
-
-class SimulationError(RuntimeError):
-    """The simulation cannot continue (blow-up, absurd overlap); the message says why."""
-
-
-@dataclass
-class SimState:
-    """Snapshot of the configuration (copies; editing them does not change the simulator)."""
-
-    positions: np.ndarray
-    angles: np.ndarray
-    radii: np.ndarray
-    box: tuple
-    strain: float
-    time: float
-    shift: float
-
-
 @dataclass
 class Observation:
     """Contacts, stresses and labels of the current configuration (see docs/architecture.md)."""
@@ -139,7 +117,7 @@ class Simulator:
         self.strain = 0.0
         self.time = 0.0
         self.volume = self.Lx * self.Ly  # monolayer = slab of thickness a = 1
-        self.target_stress = float(config.stress)
+        self._target_stress = float(config.stress)
         self.shear_rate = float(config.shear_rate) if config.control == "rate" else 0.0
         self.external_force = np.zeros((self.n, 3))
         self.kn = config.kn_value
@@ -178,43 +156,17 @@ class Simulator:
         self._integrate = INTEGRATORS[config.integrator]
         self._rebuild_list()
         self.last_eta_r = float("nan")
-        # Explicit springs: when the flow is slow, disp_max alone would let dt grow past the
-        # stability limit of a contact's normal mode (SimConfig.normal_mode_step: half the
-        # relaxation time of the least damped pair, for the extreme radii of this system)
-        self._dt_stable = config.normal_mode_step(float(self.radii.min()), float(self.radii.max()))
-        # implicit springs (tangential, rolling or both): the solve assumes a step _spring_h
-        self._implicit = self.model.implicit_slide or self.model.implicit_roll
-        self._dt_spring = self._spring_time_cap()
-        # with implicit tangential springs the cap guards the explicit rolling springs only
-        self._rolling_cap_only = (self.model.implicit_slide and self.use_roll
-                                  and not self.model.implicit_roll
-                                  and np.isfinite(self._dt_spring))
+        #: the step rule (fcn_env.timestep): disp_max, the stability caps, the spring ladder
+        self.policy = StepPolicy.from_config(config, self.radii, self.model, self.target_stress)
         # implicit springs: the step length h the next solve assumes (a step never exceeds it;
-        # it follows the steps taken, growing by at most SPRING_H_GROWTH per step)
-        self._spring_h = self._spring_h_min = self._initial_spring_h()
+        # it follows the steps taken on the ladder of fcn_env.timestep.next_spring_h)
+        self._spring_h = self.policy.spring_h_min
 
-    def _spring_taus(self):
-        """Shortest relaxation times ``(tau_t, tau_r)`` of a sticking tangential and a rolling
-        spring of this system's radii (:meth:`SimConfig.spring_relaxation_times`)."""
-        return self.config.spring_relaxation_times(float(self.radii.min()),
-                                                   float(self.radii.max()))
-
-    def _initial_spring_h(self):
-        """The step the first implicit solve assumes, and the base rung of the ladder of
-        assumed steps (fcn_env.integrators.next_spring_h): the shortest relaxation time of an
-        implicit spring (tau_t, tau_r), within the normal-mode limit; 0 for explicit springs."""
-        if not self._implicit:
-            return 0.0
-        tau_t, tau_r = self._spring_taus()
-        tau = min(tau_t if self.model.implicit_slide else np.inf,
-                  tau_r if self.model.implicit_roll else np.inf)
-        return min(tau, self._dt_stable)
-
-    def _spring_time_cap(self):
-        """The step cap of the explicit springs of this system's radii
-        (:meth:`SimConfig.spring_step_cap`; inf when the cap is off or no explicit spring
-        exists)."""
-        return self.config.spring_step_cap(float(self.radii.min()), float(self.radii.max()))
+    def use_policy(self, policy: StepPolicy) -> None:
+        """Step with another :class:`~fcn_env.timestep.StepPolicy` from now on (benchmark
+        probes: e.g. ``dataclasses.replace(sim.policy, slip_limit=False)``); its floor follows
+        :attr:`target_stress`."""
+        self.policy = policy.at_stress(self.target_stress)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -262,6 +214,16 @@ class Simulator:
 
     def _shift_at(self, strain):
         return lees_edwards_shift(strain, self.Lx, self.Ly)
+
+    @property
+    def target_stress(self) -> float:
+        """The imposed shear stress sigma/sigma0 (stress control); writable (the env's action)."""
+        return self._target_stress
+
+    @target_stress.setter
+    def target_stress(self, value) -> None:
+        self._target_stress = float(value)
+        self.policy = self.policy.at_stress(self._target_stress)
 
     @property
     def jammed(self) -> bool:
@@ -327,41 +289,6 @@ class Simulator:
                 f"(shear rate {gd!r}, kn={self.kn:g}, stress={self.target_stress:g}, "
                 f"phi={cfg.phi}, disp_max={cfg.disp_max}). Stiffer springs (kn) or a smaller "
                 f"disp_max usually cure this; phi near jamming may simply not flow.")
-
-    def _timestep(self, ev, vslip):
-        cfg = self.config
-        U = ev.U
-        ux = U[0::3]
-        uy = U[1::3]
-        vmax = np.sqrt((ux * ux + uy * uy).max())
-        rate = abs(ev.shear_rate)
-        scale = max(vmax, vslip, rate)
-        floor = cfg.jam_rate * (self.target_stress if cfg.control == "stress"
-                                else max(cfg.shear_rate, 1.0))
-        cap = self._dt_spring
-        if self._rolling_cap_only and not self._rolling_spring_sticks():
-            cap = np.inf  # every rolling spring at its cap: a constant torque, no stiff mode
-        dt = min(cfg.disp_max / max(scale, floor), self._dt_stable, cap)
-        # which limit binds (diagnostics: Simulator.step_limits)
-        if dt == cap:
-            self._limit = "spring_cap"
-        elif dt == self._dt_stable:
-            self._limit = "normal_mode"
-        elif scale == vslip and vslip > max(vmax, floor):
-            self._limit = "disp_max_slip"
-        else:
-            self._limit = "disp_max"
-        return dt
-
-    def _rolling_spring_sticks(self) -> bool:
-        """Whether some frictional contact's rolling spring is stretched and below its Coulomb
-        cap: a stiff mode that explicit rolling springs must resolve.  A spring at its cap
-        exerts a constant torque, and a new one (zero stretch) is judged after its first step,
-        so an inert mu_r (every stretched spring at its cap) leaves the step alone."""
-        b = self.pairlist.buf
-        psi = self.pairlist.psi
-        stretched = (psi[:, 0] != 0.0) | (psi[:, 1] != 0.0)
-        return bool(np.any((b.cstate >= 2) & (b.rcap == 0) & stretched))
 
     # ------------------------------------------------------------------ stepping
     def step(self, dt_limit=None, strain_goal=None):
@@ -569,7 +496,7 @@ class Simulator:
                                  ("simulator.angles", (n,), st["angles"]),
                                  ("simulator.external_force", (n, 3), st["external_force"]),
                                  ("simulator.warm_start", (2, 3 * n), st["warm_start"])):
-            _check_array(name, arr, shape)
+            check_array(name, arr, shape)
         self.pos[:] = st["positions"]
         self.angles[:] = st["angles"]
         for name, attr in (("strain", "strain"), ("time", "time"),
@@ -588,30 +515,16 @@ class Simulator:
         # the step the next implicit solve assumes; a state saved with explicit springs (or
         # before implicit springs existed) starts from the initial value
         h = float(st.get("spring_h", 0.0))
-        self._spring_h = h if (self._implicit and h > 0.0) else self._initial_spring_h()
+        self._spring_h = h if (self.policy.implicit and h > 0.0) else self.policy.spring_h_min
         try:
             self.solver.load_state_dict(so)
         except ValueError as e:
             raise SimulationError(f"solver: {e}") from e
 
     def save(self, path):
-        """Write an HDF5 checkpoint atomically: one group per piece of :meth:`state_dict`
-        (arrays as datasets, scalars as attributes) and a SHA-256 checksum of all of it."""
-        state = self.state_dict()
-        from fcn_env import __version__
-
-        with atomic_write(path) as tmp, h5py.File(tmp, "w") as f:
-            f.attrs["format"] = CHECKPOINT_FORMAT
-            f.attrs["version"] = __version__
-            for piece, items in state.items():
-                g = f.create_group(piece)
-                for name, v in items.items():
-                    if isinstance(v, np.ndarray):
-                        g.create_dataset(name, data=v)
-                    else:
-                        g.attrs[name] = v
-            f.attrs["checksum"] = _state_checksum(state)
-            f.attrs["complete"] = True
+        """Write an HDF5 checkpoint atomically (:func:`fcn_env.checkpoint.save`): one group per
+        piece of :meth:`state_dict` and a SHA-256 checksum of all of it."""
+        checkpoint.save(path, self.state_dict())
 
     @classmethod
     def load(cls, path) -> Simulator:
@@ -620,110 +533,16 @@ class Simulator:
         Any problem (not HDF5, incomplete, another format, a missing dataset, a checksum
         mismatch, inconsistent arrays) raises :class:`SimulationError` naming the file.
         """
-        path = os.fspath(path)
-        try:
-            f = h5py.File(path, "r")
-        except OSError as e:
-            raise SimulationError(f"cannot open checkpoint {path!r}: {e}") from e
-        try:
-            with f:
-                state = _read_checkpoint(f, path)
-            cfg = SimConfig.from_dict(json.loads(state["simulator"]["config"]))
-            st = state["simulator"]
-            radii = np.asarray(st["radii"])
-            box = np.asarray(st["box"])
-            _check_array("simulator.radii", radii, (cfg.n_particles,))
-            _check_array("simulator.box", box, (2,))
-            _check_array("simulator.positions", st["positions"], (cfg.n_particles, 2))
-            _check_array("simulator.angles", st["angles"], (cfg.n_particles,))
-            sim = cls(cfg, _arrays=(st["positions"], radii, (box[0], box[1]), st["angles"]))
-            sim.load_state_dict(state)
-        except SimulationError as e:
-            if path in str(e):
-                raise
-            raise SimulationError(f"checkpoint {path!r}: {e}") from e
-        except Exception as e:
-            raise SimulationError(f"checkpoint {path!r} is corrupt or unreadable "
-                                  f"({type(e).__name__}: {e})") from e
+        return checkpoint.load(path, cls._from_checkpoint)
+
+    @classmethod
+    def _from_checkpoint(cls, cfg, state) -> Simulator:
+        st = state["simulator"]
+        box = np.asarray(st["box"])
+        sim = cls(cfg, _arrays=(st["positions"], np.asarray(st["radii"]), (box[0], box[1]),
+                                st["angles"]))
+        sim.load_state_dict(state)
         return sim
-
-
-#: what each checkpoint piece must hold (datasets and attributes alike)
-_CHECKPOINT_NAMES = {
-    "simulator": ("config", "positions", "angles", "radii", "box", "strain", "time",
-                  "target_stress", "shear_rate", "steps", "jammed", "jam_t0", "jam_g0",
-                  "last_eta_r", "external_force", "warm_start"),
-    "pairlist": ("pairs", "xi", "psi", "displacement", "strain_at_build"),
-    "solver": ("factor_data", "refactor_next"),
-}
-#: names added to a piece after its format was fixed: read when present (an older checkpoint
-#: lacks them and its checksum covers the rest; load_state_dict supplies the default)
-_OPTIONAL_CHECKPOINT_NAMES = {"simulator": ("spring_h", "arrest_state", "arrest_strain",
-                                             "arrest_time", "arrest_windows", "arrest_episodes"),
-                              "solver": ("backoff", "direct_left")}
-
-
-def stored_state(f) -> tuple[dict, list]:
-    """The state_dict held by an open checkpoint file ``f`` and the names it lacks."""
-    state = {}
-    missing = []
-    for piece, names in _CHECKPOINT_NAMES.items():
-        g = f.get(piece)
-        items = {}
-        for name in (*names, *_OPTIONAL_CHECKPOINT_NAMES.get(piece, ())):
-            if g is not None and name in g:
-                items[name] = g[name][...]
-            elif g is not None and name in g.attrs:
-                items[name] = _plain(g.attrs[name])
-            elif name not in _OPTIONAL_CHECKPOINT_NAMES.get(piece, ()):
-                missing.append(f"{piece}/{name}")
-        state[piece] = items
-    return state, missing
-
-
-def _plain(v):
-    """HDF5 attribute values as the Python scalars state_dict() holds."""
-    if isinstance(v, bytes):
-        return v.decode()
-    if isinstance(v, np.bool_):
-        return bool(v)
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, np.floating):
-        return float(v)
-    return v
-
-
-def _state_checksum(state):
-    return array_checksum((f"{piece}/{k}", v) for piece, items in state.items()
-                          for k, v in items.items())
-
-
-def _read_checkpoint(f, path):
-    if not f.attrs.get("complete", False) or "format" not in f.attrs:
-        raise SimulationError(f"{path!r} is not a complete fcn_env checkpoint")
-    if int(f.attrs["format"]) != CHECKPOINT_FORMAT:
-        raise SimulationError(f"{path!r}: checkpoint format {f.attrs['format']} "
-                              f"(this version reads {CHECKPOINT_FORMAT})")
-    state, missing = stored_state(f)
-    if missing:
-        raise SimulationError(f"checkpoint {path!r} lacks {missing}")
-    stored = _plain(f.attrs.get("checksum", ""))
-    if stored != _state_checksum(state):
-        raise SimulationError(f"checkpoint {path!r}: checksum mismatch (the file is damaged)")
-    return state
-
-
-def _check_array(name, arr, shape, kind="f"):
-    """Raise SimulationError unless ``arr`` is a finite numeric array of ``shape`` (None = any)."""
-    a = np.asarray(arr)
-    if a.ndim != len(shape) or any(s is not None and s != t for s, t in zip(shape, a.shape, strict=True)):
-        raise SimulationError(f"{name} has shape {a.shape}, expected "
-                              f"{tuple('m' if s is None else s for s in shape)}")
-    if kind == "i" and a.dtype.kind not in "iu":
-        raise SimulationError(f"{name} has dtype {a.dtype}, expected integers")
-    if kind == "f" and (a.dtype.kind not in "fiu" or not np.all(np.isfinite(a))):
-        raise SimulationError(f"{name} must hold finite numbers")
 
 
 def _check_overlaps(pos, radii, box, shift, limit):

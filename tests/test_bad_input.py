@@ -152,12 +152,12 @@ def test_checkpoint_garbage_anywhere_is_refused_or_harmless(checkpoint, tmp_path
 
 def _rewrite(p, group, name, value):
     """Replace one dataset and make the checksum match, as a buggy writer would."""
-    from fcn_env.simulator import _state_checksum, stored_state
+    from fcn_env.checkpoint import state_checksum, stored_state
 
     with h5py.File(p, "r+") as f:
         del f[group][name]
         f[group].create_dataset(name, data=value)
-        f.attrs["checksum"] = _state_checksum(stored_state(f)[0])
+        f.attrs["checksum"] = state_checksum(stored_state(f)[0])
 
 
 @pytest.mark.parametrize("bad", [[0, 40], [-1, 3], [5, 5], [7, 2]])

@@ -7,6 +7,7 @@ particles need; Simulator.advance raises SimulationError when its steps stop mov
 closed when a step raises, and does not change the result.
 """
 
+import dataclasses
 import io
 import re
 
@@ -114,7 +115,7 @@ def test_advance_stops_when_dt_is_zero(monkeypatch):
     neither strain nor time; advance raises after STALL_STEPS such steps instead of looping with
     a growing rheology list."""
     sim = Simulator(SimConfig(**SMALL))
-    sim._dt_stable = 0.0
+    sim.use_policy(dataclasses.replace(sim.policy, dt_stable=0.0))
     calls = _guard_steps(monkeypatch, sim, 3 * STALL_STEPS)
     with pytest.raises(SimulationError, match=rf"advance\(strain=0\.001\) stopped making progress"
                                               rf".*last {STALL_STEPS} steps left the strain at "
@@ -122,7 +123,7 @@ def test_advance_stops_when_dt_is_zero(monkeypatch):
         sim.advance(strain=1e-3)
     assert len(calls) == STALL_STEPS
     sim2 = Simulator(SimConfig(**SMALL))
-    sim2._dt_stable = 0.0
+    sim2.use_policy(dataclasses.replace(sim2.policy, dt_stable=0.0))
     _guard_steps(monkeypatch, sim2, 3 * STALL_STEPS)
     with pytest.raises(SimulationError, match=r"advance\(time=0\.5\) stopped .* the time at 0 \(dt = 0"):
         sim2.advance(time=0.5)

@@ -110,7 +110,7 @@ def test_solve_against_dense_exact_linearisation(law, tol):
                     rolling_springs="implicit", contact_law=law)
     sim = Simulator(cfg)
     sim.advance(strain=0.05)
-    h = 3.0 * sim._spring_taus()[1]
+    h = 3.0 * sim.policy.spring_taus[1]
     pl = sim.pairlist
     ev = sim._evaluate_at(sim.pos, sim.strain, pl.xi.copy(), pl.psi.copy(), _direct(sim), None,
                           spring_h=h)

@@ -89,7 +89,7 @@ def test_implicit_stress_terms_consistency():
                     springs="implicit", spring_dt_fraction=None)
     sim = Simulator(cfg)
     sim.advance(strain=0.05)
-    h = 3.0 * sim._spring_taus()[0]
+    h = 3.0 * sim.policy.spring_taus[0]
     pl = sim.pairlist
     xi0 = pl.xi.copy()
     ev = sim._evaluate_at(sim.pos, sim.strain, xi0, pl.psi.copy(), _direct(sim), None,
@@ -193,7 +193,7 @@ def test_step_never_exceeds_the_assumed_step_and_follows_the_ladder():
     """Every step of an implicit run is at most the step h its solve assumed (1e-15 relative),
     and h moves by whole rungs of SPRING_H_RATIO (up by one rung, or down to the rung just
     above the free step): next_spring_h against its definition."""
-    from fcn_env.integrators import SPRING_H_RATIO, next_spring_h
+    from fcn_env.timestep import SPRING_H_RATIO, next_spring_h
 
     q = SPRING_H_RATIO
     assert next_spring_h(1.0, 2.0, 0.5) == pytest.approx(q)  # one rung up at most

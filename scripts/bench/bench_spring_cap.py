@@ -74,7 +74,7 @@ def main(argv=None):
         dt = np.diff(np.concatenate([[t0], sim.rheology(clear=True)["time"]]))
         rows.append(dict(rule=label, disp_max=dm, spring_dt_fraction=frac, springs=springs,
                          eta_g=sim.target_stress * (sim.time - t0) / (sim.strain - g0),
-                         dt_median=float(np.median(dt)), dt_cap=float(sim._dt_spring),
+                         dt_median=float(np.median(dt)), dt_cap=float(sim.policy.dt_spring),
                          steps=int(sim.steps - n0), cpu_s=cpu))
     out = dict(run_file=str(path), frame_strain=float(fr.strain), settle=a.settle,
                window=a.strain, rows=rows, date=time.strftime("%Y-%m-%d %H:%M"),

@@ -21,6 +21,7 @@ Writes ``docs/bench/step_limits.json`` and ``docs/bench/sections/07_step_limits.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -64,8 +65,7 @@ def shear(state: dict, disp_max: float, strain: float, slip: bool = True) -> dic
     sim.load_state_dict({**state, "simulator": {**state["simulator"],
                                                 "config": json.dumps(sim.config.to_dict())}})
     if not slip:  # probe: the slip speed of sliding contacts no longer limits the step
-        step_rule = sim._timestep
-        sim._timestep = lambda ev, vslip: step_rule(ev, 0.0)
+        sim.use_policy(dataclasses.replace(sim.policy, slip_limit=False))
     f0, n0, t0, g0 = sim.solver.n_factor, sim.steps, sim.time, sim.strain
     c0 = time.process_time()
     sim.advance(strain=strain)
