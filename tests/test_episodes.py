@@ -27,16 +27,14 @@ import fcn_gnn.episodes as episodes_mod
 from fcn_env import SimConfig, Simulator
 from fcn_env.geometry import min_image_array
 from fcn_env.graph import (
-    EXTRA_EDGE_FEATURES,
-    build_features,
     build_graph,
     edge_labels,
-    edge_overlap,
     noisy_positions,
     pairs_reference,
 )
 from fcn_gnn.dataset import ConditionSpec, FCNDataset, frame_to_data
 from fcn_gnn.episodes import Protocol, make_env
+from fcn_gnn.graphs import EXTRA_EDGE_FEATURES, build_features, edge_overlap
 from fcn_gnn.io import IncompleteRunError, read_run
 from fcn_gnn.sample import (
     SamplingSpec,
