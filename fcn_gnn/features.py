@@ -33,6 +33,10 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import torch
+
+from fcn_env.graph import edge_contact_states
+from fcn_gnn.dataset import split_train_val
 
 __all__ = ["K", "COUNT_THRESHOLDS", "EDGE_TARGETS", "N_NODE_FEATURES", "FeatureMLP",
            "edge_features", "node_features", "pair_index", "pair_states_of", "pair_target"]
@@ -124,8 +128,6 @@ def pair_states_of(g) -> np.ndarray:
     """(pairs,) int8 contact state of the undirected pairs in :func:`pair_index` order, from the
     clean simulation's ``fcn_pairs`` / ``fcn_states`` (0 none, 1 frictionless, 2 sticking,
     3 sliding; a contact whose pair is not an edge of a noisy graph is dropped)."""
-    from fcn_env.graph import edge_contact_states
-
     links = _np(g.edge_index).T
     st = edge_contact_states(links, _np(g.fcn_pairs).reshape(-1, 2),
                              _np(g.fcn_states).reshape(-1), missing="ignore")
@@ -208,10 +210,6 @@ class FeatureMLP:
 
     # ------------------------------------------------------------------ fit
     def fit(self, graphs) -> FeatureMLP:
-        import torch
-
-        from fcn_gnn.dataset import split_train_val
-
         graphs = list(graphs)
         if len(graphs) < 2:
             raise ValueError(f"FeatureMLP.fit needs at least 2 training graphs, got "
@@ -273,8 +271,6 @@ class FeatureMLP:
 
     # ------------------------------------------------------------------ predict
     def logits(self, g) -> np.ndarray:
-        import torch
-
         if self.net is None:
             raise RuntimeError("FeatureMLP.predict called before fit")
         x = (self.features(g) - self.mean) / self.std

@@ -41,6 +41,7 @@ import math
 import torch
 from torch import nn
 from torch_geometric.nn import DeepGCNLayer, GENConv
+from torch_geometric.nn.aggr import SoftmaxAggregation
 
 __all__ = ["DeepGCN", "GapRBFEncoder", "softmax_aggregate", "AGGREGATIONS", "EDGE_ENCODERS", "GAP_TRANSFORMS"]
 
@@ -357,8 +358,6 @@ _GENCONV_EXTRAS = ("lin_src", "lin_edge", "lin_aggr_out", "msg_norm", "lin_dst")
 def _conv(conv, h, edge_index, src, dst, e):
     """``conv(h, edge_index, e)`` of a GENConv in eval mode, with :func:`softmax_aggregate`
     where its aggregation is a softmax and it has no input/output projections."""
-    from torch_geometric.nn.aggr import SoftmaxAggregation
-
     agg = conv.aggr_module
     if (not isinstance(agg, SoftmaxAggregation) or agg.channels != 1
             or any(hasattr(conv, k) for k in _GENCONV_EXTRAS)):
