@@ -32,7 +32,10 @@ import numpy as np
 
 from fcn_env.fileio import sha256_file
 from fcn_gnn.graphs import GRAPH_DEFAULTS, build_inputs
-from fcn_gnn.inference import CHUNK_EDGES, batch_chunks, concat_graphs, concat_logits
+
+# transitional: remove when fcn_gnn/fit.py (H2) and scripts/bench/bench_inference.py (H5)
+# import these from fcn_gnn.inference
+from fcn_gnn.inference import CHUNK_EDGES, batch_chunks, concat_graphs, concat_logits  # noqa: F401
 from fcn_gnn.model_folder import (
     CHECKSUMS,
     FORMAT,
@@ -48,10 +51,9 @@ from fcn_gnn.model_folder import (
 from fcn_gnn.positions_file import load_positions, refuse_overwriting_inputs, write_labels
 from fcn_gnn.predictor import FCNPredictor
 
-#: the predictor's public API, importable from here as from its own modules
-__all__ = ["CHECKSUMS", "CHUNK_EDGES", "FORMAT", "FORMAT_VERSION", "GRAPH_DEFAULTS",
-           "FCNPredictor", "ModelFolderError", "batch_chunks", "build_inputs",
-           "check_model_json", "concat_graphs", "concat_logits", "load_positions", "main",
+#: the predictor's public API (as before the split), importable from here as from its modules
+__all__ = ["CHECKSUMS", "FORMAT", "FORMAT_VERSION", "GRAPH_DEFAULTS", "FCNPredictor",
+           "ModelFolderError", "build_inputs", "check_model_json", "load_positions", "main",
            "save_model", "sha256_file", "verify_checksums", "write_checksums"]
 
 

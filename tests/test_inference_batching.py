@@ -11,8 +11,8 @@ from torch_geometric.nn.aggr import SoftmaxAggregation
 
 from fcn_env.packing import random_packing
 from fcn_gnn import FCNPredictor
+from fcn_gnn.inference import CHUNK_EDGES, batch_chunks, concat_logits
 from fcn_gnn.model import DeepGCN, softmax_aggregate
-from fcn_gnn.predict import CHUNK_EDGES, batch_chunks, concat_logits
 
 torch.set_num_threads(1)
 
