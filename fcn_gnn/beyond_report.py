@@ -20,8 +20,8 @@ from fcn_gnn.beyond_specs import PAIR_STUDIES, STUDY_MODELS, STUDY_NAMES
 from fcn_gnn.plots import beyond_figure
 from fcn_gnn.report import atomic_text, ci_text, template, write_summary
 
-__all__ = ["EXTRA_KEYS", "STUDY_PARAMS", "half_turn_markdown", "read_records", "study_markdown",
-           "write_doc", "write_study_outputs"]
+__all__ = ["EXTRA_KEYS", "STUDY_PARAMS", "half_turn_markdown", "model_meta", "read_records",
+           "study_markdown", "write_doc", "write_study_outputs"]
 
 #: row keys beside the paper studies': ``level`` ("node" / "edge"), ``mcc_ci`` (95 % bootstrap
 #: interval of the MCC, over independent starts or, in rows scored before, over graphs)
@@ -233,8 +233,8 @@ def _variant_lines(d: Path, rows) -> list:
                 over = [name]
         cmd = (f"`python -m fcn_gnn.beyond noise --results results/noise/variants/{name} "
                f"--only '{rec['key']}$' {' '.join(over)}`")
-        dk = _model_meta(summ.parent / "models" / rec["key"]).get("data_key")
-        if dk is None or dk != _model_meta(d / "models" / rec["key"]).get("data_key"):
+        dk = model_meta(summ.parent / "models" / rec["key"]).get("data_key")
+        if dk is None or dk != model_meta(d / "models" / rec["key"]).get("data_key"):
             out.append(f"Variant `{name}` ({', '.join(over) or name}): trained on data of "
                        "another sampling than the default model (made before the study was "
                        f"resampled), so not compared here; to compare, rerun {cmd}.\n")
@@ -254,7 +254,7 @@ def _variant_lines(d: Path, rows) -> list:
     return out
 
 
-def _model_meta(model_dir: Path) -> dict:
+def model_meta(model_dir: Path) -> dict:
     """The ``meta`` of a model folder's ``model.json`` ({} if unreadable)."""
     try:
         return json.loads((Path(model_dir) / "model.json").read_text()).get("meta", {})

@@ -12,7 +12,7 @@ import torch
 from noise_stats import assert_isotropic_gaussian
 
 from fcn_env.geometry import min_image_array
-from fcn_gnn import beyond
+from fcn_gnn import beyond, beyond_jobs
 from fcn_gnn.beyond_report import write_doc
 from fcn_gnn.beyond_specs import spec
 from fcn_gnn.edge_models import EdgeFitted, EdgeMajority, EdgeRule, pair_scores
@@ -100,18 +100,18 @@ def test_noise_models_load_and_reproduce_their_rows(smoke):
                and r["train"]["noise_sigma"] == lev and r["test"]["phi"] == 0.74)
     pred = FCNPredictor.load(row["model_dir"])
     cond = next(c for c in sp["tests"] if c.sim["phi"] == 0.74)
-    graphs, _ = beyond.condition_graphs(cond, cache, lev, beyond.TEST_NOISE_SEED)
-    m = beyond.node_scores(pred.predict_graphs(graphs), graphs)
+    graphs, _ = beyond_jobs.load_condition(cond, cache, lev, beyond_jobs.TEST_NOISE_SEED)
+    m = beyond_jobs.node_scores(pred.predict_graphs(graphs), graphs)
     assert m["accuracy"] == pytest.approx(row["accuracy"], abs=1e-12)
     assert m["mcc"] == pytest.approx(row["mcc"], abs=1e-12)
     # the noisy inputs differ from the clean ones by noise of std sigma in each coordinate:
     # every graph of the condition under 5 noise seeds (the rows' and 4 more), Lees-Edwards
     # minimum image (wrapped particles count), n = 5 x 2 graphs x 40 = 400 per axis: std within
     # 5 standard errors (18 %), means and x-y correlation within 5 of 0
-    clean, _ = beyond.condition_graphs(cond, cache)
+    clean, _ = beyond_jobs.load_condition(cond, cache)
     d = []
-    for seed in range(beyond.TEST_NOISE_SEED, beyond.TEST_NOISE_SEED + 5):
-        noisy, _ = beyond.condition_graphs(cond, cache, lev, seed)
+    for seed in range(beyond_jobs.TEST_NOISE_SEED, beyond_jobs.TEST_NOISE_SEED + 5):
+        noisy, _ = beyond_jobs.load_condition(cond, cache, lev, seed)
         for g, c in zip(noisy, clean, strict=True):
             d.append(min_image_array((g.pos - c.pos).numpy(), g.box.numpy().ravel(),
                                      float(g.shift)))
@@ -141,7 +141,7 @@ def test_edge_study_rule_is_exact_on_clean_pairs_and_not_under_noise(smoke):
 def test_edge_baselines_against_hand_counts(smoke):
     _, cache, _ = smoke
     sp = spec("noise", "smoke")
-    graphs, _ = beyond.condition_graphs(sp["train"], cache)
+    graphs, _ = beyond_jobs.load_condition(sp["train"], cache)
     g = graphs[0]
     p = pair_index(g)
     ei = g.edge_index.numpy()
@@ -157,7 +157,7 @@ def test_edge_baselines_against_hand_counts(smoke):
     # threshold and the exact one F0 / (kn abar)
     thr = fitted.thresholds[0.0]
     assert thr.shape == (3,)
-    held = [h for c in sp["tests"] for h in beyond.condition_graphs(c, cache)[0]]
+    held = [h for c in sp["tests"] for h in beyond_jobs.load_condition(c, cache)[0]]
     assert held
     for h in held:
         p = pair_index(h)
@@ -186,7 +186,7 @@ def test_sliding_study_rows_score_the_frictional_contacts(smoke):
     # prevalence = sliding fraction of the clean simulation's frictional contacts (hand count)
     sp = spec("noise", "smoke")
     cond = sp["tests"][0]
-    graphs, _ = beyond.condition_graphs(cond, cache, 0.0, beyond.TEST_NOISE_SEED)
+    graphs, _ = beyond_jobs.load_condition(cond, cache, 0.0, beyond_jobs.TEST_NOISE_SEED)
     st = np.concatenate([g.fcn_states.numpy() for g in graphs])
     r = next(r for r in rows if r["model"] == "majority" and r["test"]["noise_sigma"] == 0
              and r["test"]["phi"] == cond.sim["phi"])
@@ -201,7 +201,7 @@ def test_pair_target_sliding_against_the_contact_list(smoke):
     from fcn_gnn.features import pair_states_of, pair_target
 
     _, cache, _ = smoke
-    graphs, _ = beyond.condition_graphs(spec("noise", "smoke")["train"], cache)
+    graphs, _ = beyond_jobs.load_condition(spec("noise", "smoke")["train"], cache)
     g = graphs[0]
     rows, y = pair_target(g, "sliding")
     ei = g.edge_index.numpy()[:, pair_index(g)]
@@ -241,8 +241,8 @@ def test_future_study_pairs_and_baselines(smoke):
         assert a["accuracy"] == b["accuracy"] and a["mcc"] == b["mcc"]
         assert a["accuracy"] < 1.0  # the network has something to beat
     tr, te, k = spec("future", "smoke")["by_stress"][10.0][0.02]
-    raw, _ = beyond.condition_graphs(te[0], cache)
-    pairs = beyond._future_pairs(raw, k)
+    raw, _ = beyond_jobs.load_condition(te[0], cache)
+    pairs = beyond_jobs.future_pairs(raw, k)
     assert len(pairs) == len(raw) - k  # one start
     by_frame = {int(g.frame.item()): g for g in raw}
     for h in pairs:
@@ -293,7 +293,7 @@ def test_errors_name_the_parameter(tmp_path):
 
 def test_node_features_against_brute_force(smoke):
     _, cache, _ = smoke
-    g = beyond.condition_graphs(spec("noise", "smoke")["train"], cache, 1e-3, 0)[0][0]
+    g = beyond_jobs.load_condition(spec("noise", "smoke")["train"], cache, 1e-3, 0)[0][0]
     f = node_features(g)
     n = int(g.num_nodes)
     assert f.shape == (n, N_NODE_FEATURES) and np.isfinite(f).all()
@@ -320,10 +320,10 @@ def test_node_features_against_brute_force(smoke):
 def test_feature_mlp_learns_the_clean_rule(smoke):
     _, cache, _ = smoke
     sp = spec("noise", "smoke")
-    graphs, _ = beyond.condition_graphs(sp["train"], cache)
-    tests, _ = beyond.condition_graphs(sp["tests"][1], cache)
+    graphs, _ = beyond_jobs.load_condition(sp["train"], cache)
+    tests, _ = beyond_jobs.load_condition(sp["tests"][1], cache)
     mlp = FeatureMLP("node", max_epochs=80, patience=20).fit(graphs)
-    m = beyond.node_scores([mlp.predict(g) for g in tests], tests)
+    m = beyond_jobs.node_scores([mlp.predict(g) for g in tests], tests)
     maj = tests[0].y.numpy().mean()
     assert m["accuracy"] > max(maj, 1 - maj) + 0.05, m
     assert mlp.info["n_features"] == N_NODE_FEATURES
@@ -458,7 +458,7 @@ def test_rehash_script_restamps_legacy_records(smoke, tmp_path, monkeypatch):
         shutil.copytree(results / s, out / s)
     monkeypatch.setenv("FCN_CACHE", str(cache))
     jobs = beyond.study_jobs("noise", "smoke", out / "noise", cache)
-    assert all(beyond._done(j) for j in jobs)
+    assert all(beyond.job_finished(j) for j in jobs)
     for j in jobs:  # what a record of the legacy hashing looks like
         rows, mj = Path(j["rows_path"]), Path(j["model_dir"]) / "model.json"
         rec, doc = json.loads(rows.read_text()), json.loads(mj.read_text())
@@ -475,7 +475,7 @@ def test_rehash_script_restamps_legacy_records(smoke, tmp_path, monkeypatch):
         rec["model_json_sha256"] = sha256_file(mix)
         rows.write_text(json.dumps(rec))
     monkeypatch.setenv("FCN_CACHE", "/another/cache")  # the legacy hashes no longer match
-    assert not any(beyond._done(j) for j in beyond.study_jobs("noise", "smoke", out / "noise",
+    assert not any(beyond.job_finished(j) for j in beyond.study_jobs("noise", "smoke", out / "noise",
                                                           cache))
     monkeypatch.setenv("FCN_CACHE", str(cache))
     spec_ = importlib.util.spec_from_file_location(
@@ -485,7 +485,7 @@ def test_rehash_script_restamps_legacy_records(smoke, tmp_path, monkeypatch):
     assert mod.main(["--results", str(out), "--scale", "smoke"]) == 0
     monkeypatch.setenv("FCN_CACHE", "/another/cache")
     moved = beyond.study_jobs("noise", "smoke", out / "noise", cache)
-    assert all(beyond._done(j) for j in moved)
+    assert all(beyond.job_finished(j) for j in moved)
     for j in moved:
         meta = json.loads((Path(j["model_dir"]) / "model.json").read_text())["meta"]
         assert meta["config_hash"] == config_hashes(j["cfg"])[0]
@@ -505,12 +505,12 @@ def test_more_noise_draws_rerun_the_noise_and_edge_jobs(tmp_path, monkeypatch):
         return {j["key"]: j["hash"] for s in ("noise", "edges")
                 for j in beyond.study_jobs(s, "smoke", tmp_path, tmp_path)}
 
-    before, key_before = hashes(), beyond._noise_data_key(real("noise", "smoke"))
+    before, key_before = hashes(), beyond_jobs.noise_data_key(real("noise", "smoke"))
     monkeypatch.setattr(beyond_specs, "spec",
                         lambda study, scale="full": {**real(study, scale), "draws": 3})
     after = hashes()
     assert after.keys() == before.keys() and all(after[k] != before[k] for k in before)
-    key_after = beyond._noise_data_key(beyond_specs.spec("noise", "smoke"))
+    key_after = beyond_jobs.noise_data_key(beyond_specs.spec("noise", "smoke"))
     assert key_after != key_before and "draws=3" in key_after
 
 
@@ -539,7 +539,7 @@ def test_resampled_training_data_retrain_the_model_and_rerun_its_users(smoke, tm
     for name, old in before.items():
         new = json.loads((mdir / name / "model.json").read_text())
         assert new["meta"]["data_key"] != old["meta"]["data_key"]
-        assert new["meta"]["data_key"] == beyond._noise_data_key(changed("noise", "smoke"))
+        assert new["meta"]["data_key"] == beyond_jobs.noise_data_key(changed("noise", "smoke"))
         # trained again on the other data, not reloaded and saved again: other weights
         assert new["weights"]["sha256"] != old["weights"]["sha256"]
     monkeypatch.setattr(beyond_specs, "spec", real)
@@ -556,15 +556,15 @@ def test_future_job_whose_training_starts_all_jam_is_reported_untrainable(smoke,
     results, cache, _ = smoke
     jobs = beyond.study_jobs("future", "smoke", tmp_path, cache)
     job = jobs[0]
-    real = beyond.condition_graphs
+    real = beyond_jobs.load_condition
 
     def no_training_frames(cond, cache_dir, *a, **kw):
         if cond.name == job["train"].name:
             return [], True
         return real(cond, cache_dir, *a, **kw)
 
-    monkeypatch.setattr(beyond, "condition_graphs", no_training_frames)
-    rec = beyond._job_future(job)
+    monkeypatch.setattr(beyond_jobs, "load_condition", no_training_frames)
+    rec = beyond_jobs._job_future(job)
     assert rec["fit"] == {"untrainable": True}
     assert rec["rows"] and {r["model"] for r in rec["rows"]} == {"persistence"}
     assert all(r["accuracy"] is not None or r["jammed"] for r in rec["rows"])
@@ -575,7 +575,7 @@ def test_future_job_whose_training_starts_all_jam_is_reported_untrainable(smoke,
 
     Path(job["rows_path"]).parent.mkdir(parents=True, exist_ok=True)
     Path(job["rows_path"]).write_text(json.dumps(rec))
-    assert beyond._done(job)
+    assert beyond.job_finished(job)
 
 
 def test_committed_half_turn_table_is_rendered_from_its_json():

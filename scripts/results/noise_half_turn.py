@@ -30,7 +30,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from fcn_gnn.beyond import TEST_NOISE_SEED, condition_graphs  # noqa: E402
+from fcn_gnn.beyond_jobs import TEST_NOISE_SEED, load_condition  # noqa: E402
 from fcn_gnn.beyond_report import half_turn_markdown  # noqa: E402
 from fcn_gnn.beyond_specs import NOISE_LEVELS, spec  # noqa: E402
 from fcn_gnn.metrics import paired_mcc  # noqa: E402
@@ -75,7 +75,7 @@ def main(argv=None) -> int:
             pred = FCNPredictor.load(d)
             # the mixture model at the goal level, every other model at its own level
             for test_lev in ([0.01] if lev == "mix" else [lev]):
-                g, jammed = condition_graphs(cond, cache, test_lev, TEST_NOISE_SEED)
+                g, jammed = load_condition(cond, cache, test_lev, TEST_NOISE_SEED)
                 if jammed or not g:
                     continue
                 y = [np.asarray(x.y) > 0.5 for x in g]
