@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 
+from fcn_gnn.fit import predict_graphs
 from fcn_gnn.metrics import binary_metrics
 
 __all__ = ["evaluate", "evaluate_model", "rheology_summary", "rheology_by_start",
@@ -89,8 +90,6 @@ def evaluate(model, conditions, baselines: dict, device, batch_size: int = 64) -
     {"param", "value", "models": {model: metrics}, "rheology"}}, "predictions": {name: {model:
     [bool arrays]}}, "inference_graphs_per_s"}``.
     """
-    from fcn_gnn.fit import predict_graphs
-
     out, predictions = {}, {}
     t_inf, n_inf = 0.0, 0
     for name, param, value, graphs in conditions:

@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from hydra.utils import instantiate
+from tqdm.auto import tqdm
 
 from fcn_env.fileio import atomic_write, atomic_write_text, remove_stale_tmps, sha256_file
 from fcn_gnn.schema import TrainConfigError
@@ -326,6 +328,107 @@ def _tensorboard(logdir, enabled):
 
 
 # ---------------------------------------------------------------------------- fit
+def _optimization(model, tcfg, device) -> tuple:
+    """``(optimizer, scheduler or None, loss)`` of the ``trainer`` node: ``optimizer`` and
+    ``scheduler`` are ``_target_`` nodes (a scheduler is stepped once per epoch, a
+    ``ReduceLROnPlateau`` on the validation loss), the loss BCEWithLogits (``pos_weight``)."""
+    optimizer = instantiate(tcfg.optimizer, _partial_=True)(model.parameters())
+    scheduler = None
+    if getattr(tcfg, "scheduler", None):  # {} or absent: constant learning rate
+        scheduler = instantiate(tcfg.scheduler, _partial_=True)(optimizer)
+    pos_weight = None if tcfg.pos_weight is None else torch.tensor(float(tcfg.pos_weight),
+                                                                   device=device)
+    return optimizer, scheduler, torch.nn.BCEWithLogitsLoss(pos_weight=pos_weight)
+
+
+def _resume(tcfg, ckpt_dir: Path, model, optimizer, scheduler, stopper, device) -> tuple:
+    """``(best weights, history, first epoch)``: from ``trainer.resume`` (a checkpoint path, or
+    ``"auto"`` = ``ckpt_dir/last.pt`` if it exists) with the model, optimizer, scheduler,
+    stopper and random-number states restored; else a fresh start."""
+    resume = tcfg.resume
+    if resume == "auto":
+        resume = ckpt_dir / "last.pt" if (ckpt_dir / "last.pt").exists() else None
+    if not resume:
+        return {k: v.detach().clone() for k, v in model.state_dict().items()}, [], 0
+    resume = Path(resume)
+    if not resume.is_file():
+        raise TrainConfigError(f"trainer.resume={str(resume)!r}: no such checkpoint file")
+    ck = load_checkpoint(resume, map_location=device)
+    model.load_state_dict(ck["model"])
+    optimizer.load_state_dict(ck["optimizer"])
+    if (scheduler is None) != (ck.get("scheduler") is None):
+        raise TrainConfigError(
+            f"trainer.resume={str(resume)!r}: the checkpoint was written "
+            f"{'without' if ck.get('scheduler') is None else 'with'} a trainer.scheduler "
+            f"and this run has {'none' if scheduler is None else 'one'}")
+    if scheduler is not None:
+        scheduler.load_state_dict(ck["scheduler"])
+    stopper.load_state_dict(ck["stopper"])
+    _set_rng_state(ck["rng"])
+    log.info("resumed from %s at epoch %d", resume, ck["epoch"] + 1)
+    return ck["best_model"], ck["history"], ck["epoch"] + 1
+
+
+class _EpochLog:
+    """Callback writing each epoch's row to ``history.csv`` (rewritten with the resumed rows
+    first) and, when enabled, to TensorBoard (``loss/*``, ``accuracy/*``)."""
+
+    def __init__(self, out_dir: Path, history: list, tensorboard: bool):
+        self.path = out_dir / "history.csv"
+        self.writer = _tensorboard(out_dir / "tensorboard", tensorboard)
+        with open(self.path, "w", newline="") as f:
+            w = csv.DictWriter(f, HISTORY_FIELDS)
+            w.writeheader()
+            w.writerows(history)
+
+    def on_epoch_end(self, row: dict) -> None:
+        with open(self.path, "a", newline="") as f:
+            csv.DictWriter(f, HISTORY_FIELDS).writerow(row)
+        if self.writer is not None:
+            for k in ("train_loss", "val_loss"):
+                self.writer.add_scalar(f"loss/{k[:-5]}", row[k], row["epoch"])
+            for k in ("train_accuracy", "val_accuracy"):
+                self.writer.add_scalar(f"accuracy/{k[:-9]}", row[k], row["epoch"])
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+class _Checkpoints:
+    """Callback saving ``checkpoints/last.pt`` every ``checkpoint_every`` epochs (everything a
+    bit-identical resume needs) and ``checkpoints/best.pt`` at every new best."""
+
+    def __init__(self, ckpt_dir: Path, every: int, hparams: dict, config_json: str | None):
+        self.dir, self.every = ckpt_dir, int(every)
+        self.meta = {"hparams": hparams, "config_json": config_json}
+
+    def on_epoch_end(self, epoch, improved, model, optimizer, scheduler, stopper, best_state,
+                     history) -> None:
+        if (epoch + 1) % self.every == 0:
+            atomic_save({"format": CHECKPOINT_FORMAT, "model": model.state_dict(),
+                         "optimizer": optimizer.state_dict(), "stopper": stopper.state_dict(),
+                         "scheduler": None if scheduler is None else scheduler.state_dict(),
+                         "best_model": best_state, "history": history, "epoch": epoch,
+                         "rng": _rng_state(), **self.meta}, self.dir / "last.pt")
+        if improved:
+            atomic_save({"format": CHECKPOINT_FORMAT, "model": best_state, "epoch": epoch,
+                         **self.meta}, self.dir / "best.pt")
+
+
+def _train_epoch(model, train_graphs, val_graphs, tcfg, device, loss_fn, optimizer, seed,
+                 epoch) -> dict:
+    """One epoch of training and validation: its ``history.csv`` row (``best`` still 0)."""
+    te = time.perf_counter()
+    tr_loss, tr_acc = run_epoch(model, train_graphs, device, loss_fn, optimizer,
+                                tcfg.batch_size, seed=seed * 100003 + epoch)
+    va_loss, va_acc = run_epoch(model, val_graphs, device, loss_fn, None, tcfg.eval_batch_size)
+    return {"epoch": epoch, "train_loss": tr_loss, "train_accuracy": tr_acc,
+            "val_loss": va_loss, "val_accuracy": va_acc,
+            "lr": optimizer.param_groups[0]["lr"], "epoch_time_s": time.perf_counter() - te,
+            "best": 0}
+
+
 def fit(model, train_graphs, val_graphs, tcfg, out_dir: Path, seed: int, device,
         config_json: str | None = None) -> dict:
     """Adam + BCEWithLogits with early stopping on validation loss; keeps the best weights.
@@ -335,109 +438,53 @@ def fit(model, train_graphs, val_graphs, tcfg, out_dir: Path, seed: int, device,
     exists).  ``config_json`` (the run's config) is stored in the checkpoints.  Returns the
     history and timings.
     """
-    from hydra.utils import instantiate
-    from tqdm.auto import tqdm
-
     check_trainer(tcfg)
     out_dir = Path(out_dir)
     ckpt_dir = out_dir / "checkpoints"
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     remove_stale_tmps(ckpt_dir)  # checkpoints half-written by a killed run
-    optimizer = instantiate(tcfg.optimizer, _partial_=True)(model.parameters())
-    scheduler = None
-    if getattr(tcfg, "scheduler", None):  # {} or absent: constant learning rate
-        scheduler = instantiate(tcfg.scheduler, _partial_=True)(optimizer)
+    optimizer, scheduler, loss_fn = _optimization(model, tcfg, device)
     on_plateau = isinstance(scheduler, torch.optim.lr_scheduler.ReduceLROnPlateau)
-    pos_weight = None if tcfg.pos_weight is None else torch.tensor(float(tcfg.pos_weight),
-                                                                   device=device)
-    loss_fn = torch.nn.BCEWithLogitsLoss(pos_weight=pos_weight)
     stopper = EarlyStopping(tcfg.patience, tcfg.min_delta)
-    history, start_epoch = [], 0
-    best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-    resume = tcfg.resume
-    if resume == "auto":
-        resume = ckpt_dir / "last.pt" if (ckpt_dir / "last.pt").exists() else None
-    if resume:
-        resume = Path(resume)
-        if not resume.is_file():
-            raise TrainConfigError(f"trainer.resume={str(resume)!r}: no such checkpoint file")
-        ck = load_checkpoint(resume, map_location=device)
-        model.load_state_dict(ck["model"])
-        optimizer.load_state_dict(ck["optimizer"])
-        if (scheduler is None) != (ck.get("scheduler") is None):
-            raise TrainConfigError(
-                f"trainer.resume={str(resume)!r}: the checkpoint was written "
-                f"{'without' if ck.get('scheduler') is None else 'with'} a trainer.scheduler "
-                f"and this run has {'none' if scheduler is None else 'one'}")
-        if scheduler is not None:
-            scheduler.load_state_dict(ck["scheduler"])
-        stopper.load_state_dict(ck["stopper"])
-        best_state = ck["best_model"]
-        history = ck["history"]
-        start_epoch = ck["epoch"] + 1
-        _set_rng_state(ck["rng"])
-        log.info("resumed from %s at epoch %d", resume, start_epoch)
-    writer = _tensorboard(out_dir / "tensorboard", tcfg.tensorboard)
-    hist_path = out_dir / "history.csv"
-    with open(hist_path, "w", newline="") as f:
-        w = csv.DictWriter(f, HISTORY_FIELDS)
-        w.writeheader()
-        w.writerows(history)
-    hparams = json.loads(json.dumps(getattr(model, "hparams", {})))
+    best_state, history, start_epoch = _resume(tcfg, ckpt_dir, model, optimizer, scheduler,
+                                               stopper, device)
+    epoch_log = _EpochLog(out_dir, history, tcfg.tensorboard)
+    checkpoints = _Checkpoints(ckpt_dir, tcfg.checkpoint_every,
+                               json.loads(json.dumps(getattr(model, "hparams", {}))), config_json)
     t0, c0 = time.perf_counter(), time.process_time()
     bar = tqdm(range(start_epoch, tcfg.max_epochs), desc="train", disable=not tcfg.progress,
                initial=start_epoch, total=tcfg.max_epochs, dynamic_ncols=True)
     epoch, timed_out = start_epoch - 1, False
-    for epoch in bar:
-        if stopper.stop:
-            break
-        te = time.perf_counter()
-        tr_loss, tr_acc = run_epoch(model, train_graphs, device, loss_fn, optimizer,
-                                    tcfg.batch_size, seed=seed * 100003 + epoch)
-        va_loss, va_acc = run_epoch(model, val_graphs, device, loss_fn, None,
-                                    tcfg.eval_batch_size)
-        improved = stopper.step(va_loss, epoch)
-        if improved:
-            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-        row = {"epoch": epoch, "train_loss": tr_loss, "train_accuracy": tr_acc,
-               "val_loss": va_loss, "val_accuracy": va_acc,
-               "lr": optimizer.param_groups[0]["lr"], "epoch_time_s": time.perf_counter() - te,
-               "best": int(improved)}
-        if scheduler is not None:  # the row keeps the rate this epoch trained with
-            scheduler.step(va_loss) if on_plateau else scheduler.step()
-        history.append(row)
-        with open(hist_path, "a", newline="") as f:
-            csv.DictWriter(f, HISTORY_FIELDS).writerow(row)
-        if writer is not None:
-            for k in ("train_loss", "val_loss"):
-                writer.add_scalar(f"loss/{k[:-5]}", row[k], epoch)
-            for k in ("train_accuracy", "val_accuracy"):
-                writer.add_scalar(f"accuracy/{k[:-9]}", row[k], epoch)
-        bar.set_postfix(loss=f"{tr_loss:.4f}", val_loss=f"{va_loss:.4f}", val_acc=f"{va_acc:.4f}")
-        if not _epoch_finite(tr_loss, va_loss, model):  # no checkpoint of a diverged state
-            bar.close()
-            if writer is not None:
-                writer.close()
-            raise TrainingDivergedError(_divergence_message(
-                epoch, tr_loss, va_loss, model, train_graphs, val_graphs, tcfg))
-        if (epoch + 1) % int(tcfg.checkpoint_every) == 0:
-            atomic_save({"format": CHECKPOINT_FORMAT, "model": model.state_dict(),
-                         "optimizer": optimizer.state_dict(), "stopper": stopper.state_dict(),
-                         "scheduler": None if scheduler is None else scheduler.state_dict(),
-                         "best_model": best_state, "history": history, "epoch": epoch,
-                         "rng": _rng_state(), "hparams": hparams, "config_json": config_json},
-                        ckpt_dir / "last.pt")
-        if improved:
-            atomic_save({"format": CHECKPOINT_FORMAT, "model": best_state, "epoch": epoch,
-                         "hparams": hparams, "config_json": config_json}, ckpt_dir / "best.pt")
-        if tcfg.max_time_s and time.perf_counter() - t0 > float(tcfg.max_time_s):
-            log.warning("trainer.max_time_s=%s reached at epoch %d: the result depends on the "
-                        "machine's speed and load", tcfg.max_time_s, epoch)
-            timed_out = True
-            break
-    bar.close()
-    if writer is not None:
-        writer.close()
+    try:
+        for epoch in bar:
+            if stopper.stop:
+                break
+            row = _train_epoch(model, train_graphs, val_graphs, tcfg, device, loss_fn,
+                               optimizer, seed, epoch)
+            improved = stopper.step(row["val_loss"], epoch)
+            if improved:
+                best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            row["best"] = int(improved)
+            if scheduler is not None:  # the row keeps the rate this epoch trained with
+                scheduler.step(row["val_loss"]) if on_plateau else scheduler.step()
+            history.append(row)
+            epoch_log.on_epoch_end(row)
+            bar.set_postfix(loss=f"{row['train_loss']:.4f}", val_loss=f"{row['val_loss']:.4f}",
+                            val_acc=f"{row['val_accuracy']:.4f}")
+            if not _epoch_finite(row["train_loss"], row["val_loss"], model):
+                raise TrainingDivergedError(_divergence_message(  # no checkpoint of it
+                    epoch, row["train_loss"], row["val_loss"], model, train_graphs,
+                    val_graphs, tcfg))
+            checkpoints.on_epoch_end(epoch, improved, model, optimizer, scheduler, stopper,
+                                     best_state, history)
+            if tcfg.max_time_s and time.perf_counter() - t0 > float(tcfg.max_time_s):
+                log.warning("trainer.max_time_s=%s reached at epoch %d: the result depends on "
+                            "the machine's speed and load", tcfg.max_time_s, epoch)
+                timed_out = True
+                break
+    finally:
+        bar.close()
+        epoch_log.close()
     model.load_state_dict(best_state)
     return {"history": history, "best_epoch": stopper.best_epoch, "best_val_loss": stopper.best,
             "epochs_run": len(history), "stopped_early": bool(stopper.stop),

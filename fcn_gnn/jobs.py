@@ -26,14 +26,9 @@ import numpy as np
 from fcn_env.fileio import sha256_file
 from fcn_gnn.dataset import FCNDataset
 from fcn_gnn.io import read_run
+from fcn_gnn.keys import canonical_mode_kwargs, canonical_sim, content_digest
 from fcn_gnn.report import atomic_text
-from fcn_gnn.sample import (
-    canonical_mode_kwargs,
-    canonical_sim,
-    content_digest,
-    ensure_dataset,
-    run_path,
-)
+from fcn_gnn.sample import ensure_dataset, run_path
 
 __all__ = ["ROOT", "RULE_VERSION", "StudyError", "atomic_json", "rel_path", "config_hash",
            "config_hashes", "hash_in", "data_keys", "job_done", "model_complete",
@@ -111,7 +106,7 @@ _HASH_LOCATIONS = {"data": ("cache_dir",)}
 
 def _canonical_data(data) -> None:
     """In place: the conditions' ``sim`` and ``mode_kwargs`` of a config's ``data`` node with
-    the integers of float fields as floats (:func:`fcn_gnn.sample.canonical_sim`), so that
+    the integers of float fields as floats (:func:`fcn_gnn.keys.canonical_sim`), so that
     ``data.sim.stress=10`` hashes as ``10.0`` (floats hash as they always did)."""
     if not isinstance(data, dict):
         return
@@ -123,7 +118,7 @@ def _canonical_data(data) -> None:
 
 
 def config_hash(cfg: dict, legacy: bool = False) -> str:
-    """Hash (:func:`fcn_gnn.sample.content_digest`) of a job's trainer config (a plain dict)
+    """Hash (:func:`fcn_gnn.keys.content_digest`) of a job's trainer config (a plain dict)
     without :data:`_HASH_IGNORED` and :data:`_HASH_LOCATIONS`, and without the keys of
     :data:`_HASH_INERT_DEFAULTS` where they hold their inert value.  ``legacy=True``: the hash
     of records made before the locations were left out (they hold the cache path of their

@@ -26,23 +26,18 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from fcn_gnn import schema
-from fcn_gnn.evaluate import evaluate, evaluate_model, rheology_summary  # noqa: F401
-from fcn_gnn.fit import (  # noqa: F401
-    EarlyStopping,
-    TrainingDivergedError,
-    check_trainer,
-    fit,
-    pick_device,
-    predict_graphs,
-    seed_everything,
-)
-from fcn_gnn.schema import TrainConfigError, build_conditions, graph_kwargs  # noqa: F401
+from fcn_gnn import report, schema
+from fcn_gnn.baselines import make_baselines
+from fcn_gnn.datamodule import load_run_data
+from fcn_gnn.evaluate import evaluate
+from fcn_gnn.fit import check_trainer, pick_device, seed_everything
+from fcn_gnn.predict import save_model
+from fcn_gnn.schema import TrainConfigError, graph_kwargs
+from fcn_gnn.trainer import train_model
 
 log = logging.getLogger(__name__)
 
-__all__ = ["train", "main", "TrainConfigError", "TrainingDivergedError", "build_conditions",
-           "graph_kwargs", "EarlyStopping", "predict_graphs", "pick_device"]
+__all__ = ["train", "main", "TrainConfigError"]
 
 schema.register()
 
@@ -50,36 +45,23 @@ schema.register()
 def train(cfg: DictConfig) -> dict:
     """Sample (if needed), train, evaluate and write outputs; returns the metrics dict.
 
-    A run whose loss or weights become non-finite raises :class:`TrainingDivergedError`
-    (naming the epoch and the likely cause) and writes no metrics and no model folder."""
-    from hydra.utils import instantiate
-
-    from fcn_gnn import report
-    from fcn_gnn.baselines import make_baselines
-    from fcn_gnn.datamodule import load_run_data
-
+    A run whose loss or weights become non-finite raises
+    :class:`fcn_gnn.fit.TrainingDivergedError` (naming the epoch and the likely cause) and
+    writes no metrics and no model folder."""
     cfg = schema.validate(cfg)
     check_trainer(cfg.trainer)  # before any sampling
     if cfg.output_dir is None:
         raise TrainConfigError("output_dir is null (set it, or run through the Hydra entry point)")
     out_dir = Path(cfg.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    tcfg, seed = cfg.trainer, int(cfg.seed)
+    tcfg = cfg.trainer
     if tcfg.num_threads:
         torch.set_num_threads(int(tcfg.num_threads))
-    seed_everything(seed, bool(tcfg.deterministic))
+    seed_everything(int(cfg.seed), bool(tcfg.deterministic))
     device = pick_device(str(tcfg.device))
     data = load_run_data(cfg)
-    g0 = data.train[0]
-    seed_everything(seed, bool(tcfg.deterministic))  # weights independent of data loading
-    model = instantiate(cfg.model, node_dim=int(g0.x.shape[1]),
-                        edge_dim=int(g0.edge_attr.shape[1])).to(device)
-    if getattr(model, "standardize", False):
-        model.fit_scaler(data.train)
-        model.to(device)
-    config_json = json.dumps(OmegaConf.to_container(cfg, resolve=True))
-    fit_info = fit(model, data.train, data.val, tcfg, out_dir, seed, device, config_json)
-
+    # the trainer seeds again: the weights do not depend on the data loading
+    model, fit_info = train_model(cfg, data.train, data.val, out_dir, device)
     baselines = make_baselines(list(cfg.baselines), data.train)
     ts = data.train_spec
     conds = [("val", ts.param, ts.value, data.val)] + [
@@ -95,8 +77,6 @@ def train(cfg: DictConfig) -> dict:
     report.atomic_text(out_dir / "baselines.json", json.dumps(
         {n: b.describe() for n, b in baselines.items() if hasattr(b, "describe")}, indent=2))
     if cfg.save_model:
-        from fcn_gnn.predict import save_model
-
         save_model(out_dir / "model", model.cpu(), graph_kwargs=graph_kwargs(cfg),
                    meta={"exp_name": cfg.exp_name, "train": ts.name, "sim": dict(ts.sim),
                          "val_accuracy": metrics["conditions"]["val"]["models"]["deepgcn"][
@@ -105,9 +85,9 @@ def train(cfg: DictConfig) -> dict:
     if cfg.plots:
         report.write_plots(out_dir / "plots", fit_info["history"], metrics,
                            {c[0]: c[3] for c in conds}, ev["predictions"])
-    summary = {c: {m: round(v["accuracy"], 4) for m, v in e["models"].items()}
-               for c, e in metrics["conditions"].items()}
-    log.info("accuracy per condition and model: %s", json.dumps(summary))
+    log.info("accuracy per condition and model: %s", json.dumps(
+        {c: {m: round(v["accuracy"], 4) for m, v in e["models"].items()}
+         for c, e in metrics["conditions"].items()}))
     return {"metrics": metrics, "output_dir": str(out_dir), **metrics["training"]}
 
 

@@ -17,7 +17,8 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
 from fcn_gnn.dataset import DatasetConfigError
-from fcn_gnn.train import EarlyStopping, TrainConfigError, train
+from fcn_gnn.fit import EarlyStopping
+from fcn_gnn.train import TrainConfigError, train
 
 torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[1]
@@ -363,8 +364,9 @@ def test_inference_predictions_match_checkpoint(tmp_path, cache):
     from hydra.utils import instantiate
 
     from fcn_gnn.dataset import FCNDataset, split_train_val
+    from fcn_gnn.fit import predict_graphs
     from fcn_gnn.metrics import binary_metrics
-    from fcn_gnn.train import build_conditions, graph_kwargs, predict_graphs
+    from fcn_gnn.schema import build_conditions, graph_kwargs
 
     cfg = _tiny_quickstart(tmp_path, cache)
     cfg.trainer.max_epochs = 2
@@ -419,7 +421,7 @@ def test_loop_batches_equal_pyg_collation():
 
 def test_fast_trainer_is_the_benchmarked_schedule():
     """conf/trainer/fast.yaml composes to the trainer node that scripts/bench/bench_train.py measured
-    as paper_gap_h32_cosine30_lr1e-2 (docs/benchmarks_training_schedule.md)."""
+    as paper_gap_h32_cosine30_lr1e-2 (docs/benchmarks/training_schedule.md)."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("bench_train",

@@ -10,7 +10,7 @@ defaults:
 
 edge_encoder: gap_rbf
 # 32 channels: as accurate as the paper's 64 here and ~5x cheaper to train to early stop
-# (docs/benchmarks_training.md); model.hidden=64 gives the paper's width
+# (docs/benchmarks/training.md); model.hidden=64 gives the paper's width
 hidden: 32
 standardize: false    # the gap uses raw r and a anyway; +inputs=paper sets false too
 gap_scale: 1.0e-4     # ~ the CLM overlap threshold F0 / (kn abar) at sigma/sigma0 = 10

@@ -7,7 +7,7 @@ optimizer:
   weight_decay: 0.0
 scheduler: {}         # constant lr; or a torch.optim.lr_scheduler node stepped per epoch, e.g. {_target_: torch.optim.lr_scheduler.CosineAnnealingLR, T_max: 40}
 batch_size: 16
-eval_batch_size: 8     # validation and evaluation batches: small ones are fastest on a CPU (docs/benchmarks_training.md)
+eval_batch_size: 8     # validation and evaluation batches: small ones are fastest on a CPU (docs/benchmarks/training.md)
 device: auto          # auto | cpu | cuda | cuda:N
 deterministic: true
 num_threads: null     # torch.set_num_threads; null = torch default
