@@ -8,8 +8,9 @@
 2. samples what is missing into the cache (``--cache-dir``, ``$FCN_CACHE`` or ``data/cache``)
    with :func:`fcn_gnn.studies.sample_conditions` (``--sample-workers`` processes);
 3. for every training condition x input set (``paper``, ``engineered``: ``conf/inputs/``)
-   trains a DeepGCN (the trainer config ``conf/train.yaml`` + ``+inputs=NAME`` + the given
-   overrides; 320 / 80 split by independent start, early stopping; :func:`fcn_gnn.fit.fit`),
+   trains a DeepGCN with the one trainer (:func:`fcn_gnn.trainer.train_model`; the trainer
+   config ``conf/train.yaml`` + ``+inputs=NAME`` + the given overrides; 320 / 80 split by
+   independent start, half-turns added when ``data.half_turn_augment``, early stopping),
    saves it as ``results/<study>/models/<train>__<inputs>/`` (``fcn_gnn.predict.save_model``),
    fits the baselines on the training split and evaluates all of them on every test
    condition of the group (:func:`fcn_gnn.evaluate.evaluate`);
@@ -24,15 +25,17 @@ Resume: a job whose model folder verifies (weights SHA-256 as recorded in ``mode
 its group is skipped; an interrupted training continues from ``runs/.../checkpoints/last.pt``;
 a complete model folder without rows is evaluated without retraining.  So a study can be
 completed over several sittings, and ``--group`` runs one group at a time.  A job is finished
-only for the trainer config it was made with (:func:`config_hash`, which ignores progress
-bars, threads, device and the like): after a change of config its checkpoints and model are
-dropped and it trains afresh, never resuming a checkpoint of another config.
+only for the trainer config it was made with (:func:`fcn_gnn.jobs.config_hash`, which ignores
+progress bars, threads, device and the like): after a change of config its checkpoints and
+model are dropped and it trains afresh, never resuming a checkpoint of another config.  The
+job layer (hash, data keys, staleness, rows) is :mod:`fcn_gnn.jobs`, the runner (folder, log,
+lock, workers) :mod:`fcn_gnn.runner`, one job :mod:`fcn_gnn.study_job`.
 
 Lock: one process at a time per results folder.  The runner holds an exclusive lock on
-``results/<study>/runs/.study.lock`` (``fcntl.flock``, :func:`results_lock`) from start to end;
-a second study process on the same folder stops at once with an error naming the folder and
-the holder's PID (it does not wait).  The lock covers everything the runner writes there
-(rows, models, runs/ checkpoints and histories, summaries, figures, cost.json, study.log);
+``results/<study>/runs/.study.lock`` (``fcntl.flock``, :func:`fcn_gnn.runner.results_lock`)
+from start to end; a second study process on the same folder stops at once with an error
+naming the folder and the holder's PID (it does not wait).  The lock covers everything the
+runner writes there (rows, models, runs/ checkpoints and histories, summaries, figures, cost.json, study.log);
 under it, temporary files left by killed writers are removed.
 
 Arrest (issue 19; rule :data:`RULE_VERSION` = 2): a condition keeps the frames of its flowing

@@ -372,3 +372,24 @@ def test_training_condition_whose_starts_all_jammed_is_reported(tmp_path, cache,
     cost = json.loads((tmp_path / "smoke" / "cost.json").read_text())
     assert cost["sittings"][-1]["untrainable"] == res["untrainable"]
     assert "shear-jammed" in (tmp_path / "smoke" / "study.log").read_text()
+
+
+def test_half_turn_augment_trains_a_study_job_on_the_doubled_split(smoke, tmp_path, cache):
+    """``data.half_turn_augment=true`` reaches a study job's training (the one trainer,
+    fcn_gnn.trainer.training_split), not only its hash: the rows count twice the training
+    graphs and the model differs from the unaugmented one of the same config otherwise."""
+    from fcn_env.fileio import sha256_file
+
+    results, _ = smoke
+    res = run_study("smoke", tmp_path, cache, jobs=1, inputs=["engineered"], console=False,
+                    overrides=[*FAST, "data.half_turn_augment=true"])
+    assert sorted(res["ran_jobs"]) == ["train_phi0.74__engineered", "train_phi0.7__engineered"]
+    assert {r["n_train_graphs"] for r in res["rows"]} == {18}  # 2 x (3 of 4 starts x 3 frames)
+    key = "train_phi0.7__engineered"
+    plain = json.loads((results / "smoke/rows" / f"{key}.json").read_text())
+    aug = json.loads((tmp_path / "smoke/rows" / f"{key}.json").read_text())
+    assert aug["config_hash"] != plain["config_hash"]
+    meta = json.loads((tmp_path / "smoke/models" / key / "model.json").read_text())["meta"]
+    assert meta["n_train_graphs"] == 18
+    assert sha256_file(tmp_path / "smoke/models" / key / "weights.pt") != sha256_file(
+        results / "smoke/models" / key / "weights.pt")
