@@ -8,8 +8,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fcn_gnn.dataset import DatasetConfigError, FCNDataset, half_turn_data, split_train_val
-from fcn_gnn.schema import TrainConfigError, build_conditions, graph_kwargs
+from fcn_gnn.conditions import DatasetConfigError, build_conditions
+from fcn_gnn.dataset import FCNDataset, graph_kwargs, half_turn_data, split_train_val
 
 log = logging.getLogger(__name__)
 
@@ -27,7 +27,7 @@ class RunData:
     train_spec: object
     train: list
     val: list
-    #: [(ConditionSpec, graphs)] of the test conditions that have frames
+    #: [(Condition, graphs)] of the test conditions that have frames
     tests: list = field(default_factory=list)
     #: test conditions without frames (their runs shear-jammed before the first) and why
     skipped: dict = field(default_factory=dict)
@@ -57,9 +57,9 @@ def load_run_data(cfg) -> RunData:
             else:
                 out.tests.append((s, ds.graphs))
     except (ValueError, KeyError) as e:  # DatasetConfigError, ConfigError, sampler errors
-        if isinstance(e, DatasetConfigError | TrainConfigError):
+        if isinstance(e, DatasetConfigError):
             raise
-        raise TrainConfigError(f"building the datasets failed: {e}") from e
+        raise DatasetConfigError(f"building the datasets failed: {e}") from e
     out.time_s = time.perf_counter() - t0
     log.info("data: %d train / %d val graphs, %d test sets (%.1f s)", len(out.train),
              len(out.val), len(out.tests), out.time_s)

@@ -5,7 +5,7 @@ One :class:`torch_geometric.data.Data` per saved frame, built with the one graph
 
 ``x`` (N, F) node features, ``edge_index`` (2, 2m), ``edge_attr`` (2m, E), ``y`` (N,) node
 labels (float 0/1), ``edge_y`` (2m,) edge labels, plus what baselines, metrics and plots
-need (``edge_attr`` may append the ``extra_edge_features`` of :data:`EXTRA_EDGE_FEATURES`):
+need (``edge_attr`` may append the ``extra_edge_features`` of :data:`fcn_gnn.graphs.EXTRA_EDGE_FEATURES`):
 ``pos`` (N, 2) float64 (the positions the graph was built from, noise included),
 ``radius`` (N,), ``overlap`` (2m,) float64 ``a_i + a_j - r_ij`` of the input positions,
 ``fcn_pairs`` (M, 2) / ``fcn_states`` (M,) (the simulator's contacts, for snapshots) and
@@ -22,7 +22,6 @@ drawn from a generator seeded by ``(noise_seed, run seed, frame index)``.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,33 +30,29 @@ import numpy as np
 import torch
 from torch_geometric.data import Data
 
-from fcn_env import graph as _graph
+from fcn_env.geometry import half_turn
+from fcn_env.graph import edge_labels, noisy_positions
+from fcn_gnn.conditions import Condition, DatasetConfigError
+from fcn_gnn.graphs import EXTRA_EDGE_FEATURES, build_features, to_pyg
+from fcn_gnn.io import read_run
+from fcn_gnn.sample import ensure_dataset
 
 log = logging.getLogger(__name__)
 
 __all__ = [
     "ON_CORRUPT",
-    "ConditionSpec",
-    "DatasetConfigError",
     "FCNDataset",
     "check_on_corrupt",
     "frame_to_data",
+    "graph_kwargs",
     "half_turn_data",
     "no_graphs_message",
     "half_turned_configuration",
     "split_train_val",
 ]
 
-MODES = ("steady", "transient", "episode")
 #: what ``data.on_corrupt`` allows (:func:`fcn_gnn.sample.ensure_dataset`'s ``on_corrupt``)
 ON_CORRUPT = ("raise", "regenerate")
-#: edge features appended to the graph builder's (:data:`fcn_env.graph.EXTRA_EDGE_FEATURES`)
-EXTRA_EDGE_FEATURES = _graph.EXTRA_EDGE_FEATURES
-
-
-class DatasetConfigError(ValueError):
-    """A data configuration value is invalid (names the key, value and what is allowed)."""
-
 
 def check_on_corrupt(value) -> str:
     """``value`` if ``data.on_corrupt`` allows it, else :class:`DatasetConfigError`."""
@@ -87,20 +82,20 @@ def frame_to_data(frame, config, *, noise_sigma: float = 0.0, rng=None,
     shift = float(frame.shift)
     if sigma > 0 and rng is None:
         raise ValueError("frame_to_data: noise_sigma > 0 needs an rng")
-    pos = _graph.noisy_positions(frame.positions, box, shift, sigma, rng)
+    pos = noisy_positions(frame.positions, box, shift, sigma, rng)
     radii = np.asarray(frame.radii, dtype=np.float64)
-    g, overlap = _graph.build_features(
+    g, overlap = build_features(
         pos, radii, box, shift, max_gap=max_gap, node_features=node_features,
         edge_features=edge_features, extra_edge_features=extra_edge_features,
         overlap_scale=overlap_scale)
     pairs = np.asarray(frame.contact_pairs, dtype=np.int64).reshape(-1, 2)
     states = np.asarray(frame.contact_states, dtype=np.int8).reshape(-1)
     # with noisy inputs a contact may fall outside the cutoff: its label cannot be an edge label
-    ey = np.asarray(_graph.edge_labels(g.edge_links, pairs, states,
+    ey = np.asarray(edge_labels(g.edge_links, pairs, states,
                                        missing="ignore" if sigma > 0 else "raise"))
     friction = float(config.mu_s > 0 or config.mu_r > 0)
     scal = lambda v: torch.tensor([float(v)], dtype=torch.float64)  # noqa: E731
-    return _graph.to_pyg(
+    return to_pyg(
         g,
         y=np.asarray(frame.node_labels).astype(np.float32),
         edge_y=ey.astype(np.float32),
@@ -122,79 +117,10 @@ def frame_to_data(frame, config, *, noise_sigma: float = 0.0, rng=None,
     )
 
 
-@dataclasses.dataclass
-class ConditionSpec:
-    """One data condition: a simulation config and how to sample it.
-
-    ``sim`` holds :class:`fcn_env.SimConfig` fields; ``mode``/``n_frames``/``seeds``/
-    ``mode_kwargs`` are passed to :func:`fcn_gnn.sample.ensure_dataset`; ``noise_sigma``
-    is a float or a list (graphs cycle through the list); ``param``/``value`` label the
-    condition in tables and plots (e.g. ``phi``/``0.80``).
-    """
-
-    name: str
-    sim: dict
-    mode: str = "steady"
-    n_frames: int = 10
-    seeds: list = dataclasses.field(default_factory=lambda: [0])
-    mode_kwargs: dict = dataclasses.field(default_factory=dict)
-    noise_sigma: float | list = 0.0
-    param: str | None = None
-    value: float | None = None
-
-    @classmethod
-    def from_mapping(cls, d, where: str = "data") -> ConditionSpec:
-        d = dict(d)
-        keys = [f.name for f in dataclasses.fields(cls)]
-        unknown = sorted(set(d) - set(keys))
-        if unknown:
-            raise DatasetConfigError(f"{where}: unknown key(s) {unknown}; allowed: {keys}")
-        if "name" not in d:
-            raise DatasetConfigError(f"{where}: missing key 'name'")
-        spec = cls(**d)
-        spec.validate(where)
-        return spec
-
-    def validate(self, where: str = "data") -> None:
-        if self.mode not in MODES:
-            raise DatasetConfigError(
-                f"{where}.mode={self.mode!r} is invalid: allowed {list(MODES)}")
-        if isinstance(self.n_frames, bool) or not isinstance(self.n_frames, int) \
-                or self.n_frames < 1:
-            raise DatasetConfigError(
-                f"{where}.n_frames={self.n_frames!r} is invalid: must be an integer >= 1")
-        seeds = list(self.seeds)
-        if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0
-                            for s in seeds):
-            raise DatasetConfigError(
-                f"{where}.seeds={self.seeds!r} is invalid: a non-empty list of integers >= 0")
-        if len(set(seeds)) != len(seeds):
-            raise DatasetConfigError(f"{where}.seeds={self.seeds!r} has duplicates")
-        for s in self.sigmas:
-            if not isinstance(s, (int, float)) or s < 0:
-                raise DatasetConfigError(
-                    f"{where}.noise_sigma={self.noise_sigma!r} is invalid: numbers >= 0")
-
-    @property
-    def sigmas(self) -> list:
-        ns = self.noise_sigma
-        return [float(s) for s in ns] if isinstance(ns, (list, tuple)) else [float(ns)]
-
-    def sim_config(self):
-        from fcn_env import ConfigError, SimConfig
-
-        sim = dict(self.sim)
-        sim.pop("seed", None)  # the run seed comes from `seeds`
-        try:
-            return SimConfig.from_dict(sim)
-        except ConfigError as e:
-            raise DatasetConfigError(f"condition {self.name!r}: {e}") from e
-
-
 class FCNDataset(torch.utils.data.Dataset):
     """A list of FCN graphs (``Data``) with the runs they came from."""
 
-    def __init__(self, graphs: Sequence[Data], name: str = "", spec: ConditionSpec | None = None,
+    def __init__(self, graphs: Sequence[Data], name: str = "", spec: Condition | None = None,
                  paths: Sequence[Path] = ()):
         self.graphs = list(graphs)
         self.name = name
@@ -216,8 +142,6 @@ class FCNDataset(torch.utils.data.Dataset):
                   max_frames=None, extra_edge_features=(), overlap_scale=1e-3,
                   allow_empty=False) -> FCNDataset:
         """Read sampler HDF5 runs (``fcn_gnn.io.read_run``) into graphs."""
-        from fcn_gnn.io import read_run
-
         sigmas = list(noise_sigma) if isinstance(noise_sigma, (list, tuple)) else [noise_sigma]
         graphs = []
         k = 0
@@ -238,7 +162,7 @@ class FCNDataset(torch.utils.data.Dataset):
         return cls(graphs, name=name, spec=spec, paths=paths)
 
     @classmethod
-    def from_spec(cls, spec: ConditionSpec, cache_dir, *, noise_seed=0, node_features="radius",
+    def from_spec(cls, spec: Condition, cache_dir, *, noise_seed=0, node_features="radius",
                   edge_features="paper", max_gap=0.5, progress=True, extra_edge_features=(),
                   overlap_scale=1e-3, allow_empty=False, on_corrupt="raise") -> FCNDataset:
         """Graphs of a condition, running the sampler for runs not in the cache.
@@ -248,8 +172,6 @@ class FCNDataset(torch.utils.data.Dataset):
         (``data.on_corrupt``): what to do with a cached file that fails its checks (raise, or
         regenerate it: :func:`fcn_gnn.sample.ensure_dataset`).
         """
-        from fcn_gnn.sample import ensure_dataset
-
         cfg = spec.sim_config()
         log.info("condition %r: %s runs x %d frames (%s), sampling what is not cached in %s",
                  spec.name, len(spec.seeds), spec.n_frames, spec.mode, cache_dir)
@@ -271,8 +193,6 @@ def half_turned_configuration(g, where: str = "the graph", extra=()) -> tuple:
     """``(positions, radii, box, shift)`` of graph ``g``'s configuration after the half-turn
     (:func:`fcn_env.geometry.half_turn`); ``g`` must carry ``pos``, ``radius``, ``box``,
     ``shift`` and the attributes ``extra``, else a ValueError says ``where`` lacks which."""
-    from fcn_env.geometry import half_turn
-
     missing = [a for a in ("pos", "radius", "box", "shift", *extra)
                if getattr(g, a, None) is None]
     if missing:
@@ -297,16 +217,16 @@ def half_turn_data(g: Data, *, node_features: str = "radius", edge_features: str
     ``data.half_turn_augment`` to double the training split for free."""
     pos, radii, box, shift = half_turned_configuration(
         g, "half_turn_data: the graph", extra=("fcn_pairs", "fcn_states"))
-    obs, overlap = _graph.build_features(
+    obs, overlap = build_features(
         pos, radii, box, shift, max_gap=max_gap, node_features=node_features,
         edge_features=edge_features, extra_edge_features=tuple(extra_edge_features),
         overlap_scale=overlap_scale)
     noisy = float(np.asarray(getattr(g, "noise_sigma", 0.0)).reshape(-1)[0]) > 0
-    ey = np.asarray(_graph.edge_labels(obs.edge_links, np.asarray(g.fcn_pairs).reshape(-1, 2),
+    ey = np.asarray(edge_labels(obs.edge_links, np.asarray(g.fcn_pairs).reshape(-1, 2),
                                        np.asarray(g.fcn_states).reshape(-1),
                                        missing="ignore" if noisy else "raise"))
     keep = {k: v for k, v in g.to_dict().items() if k not in _TURNED}
-    return _graph.to_pyg(obs, edge_y=ey.astype(np.float32), pos=pos, overlap=overlap, **keep)
+    return to_pyg(obs, edge_y=ey.astype(np.float32), pos=pos, overlap=overlap, **keep)
 
 
 #: how the runs of a condition are sampled, by what the condition belongs to
@@ -363,3 +283,14 @@ def split_train_val(dataset: FCNDataset, val_fraction: float = 0.2, seed: int = 
     train = [g for g, k in zip(graphs, keys, strict=True) if k not in val_groups]
     val = [g for g, k in zip(graphs, keys, strict=True) if k in val_groups]
     return train, val
+
+
+def graph_kwargs(cfg) -> dict:
+    """Graph-builder arguments of a training config's ``data`` node (as
+    :meth:`FCNDataset.from_spec` takes them, without ``progress``); a saved model carries them
+    so a predictor builds the same graphs."""
+    d = cfg.data
+    return dict(node_features=str(d.node_features), edge_features=str(d.edge_features),
+                max_gap=float(d.max_gap), extra_edge_features=[str(x) for x in
+                                                               d.extra_edge_features],
+                overlap_scale=float(d.overlap_scale))

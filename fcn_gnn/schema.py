@@ -10,8 +10,9 @@ else lists them.
 ``model`` and ``trainer.optimizer`` are ``_target_`` nodes checked by the class they
 instantiate (``DeepGCN`` and ``torch.optim.*`` reject unknown arguments themselves).
 
-This module also turns the ``data`` node into :class:`fcn_gnn.dataset.ConditionSpec` objects
-(:func:`build_conditions`) and graph-builder arguments (:func:`graph_kwargs`).
+The ``data`` node becomes :class:`fcn_gnn.conditions.Condition` values
+(:func:`fcn_gnn.conditions.build_conditions`) and graph-builder arguments
+(:func:`fcn_gnn.dataset.graph_kwargs`).
 """
 
 from __future__ import annotations
@@ -20,13 +21,20 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from fcn_gnn.dataset import ConditionSpec, DatasetConfigError
+from fcn_gnn.baselines import BASELINES
+
+# build_conditions and graph_kwargs are transitional re-exports: remove when
+# fcn_gnn/{study,study_job,trainer,train,beyond_jobs}.py (H2, H3), scripts/bench/bench_train.py
+# and tests/test_{train,study}.py import them from fcn_gnn.conditions / fcn_gnn.dataset
+from fcn_gnn.conditions import DatasetConfigError, build_conditions  # noqa: F401
+from fcn_gnn.dataset import graph_kwargs  # noqa: F401
 
 __all__ = ["TrainConfig", "DataConfig", "TrainerConfig", "SamplingConfig", "ConditionConfig",
-           "TrainConfigError", "register", "validate", "build_conditions", "graph_kwargs"]
+           "TrainConfigError", "register", "validate"]
 
 
 class TrainConfigError(ValueError):
@@ -133,8 +141,6 @@ class TrainConfig:
 def register() -> None:
     """Register the schema with Hydra's ConfigStore (``train_schema``, and one node per
     group: ``data/schema``, ``trainer/schema``)."""
-    from hydra.core.config_store import ConfigStore
-
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(group="data", name="schema", node=DataConfig)
@@ -206,51 +212,11 @@ def _check_values(cfg: DictConfig) -> None:
         raise TrainConfigError(f"trainer.scheduler={_plain(t.scheduler)!r} has no _target_ "
                                "(e.g. torch.optim.lr_scheduler.CosineAnnealingLR); {} keeps the "
                                "learning rate constant")
-    from fcn_gnn.baselines import BASELINES
-
     for b in cfg.baselines:
         if b not in BASELINES:
             raise TrainConfigError(f"baselines entry {b!r} is invalid: allowed {sorted(BASELINES)}")
 
 
-# ---------------------------------------------------------------------------- conditions
 def _plain(node):
     return OmegaConf.to_container(node, resolve=True) if isinstance(
         node, (DictConfig, ListConfig)) else node
-
-
-def build_conditions(cfg: DictConfig):
-    """``(train_spec, [test_specs])`` from ``cfg.data`` (base sim + sampling defaults)."""
-    d = cfg.data
-    base_sim = dict(_plain(d.sim) or {})
-    sampling = dict(_plain(d.sampling))
-
-    def make(entry, where, is_test):
-        entry = {k: v for k, v in dict(_plain(entry) or {}).items() if v is not None}
-        spec = dict(sampling)
-        spec.update({k: v for k, v in entry.items() if k != "sim"})
-        spec["sim"] = {**base_sim, **(entry.get("sim") or {})}
-        spec.setdefault("name", where)
-        if is_test and "seeds" not in entry:
-            spec["seeds"] = [int(s) + int(d.test_seed_offset) for s in sampling["seeds"]]
-        try:
-            return ConditionSpec.from_mapping(spec, where)
-        except TypeError as e:
-            raise TrainConfigError(f"{where}: {e}") from e
-
-    train_spec = make(d.train, "data.train", False)
-    tests = [make(t, f"data.tests[{i}]", True) for i, t in enumerate(d.tests or [])]
-    names = [t.name for t in tests]
-    if len(set(names)) != len(names) or "val" in names:
-        raise TrainConfigError(f"data.tests names must be unique and not 'val': {names}")
-    return train_spec, tests
-
-
-def graph_kwargs(cfg: DictConfig) -> dict:
-    """Graph-builder arguments of ``cfg.data`` (as :meth:`FCNDataset.from_spec` takes them,
-    without ``progress``); a saved model carries them so a predictor builds the same graphs."""
-    d = cfg.data
-    return dict(node_features=str(d.node_features), edge_features=str(d.edge_features),
-                max_gap=float(d.max_gap), extra_edge_features=[str(x) for x in
-                                                               d.extra_edge_features],
-                overlap_scale=float(d.overlap_scale))

@@ -57,16 +57,26 @@ Protocol (paper scale, DESIGN.md section 6 and the paper-studies issue):
   ``max_strain`` costs ~900 CPU-s.
 
 A test condition of the strain study selects its frames from runs that hold several strains
-(``Condition.select``: the listed strain and the window of frames after it).
+(``Condition.select``: the listed strain and the window of frames after it).  Conditions are
+:class:`fcn_gnn.conditions.Condition` values.
 """
 
 from __future__ import annotations
 
+import argparse
+import os
+import re
+import time
 from dataclasses import dataclass, field
 
+from joblib import Parallel, delayed
+
+from fcn_gnn.conditions import Condition
+from fcn_gnn.sample import ensure_dataset
+
 __all__ = ["ARREST", "ARRESTED_TEST_SEEDS", "ARRESTED_TRAIN_SEEDS", "BASE_SIM", "CONVERGED",
-           "NEAR_JAMMING_SIM", "STEADY", "TRAIN_SEEDS", "TEST_SEEDS", "Condition", "Study",
-           "STUDIES", "check_disjoint", "is_arrested"]
+           "NEAR_JAMMING_SIM", "STEADY", "TRAIN_SEEDS", "TEST_SEEDS", "Study", "STUDIES",
+           "check_disjoint", "is_arrested", "main", "sample_conditions"]
 
 #: the simulator's default, converged time stepping (implicit tangential springs, the spring
 #: cap on sticking rolling springs only; docs/convergence.md)
@@ -88,62 +98,6 @@ NEAR_JAMMING_SIM = dict(disp_max=5e-4)
 #: TRAIN_SEEDS and from each other (check_disjoint)
 ARRESTED_TEST_SEEDS = tuple(range(1000, 1080))
 ARRESTED_TRAIN_SEEDS = tuple(range(2000, 2160))
-
-
-@dataclass(frozen=True)
-class Condition:
-    """One state point of a study: ``sim`` (SimConfig fields), ``sampling`` (the arguments of
-    :func:`fcn_gnn.sample.ensure_dataset`: mode, n_frames and the mode's parameters), ``seeds``."""
-
-    study: str
-    role: str  # "train" | "test"
-    name: str
-    sim: dict
-    sampling: dict
-    seeds: tuple
-    #: frames of the runs that belong to this condition: {} = all; strains mode:
-    #: {"strain": x, "window": w} = frames with x - 1e-6 <= strain <= x + w + 1e-6
-    select: dict = field(default_factory=dict)
-
-    @property
-    def n_graphs(self) -> int:
-        """Frames of the condition (steady: frames per start; transient: starts per run;
-        strains: starts x frames per start at the selected strain)."""
-        per = 1
-        if self.sampling.get("mode") == "strains" and self.select:
-            if self.select["strain"] >= self.sampling.get("steady_from", 1.0):
-                per += int(self.sampling.get("frames_after", 0))
-        return self.sampling["n_frames"] * len(self.seeds) * per
-
-    def params(self, study_param: str) -> dict:
-        """Every parameter of the condition as the study tables report it: ``phi``,
-        ``stress``, ``mu_s``, ``mu_r`` always, ``strain`` in the strain study (the training
-        frames' strain, or the test frames' selected strain), ``noise_sigma`` where set."""
-        out = {k: float(self.sim[k]) for k in ("phi", "stress", "mu_s", "mu_r")}
-        if study_param == "strain":
-            out["strain"] = float(self.select["strain"] if self.select
-                                  else self.sampling.get("target_strain"))
-        if self.sampling.get("noise_sigma"):
-            out["noise_sigma"] = float(self.sampling["noise_sigma"])
-        return out
-
-    @property
-    def arrested(self) -> bool:
-        """A condition of arrested starts (sampler mode ``arrest``): its frames are shear-jammed
-        states, its rows ``state: "arrested"``."""
-        return is_arrested(self.sampling)
-
-    def data_key(self) -> str:
-        """Cache key of the condition's data (:func:`fcn_gnn.sample.sampling_key`)."""
-        from fcn_gnn.sample import sampling_key
-
-        samp = dict(self.sampling)
-        return sampling_key(self.sim_config(), samp.pop("mode"), samp.pop("n_frames"), **samp)
-
-    def sim_config(self, seed: int = 0):
-        from fcn_env import SimConfig
-
-        return SimConfig(**{**self.sim, "seed": int(seed)})
 
 
 @dataclass(frozen=True)
@@ -289,15 +243,9 @@ STUDIES = {
 
 
 def _sample_one(cond: Condition, seed: int, cache_dir: str, on_corrupt: str = "raise") -> tuple:
-    import time
-
-    from fcn_gnn.sample import ensure_dataset
-
     t0 = time.process_time()
-    samp = dict(cond.sampling)
-    mode, n_frames = samp.pop("mode"), samp.pop("n_frames")
-    path = ensure_dataset(cond.sim_config(), mode, n_frames, [seed], cache_dir, progress=False,
-                          on_corrupt=on_corrupt, **samp)[0]
+    path = ensure_dataset(cond.sim_config(), cond.mode, cond.n_frames, [seed], cache_dir,
+                          progress=False, on_corrupt=on_corrupt, **cond.mode_kwargs)[0]
     return cond.name, seed, str(path), time.process_time() - t0
 
 
@@ -308,8 +256,6 @@ def sample_conditions(conditions, cache_dir, workers: int = 2, log=print,
     ``[(condition name, seed, path, CPU seconds)]``; cached runs cost ~0 CPU seconds.
     ``on_corrupt``: a cached file that fails its checks raises, or is sampled again
     (``"regenerate"``; :func:`fcn_gnn.sample.ensure_dataset`)."""
-    from joblib import Parallel, delayed
-
     jobs, seen = [], set()
     for c in conditions:  # conditions that share their data (same cache key) share the jobs
         key = c.data_key()
@@ -326,11 +272,8 @@ def sample_conditions(conditions, cache_dir, workers: int = 2, log=print,
     return out
 
 
-if __name__ == "__main__":  # python -m fcn_gnn.studies sample NAME [NAME ...] [--role train]
-    import argparse
-    import os
-    import re
-
+def main(argv=None) -> None:
+    """``python -m fcn_gnn.studies sample|list NAME [NAME ...] [--role R] [--only RE]``."""
     ap = argparse.ArgumentParser(description="Sample the data of paper studies into the cache")
     ap.add_argument("command", choices=["sample", "list"])
     ap.add_argument("studies", nargs="+", choices=sorted(STUDIES))
@@ -339,7 +282,7 @@ if __name__ == "__main__":  # python -m fcn_gnn.studies sample NAME [NAME ...] [
                     help="regular expression a condition name must match (e.g. 'stress10$')")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--cache-dir", default=os.environ.get("FCN_CACHE", "data/cache"))
-    a = ap.parse_args()
+    a = ap.parse_args(argv)
     conds = [c for name in a.studies for c in STUDIES[name].conditions(a.role)
              if a.only is None or re.search(a.only, c.name)]
     for name in a.studies:
@@ -349,3 +292,7 @@ if __name__ == "__main__":  # python -m fcn_gnn.studies sample NAME [NAME ...] [
             print(c.study, c.name, c.n_graphs, c.sim, c.sampling)
     else:
         sample_conditions(conds, a.cache_dir, a.workers)
+
+
+if __name__ == "__main__":
+    main()

@@ -32,7 +32,8 @@ from fcn_env.graph import (
     noisy_positions,
     pairs_reference,
 )
-from fcn_gnn.dataset import ConditionSpec, FCNDataset, frame_to_data
+from fcn_gnn.conditions import Condition
+from fcn_gnn.dataset import FCNDataset, frame_to_data
 from fcn_gnn.episodes import Protocol, make_env
 from fcn_gnn.graphs import EXTRA_EDGE_FEATURES, build_features, edge_overlap
 from fcn_gnn.io import IncompleteRunError, read_run
@@ -255,7 +256,7 @@ def test_interrupted_episode_resumes_identically(tmp_path, monkeypatch):
 
 
 def test_a_protocol_condition_is_a_dataset_like_any_other(tmp_path):
-    spec = ConditionSpec.from_mapping({
+    spec = Condition.from_mapping({
         "name": "step", "sim": {"n_particles": 40, "phi": 0.72, "stress": 10.0},
         "mode": "episode", "n_frames": 2, "seeds": [0, 1],
         "mode_kwargs": {"protocol": {"kind": "step", "stress_after": 40.0, "step_strain": 0.02},
