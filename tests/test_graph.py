@@ -316,3 +316,61 @@ def test_non_finite_positions_or_shift_and_small_boxes_are_refused():
         pairs_within(pos[:2] % 6.9, radii[:2] * 0 + 1.4, (20.0, 6.9), 0.0, 0.5)
     g = build_graph(pos[:2] % 7.0, radii[:2] * 0 + 1.4, (7.0, 7.0), 0.0)  # exactly twice: ok
     assert g.nodes.shape == (2, 1)
+
+
+def test_graph_spec_is_checked_once_and_builds_the_graph_of_build_graph():
+    from fcn_env.graph import GraphSpec
+
+    pos, radii, box, shift = _random_config(n=60, phi=0.7, seed=4)
+    spec = GraphSpec("radius+coordination", "paper+xi", max_gap=0.3)
+    assert spec.max_gap == 0.3 and isinstance(spec.max_gap, float) and spec.noise == 0.0
+    got = spec.build(pos, radii, box, shift)
+    want = build_graph(pos, radii, box, shift, max_gap=0.3, node_features="radius+coordination",
+                       edge_features="paper+xi")
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert spec.names() == (("radius", "coordination"), EDGE_FEATURES["paper+xi"])
+    np.testing.assert_array_equal(spec.observed(pos, box, shift, None), pos)  # no noise: a copy
+    noisy = GraphSpec(noise=0.05).observed(pos, box, shift, np.random.default_rng(1))
+    assert noisy.shape == pos.shape and not np.array_equal(noisy, pos)
+    for kw, msg in ((dict(node_features="nope"), "node_features='nope' is invalid: allowed"),
+                    (dict(edge_features="x"), "edge_features='x' is invalid: allowed"),
+                    (dict(max_gap=0), "max_gap=0 is invalid"),
+                    (dict(max_gap="a"), "max_gap='a' is invalid"),
+                    (dict(noise=-1.0), "noise=-1.0 is invalid: must be a finite number >= 0")):
+        with pytest.raises(ValueError, match=msg):
+            GraphSpec(**kw)
+
+
+def test_input_spec_reads_and_writes_the_stored_graph_kwargs():
+    import json
+    from pathlib import Path
+
+    from fcn_gnn.graphs import GRAPH_DEFAULTS, InputSpec, build_features
+
+    root = Path(__file__).resolve().parents[1]
+    stored = [json.loads(p.read_text())["graph_kwargs"] for p in root.glob("results/**/model.json")]
+    assert stored
+    for gk in stored:  # every committed model folder's form round-trips exactly
+        spec = InputSpec.from_kwargs(gk)
+        assert spec.kwargs() == gk and list(spec.kwargs()) == list(GRAPH_DEFAULTS)
+        assert json.dumps(spec.kwargs()) == json.dumps(gk)
+    assert InputSpec.from_kwargs({"noise_seed": 3, "progress": False}) == InputSpec()
+    spec = InputSpec(extra_edge_features=["overlap"])
+    assert spec.extra_edge_features == ("overlap",) and spec.dims() == (1, 6)
+    pos, radii, box, shift = _random_config(n=60, phi=0.7, seed=5)
+    g, ov = spec.build(pos, radii, box, shift)
+    g2, ov2 = build_features(pos, radii, box, shift, extra_edge_features=("overlap",))
+    for a, b in zip(g, g2, strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(ov, ov2)
+    with pytest.raises(ValueError, match=r"unknown graph_kwargs key\(s\) \['bogus'\]"):
+        InputSpec.from_kwargs({"bogus": 1})
+    with pytest.raises(ValueError, match=r"graph_kwargs\.max_gap=-1 is invalid"):
+        InputSpec.from_kwargs({"max_gap": -1})
+    with pytest.raises(ValueError, match="extra_edge_features entry 'gap2' is not supported"):
+        InputSpec(extra_edge_features=("gap2",))
+    with pytest.raises(ValueError, match="overlap_scale=0 is invalid"):
+        InputSpec(overlap_scale=0)
+    with pytest.raises(TypeError, match="graph_kwargs must be a dict"):
+        InputSpec.from_kwargs([("max_gap", 0.5)])

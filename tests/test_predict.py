@@ -94,6 +94,30 @@ def test_save_model_checks_its_inputs(tmp_path):
         save_model(tmp_path / "d", m, graph_kwargs=GRAPH, meta={"x": object()})
 
 
+def test_the_input_spec_is_what_the_folder_stores_and_the_predictor_uses(tmp_path):
+    from fcn_gnn.graphs import InputSpec
+    from fcn_gnn.model_folder import load_model
+
+    m = _model()
+    spec = InputSpec(**GRAPH)
+    save_model(tmp_path / "s", m, graph_kwargs=spec, meta={})
+    save_model(tmp_path / "d", m, graph_kwargs=GRAPH, meta={})
+    # the same model.json (weights digest included) from the spec or from its dict
+    a, b = (json.loads((tmp_path / d / "model.json").read_text()) for d in ("s", "d"))
+    a.pop("created_utc"), b.pop("created_utc")
+    assert a == b and a["graph_kwargs"] == GRAPH
+    model, got, meta = load_model(tmp_path / "s")
+    assert got == spec and meta == {}
+    pred = FCNPredictor.load(tmp_path / "s")
+    assert pred.spec == spec and pred.graph_kwargs == GRAPH
+    direct = FCNPredictor(model, spec)
+    fr = _frame()
+    np.testing.assert_array_equal(direct.logits(fr.positions, fr.radii, fr.box, fr.shift),
+                                  pred.logits(fr.positions, fr.radii, fr.box, fr.shift))
+    with pytest.raises(ModelFolderError, match=r"FCNPredictor: graph_kwargs\.max_gap=0 is invalid"):
+        FCNPredictor(model, {**GRAPH, "max_gap": 0})
+
+
 def _positions_file(path, frames):
     if len(frames) == 1:
         fr = frames[0]
