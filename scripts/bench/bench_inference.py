@@ -63,7 +63,7 @@ def _median_rate(fn, n, repeats):
 
 def batch_sweep(pred, graphs, repeats=5, threads=(1, 2)):
     """``{way: {threads: {batch: rate}}}`` over :data:`SWEEP_BATCHES` (module docstring)."""
-    from fcn_gnn.predict import concat_graphs
+    from fcn_gnn.inference import concat_graphs
 
     many = [graphs[k % len(graphs)] for k in range(SWEEP_GRAPHS)]
     model = pred.model.eval()

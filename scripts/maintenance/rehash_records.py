@@ -1,6 +1,6 @@
 """Re-stamp finished study records made before the cache path left the config hash.
 
-Until 2026-12-17 a job's config hash (:func:`fcn_gnn.study.config_hash`) covered
+Until 2026-12-17 a job's config hash (:func:`fcn_gnn.jobs.config_hash`) covered
 ``data.cache_dir`` (``$FCN_CACHE``), so a finished job counted as unfinished as soon as the cache
 lay elsewhere.  The hash now leaves locations out, and the runners still accept the legacy hash
 of the current cache path.  This script rewrites, under ``--results``, every record (rows file,
@@ -20,15 +20,21 @@ import json
 import sys
 from pathlib import Path
 
+from omegaconf import OmegaConf
+
+from fcn_env.fileio import sha256_file
+from fcn_gnn.beyond import study_jobs
+from fcn_gnn.beyond_specs import STUDY_NAMES
+from fcn_gnn.jobs import atomic_json, config_hashes
+from fcn_gnn.model_folder import write_checksums
+from fcn_gnn.report import atomic_text
+from fcn_gnn.studies import STUDIES
+from fcn_gnn.study import DEFAULT_MODELS, INPUT_SETS, compose_train_cfg
+
 
 def _paper_hashes(results: Path) -> dict:
     """``{rows path: (new, legacy, None)}`` of the paper studies' jobs (default trainer
     configs; their model metas hold no hash)."""
-    from omegaconf import OmegaConf
-
-    from fcn_gnn.studies import STUDIES
-    from fcn_gnn.study import DEFAULT_MODELS, INPUT_SETS, compose_train_cfg, config_hashes
-
     out = {}
     for i in INPUT_SETS:
         cfg = compose_train_cfg(i, ["trainer.tensorboard=false", "trainer.progress=false"],
@@ -43,26 +49,21 @@ def _paper_hashes(results: Path) -> dict:
 def _beyond_hashes(results: Path, scale: str = "full") -> dict:
     """``{rows path: (new, legacy, trainer config)}`` of the beyond studies' jobs, variants
     included (their overrides are in their records)."""
-    from fcn_gnn import beyond
-
     out = {}
     roots = [(results, ())]
     for rec_path in sorted(results.glob("noise/variants/*/noise/rows/*.json")):
         over = tuple(json.loads(rec_path.read_text()).get("overrides", []))
         roots.append((rec_path.parents[2], over))
     for root, over in dict.fromkeys(roots):
-        for study in beyond.STUDY_NAMES:
+        for study in STUDY_NAMES:
             if not (root / study / "rows").is_dir():
                 continue
-            for j in beyond._jobs(study, scale, root / study, Path("data/cache"), over):
+            for j in study_jobs(study, scale, root / study, Path("data/cache"), over):
                 out[Path(j["rows_path"])] = (j["hash"], j["legacy_hash"], j["cfg"])
     return out
 
 
 def main(argv=None) -> int:
-    from fcn_env.fileio import sha256_file
-    from fcn_gnn.study import _atomic_json
-
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--results", default="results")
     ap.add_argument("--scale", default="full", help="the beyond studies' scale (smoke: tests)")
@@ -81,12 +82,10 @@ def main(argv=None) -> int:
             rec["config_hash"] = new
             restamped.append(rows)
             if not a.dry_run:
-                _atomic_json(rows, rec)
+                atomic_json(rows, rec)
         else:
             unmatched.append(rows)
     # model metas: beyond's own-model jobs record the hash of the trainer config alone
-    from fcn_gnn.study import config_hashes
-
     sha_map = {}
     for rows, (_, _, cfg) in sorted(hashes.items()):
         mdir = rows.parents[1] / "models" / rows.stem
@@ -103,9 +102,6 @@ def main(argv=None) -> int:
         meta["config_hash"] = new
         restamped.append(mdir / "model.json")
         if not a.dry_run:
-            from fcn_gnn.predict import write_checksums
-            from fcn_gnn.report import atomic_text
-
             atomic_text(mdir / "model.json", json.dumps(doc, indent=2) + "\n")
             write_checksums(mdir)  # the folder's checksums.json covers model.json
             sha_map[before] = sha256_file(mdir / "model.json")
@@ -115,7 +111,7 @@ def main(argv=None) -> int:
             rec = json.loads(rows.read_text())
             if rec.get("model_json_sha256") in sha_map:
                 rec["model_json_sha256"] = sha_map[rec["model_json_sha256"]]
-                _atomic_json(rows, rec)
+                atomic_json(rows, rec)
     print(f"re-stamped {len(restamped)}, already current {len(current)}, "
           f"unmatched {len(unmatched)}")
     for p in unmatched:
