@@ -48,8 +48,10 @@ import dataclasses
 import math
 from collections.abc import Mapping
 
+import gymnasium as gym
 import numpy as np
 
+import fcn_env  # noqa: F401  (registers ENV_ID)
 from fcn_gnn.io import Frame, make_frame
 
 __all__ = ["ENV_ID", "PARAMETERS", "Protocol", "frame_from_env", "make_env"]
@@ -237,10 +239,6 @@ def make_env(sim_config, strain_per_step: float):
     """``gymnasium.make(ENV_ID, ...)`` with every field of ``sim_config`` (its seed aside: the
     packing comes from ``reset(seed=..., options={"packing_seed": ...})``) and
     ``strain_per_step``; the episode terminates when the sample shear-jams."""
-    import gymnasium as gym
-
-    import fcn_env  # noqa: F401  (registers ENV_ID)
-
     fields = sim_config.to_dict()
     fields.pop("seed")
     env = gym.make(ENV_ID, strain_per_step=float(strain_per_step), terminate_on_jam=True,

@@ -49,6 +49,7 @@ file.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -365,21 +366,29 @@ def _str(v):
     return v.decode() if isinstance(v, bytes) else str(v)
 
 
-def read_header(path) -> dict:
-    """Root attributes of a run file (cheap: no dataset read; ``header_sha256`` and the list
-    of datasets are checked); ``DatasetError`` if unreadable or modified."""
-    path = Path(path)
+@contextlib.contextmanager
+def _opened(path: Path, broken: str):
+    """``path`` opened for reading; a missing file, and any error but a DatasetError while it
+    is read, raise DatasetError (``broken``: what the message calls an unreadable file)."""
     if not path.exists():
         raise DatasetError(f"{path}: no such run file")
     try:
         with h5py.File(path, "r") as f:
-            attrs = _header(f, path)
-            attrs.pop("_manifest")
-            return attrs
+            yield f
     except DatasetError:
         raise
     except Exception as e:  # h5py raises OSError for truncated/garbled files
-        raise DatasetError(f"{path}: corrupt or not an HDF5 run file ({type(e).__name__}: {e})") from e
+        raise DatasetError(f"{path}: {broken} ({type(e).__name__}: {e})") from e
+
+
+def read_header(path) -> dict:
+    """Root attributes of a run file (cheap: no dataset read; ``header_sha256`` and the list
+    of datasets are checked); ``DatasetError`` if unreadable or modified."""
+    path = Path(path)
+    with _opened(path, "corrupt or not an HDF5 run file") as f:
+        attrs = _header(f, path)
+        attrs.pop("_manifest")
+        return attrs
 
 
 def _header(f, path) -> dict:
@@ -396,6 +405,23 @@ def _header(f, path) -> dict:
     return attrs
 
 
+def _check_readable(attrs: dict, path, allow_incomplete: bool, check_version: bool) -> None:
+    """DatasetError unless this reader reads a file of these root attributes."""
+    if attrs.get("format_version") != FORMAT_VERSION:
+        raise DatasetError(
+            f"{path}: format_version={attrs.get('format_version')!r}, this reader "
+            f"reads {FORMAT_VERSION}; regenerate the dataset")
+    if check_version and attrs.get("fcn_env_version") != fcn_env.__version__:
+        raise DatasetError(
+            f"{path}: written by fcn_env {attrs.get('fcn_env_version')!r}, this is "
+            f"fcn_env {fcn_env.__version__!r}; regenerate the dataset (or read with "
+            "check_version=False)")
+    if not bool(attrs.get("complete", False)) and not allow_incomplete:
+        raise IncompleteRunError(
+            f"{path}: incomplete run (complete=False: the run was interrupted or is "
+            "still being written); rerun the sampler to resume/regenerate it")
+
+
 def read_run(path, allow_incomplete: bool = False, check_version: bool = True,
              frames: bool = True) -> RunData:
     """Read a run file written by :func:`write_run`.
@@ -408,42 +434,23 @@ def read_run(path, allow_incomplete: bool = False, check_version: bool = True,
     docstring).  ``frames=False`` skips the frames (header, config and rheology only).
     """
     path = Path(path)
-    if not path.exists():
-        raise DatasetError(f"{path}: no such run file")
-    try:
-        with h5py.File(path, "r") as f:
-            attrs = _header(f, path)
-            manifest = attrs.pop("_manifest")
-            if attrs.get("format_version") != FORMAT_VERSION:
-                raise DatasetError(
-                    f"{path}: format_version={attrs.get('format_version')!r}, this reader "
-                    f"reads {FORMAT_VERSION}; regenerate the dataset")
-            if check_version and attrs.get("fcn_env_version") != fcn_env.__version__:
-                raise DatasetError(
-                    f"{path}: written by fcn_env {attrs.get('fcn_env_version')!r}, this is "
-                    f"fcn_env {fcn_env.__version__!r}; regenerate the dataset (or read with "
-                    "check_version=False)")
-            if not bool(attrs.get("complete", False)) and not allow_incomplete:
-                raise IncompleteRunError(
-                    f"{path}: incomplete run (complete=False: the run was interrupted or is "
-                    "still being written); rerun the sampler to resume/regenerate it")
-            try:
-                config = SimConfig.from_stored(json.loads(attrs["config_json"]))
-            except (KeyError, json.JSONDecodeError, ConfigError, TypeError) as e:
-                raise DatasetError(f"{path}: bad or missing config_json ({e})") from e
-            out_frames = _read_frames(f["frames"], path, manifest) if frames else []
-            if frames and len(out_frames) != int(attrs.get("n_frames", -1)):
-                raise DatasetError(f"{path}: n_frames={attrs.get('n_frames')} but "
-                                   f"{len(out_frames)} frames stored")
-            rheology = {k: f["rheology"][k][()] for k in f["rheology"]}
-            _verify(manifest, "rheology/", rheology, path)
-            lengths = {len(v) for v in rheology.values()}
-            if len(lengths) > 1:
-                raise DatasetError(f"{path}: rheology series have unequal lengths {lengths}")
-    except DatasetError:
-        raise
-    except Exception as e:
-        raise DatasetError(f"{path}: corrupt or unreadable run file ({type(e).__name__}: {e})") from e
+    with _opened(path, "corrupt or unreadable run file") as f:
+        attrs = _header(f, path)
+        manifest = attrs.pop("_manifest")
+        _check_readable(attrs, path, allow_incomplete, check_version)
+        try:
+            config = SimConfig.from_stored(json.loads(attrs["config_json"]))
+        except (KeyError, json.JSONDecodeError, ConfigError, TypeError) as e:
+            raise DatasetError(f"{path}: bad or missing config_json ({e})") from e
+        out_frames = _read_frames(f["frames"], path, manifest) if frames else []
+        if frames and len(out_frames) != int(attrs.get("n_frames", -1)):
+            raise DatasetError(f"{path}: n_frames={attrs.get('n_frames')} but "
+                               f"{len(out_frames)} frames stored")
+        rheology = {k: f["rheology"][k][()] for k in f["rheology"]}
+        _verify(manifest, "rheology/", rheology, path)
+        lengths = {len(v) for v in rheology.values()}
+        if len(lengths) > 1:
+            raise DatasetError(f"{path}: rheology series have unequal lengths {lengths}")
     return RunData(config=config, attrs=attrs, frames=out_frames, rheology=rheology)
 
 
