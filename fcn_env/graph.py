@@ -330,17 +330,3 @@ def edge_labels(edge_links, contact_pairs, contact_states, missing: str = "raise
     """(2m,) int8: 1 where the undirected pair of the link is in frictional contact (state >= 2)."""
     states = edge_contact_states(edge_links, contact_pairs, contact_states, missing=missing)
     return (states >= 2).astype(np.int8)
-
-
-#: transitional: remove when fcn_gnn/dataset.py and tests/test_episodes.py (H4a) import these
-#: learning inputs from fcn_gnn.graphs, where they now live (read lazily, so importing
-#: fcn_env.graph never imports torch)
-_MOVED_TO_FCN_GNN = ("EXTRA_EDGE_FEATURES", "build_features", "edge_overlap", "to_pyg")
-
-
-def __getattr__(name):
-    if name in _MOVED_TO_FCN_GNN:  # transitional: see _MOVED_TO_FCN_GNN
-        import fcn_gnn.graphs
-
-        return getattr(fcn_gnn.graphs, name)
-    raise AttributeError(f"module 'fcn_env.graph' has no attribute {name!r}")
