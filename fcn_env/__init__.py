@@ -4,7 +4,9 @@
 """
 
 from fcn_env.config import ConfigError, SimConfig
-from fcn_env.simulator import Observation, SimState, SimulationError, Simulator
+from fcn_env.observation import Observation
+from fcn_env.simulator import Simulator
+from fcn_env.state import SimState, SimulationError
 from fcn_env.version import __version__
 
 __all__ = [

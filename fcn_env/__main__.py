@@ -17,7 +17,8 @@ import numpy as np
 
 from fcn_env.analysis import block_average, steady_state
 from fcn_env.config import ConfigError, SimConfig
-from fcn_env.simulator import SimulationError, Simulator
+from fcn_env.simulator import Simulator
+from fcn_env.state import SimulationError
 
 
 def _value(text):

@@ -85,6 +85,13 @@ class Evaluation:
     sigma_C: float
     #: largest tangential slip speed of sliding contacts (0 when slip was not computed)
     vslip: float = 0.0
+    #: the pair list's work buffers holding this evaluation's per-pair results
+    #: (:class:`fcn_env.pairlist.PairBuffers`: contact states, forces, stretch rates, ...)
+    buf: object = None
+    #: set by an integrator (fcn_env.integrators): the step taken with this evaluation and
+    #: the limit that bound it (fcn_env.timestep)
+    dt: float = 0.0
+    limit: str = ""
 
 
 class EvaluationError(RuntimeError):
@@ -170,7 +177,7 @@ def evaluate(model: ForceModel, pl, pos, strain, shift, xi, psi, solver, X0, tar
         raise EvaluationError(
             f"overlap {max_ov:.3g} a exceeds max_overlap_abort={model.max_overlap_abort}",
             max_ov, gd)
-    ev = Evaluation(gd, U, U_H, U_C, dx, dy, r, n_contact, max_ov, sig_H, sig_C)
+    ev = Evaluation(gd, U, U_H, U_C, dx, dy, r, n_contact, max_ov, sig_H, sig_C, buf=b)
     if with_slip:
         ev.vslip = contacts.contact_velocities(
             radii, pairs, dx, dy, r, b.cstate, U, gd, model.use_slide, model.use_roll,

@@ -1,12 +1,15 @@
-"""The Verlet pair list as one object: pairs, keys, spring stretches, displacement since the
-last build, staleness, rebuild, and the per-pair work arrays of its sparse pattern.
+"""The Verlet pair list as one object: pairs, keys, displacement since the last build,
+staleness, rebuild (with the transfer of the spring stretches), and the per-pair work arrays of
+its sparse pattern.
 
 A pair (i < j) is listed when ``r_ij < (a_i + a_j)(1 + lub_max_gap/2) + skin``
 (:func:`fcn_env.neighbors.find_pairs`).  The list stays valid while no pair can have crossed the
 skin (:func:`fcn_env.neighbors.list_is_stale`: twice the largest non-affine displacement since
 the build plus the affine change ``|d strain| * r_list``).  Rebuilding carries the tangential
 and rolling spring stretches (``xi``, ``psi``, units of a) of pairs present before and after
-by their key ``i * N + j`` and makes the sparse pattern of the resistance matrix.
+by their key ``i * N + j`` and makes the sparse pattern of the resistance matrix.  The
+stretches themselves belong to the simulation's state (:class:`fcn_env.state.SimState`): the
+list takes them at a rebuild and returns them on its new pairs.
 """
 
 from __future__ import annotations
@@ -56,7 +59,7 @@ class PairBuffers:
 
 
 class PairList:
-    """Pairs within the lubrication range plus a skin, with their spring stretches.
+    """Pairs within the lubrication range plus a skin (the rows of the state's stretches).
 
     Parameters: ``radii`` (N,), ``box`` (Lx, Ly), ``lub_max_gap`` (reduced-gap range of the
     interactions), ``skin`` (units of a).
@@ -72,8 +75,6 @@ class PairList:
         self.r_list = 2.0 * radii.max() * (1.0 + 0.5 * lub_max_gap) + skin
         self.pairs = np.zeros((0, 2), dtype=np.int64)
         self.keys = np.zeros(0, dtype=np.int64)
-        self.xi = np.zeros((0, 2))
-        self.psi = np.zeros((0, 2))
         self.disp = np.zeros((self.n, 2))
         self.strain_at_build = 0.0
 
@@ -83,17 +84,19 @@ class PairList:
         d = np.sqrt((self.disp**2).sum(axis=1).max()) if self.n else 0.0
         return list_is_stale(d, strain - self.strain_at_build, self.r_list, self.skin)
 
-    def rebuild(self, pos, strain, shift):
-        """Wrap ``pos`` in place, find the pairs, carry the stretches over by key."""
+    def rebuild(self, pos, strain, shift, xi, psi):
+        """Wrap ``pos`` in place, find the pairs, and return the stretches ``xi``, ``psi`` (m, 2)
+        of the old pairs carried over by key onto the new ones (zero for new pairs)."""
         wrap_positions(pos, self.Lx, self.Ly, shift)
         pairs = find_pairs(pos, self.radii, (self.Lx, self.Ly), shift, self.lub_max_gap,
                            skin=self.skin)
         keys = pairs[:, 0] * self.n + pairs[:, 1]
-        xi = np.zeros((len(pairs), 2))
-        psi = np.zeros((len(pairs), 2))
-        contacts.transfer_springs(self.keys, self.xi, self.psi, keys, xi, psi)
-        self.pairs, self.keys, self.xi, self.psi = pairs, keys, xi, psi
+        xi_new = np.zeros((len(pairs), 2))
+        psi_new = np.zeros((len(pairs), 2))
+        contacts.transfer_springs(self.keys, xi, psi, keys, xi_new, psi_new)
+        self.pairs, self.keys = pairs, keys
         self.install(pairs, strain)
+        return xi_new, psi_new
 
     def install(self, pairs, strain):
         """Pattern and work arrays for ``pairs``; the displacement count restarts at 0."""
@@ -109,14 +112,17 @@ class PairList:
         self.disp[:, 1] += U[1::3] * dt
 
     # ------------------------------------------------------------------ state
-    def state_dict(self) -> dict:
-        return {"pairs": self.pairs.copy(), "xi": self.xi.copy(), "psi": self.psi.copy(),
+    def state_dict(self, xi, psi) -> dict:
+        """The list's checkpoint piece, with the stretches ``xi``, ``psi`` on its pairs
+        (copies)."""
+        return {"pairs": self.pairs.copy(), "xi": xi.copy(), "psi": psi.copy(),
                 "displacement": self.disp.copy(),
                 "strain_at_build": float(self.strain_at_build)}
 
-    def load_state_dict(self, state: dict) -> None:
-        """Restore :meth:`state_dict` output; raises ValueError naming the bad entry (pair
-        indices outside ``0 <= i < j < N``, unsorted pairs, wrong shapes, non-finite values)."""
+    def load_state_dict(self, state: dict) -> tuple[np.ndarray, np.ndarray]:
+        """Restore :meth:`state_dict` output and return its stretches ``(xi, psi)``; raises
+        ValueError naming the bad entry (pair indices outside ``0 <= i < j < N``, unsorted
+        pairs, wrong shapes, non-finite values)."""
         n = self.n
         pairs = np.asarray(state["pairs"])
         if pairs.ndim != 2 or pairs.shape[1] != 2 or pairs.dtype.kind not in "iu":
@@ -138,7 +144,7 @@ class PairList:
                 raise ValueError(f"pairlist.{name} has shape {a.shape}, expected {shape}, "
                                  "with finite numbers")
         self.pairs, self.keys = pairs, keys
-        self.xi = np.array(state["xi"], dtype=np.float64)
-        self.psi = np.array(state["psi"], dtype=np.float64)
         self.install(pairs, float(state["strain_at_build"]))
         self.disp = np.array(state["displacement"], dtype=np.float64)
+        return (np.array(state["xi"], dtype=np.float64),
+                np.array(state["psi"], dtype=np.float64))

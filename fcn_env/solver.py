@@ -15,7 +15,7 @@ is enforced from the velocities actually used, so it holds to round-off either w
 Two factorisation backends (``backend``): ``"qdldl"`` (simplicial LDL^T, the solves in numba) and
 ``"cholmod"`` (CHOLMOD's supernodal LL^T through ``cvxopt.cholmod``, BLAS-3 on dense supernodes,
 symbolic analysis once per pattern, its own triangular solves).  The supernodal numeric
-factorisation is ~4x cheaper than qdldl's from N ~ 1600 on (docs/benchmarks.md, "Cost against N");
+factorisation is ~4x cheaper than qdldl's from N ~ 1600 on (docs/benchmarks/simulator.md, "Cost against N");
 at N = 400 the two cost about the same and qdldl's all-numba CG is cheaper per iteration.
 ``"auto"`` picks by the matrix order alone (:data:`CHOLMOD_MIN_ORDER`), so a run's solve path is
 a function of its config and N, never of timings.
@@ -34,7 +34,7 @@ from numba import njit
 BACKENDS = ("auto", "qdldl", "cholmod")
 
 #: ``backend="auto"`` uses CHOLMOD for matrices of at least this order (3 N unknowns), qdldl
-#: below: measured crossover of a step's cost (docs/benchmarks.md, "Cost against N") lies between
+#: below: measured crossover of a step's cost (docs/benchmarks/simulator.md, "Cost against N") lies between
 #: N = 400 (qdldl's all-numba CG is cheaper; factorisations cost about the same) and N = 1600
 #: (CHOLMOD's supernodal factorisation ~4x cheaper)
 CHOLMOD_MIN_ORDER = 3 * 1000

@@ -16,7 +16,7 @@ import pytest
 
 from fcn_env import SimConfig, SimulationError, Simulator
 from fcn_env.config import MAX_SCALE, MAX_STEPS_PER_UNIT, ConfigError, machine_memory_bytes
-from fcn_env.simulator import STALL_STEPS
+from fcn_env.progress import STALL_STEPS
 
 SMALL = dict(n_particles=24, phi=0.7, seed=1)
 
@@ -133,8 +133,8 @@ def test_advance_stops_when_strain_increments_are_below_its_resolution(monkeypat
     """At strain 1e14 one step's rate * dt (~1e-4) is below half an ulp (0.008): the strain
     never changes although the goal 1e14 + 1000 lies beyond advance's tolerance (1e-12
     relative, 100 here)."""
-    sim = Simulator(SimConfig(**SMALL))
-    sim.strain = 1e14
+    st = Simulator(SimConfig(**SMALL)).state
+    sim = Simulator.from_arrays(SimConfig(**SMALL), st.positions, st.radii, st.box, strain=1e14)
     _guard_steps(monkeypatch, sim, 3 * STALL_STEPS)
     with pytest.raises(SimulationError, match=r"stopped making progress.*strain at 1e\+14 "
                                               r"\(shear rate x dt = .* below the resolution"):

@@ -112,18 +112,19 @@ def test_assembled_matrix_is_spd_and_matches_dense_assembly():
     sim.advance(strain=0.01)
     sim.observe()  # fills data for the current state
     n = sim.n
-    A = sp.csc_matrix((sim.data, sim.indices, sim.indptr), shape=(3 * n, 3 * n)).toarray()
+    pl = sim.pairlist
+    A = sp.csc_matrix((pl.buf.data, pl.indices, pl.indptr), shape=(3 * n, 3 * n)).toarray()
     np.testing.assert_allclose(A, A.T, rtol=0, atol=1e-12 * np.abs(A).max())
     assert np.linalg.eigvalsh(A).min() > 0
     # dense reference assembly from pair matrices
     from fcn_env.neighbors import pair_separations
 
-    dx, dy, r, _ = pair_separations(sim.pos, sim.pairs, sim.Lx, sim.Ly, sim.shift)
+    dx, dy, r, _ = pair_separations(sim.pos, sim.pairlist.pairs, sim.Lx, sim.Ly, sim.shift)
     R = np.zeros_like(A)
     for i, a in enumerate(sim.radii):
         R[3 * i, 3 * i] = R[3 * i + 1, 3 * i + 1] = a
         R[3 * i + 2, 3 * i + 2] = 4 / 3 * a**3
-    for p, (i, j) in enumerate(sim.pairs):
+    for p, (i, j) in enumerate(sim.pairlist.pairs):
         c = hydro.pair_coefficients(sim.radii[i], sim.radii[j], r[p], DELTA, 0.5)
         if c[0] == 0:
             continue

@@ -30,7 +30,7 @@ BOX = (20.0, 20.0)
 
 def _direct(sim):
     solver = ResistanceSolver("direct", rtol=1e-13)
-    solver.set_pattern(sim.indptr, sim.indices)
+    solver.set_pattern(sim.pairlist.indptr, sim.pairlist.indices)
     return solver
 
 
@@ -48,10 +48,10 @@ def _pair_sim(contact_law):
 
 def _roll_rate(sim, n, psi_t, h):
     t = np.array([-n[1], n[0]])
-    (p,) = np.flatnonzero((sim.pairs[:, 0] == 0) & (sim.pairs[:, 1] == 1))
-    psi = sim.psi.copy()
+    (p,) = np.flatnonzero((sim.pairlist.pairs[:, 0] == 0) & (sim.pairlist.pairs[:, 1] == 1))
+    psi = sim.state.psi.copy()
     psi[p] = psi_t * t
-    sim._evaluate_at(sim.pos, sim.strain, sim.xi.copy(), psi, _direct(sim), None, spring_h=h)
+    sim.evaluate(sim.state.xi.copy(), psi, _direct(sim), spring_h=h)
     b = sim.pairlist.buf
     assert b.cstate[p] >= 2 and b.rcap[p] == 0  # frictional, rolling spring below its cap
     return float(b.roll[p] @ t)
@@ -86,10 +86,10 @@ def _dense_exact_system(sim, h):
     pl = sim.pairlist
     b = pl.buf
     A = sp.csc_matrix((b.data, pl.indices, pl.indptr), shape=(3 * sim.n,) * 2).toarray()
-    if not sim.lfdem:
+    if not sim.model.lfdem:
         return A
     for p, (i, j) in enumerate(pl.pairs):
-        if b.cstate[p] < 2 or b.rcap[p] or not pl.psi[p].any():
+        if b.cstate[p] < 2 or b.rcap[p] or not sim.state.psi[p].any():
             continue
         ai, aj = sim.radii[i], sim.radii[j]
         c = h * sim.kr * 0.5 * (ai + aj) * 2 * ai * aj / (ai + aj)
@@ -112,10 +112,9 @@ def test_solve_against_dense_exact_linearisation(law, tol):
     sim.advance(strain=0.05)
     h = 3.0 * sim.policy.spring_taus[1]
     pl = sim.pairlist
-    ev = sim._evaluate_at(sim.pos, sim.strain, pl.xi.copy(), pl.psi.copy(), _direct(sim), None,
-                          spring_h=h)
+    ev = sim.evaluate(sim.state.xi, sim.state.psi, _direct(sim), spring_h=h)
     b = pl.buf
-    rolling = (b.cstate >= 2) & (b.rcap == 0) & pl.psi.any(axis=1)
+    rolling = (b.cstate >= 2) & (b.rcap == 0) & sim.state.psi.any(axis=1)
     unequal = sim.radii[pl.pairs[:, 0]] != sim.radii[pl.pairs[:, 1]]
     assert (rolling & unequal).sum() >= 5
     X = np.linalg.solve(_dense_exact_system(sim, h), np.vstack([b.F_E, b.F_C]).T).T

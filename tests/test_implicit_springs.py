@@ -31,7 +31,7 @@ BOX = (20.0, 20.0)
 def _direct(sim):
     """A direct solver on the simulator's current pattern (leaves the run's solver alone)."""
     solver = ResistanceSolver("direct")
-    solver.set_pattern(sim.indptr, sim.indices)
+    solver.set_pattern(sim.pairlist.indptr, sim.pairlist.indices)
     return solver
 
 
@@ -50,12 +50,11 @@ def _pair_sim(springs="explicit"):
 def _slip_rate(sim, n, xi_t, h):
     """Tangential slip rate of the pair (along t = z x n) with stretch xi_t t, step h."""
     t = np.array([-n[1], n[0]])
-    (p,) = np.flatnonzero((sim.pairs[:, 0] == 0) & (sim.pairs[:, 1] == 1))
-    xi = sim.xi.copy()
+    (p,) = np.flatnonzero((sim.pairlist.pairs[:, 0] == 0) & (sim.pairlist.pairs[:, 1] == 1))
+    xi = sim.state.xi.copy()
     xi[p] = xi_t * t
-    ev = sim._evaluate_at(sim.pos, sim.strain, xi, sim.psi.copy(), _direct(sim), None,
-                          spring_h=h)
-    assert sim.cstate[p] == 2  # sticking
+    ev = sim.evaluate(xi, sim.state.psi.copy(), _direct(sim), spring_h=h)
+    assert sim.pairlist.buf.cstate[p] == 2  # sticking
     return float(sim.pairlist.buf.slip[p] @ t), ev
 
 
@@ -91,9 +90,8 @@ def test_implicit_stress_terms_consistency():
     sim.advance(strain=0.05)
     h = 3.0 * sim.policy.spring_taus[0]
     pl = sim.pairlist
-    xi0 = pl.xi.copy()
-    ev = sim._evaluate_at(sim.pos, sim.strain, xi0, pl.psi.copy(), _direct(sim), None,
-                          spring_h=h)
+    xi0 = sim.state.xi
+    ev = sim.evaluate(xi0, sim.state.psi, _direct(sim), spring_h=h)
     b = pl.buf
     sticking = b.cstate == 2
     assert sticking.sum() >= 5
@@ -103,7 +101,7 @@ def test_implicit_stress_terms_consistency():
     m = len(pl.pairs)
     S_c = np.zeros((2, 2))
     st = np.zeros(m, dtype=np.int8)
-    contacts.contact_forces(sim.radii, pl.pairs, ev.dx, ev.dy, ev.r, xi1, pl.psi.copy(),
+    contacts.contact_forces(sim.radii, pl.pairs, ev.dx, ev.dy, ev.r, xi1, sim.state.psi,
                             sim.kn, sim.kt, sim.kr, cfg.mu_s, cfg.mu_r, cfg.critical_load, True,
                             False, True, np.zeros(3 * sim.n), np.zeros(m), np.zeros((m, 2)),
                             np.zeros((m, 2)), st, np.zeros(m, dtype=np.int8), S_c)
@@ -173,7 +171,7 @@ def test_checkpoint_continuation_is_bit_identical(tmp_path, kw):
     a.advance(strain=0.03)
     a.save(tmp_path / "ck.h5")
     b = Simulator.load(tmp_path / "ck.h5")
-    assert b._spring_h == a._spring_h > 0
+    assert b.state.spring_h == a.state.spring_h > 0
     a.advance(strain=0.02)
     b.advance(strain=0.02)
     assert np.array_equal(a.pos, b.pos) and a.strain == b.strain and a.steps == b.steps
@@ -205,11 +203,11 @@ def test_step_never_exceeds_the_assumed_step_and_follows_the_ladder():
                               spring_dt_fraction=None))
     grew = shrank = 0
     for _ in range(400):
-        h = sim._spring_h
+        h = sim.state.spring_h
         dt = sim.step()
         assert dt <= h * (1 + 1e-15)
-        grew += sim._spring_h > h
-        shrank += sim._spring_h < h
+        grew += sim.state.spring_h > h
+        shrank += sim.state.spring_h < h
     assert grew > 0 and shrank > 0  # the ladder is exercised both ways
 
 

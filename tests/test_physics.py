@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from fcn_env import SimConfig, Simulator, contacts, hydro
-from fcn_env.simulator import SIX_PI
+from fcn_env.observables import SIX_PI
 
 BOX = (40.0, 40.0)
 
@@ -201,16 +201,16 @@ def test_rolling_cap_and_no_net_rolling_force(law):
     assert (fr[fric] > 0).any()
     np.testing.assert_array_less(fr, mu_r * obs.normal_forces * (1 + 1e-12) + 1e-15)
     # the rolling term alone: zero force, equal and opposite torques
-    m = len(sim.pairs)
+    m = len(sim.pairlist.pairs)
     from fcn_env.neighbors import pair_separations
 
-    dx, dy, r, _ = pair_separations(sim.pos, sim.pairs, sim.Lx, sim.Ly, sim.shift)
+    dx, dy, r, _ = pair_separations(sim.pos, sim.pairlist.pairs, sim.Lx, sim.Ly, sim.shift)
     out = []
     for roll in (True, False):
         F = np.zeros(3 * sim.n)
         args = (np.zeros(m), np.zeros((m, 2)), np.zeros((m, 2)), np.zeros(m, np.int8),
                 np.zeros(m, np.int8), np.zeros((2, 2)))
-        contacts.contact_forces(sim.radii, sim.pairs, dx, dy, r, sim.xi.copy(), sim.psi.copy(),
+        contacts.contact_forces(sim.radii, sim.pairlist.pairs, dx, dy, r, sim.state.xi.copy(), sim.state.psi.copy(),
                                 sim.kn, sim.kt, sim.kr, 0.5, mu_r, 0.0, False, roll,
                                 law == "lfdem", F, *args)
         out.append((F, args[2].copy()))
@@ -221,11 +221,11 @@ def test_rolling_cap_and_no_net_rolling_force(law):
     fr = out[0][1]
     n = np.stack([dx, dy], 1) / r[:, None]
     nxr = n[:, 0] * fr[:, 1] - n[:, 1] * fr[:, 0]
-    ai, aj = sim.radii[sim.pairs[:, 0]], sim.radii[sim.pairs[:, 1]]
+    ai, aj = sim.radii[sim.pairlist.pairs[:, 0]], sim.radii[sim.pairlist.pairs[:, 1]]
     li, lj = (ai, aj) if law == "lfdem" else (2 * ai * aj / (ai + aj),) * 2
     want = np.zeros(sim.n)
-    np.add.at(want, sim.pairs[:, 0], li * nxr)
-    np.add.at(want, sim.pairs[:, 1], -lj * nxr)
+    np.add.at(want, sim.pairlist.pairs[:, 0], li * nxr)
+    np.add.at(want, sim.pairlist.pairs[:, 1], -lj * nxr)
     np.testing.assert_allclose(d[:, 2], want, rtol=1e-12, atol=1e-14 * abs(want).max())
     if law == "unscaled":
         assert abs(d[:, 2].sum()) < 1e-10 * abs(d[:, 2]).max()
@@ -287,14 +287,14 @@ def _power_terms(sim, obs):
     D_drag = np.sum(sim.radii * (ux**2 + uy**2) + 4 / 3 * sim.radii**3 * om**2)
     from fcn_env.neighbors import pair_separations
 
-    dx, dy, r, _ = pair_separations(sim.pos, sim.pairs, sim.Lx, sim.Ly, sim.shift)
+    dx, dy, r, _ = pair_separations(sim.pos, sim.pairlist.pairs, sim.Lx, sim.Ly, sim.shift)
     coef = np.array([hydro.pair_coefficients(sim.radii[i], sim.radii[j], r[p], 1e-3, 0.5)
-                     for p, (i, j) in enumerate(sim.pairs)])
-    D_lub = hydro.lubrication_dissipation(sim.pairs, dx, dy, r, coef, U, gd)
+                     for p, (i, j) in enumerate(sim.pairlist.pairs)])
+    D_lub = hydro.lubrication_dissipation(sim.pairlist.pairs, dx, dy, r, coef, U, gd)
     # power delivered by the springs to the relative motion of the contacts
     P_c = 0.0
     for p, (i, j) in enumerate(obs.contact_pairs):
-        k = np.nonzero((sim.pairs[:, 0] == i) & (sim.pairs[:, 1] == j))[0][0]
+        k = np.nonzero((sim.pairlist.pairs[:, 0] == i) & (sim.pairlist.pairs[:, 1] == j))[0][0]
         n = np.array([dx[k], dy[k]]) / r[k]
         t = np.array([-n[1], n[0]])
         du = U[3 * i:3 * i + 2] - U[3 * j:3 * j + 2] + np.array([gd * dy[k], 0.0])
@@ -328,7 +328,7 @@ def test_checkpoint_continuation_is_bit_identical(tmp_path, integrator):
     b.advance(strain=0.03)
     np.testing.assert_array_equal(a.pos, b.pos)
     np.testing.assert_array_equal(a.angles, b.angles)
-    np.testing.assert_array_equal(a.xi, b.xi)
+    np.testing.assert_array_equal(a.state.xi, b.state.xi)
     assert a.strain == b.strain and a.time == b.time and a.steps == b.steps
 
 

@@ -215,7 +215,7 @@ def test_every_kill_point_inside_atomic_save_leaves_the_old_or_the_new_checkpoin
 # ---------------------------------------------------------------------------- one process a folder
 _HOLDER = """
 import contextlib, pathlib, sys, time
-from fcn_gnn.study import results_lock
+from fcn_gnn.runner import results_lock
 with contextlib.ExitStack() as stack:
     for folder in sys.argv[1:]:
         stack.enter_context(results_lock(folder))
@@ -237,7 +237,8 @@ def test_a_second_study_process_on_a_results_folder_stops_with_the_holder_pid(tm
     at once naming the folder and the holder's PID, and change nothing there (no waiting:
     the refusal is immediate); once the holder is killed the lock is free again."""
     from fcn_gnn import beyond
-    from fcn_gnn.study import StudyError, main, results_lock, run_study
+    from fcn_gnn.runner import results_lock
+    from fcn_gnn.study import StudyError, main, run_study
 
     out = tmp_path / "results"
     holder = subprocess.Popen([sys.executable, "-c", _HOLDER, str(out / "smoke"),
@@ -270,7 +271,7 @@ def test_results_lock_removes_what_killed_writers_left_outside_nested_results(tm
     """Under the lock of ``results/noise`` the temporary files of killed writers go (rows,
     checkpoints, figures), while a nested results folder with a lock of its own
     (``variants/<v>/noise``) and the files of live writers are left alone."""
-    from fcn_gnn.study import RESULTS_LOCK, results_lock
+    from fcn_gnn.runner import RESULTS_LOCK, results_lock
 
     p = subprocess.Popen([sys.executable, "-c", "pass"])
     p.wait()

@@ -51,18 +51,18 @@ def test_backend_solve_paths_against_a_direct_solve(sim400, backend):
     sim = sim400
     rtol = 1e-8
     s = ResistanceSolver("auto", 50, rtol, backend=backend)
-    s.set_pattern(sim.indptr, sim.indices)
+    s.set_pattern(sim.pairlist.indptr, sim.pairlist.indices)
     assert s.backend_used == backend
-    A = s._csc(sim.data)
+    A = s._csc(sim.pairlist.buf.data)
     rng = np.random.default_rng(0)
     B = rng.standard_normal((2, A.shape[0]))
-    X = s.solve(sim.data, B)
+    X = s.solve(sim.pairlist.buf.data, B)
     assert s.n_factor == 1 and s.cg_iters == 0
     Xd = spla.spsolve(A.tocsc(), B.T).T
     for c in range(2):
         assert np.linalg.norm(A @ X[c] - B[c]) <= 1e-12 * np.linalg.norm(B[c])
         assert np.abs(X[c] - Xd[c]).max() <= 1e-10 * np.abs(Xd[c]).max()
-    data2 = _diagonal_perturbed(s, sim.data, rng, scale=1e-3)
+    data2 = _diagonal_perturbed(s, sim.pairlist.buf.data, rng, scale=1e-3)
     X2 = s.solve(data2, B)
     A2 = s._csc(data2)
     assert s.n_factor == 1 and s.cg_iters > 1  # the reused-factor path ran
@@ -151,7 +151,8 @@ def test_solver_backend_field_choice_and_cache_key():
     CHOLMOD_MIN_ORDER unknowns (3 N) and CHOLMOD from there on; a stored config without the
     field reads as ``auto``; the sampler's cache key leaves the field out at ``auto`` (so no
     committed dataset is resampled) and includes any other value."""
-    from fcn_gnn.sample import _config_content, sampling_key
+    from fcn_gnn.keys import config_content
+    from fcn_gnn.sample import sampling_key
 
     with pytest.raises(ConfigError, match="solver_backend='umfpack'.*'auto', 'qdldl' or 'cholmod'"):
         SimConfig(solver_backend="umfpack")
@@ -166,7 +167,7 @@ def test_solver_backend_field_choice_and_cache_key():
     d = SimConfig().to_dict()
     del d["solver_backend"]
     assert SimConfig.from_stored(d).solver_backend == "auto"
-    assert "solver_backend" not in _config_content(SimConfig())
+    assert "solver_backend" not in config_content(SimConfig())
     kw = dict(warmup_strain=1.0, frame_interval=0.05)
     keys = {b: sampling_key(SimConfig(solver_backend=b), "steady", 20, **kw) for b in BACKENDS}
     assert keys["auto"] == sampling_key(SimConfig(), "steady", 20, **kw)
@@ -191,9 +192,9 @@ def test_cholmod_with_a_given_ordering(sim400):
     B = rng.standard_normal((2, 3 * sim.n))
     for name, perm in (("amd", None), ("rcm", rcm)):
         s = ResistanceSolver("direct", backend="cholmod", perm=perm)
-        s.set_pattern(sim.indptr, sim.indices)
-        X = s.solve(sim.data, B)
-        A = s._csc(sim.data)
+        s.set_pattern(sim.pairlist.indptr, sim.pairlist.indices)
+        X = s.solve(sim.pairlist.buf.data, B)
+        A = s._csc(sim.pairlist.buf.data)
         for c in range(2):
             assert np.linalg.norm(A @ X[c] - B[c]) <= 1e-12 * np.linalg.norm(B[c])
         nnz[name] = s.factor_nnz
@@ -214,9 +215,9 @@ def test_cholmod_caps_cg_at_the_cost_of_a_factorisation(sim400):
     seen = {}
     for backend in ("qdldl", "cholmod"):
         s = ResistanceSolver("auto", 5, 1e-8, backend=backend)
-        s.set_pattern(sim.indptr, sim.indices)
-        s.solve(sim.data, B)
-        data2 = _diagonal_perturbed(s, sim.data, np.random.default_rng(1), scale=0.02)
+        s.set_pattern(sim.pairlist.indptr, sim.pairlist.indices)
+        s.solve(sim.pairlist.buf.data, B)
+        data2 = _diagonal_perturbed(s, sim.pairlist.buf.data, np.random.default_rng(1), scale=0.02)
         X = s.solve(data2, B)
         A2 = s._csc(data2)
         res = max(np.linalg.norm(A2 @ X[c] - B[c]) / np.linalg.norm(B[c]) for c in range(2))

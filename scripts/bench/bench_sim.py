@@ -96,18 +96,9 @@ def measure(sim, strain, n_blocks=5):
 
 
 def with_solver(sim, mode, **changes):
-    """Switch a loaded simulator to another solver mode / config values (benchmarks only)."""
-    from fcn_env.evaluation import ForceModel
-    from fcn_env.integrators import INTEGRATORS
-    from fcn_env.solver import ResistanceSolver
-
-    sim.config = sim.config.replace(solver=mode, **changes)
-    # the pieces built from the config at construction follow the new values
-    sim.model = ForceModel.from_config(sim.config, sim.radii, sim.box)
-    sim._integrate = INTEGRATORS[sim.config.integrator]
-    sim.solver = ResistanceSolver.from_config(sim.config)
-    sim.solver.set_pattern(sim.indptr, sim.indices)
-    return sim
+    """A loaded simulator switched to another solver mode / config values (benchmarks only):
+    every piece built from the config follows the new values, the solver starts fresh."""
+    return sim.reconfigured(solver=mode, **changes)
 
 
 def warm(cfg, strain):
@@ -133,7 +124,7 @@ def sec_reference(args):
     # factorisation floor: one qdldl update of the reference matrix
     import qdldl
 
-    A = sim.solver._csc(sim.data)
+    A = sim.solver._csc(sim.pairlist.buf.data)
     qd = qdldl.Solver(A)
     ts = []
     for _ in range(50):
@@ -181,7 +172,6 @@ def sec_terms(args):
     for name, (off, on) in pairs.items():
         for label, ch in (("off", off), ("on", on)):
             sim = with_solver(Simulator.load(state), "auto", **ch)
-            sim.use_roll = sim.config.mu_r > 0
             res = measure(sim, 0.1, n_blocks=2)
             out[f"{name}: {label}"] = {"changes": ch, "ms_per_step": res["ms_per_step"],
                                        "contacts_ms": res["phase_ms_per_step"]["contacts"],
@@ -277,7 +267,7 @@ def sec_scaling(args):
                     s = with_solver(Simulator.load(state), ch.pop("solver", "auto"), **ch)
                     reps[v].append(measure_steps(s, window))
                     print(" ", v, f"{reps[v][-1]['ms_per_step']:.2f} ms/step", flush=True)
-            A = sim.solver._csc(sim.data)
+            A = sim.solver._csc(sim.pairlist.buf.data)
             res = {"config": cfg.to_dict(), "warmup_strain": SCALING_WARMUP.get(n, 0.05),
                    "warmup_cpu_s": warm_cpu, "window": window, "n_unknowns": int(A.shape[0]),
                    "nnz": int(A.nnz), "variants": {}}
@@ -341,10 +331,10 @@ def sec_ordering(args):
         for name, perm in (("AMD (CHOLMOD)", None), ("METIS ND (particles)", _metis_particle_order)):
             s = ResistanceSolver("direct", backend="cholmod", perm=perm)
             t = time.perf_counter()
-            s.set_pattern(sim.indptr, sim.indices)
-            s.factorize(sim.data)  # the first one includes the symbolic analysis
+            s.set_pattern(sim.pairlist.indptr, sim.pairlist.indices)
+            s.factorize(sim.pairlist.buf.data)  # the first one includes the symbolic analysis
             first = 1e3 * (time.perf_counter() - t)
-            f, A, X = s._fac, s._csc(sim.data), np.empty_like(B)
+            f, A, X = s._fac, s._csc(sim.pairlist.buf.data), np.empty_like(B)
             row[name] = {"first_factorisation_ms": first,
                          "numeric_ms": _median_ms(partial(f.factorize, A)),
                          "solve2_ms": _median_ms(partial(f.solve, B, X)),
