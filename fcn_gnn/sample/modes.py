@@ -2,8 +2,10 @@
 interval (:func:`fcn_gnn.sample.record.advance_and_record`) and says which states are frames.
 
 The modes share one sitting's bookkeeping (:class:`_Sitting`: resume from a checkpoint or start
-afresh, CPU and wall seconds over all sittings, the progress bar, checkpoints, the closing
-metadata); what differs is where their starts begin and which increments give frames.
+afresh, CPU and wall seconds over all sittings, the progress bar, checkpoints); ``steady`` and
+``episode`` share one loop (:func:`_shear_start`) over a start that is a simulator
+(:class:`_SimStart`) or an env episode (:class:`_EnvStart`); ``transient`` and ``strains``
+shear many starts from rest, ``arrest`` one until its arrest is confirmed.
 """
 
 from __future__ import annotations
@@ -97,10 +99,86 @@ class _Sitting:
             self.bar.close()
 
 
+class _SimStart:
+    """The start of a steady run: a :class:`Simulator` sheared interval by interval."""
+
+    def __init__(self, sim, rheo, dg):
+        self.sim, self.rheo, self.dg = sim, rheo, dg
+
+    @property
+    def strain(self) -> float:
+        return float(self.sim.state.strain)
+
+    def step(self, done) -> tuple[int, bool]:
+        """Shear one interval: ``(integrator steps, shear-jammed)``."""
+        res = record.advance_and_record(self.rheo, self.sim, self.dg)
+        return int(res["steps"]), bool(res["jammed"])
+
+    def frame(self, meta):
+        return record.frame_from_sim(self.sim)
+
+
+class _EnvStart:
+    """The start of an episode: env steps under the protocol's target stress."""
+
+    def __init__(self, env, info, protocol, rheo, dg):
+        self.env, self.info, self.protocol, self.rheo, self.dg = env, info, protocol, rheo, dg
+        self.target = None
+
+    @property
+    def sim(self):
+        return self.env.unwrapped.sim
+
+    @property
+    def strain(self) -> float:
+        return float(self.info["strain"])
+
+    def step(self, done) -> tuple[int, bool]:
+        """One env step: ``(integrator steps, shear-jammed or terminated)``."""
+        self.target, terminated, self.info = _episode_step(self.env, self.protocol, done,
+                                                           self.dg, self.info, self.rheo)
+        return int(self.info["substeps"]), bool(terminated or self.info["jammed"])
+
+    def frame(self, meta):
+        fr = episodes.frame_from_env(self.env, self.info)
+        meta["frame_target_stress"].append(self.target)
+        return fr
+
+
+def _shear_start(sit, start, frames, meta, done):
+    """The loop of the steady and episode modes: shear ``start`` one interval at a time from
+    increment ``done``, a frame at ``warmup_strain`` and every ``frame_interval`` after, until
+    ``n_frames`` frames or a shear jam; returns the increments done."""
+    spec = sit.spec
+    n_warm, per, total = spec.increments("warmup_strain"), spec.increments(
+        "frame_interval"), _total_increments(spec)
+    while done < total and len(frames) < spec.n_frames:
+        steps, jammed = start.step(done)
+        done += 1
+        meta["substeps"] += steps
+        sit.bar.update(1)
+        if jammed:
+            meta["jammed"] = True
+            meta["jammed_at_strain"] = start.strain
+            log.warning("seed %d shear-jammed at strain %.4g after %d of %d frames; the run "
+                        "is stored with the frames so far", sit.cfg.seed, start.strain,
+                        len(frames), spec.n_frames)
+            break
+        if done >= n_warm and (done - n_warm) % per == 0:
+            frames.append(start.frame(meta))
+            sit.bar.set_postfix(frames=len(frames))
+            sit.checkpoint(len(frames) < spec.n_frames, frames, start.rheo, meta,
+                           sim=start.sim, increments_done=done)
+    return done
+
+
+def _total_increments(spec) -> int:
+    """Increments of a steady or episode run: the warm-up and the frames after the first."""
+    return spec.increments("warmup_strain") + (spec.n_frames - 1) * spec.increments(
+        "frame_interval")
+
+
 def _sample_steady(cfg, spec, progress, ckpt):
-    n_warm = spec.increments("warmup_strain")
-    per = spec.increments("frame_interval")
-    total = n_warm + (spec.n_frames - 1) * per
     sit = _Sitting(cfg, spec, ckpt)
     resumed = sit.resume()
     if resumed is not None:
@@ -111,27 +189,12 @@ def _sample_steady(cfg, spec, progress, ckpt):
     else:
         frames, rheo, meta, done = [], {}, sit.fresh_meta(), 0
         sim = Simulator(cfg)
-        if n_warm == 0:
+        if spec.increments("warmup_strain") == 0:
             frames.append(record.frame_from_sim(sim))
-    sit.start(meta, total, "steady", progress, initial=done)
+    sit.start(meta, _total_increments(spec), "steady", progress, initial=done)
     try:
-        while done < total and len(frames) < spec.n_frames:
-            res = record.advance_and_record(rheo, sim, spec.rheology_interval)
-            done += 1
-            meta["substeps"] += int(res["steps"])
-            sit.bar.update(1)
-            if res["jammed"]:
-                meta["jammed"] = True
-                meta["jammed_at_strain"] = float(sim.state.strain)
-                log.warning("seed %d shear-jammed at strain %.4g after %d of %d frames; the run "
-                            "is stored with the frames so far", cfg.seed, sim.state.strain,
-                            len(frames), spec.n_frames)
-                break
-            if done >= n_warm and (done - n_warm) % per == 0:
-                frames.append(record.frame_from_sim(sim))
-                sit.bar.set_postfix(frames=len(frames))
-                sit.checkpoint(len(frames) < spec.n_frames, frames, rheo, meta, sim=sim,
-                               increments_done=done)
+        done = _shear_start(sit, _SimStart(sim, rheo, spec.rheology_interval), frames, meta,
+                            done)
     finally:
         sit.close()
     meta.update(increments_done=done, n_frames_written=len(frames), arrest_starts=[
@@ -257,12 +320,8 @@ def _episode_step(env, protocol, done, dg, info, rheo):
 
 def _sample_episode(cfg, spec, progress, ckpt):
     protocol = episode_protocol(cfg, spec)
-    dg = spec.rheology_interval
-    n_warm = spec.increments("warmup_strain")
-    per = spec.increments("frame_interval")
-    total = n_warm + (spec.n_frames - 1) * per
     sit = _Sitting(cfg, spec, ckpt)
-    env = make_env(cfg, dg)
+    env = make_env(cfg, spec.rheology_interval)
     resumed = sit.resume()
     if resumed is not None:
         frames, rheo, meta, _ = resumed
@@ -275,29 +334,13 @@ def _sample_episode(cfg, spec, progress, ckpt):
         _, info = env.reset(seed=int(cfg.seed), options={"packing_seed": int(cfg.seed)})
         meta.update(env_id=ENV_ID, packing_seed=int(env.unwrapped.packing_seed),
                     protocol=protocol.to_dict(), frame_target_stress=[])
-        if n_warm == 0:
+        if spec.increments("warmup_strain") == 0:
             frames.append(episodes.frame_from_env(env, info))
             meta["frame_target_stress"].append(float(info["target_stress"]))
-    sit.start(meta, total, "episode", progress, initial=done)
+    sit.start(meta, _total_increments(spec), "episode", progress, initial=done)
     try:
-        while done < total and len(frames) < spec.n_frames:
-            target, terminated, info = _episode_step(env, protocol, done, dg, info, rheo)
-            done += 1
-            meta["substeps"] += int(info["substeps"])
-            sit.bar.update(1)
-            if terminated or info["jammed"]:
-                meta["jammed"] = True
-                meta["jammed_at_strain"] = float(info["strain"])
-                log.warning("seed %d shear-jammed at strain %.4g after %d of %d frames; the run "
-                            "is stored with the frames so far", cfg.seed, info["strain"],
-                            len(frames), spec.n_frames)
-                break
-            if done >= n_warm and (done - n_warm) % per == 0:
-                frames.append(episodes.frame_from_env(env, info))
-                meta["frame_target_stress"].append(target)
-                sit.bar.set_postfix(frames=len(frames))
-                sit.checkpoint(len(frames) < spec.n_frames, frames, rheo, meta,
-                               sim=env.unwrapped.sim, increments_done=done)
+        start = _EnvStart(env, info, protocol, rheo, spec.rheology_interval)
+        done = _shear_start(sit, start, frames, meta, done)
         meta["arrest_starts"] = [arrest_record(env.unwrapped.sim)]
     finally:
         sit.close()
