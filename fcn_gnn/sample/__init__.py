@@ -77,11 +77,6 @@ arrest records, checkpoints), :mod:`~fcn_gnn.sample.cache` (keys, ``ensure_datas
 
 from __future__ import annotations
 
-# canonical_*, content_digest and _config_content are transitional re-exports: remove when
-# fcn_gnn/study.py (H2) imports them from fcn_gnn.keys and tests/test_solver_backends.py (H1)
-# imports fcn_gnn.keys.config_content
-from fcn_gnn.keys import canonical_mode_kwargs, canonical_sim, content_digest  # noqa: F401
-from fcn_gnn.keys import config_content as _config_content  # noqa: F401
 from fcn_gnn.sample.cache import ensure_dataset, run_path, sampling_key
 from fcn_gnn.sample.cli import SampleConfig
 from fcn_gnn.sample.modes import sample_run
