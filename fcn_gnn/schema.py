@@ -30,7 +30,7 @@ from fcn_gnn.baselines import BASELINES
 # build_conditions and graph_kwargs are transitional re-exports: remove when
 # fcn_gnn/{study,study_job,trainer,train,beyond_jobs}.py (H2, H3), scripts/bench/bench_train.py
 # and tests/test_{train,study}.py import them from fcn_gnn.conditions / fcn_gnn.dataset
-from fcn_gnn.conditions import DatasetConfigError, build_conditions  # noqa: F401
+from fcn_gnn.conditions import MAPPING_KEYS, DatasetConfigError, build_conditions  # noqa: F401
 from fcn_gnn.dataset import graph_kwargs  # noqa: F401
 
 __all__ = ["TrainConfig", "DataConfig", "TrainerConfig", "SamplingConfig", "ConditionConfig",
@@ -68,6 +68,12 @@ class ConditionConfig:
     seeds: list[int] | None = None
     mode_kwargs: dict[str, Any] | None = None
     noise_sigma: Any = None
+
+
+# a condition entry's keys are those of the one condition spec (fcn_gnn.conditions)
+if {f.name for f in dataclasses.fields(ConditionConfig)} != set(MAPPING_KEYS):  # pragma: no cover
+    raise RuntimeError(f"ConditionConfig's fields must be fcn_gnn.conditions.MAPPING_KEYS "
+                       f"{list(MAPPING_KEYS)}")
 
 
 @dataclass
