@@ -8,8 +8,14 @@ a figure, ``cost.json``, ``study.log``, ``rows/<job>.json`` (a finished job) and
 checkpoints (not for git).  A job whose rows file exists, made with the same config, and whose
 model folder verifies is skipped on the next run; an interrupted training resumes from its
 last checkpoint; one process at a time per results folder (the lock of
-:func:`fcn_gnn.runner.results_lock`).  Data come from the sample cache (``--cache-dir``, ``$FCN_CACHE``); what is
-missing is sampled (:mod:`fcn_gnn.beyond_specs` says which conditions each study reads).
+:func:`fcn_gnn.runner.results_lock`).  Data come from the sample cache (``--cache-dir``,
+``$FCN_CACHE``); what is missing is sampled.
+
+This module lists each study's jobs (:func:`study_jobs`: their config, data keys and hash),
+skips the finished ones (:func:`job_finished`) and runs the others (:func:`run`, the shared
+:mod:`fcn_gnn.runner`).  Which conditions each study reads: :mod:`fcn_gnn.beyond_specs`; what
+a job does: :mod:`fcn_gnn.beyond_jobs`; tables, figures and ``docs/beyond.md``:
+:mod:`fcn_gnn.beyond_report`.
 
 ``noise``
     Gaussian noise sigma_x (:data:`~fcn_gnn.beyond_specs.NOISE_LEVELS`, units of a) on the
@@ -73,6 +79,7 @@ from fcn_gnn.beyond_jobs import run_job
 from fcn_gnn.beyond_report import read_records, write_doc, write_study_outputs
 from fcn_gnn.beyond_specs import PAIR_STUDIES, STUDY_NAMES, data_study
 from fcn_gnn.jobs import (
+    ROOT,
     StudyError,
     atomic_json,
     condition_paths,
@@ -94,7 +101,6 @@ log = logging.getLogger("fcn_gnn.study.beyond")
 
 __all__ = ["STUDY_NAMES", "job_finished", "main", "run", "study_jobs"]
 
-ROOT = Path(__file__).resolve().parents[1]
 #: trainer overrides of the DeepGCNs trained here (the noise study's 2000 graphs per model
 #: make an epoch 5x longer than a paper study's; the cap is part of the job's config hash)
 TRAIN_OVERRIDES = {"full": ["trainer.max_epochs=40", "trainer.patience=8"],
@@ -128,12 +134,15 @@ def job_finished(job) -> bool:
 
 # ---------------------------------------------------------------------------- the studies
 def _cfg(scale, extra=()):
+    """The trainer config of this study's DeepGCNs (paper inputs, :data:`TRAIN_OVERRIDES` of
+    ``scale``, then ``extra``) as a plain dict."""
     cfg = compose_train_cfg("paper", ["trainer.tensorboard=false", "trainer.progress=false",
                                       *TRAIN_OVERRIDES[scale], *extra])
     return OmegaConf.to_container(cfg, resolve=True)
 
 
 def _level_key(level) -> str:
+    """A noise level in a job name: ``mix`` for the mixture, else ``f"{level:g}"``."""
     return "mix" if level == "mix" or isinstance(level, (list, tuple)) else f"{level:g}"
 
 
@@ -158,6 +167,9 @@ def _data_keys(obj) -> list:
 
 
 def study_jobs(study, scale, out, cache_dir, overrides=()) -> list:
+    """The job dictionaries of one study (results folder ``out``; keys: :mod:`fcn_gnn.beyond_jobs`)
+    in run order, each with its ``hash`` (trainer config, the job's own arguments and the cache
+    keys of the data it reads; the cache location left out) and ``legacy_hash``."""
     extra = list(overrides)
     cfg = _cfg(scale, extra)
     if cfg["data"]["on_corrupt"] != "raise":  # this runner's sampling does not take it

@@ -76,6 +76,8 @@ def load_condition(cond, cache_dir, noise_sigma=0.0, noise_seed=0, gkw=None):
 
 
 def _params(cond, **extra) -> dict:
+    """A row's ``train`` / ``test`` entry: the condition's phi, stress, mu_s, mu_r and
+    ``extra``."""
     out = {k: float(cond.sim[k]) for k in ("phi", "stress", "mu_s", "mu_r")}
     out.update(extra)
     return out
@@ -134,6 +136,7 @@ def _train(cfg_plain, graphs, run_dir, model_dir, meta, data_key: str):
 
 
 def _predict(model, graphs):
+    """Node predictions of a model (or predictor) on graphs."""
     pred = model if isinstance(model, FCNPredictor) else FCNPredictor(model, {})
     return pred.predict_graphs(graphs)
 
@@ -257,8 +260,8 @@ def future_pairs(graphs, k):
 
 
 def _job_future(job) -> dict:
-
-
+    """A DeepGCN (and the baselines) predicting the labels ``k`` frames (``delta_strain``)
+    later; persistence alone when no training start has two frames ``k`` apart."""
     train_c, tests, k = job["train"], job["tests"], int(job["k"])
     dg = float(job["delta_strain"])
     c0, w0 = time.process_time(), time.perf_counter()
@@ -279,7 +282,6 @@ def _job_future(job) -> dict:
                      "features_mlp": FeatureMLP("node").fit(graphs)})
         mdir = rel_path(job["model_dir"])
     else:  # every training start shear-jammed before two frames k apart
-
         shutil.rmtree(job["model_dir"], ignore_errors=True)  # a model of earlier data
         model, info, n_tr, mdir = None, {"untrainable": True}, 0, None
         log.warning("future/%s: no training pairs (every start of %s shear-jammed): "
@@ -317,8 +319,8 @@ def _run_cost(cond, cache_dir) -> dict:
 
 
 def _job_size(job) -> dict:
-
-
+    """phi_sigma's N = 400 model (smoke: one trained here) and the baselines at every N, with
+    the simulator's and the predictor's cost per configuration."""
     sp, cache = job["spec"], job["cache_dir"]
     w0 = time.perf_counter()
     if job.get("train_model"):  # smoke scale: a tiny model of our own
