@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 from collections.abc import Callable
 from typing import Any
 
@@ -12,8 +11,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from fcn_env.checkpoint import physics_differences
-from fcn_env.config import ConfigError, SimConfig, as_real
+from fcn_env.config import ConfigError, SimConfig
+from fcn_env.env_reset import checked_options, from_state, load_checkpoint, real_value
 from fcn_env.graph import (
     EDGE_FEATURES,
     NODE_FEATURES,
@@ -23,24 +22,13 @@ from fcn_env.graph import (
     noisy_positions,
 )
 from fcn_env.observables import edge_labels
+from fcn_env.simulator import Simulator
 
 __all__ = ["REWARDS", "ShearSuspensionEnv", "default_action_bounds"]
 
 _RAGGED_KEYS = ("edge_labels", "contact_state", "contact_pairs", "contact_states",
                 "normal_forces", "tangential_forces")
 _SIM_FIELDS = tuple(f.name for f in dataclasses.fields(SimConfig))
-_RESET_OPTIONS = ("checkpoint", "adopt_config", "state", "stress", "packing_seed")
-
-
-def _real(label, value, allowed, above=None, or_equal=False) -> float:
-    """``value`` as a finite Python float (numpy scalars included) greater than ``above`` (or
-    equal to it with ``or_equal``; None: any); else ValueError naming ``label``, the value and
-    what is ``allowed``."""
-    x = as_real(value)
-    if (x is None or not math.isfinite(x)
-            or (above is not None and not (x > above or (or_equal and x == above)))):
-        raise ValueError(f"{label}={value!r} is invalid: {allowed}")
-    return x
 
 
 def default_action_bounds(stress: float) -> tuple[float, float]:
@@ -242,8 +230,9 @@ class ShearSuspensionEnv(gym.Env):
             raise ConfigError(
                 f"ShearSuspensionEnv: control={self.config.control!r} is not supported; the "
                 "action is the imposed stress, allowed: 'stress'")
-        self.strain_per_step = _real("strain_per_step", strain_per_step, "must be a finite "
-                                     "number > 0 (the strain each step advances)", above=0.0)
+        self.strain_per_step = real_value("strain_per_step", strain_per_step, "must be a "
+                                          "finite number > 0 (the strain each step advances)",
+                                          above=0.0)
         self._bounds_given = (stress_low, stress_high)
         lo, hi = self._action_bounds(self.config)
         if node_features not in NODE_FEATURES:
@@ -256,9 +245,9 @@ class ShearSuspensionEnv(gym.Env):
         self.edge_features = edge_features
         self._edge_max_gap_given = edge_max_gap
         self.edge_max_gap = self._edge_max_gap(self.config)
-        self.obs_noise = _real("obs_noise", obs_noise, "must be a finite number >= 0 (standard "
-                               "deviation of the position noise, units of a)", above=0.0,
-                               or_equal=True)
+        self.obs_noise = real_value("obs_noise", obs_noise, "must be a finite number >= 0 "
+                                    "(standard deviation of the position noise, units of a)",
+                                    above=0.0, or_equal=True)
         if reward is None:
             reward = "zero"
         if isinstance(reward, str):
@@ -274,10 +263,11 @@ class ShearSuspensionEnv(gym.Env):
         else:
             raise ValueError(f"reward={reward!r} must be None, a task name {sorted(REWARDS)} "
                              "or a callable")
-        self.target_eta_r = _real("target_eta_r", target_eta_r, "must be a finite number > 0 "
-                                  "(the relative viscosity the reward aims at)", above=0.0)
+        self.target_eta_r = real_value("target_eta_r", target_eta_r, "must be a finite number "
+                                       "> 0 (the relative viscosity the reward aims at)",
+                                       above=0.0)
         self.terminate_on_jam = bool(terminate_on_jam)
-        self.max_strain = None if max_strain is None else _real(
+        self.max_strain = None if max_strain is None else real_value(
             "max_strain", max_strain, "must be None or a finite number > 0 (the strain that "
             "truncates an episode)", above=0.0)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -310,9 +300,9 @@ class ShearSuspensionEnv(gym.Env):
         lo, hi = default_action_bounds(cfg.stress)
         need = "need finite numbers 0 < stress_low < stress_high"
         if stress_low is not None:
-            lo = _real("stress_low", stress_low, need)
+            lo = real_value("stress_low", stress_low, need)
         if stress_high is not None:
-            hi = _real("stress_high", stress_high, need)
+            hi = real_value("stress_high", stress_high, need)
         if not 0 < lo < hi:
             raise ValueError(
                 f"stress_low={stress_low!r}, stress_high={stress_high!r} are invalid: {need}")
@@ -328,8 +318,8 @@ class ShearSuspensionEnv(gym.Env):
         given = self._edge_max_gap_given
         if given is None:
             return float(cfg.lub_max_gap)
-        return _real("edge_max_gap", given, "must be None (the lubrication range lub_max_gap) or "
-                     "a finite number > 0", above=0.0)
+        return real_value("edge_max_gap", given, "must be None (the lubrication range "
+                          "lub_max_gap) or a finite number > 0", above=0.0)
 
     # ------------------------------------------------------------------ spaces
     def _make_observation_space(self) -> spaces.Graph:
@@ -360,9 +350,7 @@ class ShearSuspensionEnv(gym.Env):
         if seed is None and self._np_random is None and self._default_seed is not None:
             seed = int(self._default_seed)
         super().reset(seed=seed)
-        from fcn_env.simulator import Simulator
-
-        options = self._checked_options(options)
+        options = checked_options(options)
         # draw the packing seed from np_random in every case, so the RNG stream does not
         # depend on the options
         packing_seed = int(self.np_random.integers(0, 2**31 - 1))
@@ -371,10 +359,11 @@ class ShearSuspensionEnv(gym.Env):
         cfg = self.config.replace(seed=packing_seed)
         adopted = None
         if "checkpoint" in options:
-            sim = self._load_checkpoint(options["checkpoint"], options.get("adopt_config", False))
+            sim = load_checkpoint(options["checkpoint"], self.config,
+                                  options.get("adopt_config", False))
             adopted = sim.config if options.get("adopt_config", False) else None
         elif "state" in options:
-            sim = self._from_state(cfg, options["state"])
+            sim = from_state(cfg, options["state"])
         else:
             sim = Simulator(cfg)
         bounds = None if adopted is None else self._action_bounds(adopted)
@@ -392,46 +381,6 @@ class ShearSuspensionEnv(gym.Env):
         self._ended = None
         obs, info = self._observe()
         return obs, info
-
-    def _checked_options(self, options) -> dict:
-        """The reset options, validated: known keys, at most one starting point, and values of
-        the right kind (ValueError naming the option, its value and what is allowed)."""
-        if options is not None and not isinstance(options, dict):
-            raise ValueError(f"reset options={options!r} is invalid: must be None or a dict")
-        options = dict(options or {})
-        unknown = sorted(set(options) - set(_RESET_OPTIONS))
-        if unknown:
-            raise ValueError(f"reset options {unknown} are not supported; allowed: "
-                             f"{sorted(_RESET_OPTIONS)}")
-        given = [k for k in ("checkpoint", "state", "packing_seed") if k in options]
-        if len(given) > 1:
-            raise ValueError(f"reset options: give at most one of 'checkpoint', 'state' and "
-                             f"'packing_seed', got {given}")
-        if "checkpoint" in options:
-            path = options["checkpoint"]
-            if not isinstance(path, (str, os.PathLike)):
-                raise ValueError(f"reset option checkpoint={path!r} is invalid: must be a path "
-                                 "(str or os.PathLike) to a Simulator.save() file")
-            options["checkpoint"] = os.fspath(path)
-        if "adopt_config" in options:
-            flag = options["adopt_config"]
-            if not isinstance(flag, (bool, np.bool_)):
-                raise ValueError(f"reset option adopt_config={flag!r} is invalid: must be True "
-                                 "or False")
-            if "checkpoint" not in options:
-                raise ValueError("reset option adopt_config needs the option checkpoint (it "
-                                 "takes the checkpoint's SimConfig)")
-            options["adopt_config"] = bool(flag)
-        if "packing_seed" in options:
-            k = options["packing_seed"]
-            if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)) or k < 0:
-                raise ValueError(f"reset option packing_seed={k!r} is invalid: must be an "
-                                 "integer >= 0")
-        if "stress" in options:
-            options["stress"] = _real("reset option stress", options["stress"],
-                                      "must be a finite number, the initial target stress "
-                                      "sigma/sigma0, inside the action space")
-        return options
 
     def step(self, action):
         if self.sim is None:
@@ -493,26 +442,6 @@ class ShearSuspensionEnv(gym.Env):
             raise ValueError(f"{what}={s!r} is outside the action space [stress_low={lo}, "
                              f"stress_high={hi}] (use gymnasium.wrappers.ClipAction to clip)")
 
-    def _load_checkpoint(self, path, adopt):
-        """:meth:`fcn_env.Simulator.load` of ``path``; unless ``adopt``, ValueError naming every
-        SimConfig field (outside :data:`fcn_env.checkpoint.CHECKPOINT_FREE_FIELDS`) in which the checkpoint's
-        config differs from the env's."""
-        from fcn_env.simulator import Simulator
-
-        if not os.path.exists(path):
-            raise FileNotFoundError(f"reset option checkpoint={path!r}: no such file")
-        sim = Simulator.load(path)
-        if adopt:
-            return sim
-        differ = physics_differences(self.config, sim.config)
-        if differ:
-            raise ValueError(
-                f"reset option checkpoint={path!r} holds a simulation of another physics than "
-                f"this env's config: {'; '.join(differ)}.  Make the env with these values, or "
-                "pass options={'checkpoint': path, 'adopt_config': True} to take the "
-                "checkpoint's config (and its action space)")
-        return sim
-
     def _adopt(self, cfg, bounds):
         """Take ``cfg`` (a loaded checkpoint's) as the env's config; rebuild the spaces."""
         self.config = cfg
@@ -521,34 +450,6 @@ class ShearSuspensionEnv(gym.Env):
         self.action_space = spaces.Box(low=np.float32(lo), high=np.float32(hi), shape=(1,),
                                        dtype=np.float32)
         self.observation_space = self._make_observation_space()
-
-    def _from_state(self, cfg, state):
-        from fcn_env.simulator import Simulator
-
-        def get(name, default=None):
-            if isinstance(state, dict):
-                return state.get(name, default)
-            return getattr(state, name, default)
-
-        missing = [k for k in ("positions", "radii", "box") if get(k) is None]
-        if missing:
-            raise ValueError(f"reset option state lacks {missing}; needs positions, radii, box "
-                             "(and optionally angles)")
-        # the Lees-Edwards images depend on shift = strain * Ly (mod Lx): restart with the
-        # state's strain (or a strain that reproduces its shift); spring stretches restart at 0
-        box = tuple(np.asarray(get("box"), np.float64))
-        strain = get("strain")
-        if strain is None:
-            strain = float(get("shift", 0.0) or 0.0) / box[1]
-        positions = np.asarray(get("positions"), dtype=np.float64)
-        if positions.shape != (self.config.n_particles, 2):
-            raise ValueError(f"reset option state has positions of shape {positions.shape}; "
-                             f"the env needs ({self.config.n_particles}, 2)")
-        try:
-            return Simulator.from_arrays(cfg, positions, np.asarray(get("radii"), np.float64),
-                                         box, angles=get("angles"), strain=float(strain))
-        except ConfigError as e:
-            raise ConfigError(f"reset option state: {e}") from None
 
     def _observe(self):
         st = self.sim.state
