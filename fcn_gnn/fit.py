@@ -28,6 +28,7 @@ from hydra.utils import instantiate
 from tqdm.auto import tqdm
 
 from fcn_env.fileio import atomic_write, atomic_write_text, remove_stale_tmps, sha256_file
+from fcn_gnn.inference import concat_graphs, concat_logits
 from fcn_gnn.schema import TrainConfigError
 
 log = logging.getLogger(__name__)
@@ -229,14 +230,12 @@ def _set_rng_state(st: dict) -> None:
 
 def _batches(graphs, batch_size, shuffle, seed=0):
     """Mini-batches of ``graphs`` as ``(x, edge_index, edge_attr, y, batch, num_graphs)``:
-    the tensors the loop reads, concatenated (:func:`fcn_gnn.predict.concat_graphs`), with
+    the tensors the loop reads, concatenated (:func:`fcn_gnn.inference.concat_graphs`), with
     ``batch`` the graph index of every node.  The order is that of PyG's
     ``DataLoader(shuffle=shuffle, generator=torch.Generator().manual_seed(seed))`` (its base
     seed, then one ``torch.randperm`` per epoch; a test compares the two), so the model sees
     the batches PyG's collation would give it; that collation also copies every other
     attribute of every graph (~5 % of an epoch at N = 400), which the loop does not read."""
-    from fcn_gnn.predict import concat_graphs
-
     graphs = list(graphs)
     n = len(graphs)
     if shuffle:
@@ -282,10 +281,8 @@ def run_epoch(model, graphs, device, loss_fn, optimizer=None, batch_size=16, see
 
 def predict_graphs(model, graphs, device, batch_size=8):
     """List of (N_g,) bool numpy predictions, one per graph, in order (the predictor's
-    concatenation batching, :func:`fcn_gnn.predict.concat_logits`: about 2x PyG's collation
+    concatenation batching, :func:`fcn_gnn.inference.concat_logits`: about 2x PyG's collation
     on a CPU, docs/training.md; it cuts any ``batch_size`` into cache-sized pieces)."""
-    from fcn_gnn.predict import concat_logits
-
     model.eval()
     return [lg > 0.0 for lg in concat_logits(model, graphs, device, batch_size)]
 

@@ -35,8 +35,8 @@ Lock: one process at a time per results folder.  The runner holds an exclusive l
 ``results/<study>/runs/.study.lock`` (``fcntl.flock``, :func:`fcn_gnn.runner.results_lock`)
 from start to end; a second study process on the same folder stops at once with an error
 naming the folder and the holder's PID (it does not wait).  The lock covers everything the
-runner writes there (rows, models, runs/ checkpoints and histories, summaries, figures, cost.json, study.log);
-under it, temporary files left by killed writers are removed.
+runner writes there (rows, models, runs/ checkpoints and histories, summaries, figures,
+cost.json, study.log); under it, temporary files left by killed writers are removed.
 
 Arrest (issue 19; rule :data:`RULE_VERSION` = 2): a condition keeps the frames of its flowing
 starts whatever the others do (and the frames its arrested starts wrote while they flowed); a
@@ -80,27 +80,17 @@ from fcn_gnn.dataset import check_on_corrupt
 from fcn_gnn.fit import fit
 from fcn_gnn.jobs import (
     ROOT,
-    RULE_VERSION,
     StudyError,
-    arrest_counts,
     atomic_json,
     condition_graphs,
     condition_paths,
     condition_run_paths,
-    config_hash,
     config_hashes,
     data_keys,
     job_done,
     model_complete,
 )
-from fcn_gnn.runner import (
-    RESULTS_LOCK,
-    open_results,
-    results_lock,
-    run_files_cpu,
-    run_jobs,
-    sittings,
-)
+from fcn_gnn.runner import open_results, results_lock, run_files_cpu, run_jobs, sittings
 from fcn_gnn.schema import graph_kwargs
 from fcn_gnn.studies import STUDIES, check_disjoint, sample_conditions
 from fcn_gnn.study_job import run_job
@@ -109,13 +99,7 @@ from fcn_gnn.trainer import build_model, training_split
 log = logging.getLogger("fcn_gnn.study")
 
 __all__ = ["StudyError", "run_study", "main", "INPUT_SETS", "DEFAULT_MODELS",
-           "compose_train_cfg", "write_outputs", "bench_parallel", "RULE_VERSION",
-           # transitional: the job layer moved to fcn_gnn.jobs / fcn_gnn.runner; these names
-           # stay importable from here until beyond.py (H3), tests/test_beyond.py,
-           # tests/test_resume_kill.py, tests/test_arrested_states.py and
-           # scripts/maintenance/rehash_records.py import them from there
-           "job_done", "data_keys", "config_hash", "config_hashes", "results_lock",
-           "RESULTS_LOCK", "arrest_counts"]
+           "compose_train_cfg", "write_outputs", "bench_parallel"]
 
 INPUT_SETS = ("paper", "engineered")
 #: model config (conf/model/) of each input set: the paper's inputs go to the DeepGCN whose
@@ -123,17 +107,13 @@ INPUT_SETS = ("paper", "engineered")
 #: ``--model INPUTS=NAME`` chooses another (e.g. paper=deepgcn, the paper's linear encoder)
 DEFAULT_MODELS = {"paper": "deepgcn_gap", "engineered": "deepgcn"}
 
-# transitional: private names beyond.py (H3), tests/test_arrested_states.py (H4a) and
-# scripts/maintenance/rehash_records.py still import from here; remove when they import the
-# public ones of fcn_gnn.jobs / fcn_gnn.runner
+# transitional: the job layer is fcn_gnn.jobs; these names stay importable from here only
+# until tests/test_arrested_states.py (H4a: _paths, job_done, RULE_VERSION), tests/test_beyond.py
+# (H3: config_hashes) and scripts/maintenance/rehash_records.py (config_hashes, _atomic_json)
+# import fcn_gnn.jobs.condition_paths / job_done / RULE_VERSION / config_hashes / atomic_json
+from fcn_gnn.jobs import RULE_VERSION  # noqa: E402, F401
 from fcn_gnn.jobs import atomic_json as _atomic_json  # noqa: E402, F401
-from fcn_gnn.jobs import condition_jammed as _jammed  # noqa: E402, F401
 from fcn_gnn.jobs import condition_paths as _paths  # noqa: E402, F401
-from fcn_gnn.jobs import hash_in as _hash_in  # noqa: E402, F401
-from fcn_gnn.jobs import model_complete as _model_complete  # noqa: E402, F401
-from fcn_gnn.jobs import rel_path as _rel  # noqa: E402, F401
-from fcn_gnn.jobs import summary_row as _row  # noqa: E402, F401
-from fcn_gnn.runner import setup_logging as _setup_logging  # noqa: E402, F401
 
 
 def _group_label(fixed: dict) -> str:

@@ -42,7 +42,8 @@ from fcn_gnn.jobs import (
     summary_row,
     write_stamp,
 )
-from fcn_gnn.predict import FCNPredictor, save_model
+from fcn_gnn.model_folder import save_model
+from fcn_gnn.predictor import FCNPredictor
 from fcn_gnn.runner import setup_logging
 from fcn_gnn.schema import graph_kwargs, validate
 from fcn_gnn.studies import STUDIES
