@@ -42,10 +42,10 @@ def run_for_time(cfg, state, T):
     t0, events, last, contacts_max = s.time, 0, None, 0
     while s.time < t0 + T - 1e-15:
         s.step(dt_limit=t0 + T - s.time)
-        lub = set(s.keys[s.coef[:, 0] != 0].tolist())
+        lub = set(s.pairlist.keys[s.pairlist.buf.coef[:, 0] != 0].tolist())
         events += last is not None and lub != last
         last = lub
-        contacts_max = max(contacts_max, int(np.count_nonzero(s.cstate > 0)))
+        contacts_max = max(contacts_max, int(np.count_nonzero(s.pairlist.buf.cstate > 0)))
     return s, events, contacts_max
 
 
@@ -81,29 +81,29 @@ def spring_rates(cfg, warm):
     s.advance(strain=0.05)
     dts = np.diff(s.rheology()["time"])
     s.observe()
-    dx, dy, r, _ = pair_separations(s.pos, s.pairs, s.Lx, s.Ly, s.shift)
-    lu = spla.splu(s.solver._csc(s.data).tocsc())
-    m = len(s.pairs)
+    dx, dy, r, _ = pair_separations(s.pos, s.pairlist.pairs, s.Lx, s.Ly, s.shift)
+    lu = spla.splu(s.solver._csc(s.pairlist.buf.data).tocsc())
+    m = len(s.pairlist.pairs)
 
     def forces(xi):
         F = np.zeros(3 * s.n)
         scratch = [np.zeros(m), np.zeros((m, 2)), np.zeros((m, 2)), np.zeros(m, np.int8),
                    np.zeros(m, np.int8), np.zeros((2, 2))]
-        contacts.contact_forces(s.radii, s.pairs, dx, dy, r, xi, s.psi.copy(), s.kn, s.kt,
+        contacts.contact_forces(s.radii, s.pairlist.pairs, dx, dy, r, xi, s.state.psi.copy(), s.kn, s.kt,
                                 s.kr, 1e12, 0.0, cfg.critical_load, True, False,
                                 cfg.contact_law == "lfdem", F, *scratch)
         return F
 
-    sticking = np.nonzero(s.cstate == 2)[0]
-    F0 = forces(s.xi.copy())
+    sticking = np.nonzero(s.pairlist.buf.cstate == 2)[0]
+    F0 = forces(s.state.xi.copy())
     rates = []
     for p in sticking:
         t = np.array([-dy[p], dx[p]]) / r[p]
-        xi = s.xi.copy()
+        xi = s.state.xi.copy()
         xi[p] += 1e-6 * t
         dU = lu.solve(forces(xi) - F0)
         slip, roll = np.zeros((m, 2)), np.zeros((m, 2))
-        contacts.contact_velocities(s.radii, s.pairs, dx, dy, r, np.full(m, 2, np.int8), dU,
+        contacts.contact_velocities(s.radii, s.pairlist.pairs, dx, dy, r, np.full(m, 2, np.int8), dU,
                                     0.0, True, False, slip, roll)
         rates.append(-(slip[p] @ t) / 1e-6)
     rates = np.array(rates)
@@ -124,8 +124,8 @@ def rheology(base, seed, dm, integ, cap):
     c = time.process_time()
     while s.strain < g0 + 1.0:
         s.step(strain_goal=g0 + 1.0)
-        sliding.append(np.count_nonzero(s.cstate == 3))
-        fric.append(np.count_nonzero(s.cstate >= 2))
+        sliding.append(np.count_nonzero(s.pairlist.buf.cstate == 3))
+        fric.append(np.count_nonzero(s.pairlist.buf.cstate >= 2))
     return {"seed": seed, "disp_max": dm, "integrator": integ, "spring_cap": cap,
             "eta_r": float(base.stress * (s.time - t0) / (s.strain - g0)),
             "sliding": float(np.mean(sliding)), "frictional": float(np.mean(fric)),
