@@ -62,6 +62,7 @@ class InputSpec:
     def __post_init__(self):
         graph = GraphSpec(self.node_features, self.edge_features, self.max_gap)
         object.__setattr__(self, "max_gap", graph.max_gap)
+        object.__setattr__(self, "_graph", graph)  # not a field: eq, hash and repr skip it
         extra = tuple(self.extra_edge_features)
         for name in extra:
             if name not in EXTRA_EDGE_FEATURES:
@@ -80,7 +81,7 @@ class InputSpec:
     @property
     def graph(self) -> GraphSpec:
         """The :class:`fcn_env.graph.GraphSpec` of these inputs (clean positions)."""
-        return GraphSpec(self.node_features, self.edge_features, self.max_gap)
+        return self._graph
 
     @classmethod
     def from_kwargs(cls, graph_kwargs: dict) -> InputSpec:
