@@ -32,10 +32,6 @@ import numpy as np
 
 from fcn_env.fileio import sha256_file
 from fcn_gnn.graphs import GRAPH_DEFAULTS, build_inputs
-
-# transitional: remove when fcn_gnn/fit.py (H2) and scripts/bench/bench_inference.py (H5)
-# import these from fcn_gnn.inference
-from fcn_gnn.inference import CHUNK_EDGES, batch_chunks, concat_graphs, concat_logits  # noqa: F401
 from fcn_gnn.model_folder import (
     CHECKSUMS,
     FORMAT,
