@@ -477,13 +477,18 @@ class ResistanceSolver:
         self._backoff = int(state.get("backoff", 0))
         self._direct_left = int(state.get("direct_left", 0))
 
-    def _csc(self, data):
+    def matrix(self, data):
+        """The resistance matrix with values ``data`` on this solver's pattern (scipy CSC)."""
         n = len(self.indptr) - 1
         return sp.csc_matrix((data, self.indices, self.indptr), shape=(n, n))
 
+    # transitional: remove when tests/test_checks.py (H4a) and scripts/bench/bench_pc.py call
+    # matrix()
+    _csc = matrix
+
     def factorize(self, data):
         t0 = time.thread_time()
-        self._fac.factorize(self._csc(data))
+        self._fac.factorize(self.matrix(data))
         self.factor_data = np.array(data, copy=True)
         self.n_factor += 1
         self.factor_time += time.thread_time() - t0

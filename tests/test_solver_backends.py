@@ -53,7 +53,7 @@ def test_backend_solve_paths_against_a_direct_solve(sim400, backend):
     s = ResistanceSolver("auto", 50, rtol, backend=backend)
     s.set_pattern(sim.pairlist.indptr, sim.pairlist.indices)
     assert s.backend_used == backend
-    A = s._csc(sim.pairlist.buf.data)
+    A = s.matrix(sim.pairlist.buf.data)
     rng = np.random.default_rng(0)
     B = rng.standard_normal((2, A.shape[0]))
     X = s.solve(sim.pairlist.buf.data, B)
@@ -64,7 +64,7 @@ def test_backend_solve_paths_against_a_direct_solve(sim400, backend):
         assert np.abs(X[c] - Xd[c]).max() <= 1e-10 * np.abs(Xd[c]).max()
     data2 = _diagonal_perturbed(s, sim.pairlist.buf.data, rng, scale=1e-3)
     X2 = s.solve(data2, B)
-    A2 = s._csc(data2)
+    A2 = s.matrix(data2)
     assert s.n_factor == 1 and s.cg_iters > 1  # the reused-factor path ran
     for c in range(2):
         assert np.linalg.norm(A2 @ X2[c] - B[c]) <= rtol * np.linalg.norm(B[c])
@@ -194,7 +194,7 @@ def test_cholmod_with_a_given_ordering(sim400):
         s = ResistanceSolver("direct", backend="cholmod", perm=perm)
         s.set_pattern(sim.pairlist.indptr, sim.pairlist.indices)
         X = s.solve(sim.pairlist.buf.data, B)
-        A = s._csc(sim.pairlist.buf.data)
+        A = s.matrix(sim.pairlist.buf.data)
         for c in range(2):
             assert np.linalg.norm(A @ X[c] - B[c]) <= 1e-12 * np.linalg.norm(B[c])
         nnz[name] = s.factor_nnz
@@ -219,7 +219,7 @@ def test_cholmod_caps_cg_at_the_cost_of_a_factorisation(sim400):
         s.solve(sim.pairlist.buf.data, B)
         data2 = _diagonal_perturbed(s, sim.pairlist.buf.data, np.random.default_rng(1), scale=0.02)
         X = s.solve(data2, B)
-        A2 = s._csc(data2)
+        A2 = s.matrix(data2)
         res = max(np.linalg.norm(A2 @ X[c] - B[c]) / np.linalg.norm(B[c]) for c in range(2))
         assert res <= 1e-8
         seen[backend] = (s.max_cg_iters, s.cg_iters, s.cg_failures, s.n_factor, res < 1e-12)

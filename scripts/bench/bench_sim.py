@@ -124,7 +124,7 @@ def sec_reference(args):
     # factorisation floor: one qdldl update of the reference matrix
     import qdldl
 
-    A = sim.solver._csc(sim.pairlist.buf.data)
+    A = sim.solver.matrix(sim.pairlist.buf.data)
     qd = qdldl.Solver(A)
     ts = []
     for _ in range(50):
@@ -267,7 +267,7 @@ def sec_scaling(args):
                     s = with_solver(Simulator.load(state), ch.pop("solver", "auto"), **ch)
                     reps[v].append(measure_steps(s, window))
                     print(" ", v, f"{reps[v][-1]['ms_per_step']:.2f} ms/step", flush=True)
-            A = sim.solver._csc(sim.pairlist.buf.data)
+            A = sim.solver.matrix(sim.pairlist.buf.data)
             res = {"config": cfg.to_dict(), "warmup_strain": SCALING_WARMUP.get(n, 0.05),
                    "warmup_cpu_s": warm_cpu, "window": window, "n_unknowns": int(A.shape[0]),
                    "nnz": int(A.nnz), "variants": {}}
@@ -334,7 +334,7 @@ def sec_ordering(args):
             s.set_pattern(sim.pairlist.indptr, sim.pairlist.indices)
             s.factorize(sim.pairlist.buf.data)  # the first one includes the symbolic analysis
             first = 1e3 * (time.perf_counter() - t)
-            f, A, X = s._fac, s._csc(sim.pairlist.buf.data), np.empty_like(B)
+            f, A, X = s._fac, s.matrix(sim.pairlist.buf.data), np.empty_like(B)
             row[name] = {"first_factorisation_ms": first,
                          "numeric_ms": _median_ms(partial(f.factorize, A)),
                          "solve2_ms": _median_ms(partial(f.solve, B, X)),
