@@ -76,7 +76,7 @@ from joblib import Parallel, delayed
 from omegaconf import OmegaConf
 
 from fcn_gnn import report, schema
-from fcn_gnn.dataset import check_on_corrupt
+from fcn_gnn.dataset import check_on_corrupt, graph_kwargs
 from fcn_gnn.fit import fit
 from fcn_gnn.jobs import (
     ROOT,
@@ -91,7 +91,6 @@ from fcn_gnn.jobs import (
     model_complete,
 )
 from fcn_gnn.runner import open_results, results_lock, run_files_cpu, run_jobs, sittings
-from fcn_gnn.schema import graph_kwargs
 from fcn_gnn.studies import STUDIES, check_disjoint, sample_conditions
 from fcn_gnn.study_job import run_job
 from fcn_gnn.trainer import build_model, training_split

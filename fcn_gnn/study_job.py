@@ -4,7 +4,7 @@ group, and write the job's rows file ``rows/<train>__<inputs>.json`` (written la
 the job finished, :func:`fcn_gnn.jobs.job_done`).
 
 The job dictionary (made by :func:`fcn_gnn.study.run_study`) holds ``study``, ``inputs``,
-``train`` and ``tests`` (:class:`~fcn_gnn.studies.Condition`), ``cfg`` (the trainer config as a
+``train`` and ``tests`` (:class:`~fcn_gnn.conditions.Condition`), ``cfg`` (the trainer config as a
 plain dict), ``model_dir``, ``run_dir``, ``rows_path``, ``cache_dir``, ``threads``,
 ``log_file``, ``key``, ``no_train`` and ``model_config``.
 """
@@ -23,6 +23,7 @@ from omegaconf import OmegaConf
 
 from fcn_env.fileio import sha256_file
 from fcn_gnn.baselines import make_baselines
+from fcn_gnn.dataset import graph_kwargs
 from fcn_gnn.evaluate import evaluate, rheology_by_start
 from fcn_gnn.fit import pick_device, predict_graphs
 from fcn_gnn.jobs import (
@@ -45,7 +46,7 @@ from fcn_gnn.jobs import (
 from fcn_gnn.model_folder import save_model
 from fcn_gnn.predictor import FCNPredictor
 from fcn_gnn.runner import setup_logging
-from fcn_gnn.schema import graph_kwargs, validate
+from fcn_gnn.schema import validate
 from fcn_gnn.studies import STUDIES
 from fcn_gnn.trainer import train_model, training_split
 

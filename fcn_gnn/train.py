@@ -29,10 +29,11 @@ from omegaconf import DictConfig, OmegaConf
 from fcn_gnn import report, schema
 from fcn_gnn.baselines import make_baselines
 from fcn_gnn.datamodule import load_run_data
+from fcn_gnn.dataset import graph_kwargs
 from fcn_gnn.evaluate import evaluate
 from fcn_gnn.fit import check_trainer, pick_device, seed_everything
 from fcn_gnn.model_folder import save_model
-from fcn_gnn.schema import TrainConfigError, graph_kwargs
+from fcn_gnn.schema import TrainConfigError
 from fcn_gnn.trainer import train_model
 
 log = logging.getLogger(__name__)

@@ -25,9 +25,8 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from fcn_gnn.datamodule import augment_half_turn
-from fcn_gnn.dataset import split_train_val
+from fcn_gnn.dataset import graph_kwargs, split_train_val
 from fcn_gnn.fit import fit, seed_everything
-from fcn_gnn.schema import graph_kwargs
 
 __all__ = ["training_split", "build_model", "train_model"]
 

@@ -81,8 +81,8 @@ def test_smoke_study_writes_every_output_with_the_issue_keys(smoke):
 
 
 def test_study_models_load_into_the_predictor_and_reproduce_the_rows(smoke, cache):
+    from fcn_gnn.dataset import graph_kwargs
     from fcn_gnn.predict import FCNPredictor
-    from fcn_gnn.schema import graph_kwargs
 
     results, _ = smoke
     rows = [r for r in _load_rows(results) if r["model"] == "deepgcn"]

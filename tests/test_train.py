@@ -363,10 +363,10 @@ def test_inference_predictions_match_checkpoint(tmp_path, cache):
     """best.pt reloads into a model that reproduces the reported validation accuracy."""
     from hydra.utils import instantiate
 
-    from fcn_gnn.dataset import FCNDataset, split_train_val
+    from fcn_gnn.conditions import build_conditions
+    from fcn_gnn.dataset import FCNDataset, graph_kwargs, split_train_val
     from fcn_gnn.fit import predict_graphs
     from fcn_gnn.metrics import binary_metrics
-    from fcn_gnn.schema import build_conditions, graph_kwargs
 
     cfg = _tiny_quickstart(tmp_path, cache)
     cfg.trainer.max_epochs = 2
