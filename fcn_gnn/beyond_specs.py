@@ -11,7 +11,7 @@ study reads them for delta_strain = 0.05, 0.2 and samples its own condition with
 
 from __future__ import annotations
 
-from fcn_gnn.studies import STEADY, STUDIES, Study
+from fcn_gnn.studies import STEADY, STUDIES, Study, is_arrested
 
 __all__ = ["NOISE_LEVELS", "PAIR_STUDIES", "SCALES", "STUDY_MODELS", "STUDY_NAMES",
            "data_study", "spec", "sampled_conditions"]
@@ -38,10 +38,12 @@ _SMOKE_SAMPLING = dict(mode="steady", n_frames=6, warmup_strain=0.05, frame_inte
 
 
 def _phi_sigma_stress(stress: float) -> tuple:
-    """(training conditions, test conditions) of the phi_sigma group at ``stress``."""
+    """(training conditions, test conditions) of the phi_sigma group at ``stress``; the
+    group's arrested test conditions (sampler mode ``arrest``, issue 19, added to phi_sigma
+    after these studies were run) are not the beyond studies' tests."""
     (_, tr, te), = [g for g in STUDIES["phi_sigma"].group_conditions()
                     if g[0] == {"stress": stress}]
-    return tr, te
+    return tr, [c for c in te if not is_arrested(c.sampling)]
 
 
 def spec(study: str, scale: str = "full") -> dict:

@@ -586,3 +586,21 @@ def test_committed_half_turn_table_is_rendered_from_its_json():
     d = Path(__file__).resolve().parents[1] / "results" / "noise"
     assert half_turn_markdown(json.loads((d / "half_turn.json").read_text())) == (
         d / "half_turn.md").read_text()
+
+
+def test_committed_records_carry_the_hashes_of_todays_jobs():
+    """Every committed job of the studies beyond the paper (results/noise, edges, sliding,
+    future, size) is the job the code defines today: its record holds the job's hash (or the
+    legacy one), so the job counts as finished unless a newer rule asks for it to be scored
+    again.  The arrested test conditions added to phi_sigma (sampler mode arrest) are none of
+    these studies' tests."""
+    from fcn_gnn.beyond_specs import sampled_conditions
+    from fcn_gnn.studies import is_arrested
+
+    root = Path(__file__).resolve().parents[1] / "results"
+    for s in beyond.STUDY_NAMES:
+        assert not any(is_arrested(c.sampling) for c in sampled_conditions(
+            "noise" if s in ("edges", "sliding") else s))
+        for j in beyond.study_jobs(s, "full", root / s, root / "no-cache"):
+            rec = json.loads(Path(j["rows_path"]).read_text())
+            assert rec["config_hash"] in (j["hash"], j["legacy_hash"]), (s, j["key"])
