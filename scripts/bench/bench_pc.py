@@ -82,7 +82,7 @@ def spring_rates(cfg, warm):
     dts = np.diff(s.rheology()["time"])
     s.observe()
     dx, dy, r, _ = pair_separations(s.pos, s.pairlist.pairs, s.Lx, s.Ly, s.shift)
-    lu = spla.splu(s.solver._csc(s.pairlist.buf.data).tocsc())
+    lu = spla.splu(s.solver.matrix(s.pairlist.buf.data).tocsc())
     m = len(s.pairlist.pairs)
 
     def forces(xi):
