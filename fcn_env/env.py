@@ -13,14 +13,7 @@ from gymnasium import spaces
 
 from fcn_env.config import ConfigError, SimConfig
 from fcn_env.env_reset import checked_options, from_state, load_checkpoint, real_value
-from fcn_env.graph import (
-    EDGE_FEATURES,
-    NODE_FEATURES,
-    GraphObs,
-    build_graph,
-    edge_contact_states,
-    noisy_positions,
-)
+from fcn_env.graph import GraphObs, GraphSpec, edge_contact_states
 from fcn_env.observables import edge_labels
 from fcn_env.simulator import Simulator
 
@@ -235,19 +228,16 @@ class ShearSuspensionEnv(gym.Env):
                                           above=0.0)
         self._bounds_given = (stress_low, stress_high)
         lo, hi = self._action_bounds(self.config)
-        if node_features not in NODE_FEATURES:
-            raise ValueError(
-                f"node_features={node_features!r} is not supported; allowed: {sorted(NODE_FEATURES)}")
-        if edge_features not in EDGE_FEATURES:
-            raise ValueError(
-                f"edge_features={edge_features!r} is not supported; allowed: {sorted(EDGE_FEATURES)}")
-        self.node_features = node_features
-        self.edge_features = edge_features
         self._edge_max_gap_given = edge_max_gap
         self.edge_max_gap = self._edge_max_gap(self.config)
         self.obs_noise = real_value("obs_noise", obs_noise, "must be a finite number >= 0 "
                                     "(standard deviation of the position noise, units of a)",
                                     above=0.0, or_equal=True)
+        #: the observation's graph settings, checked once (fcn_env.graph.GraphSpec)
+        self.graph_spec = GraphSpec(node_features, edge_features, self.edge_max_gap,
+                                    self.obs_noise)
+        self.node_features = node_features
+        self.edge_features = edge_features
         if reward is None:
             reward = "zero"
         if isinstance(reward, str):
@@ -446,6 +436,8 @@ class ShearSuspensionEnv(gym.Env):
         """Take ``cfg`` (a loaded checkpoint's) as the env's config; rebuild the spaces."""
         self.config = cfg
         self.edge_max_gap = self._edge_max_gap(cfg)
+        self.graph_spec = GraphSpec(self.node_features, self.edge_features, self.edge_max_gap,
+                                    self.obs_noise)
         lo, hi = bounds
         self.action_space = spaces.Box(low=np.float32(lo), high=np.float32(hi), shape=(1,),
                                        dtype=np.float32)
@@ -455,11 +447,8 @@ class ShearSuspensionEnv(gym.Env):
         st = self.sim.state
         o = self.sim.observe()
         self._sim_obs = o
-        pos = st.positions
-        if self.obs_noise > 0:
-            pos = noisy_positions(pos, st.box, st.shift, self.obs_noise, self.np_random)
-        g = build_graph(pos, st.radii, st.box, st.shift, max_gap=self.edge_max_gap,
-                        node_features=self.node_features, edge_features=self.edge_features)
+        pos = self.graph_spec.observed(st.positions, st.box, st.shift, self.np_random)
+        g = self.graph_spec.build(pos, st.radii, st.box, st.shift)
         # noisy inputs may move a contact pair beyond the cutoff: it then has no edge label
         states = edge_contact_states(g.edge_links, o.contact_pairs, o.contact_states,
                                      missing="ignore" if self.obs_noise > 0 else "raise")
