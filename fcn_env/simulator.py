@@ -179,15 +179,11 @@ class Simulator:
     kn = property(lambda self: self.model.kn, doc="normal spring constant (F0/a)")
     kt = property(lambda self: self.model.kt, doc="tangential spring constant (F0/a)")
     kr = property(lambda self: self.model.kr, doc="rolling spring constant (F0/a)")
-    # transitional: remove when tests/test_checks.py (H4a) and scripts/bench/bench_pc.py read
-    # sim.pairlist.pairs / .keys / .buf.cstate / .buf.coef / .buf.data and sim.state.xi / .psi
+    # transitional: remove when tests/test_checks.py (H4a) reads sim.pairlist.pairs and
+    # sim.pairlist.buf.cstate / .coef
     pairs = property(lambda self: self.pairlist.pairs)
-    keys = property(lambda self: self.pairlist.keys)
     cstate = property(lambda self: self.pairlist.buf.cstate)
     coef = property(lambda self: self.pairlist.buf.coef)
-    data = property(lambda self: self.pairlist.buf.data)
-    xi = property(lambda self: self._state.xi)
-    psi = property(lambda self: self._state.psi)
 
     @property
     def target_stress(self) -> float:

@@ -482,8 +482,7 @@ class ResistanceSolver:
         n = len(self.indptr) - 1
         return sp.csc_matrix((data, self.indices, self.indptr), shape=(n, n))
 
-    # transitional: remove when tests/test_checks.py (H4a) and scripts/bench/bench_pc.py call
-    # matrix()
+    # transitional: remove when tests/test_checks.py (H4a) calls matrix()
     _csc = matrix
 
     def factorize(self, data):
