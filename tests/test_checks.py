@@ -198,7 +198,7 @@ def test_neighbour_list_and_contacts_during_long_shear(phi, skin):
         st = sim.state
         near, _dx, _dy, r = pairs_reference(st.positions, st.radii, st.box, st.shift,
                                             cfg.lub_max_gap)
-        listed = {tuple(p) for p in sim.pairs.tolist()}
+        listed = {tuple(p) for p in sim.pairlist.pairs.tolist()}
         missing = [tuple(p) for p in near.tolist() if tuple(p) not in listed]
         assert not missing, f"strain {sim.strain:.3f}: pairs in range not listed: {missing}"
         over = near[r < st.radii[near[:, 0]] + st.radii[near[:, 1]]]
@@ -272,8 +272,8 @@ def test_integrator_orders_on_a_smooth_many_body_scene():
         lub0 = None
         while s.time < T - 1e-15:
             s.step(dt_limit=T - s.time)
-            assert not np.any(s.cstate > 0), "a contact formed"
-            lub = s.pairs[s.coef[:, 0] != 0].tolist()
+            assert not np.any(s.pairlist.buf.cstate > 0), "a contact formed"
+            lub = s.pairlist.pairs[s.pairlist.buf.coef[:, 0] != 0].tolist()
             assert lub0 is None or lub == lub0, "a pair crossed the lubrication cutoff"
             lub0 = lub
         return s.pos.copy()
