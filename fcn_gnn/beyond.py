@@ -78,6 +78,7 @@ from fcn_gnn import beyond_specs as specs
 from fcn_gnn.beyond_jobs import run_job
 from fcn_gnn.beyond_report import read_records, write_doc, write_study_outputs
 from fcn_gnn.beyond_specs import PAIR_STUDIES, STUDY_NAMES, data_study
+from fcn_gnn.conditions import Condition
 from fcn_gnn.jobs import (
     ROOT,
     StudyError,
@@ -94,7 +95,7 @@ from fcn_gnn.runner import (
     run_jobs,
     sittings,
 )
-from fcn_gnn.studies import Condition, check_disjoint
+from fcn_gnn.studies import check_disjoint
 from fcn_gnn.study import compose_train_cfg
 
 log = logging.getLogger("fcn_gnn.study.beyond")
@@ -166,6 +167,29 @@ def _data_keys(obj) -> list:
     return sorted(found)
 
 
+#: the fields of a :class:`~fcn_gnn.conditions.Condition` in a job's hash text, and the
+#: defaults of the fields added later (left out of the text at their default, so that the
+#: committed jobs keep their hashes)
+_CONDITION_FIELDS = ("study", "role", "name", "sim", "sampling", "seeds", "select")
+_CONDITION_LATER = {"noise_sigma": 0.0, "param": None, "value": None}
+
+
+def _hash_text(v) -> str:
+    """A job argument as it enters the job's hash: a Path relative to the repository, a
+    condition (or a list of them) as the text of its fields, anything else ``str(v)``."""
+    if isinstance(v, Path):
+        return rel_path(v)
+    if isinstance(v, Condition):
+        later = [f"{k}={getattr(v, k)!r}" for k, d in _CONDITION_LATER.items()
+                 if getattr(v, k) != d]
+        return "Condition(" + ", ".join([*(f"{k}={getattr(v, k)!r}" for k in
+                                           _CONDITION_FIELDS), *later]) + ")"
+    if isinstance(v, list) and any(isinstance(x, Condition) for x in v):
+        return "[" + ", ".join(_hash_text(x) if isinstance(x, Condition) else repr(x)
+                               for x in v) + "]"
+    return str(v)
+
+
 def study_jobs(study, scale, out, cache_dir, overrides=()) -> list:
     """The job dictionaries of one study (results folder ``out``; keys: :mod:`fcn_gnn.beyond_jobs`)
     in run order, each with its ``hash`` (trainer config, the job's own arguments and the cache
@@ -189,8 +213,8 @@ def study_jobs(study, scale, out, cache_dir, overrides=()) -> list:
         # kw by name; a Path in kw enters relative to the repository (the same job in another
         # checkout has the same hash)
         c = _cfg(scale, [*extra, *cfg_extra]) if cfg_extra else cfg
-        hashed = {**c, "_job": {k: rel_path(v) if isinstance(v, Path) else str(v)
-                                for k, v in kw.items() if k != "spec"}, "_data": _data_keys(kw)}
+        hashed = {**c, "_job": {k: _hash_text(v) for k, v in kw.items() if k != "spec"},
+                  "_data": _data_keys(kw)}
         jobs.append({**base, **kw, "cfg": c, "key": key, "own_model": own_model,
                      "model_dir": str(model_dir or out / "models" / key),
                      "run_dir": str(out / "runs" / key),

@@ -29,7 +29,7 @@ from omegaconf import OmegaConf
 from fcn_env.fileio import sha256_file
 from fcn_gnn.baselines import Persistence, as_numpy, make_baselines
 from fcn_gnn.beyond_report import model_meta
-from fcn_gnn.dataset import split_train_val
+from fcn_gnn.dataset import graph_kwargs, split_train_val
 from fcn_gnn.edge_models import EdgeFitted, EdgeMajority, EdgeRule, pair_scores
 from fcn_gnn.evaluate import start_groups
 from fcn_gnn.features import FeatureMLP
@@ -50,7 +50,7 @@ from fcn_gnn.jobs import (
 from fcn_gnn.metrics import binary_metrics
 from fcn_gnn.predict import FCNPredictor, save_model
 from fcn_gnn.runner import setup_logging
-from fcn_gnn.schema import graph_kwargs, validate
+from fcn_gnn.schema import validate
 from fcn_gnn.trainer import train_model, training_split
 
 log = logging.getLogger("fcn_gnn.study.beyond")

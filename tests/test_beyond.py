@@ -604,3 +604,19 @@ def test_committed_records_carry_the_hashes_of_todays_jobs():
         for j in beyond.study_jobs(s, "full", root / s, root / "no-cache"):
             rec = json.loads(Path(j["rows_path"]).read_text())
             assert rec["config_hash"] in (j["hash"], j["legacy_hash"]), (s, j["key"])
+
+
+def test_a_condition_enters_the_job_hash_by_its_fields():
+    """A condition in a job's arguments enters the hash as the text of its fields, the fields
+    added to Condition later (noise_sigma, param, value) only when they are not at their
+    defaults: adding a field with a default moves no committed job's hash."""
+    import dataclasses
+
+    tr, te, _ = spec("future", "smoke")["by_stress"][10.0][0.01]
+    text = beyond._hash_text(tr)
+    assert text.startswith("Condition(study=") and "noise_sigma" not in text
+    assert beyond._hash_text(dataclasses.replace(tr, noise_sigma=0.01)) == text[:-1] + (
+        ", noise_sigma=0.01)")
+    assert beyond._hash_text(te) == "[" + ", ".join(beyond._hash_text(c) for c in te) + "]"
+    assert beyond._hash_text(beyond.ROOT / "results" / "x") == "results/x"
+    assert beyond._hash_text(3) == "3"
