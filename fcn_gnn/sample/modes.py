@@ -5,7 +5,8 @@ The modes share one sitting's bookkeeping (:class:`_Sitting`: resume from a chec
 afresh, CPU and wall seconds over all sittings, the progress bar, checkpoints); ``steady`` and
 ``episode`` share one loop (:func:`_shear_start`) over a start that is a simulator
 (:class:`_SimStart`) or an env episode (:class:`_EnvStart`); ``transient`` and ``strains``
-shear many starts from rest, ``arrest`` one until its arrest is confirmed.
+share the loop over fresh starts sheared from rest (:func:`_each_start`); ``arrest`` shears
+one start until its arrest is confirmed.
 """
 
 from __future__ import annotations
@@ -211,19 +212,33 @@ def _sample_transient(cfg, spec, progress, ckpt):
     else:
         frames, rheo, meta = [], {}, sit.fresh_meta(jammed_starts=[], arrest_starts=[])
     sit.start(meta, spec.n_frames, "transient", progress, initial=len(frames))
+
+    def shear(sim, k):
+        _shear_to_target(sim, spec, rheo, meta, k)
+        frames.append(record.frame_from_sim(sim))
+
     try:
-        for k in range(len(frames), spec.n_frames):
-            sim = Simulator(cfg.replace(seed=start_seed(cfg.seed, k)))
-            _shear_to_target(sim, spec, rheo, meta, k)
-            frames.append(record.frame_from_sim(sim))
-            meta.setdefault("arrest_starts", []).append(arrest_record(sim, k))
-            sit.bar.update(1)
-            sit.checkpoint(len(frames) < spec.n_frames, frames, rheo, meta)
+        _each_start(sit, len(frames), frames, rheo, meta, shear)
     finally:
         sit.close()
     meta["jammed"] = bool(meta["jammed_starts"])
     meta.update(n_frames_written=len(frames), **sit.elapsed())
     return frames, rheo, meta
+
+
+def _each_start(sit, first, frames, rheo, meta, shear, count_starts=False):
+    """The loop of the transient and strains modes: starts ``first`` ... ``n_frames - 1``, each
+    a fresh packing (:func:`start_seed`) sheared from rest by ``shear(sim, k)``; records its
+    arrest state (and ``starts_done`` when ``count_starts``) and checkpoints between starts."""
+    cfg, n = sit.cfg, sit.spec.n_frames
+    for k in range(first, n):
+        sim = Simulator(cfg.replace(seed=start_seed(cfg.seed, k)))
+        shear(sim, k)
+        meta.setdefault("arrest_starts", []).append(arrest_record(sim, k))
+        if count_starts:
+            meta["starts_done"] = k + 1
+        sit.bar.update(1)
+        sit.checkpoint(k + 1 < n, frames, rheo, meta)
 
 
 def _shear_to_target(sim, spec, rheo, meta, k):
@@ -258,13 +273,8 @@ def _sample_strains(cfg, spec, progress, ckpt):
             jammed_starts=[], frame_strains=[], frame_starts=[], arrest_starts=[]), 0
     sit.start(meta, spec.n_frames, "strains", progress, initial=first)
     try:
-        for k in range(first, spec.n_frames):
-            sim = Simulator(cfg.replace(seed=start_seed(cfg.seed, k)))
-            _shear_through_strains(sim, spec, plan, frames, rheo, meta, k)
-            meta.setdefault("arrest_starts", []).append(arrest_record(sim, k))
-            meta["starts_done"] = k + 1
-            sit.bar.update(1)
-            sit.checkpoint(k + 1 < spec.n_frames, frames, rheo, meta)
+        _each_start(sit, first, frames, rheo, meta, count_starts=True, shear=lambda sim, k:
+                    _shear_through_strains(sim, spec, plan, frames, rheo, meta, k))
     finally:
         sit.close()
     meta["jammed"] = bool(meta["jammed_starts"])
