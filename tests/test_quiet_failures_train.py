@@ -311,8 +311,9 @@ def test_trainer_takes_data_on_corrupt(tmp_path, cache):
 def test_study_sampling_takes_on_corrupt(tmp_path):
     """The study command's sampling (fcn_gnn.studies.sample_conditions) regenerates a corrupt
     cached file when asked (python -m fcn_gnn.study NAME data.on_corrupt=regenerate)."""
+    from fcn_gnn.conditions import Condition
     from fcn_gnn.io import DatasetError
-    from fcn_gnn.studies import Condition, sample_conditions
+    from fcn_gnn.studies import sample_conditions
 
     cond = Condition("smoke", "train", "c", dict(n_particles=24, phi=0.70, stress=10.0,
                                                  mu_s=0.5), dict(mode="steady", n_frames=1,

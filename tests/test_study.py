@@ -324,7 +324,7 @@ def test_study_command_line(tmp_path):
 def test_strain_test_conditions_select_their_frames_from_shared_runs(tmp_path):
     """Two test conditions of one strains-mode run (one transient strain, one steady strain
     with the frames after it) each get exactly their frames."""
-    from fcn_gnn.studies import Condition
+    from fcn_gnn.conditions import Condition
 
     sim = {**STUDIES["smoke"].conditions()[0].sim, "n_particles": 16, "phi": 0.6}
     samp = dict(mode="strains", n_frames=2, strains=[0.01, 0.03], frames_after=2,
