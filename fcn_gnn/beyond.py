@@ -261,10 +261,6 @@ def study_jobs(study, scale, out, cache_dir, overrides=()) -> list:
     return jobs
 
 
-# transitional: remove when scripts/maintenance/rehash_records.py calls study_jobs
-_jobs = study_jobs
-
-
 def run(study: str, scale: str = "full", results_dir="results", cache_dir=None,
         jobs: int = 2, only=None, overrides=(), console: bool = True) -> dict:
     """Run (or complete) one study; returns ``{"rows", "ran", "skipped", "missing"}``.

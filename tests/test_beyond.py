@@ -26,9 +26,9 @@ from fcn_gnn.features import (
     node_features,
     pair_index,
 )
+from fcn_gnn.jobs import StudyError
 from fcn_gnn.metrics import binary_metrics, mcc_interval
 from fcn_gnn.report import SUMMARY_KEYS
-from fcn_gnn.study import StudyError
 
 torch.set_num_threads(1)
 
@@ -450,7 +450,7 @@ def test_rehash_script_restamps_legacy_records(smoke, tmp_path, monkeypatch):
     import shutil
 
     from fcn_env.fileio import sha256_file
-    from fcn_gnn.study import config_hashes
+    from fcn_gnn.jobs import config_hashes
 
     results, cache, _ = smoke
     out = tmp_path / "results"
