@@ -106,12 +106,9 @@ INPUT_SETS = ("paper", "engineered")
 #: ``--model INPUTS=NAME`` chooses another (e.g. paper=deepgcn, the paper's linear encoder)
 DEFAULT_MODELS = {"paper": "deepgcn_gap", "engineered": "deepgcn"}
 
-# transitional: the job layer is fcn_gnn.jobs; these names stay importable from here only
-# until tests/test_arrested_states.py (H4a: _paths, job_done, RULE_VERSION), tests/test_beyond.py
-# (H3: config_hashes) and scripts/maintenance/rehash_records.py (config_hashes, _atomic_json)
-# import fcn_gnn.jobs.condition_paths / job_done / RULE_VERSION / config_hashes / atomic_json
+# transitional: remove when tests/test_arrested_states.py (H4a) reads fcn_gnn.jobs.RULE_VERSION
+# and fcn_gnn.jobs.condition_paths (it reads them from here as study_mod.RULE_VERSION, ._paths)
 from fcn_gnn.jobs import RULE_VERSION  # noqa: E402, F401
-from fcn_gnn.jobs import atomic_json as _atomic_json  # noqa: E402, F401
 from fcn_gnn.jobs import condition_paths as _paths  # noqa: E402, F401
 
 
