@@ -184,6 +184,8 @@ class Simulator:
     pairs = property(lambda self: self.pairlist.pairs)
     cstate = property(lambda self: self.pairlist.buf.cstate)
     coef = property(lambda self: self.pairlist.buf.coef)
+    # transitional: remove when tests/test_cli.py (H4b) reads got.state.xi
+    xi = property(lambda self: self._state.xi)
 
     @property
     def target_stress(self) -> float:
