@@ -50,6 +50,23 @@ REWARDS: dict[str, Callable] = {
 }
 
 
+def _reward(reward) -> tuple[str, Callable]:
+    """``(name, reward function)`` of the ``reward`` argument: None (``"zero"``), a key of
+    :data:`REWARDS`, or a callable ``reward(env, action, info) -> float``."""
+    if reward is None:
+        reward = "zero"
+    if isinstance(reward, str):
+        if reward not in REWARDS:
+            raise ValueError(
+                f"reward={reward!r} is not a known task; allowed: {sorted(REWARDS)} or a "
+                "callable reward(env, action, info) -> float")
+        return reward, REWARDS[reward]
+    if callable(reward):
+        return getattr(reward, "__name__", "custom"), reward
+    raise ValueError(f"reward={reward!r} must be None, a task name {sorted(REWARDS)} "
+                     "or a callable")
+
+
 class ShearSuspensionEnv(gym.Env):
     r"""A 2D dense non-Brownian suspension (LF-DEM) in simple shear under imposed stress.
 
@@ -238,21 +255,7 @@ class ShearSuspensionEnv(gym.Env):
                                     self.obs_noise)
         self.node_features = node_features
         self.edge_features = edge_features
-        if reward is None:
-            reward = "zero"
-        if isinstance(reward, str):
-            if reward not in REWARDS:
-                raise ValueError(
-                    f"reward={reward!r} is not a known task; allowed: {sorted(REWARDS)} or a "
-                    "callable reward(env, action, info) -> float")
-            self.reward_name = reward
-            self._reward_fn = REWARDS[reward]
-        elif callable(reward):
-            self.reward_name = getattr(reward, "__name__", "custom")
-            self._reward_fn = reward
-        else:
-            raise ValueError(f"reward={reward!r} must be None, a task name {sorted(REWARDS)} "
-                             "or a callable")
+        self.reward_name, self._reward_fn = _reward(reward)
         self.target_eta_r = real_value("target_eta_r", target_eta_r, "must be a finite number "
                                        "> 0 (the relative viscosity the reward aims at)",
                                        above=0.0)
