@@ -179,11 +179,6 @@ class Simulator:
     kn = property(lambda self: self.model.kn, doc="normal spring constant (F0/a)")
     kt = property(lambda self: self.model.kt, doc="tangential spring constant (F0/a)")
     kr = property(lambda self: self.model.kr, doc="rolling spring constant (F0/a)")
-    # transitional: remove when tests/test_checks.py (H4a) reads sim.pairlist.pairs and
-    # sim.pairlist.buf.cstate / .coef
-    pairs = property(lambda self: self.pairlist.pairs)
-    cstate = property(lambda self: self.pairlist.buf.cstate)
-    coef = property(lambda self: self.pairlist.buf.coef)
     # transitional: remove when tests/test_cli.py (H4b) reads got.state.xi
     xi = property(lambda self: self._state.xi)
 
