@@ -221,9 +221,11 @@ def study_figures(rows, rheology: dict, out_dir: Path, param: str, groups) -> li
     except (TypeError, ValueError):
         pass
     if rows:
-        paths.append(plots.study_accuracy(rows, param, groups, out_dir / f"accuracy_vs_{param}.png"))
+        paths.append(plots.study_accuracy(rows, param, groups,
+                                          out_dir / f"accuracy_vs_{param}.png"))
     if rheology:
-        paths.append(plots.study_rheology(rheology, param, groups, out_dir / f"rheology_vs_{param}.png"))
+        paths.append(plots.study_rheology(rheology, param, groups,
+                                          out_dir / f"rheology_vs_{param}.png"))
     return paths
 
 
@@ -285,8 +287,9 @@ def write_studies_doc(results_dir: Path, doc_path: Path, studies) -> Path:
     """Regenerate ``docs/studies.md``: per study its command, table, figures and cost; it
     opens with the near-jamming statement (:func:`near_jamming_markdown`)."""
     results_dir, doc_path = Path(results_dir), Path(doc_path)
-    parts = [template("studies_intro.md").replace("\n\nStudies beyond the paper", "\n\n" + near_jamming_markdown(
-        doc_path.parent / "bench" / "arrest_summary.json") + "\nStudies beyond the paper", 1)]
+    jamming = near_jamming_markdown(doc_path.parent / "bench" / "arrest_summary.json")
+    parts = [template("studies_intro.md").replace(
+        "\n\nStudies beyond the paper", "\n\n" + jamming + "\nStudies beyond the paper", 1)]
     for name, study in studies.items():
         if name == "smoke":
             continue
