@@ -179,8 +179,6 @@ class Simulator:
     kn = property(lambda self: self.model.kn, doc="normal spring constant (F0/a)")
     kt = property(lambda self: self.model.kt, doc="tangential spring constant (F0/a)")
     kr = property(lambda self: self.model.kr, doc="rolling spring constant (F0/a)")
-    # transitional: remove when tests/test_cli.py (H4b) reads got.state.xi
-    xi = property(lambda self: self._state.xi)
 
     @property
     def target_stress(self) -> float:

@@ -482,9 +482,6 @@ class ResistanceSolver:
         n = len(self.indptr) - 1
         return sp.csc_matrix((data, self.indices, self.indptr), shape=(n, n))
 
-    # transitional: remove when tests/test_checks.py (H4a) calls matrix()
-    _csc = matrix
-
     def factorize(self, data):
         t0 = time.thread_time()
         self._fac.factorize(self.matrix(data))

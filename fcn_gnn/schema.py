@@ -26,12 +26,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from fcn_gnn.baselines import BASELINES
-
-# build_conditions and graph_kwargs are transitional re-exports: remove when
-# fcn_gnn/{study,study_job,trainer,train,beyond_jobs}.py (H2, H3), scripts/bench/bench_train.py
-# and tests/test_{train,study}.py import them from fcn_gnn.conditions / fcn_gnn.dataset
-from fcn_gnn.conditions import MAPPING_KEYS, DatasetConfigError, build_conditions  # noqa: F401
-from fcn_gnn.dataset import graph_kwargs  # noqa: F401
+from fcn_gnn.conditions import MAPPING_KEYS, DatasetConfigError
 
 __all__ = ["TrainConfig", "DataConfig", "TrainerConfig", "SamplingConfig", "ConditionConfig",
            "TrainConfigError", "register", "validate"]

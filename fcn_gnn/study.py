@@ -106,10 +106,6 @@ INPUT_SETS = ("paper", "engineered")
 #: ``--model INPUTS=NAME`` chooses another (e.g. paper=deepgcn, the paper's linear encoder)
 DEFAULT_MODELS = {"paper": "deepgcn_gap", "engineered": "deepgcn"}
 
-# transitional: remove when tests/test_arrested_states.py (H4a) reads fcn_gnn.jobs.RULE_VERSION
-# and fcn_gnn.jobs.condition_paths (it reads them from here as study_mod.RULE_VERSION, ._paths)
-from fcn_gnn.jobs import RULE_VERSION  # noqa: E402, F401
-from fcn_gnn.jobs import condition_paths as _paths  # noqa: E402, F401
 
 
 def _group_label(fixed: dict) -> str:

@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+import fcn_gnn.jobs as jobs
 from fcn_env import SimConfig, Simulator
 from fcn_gnn.io import read_run
 from fcn_gnn.sample import ensure_dataset, sample_run, sampling_key
@@ -184,8 +185,8 @@ def arrest_study(tmp_path_factory):
         mp.setitem(STUDIES, study.name, study)
         by = {c.name: c for c in study.conditions()}
         # test_phi0.7: one of its two starts arrested; test_phi0.74: both
-        mark = [study_mod._paths(by["test_phi0.7"], cache, True)[1],
-                *study_mod._paths(by["test_phi0.74"], cache, True)]
+        mark = [jobs.condition_paths(by["test_phi0.7"], cache, True)[1],
+                *jobs.condition_paths(by["test_phi0.74"], cache, True)]
         for p in mark:
             _mark_arrested(p)
         res = study_mod.run_study(study.name, results, cache, jobs=1, inputs=["paper"],
@@ -280,19 +281,19 @@ def test_old_rule_rows_are_recomputed_without_retraining(arrest_study, monkeypat
     weights = sha256_file(weights_file)
     model_json = sha256_file(model_dir / "model.json")
     rec = json.loads(rows_path.read_text())
-    assert rec["rule_version"] == study_mod.RULE_VERSION
+    assert rec["rule_version"] == jobs.RULE_VERSION
     # as rule 1 wrote it: no rule version, test_phi0.7 jammed without scores
     old = dict(rec, rows=[dict(r, jammed=True, accuracy=None) if r["test"]["phi"] == 0.7
                           else r for r in rec["rows"]])
     old.pop("rule_version")
     rows_path.write_text(json.dumps(old))
     tests = [c.name for c in study.conditions("test")]
-    assert not study_mod.job_done(rows_path, model_dir, tests)
+    assert not jobs.job_done(rows_path, model_dir, tests)
     # a rule-1 record without any jammed condition stays finished
     clean = dict(rec, rows=[dict(r, jammed=False) for r in rec["rows"]])
     clean.pop("rule_version")
     (out / "clean.json").write_text(json.dumps(clean))
-    assert study_mod.job_done(out / "clean.json", model_dir, tests)
+    assert jobs.job_done(out / "clean.json", model_dir, tests)
 
     def no_training(*a, **k):
         raise AssertionError("retrained a complete model")
@@ -302,7 +303,7 @@ def test_old_rule_rows_are_recomputed_without_retraining(arrest_study, monkeypat
                                overrides=FAST, console=False, train=False)
     assert res2["ran_jobs"] == [key]
     new = json.loads(rows_path.read_text())
-    assert new["rule_version"] == study_mod.RULE_VERSION and new["fit"] == {"reloaded": True}
+    assert new["rule_version"] == jobs.RULE_VERSION and new["fit"] == {"reloaded": True}
     assert new["rows"] == rec["rows"]  # the same model scores the same
     assert sha256_file(model_dir / "model.json") == model_json
     assert sha256_file(weights_file) == weights

@@ -43,7 +43,7 @@ def test_auto_solver_residual_and_error_bound_every_solve():
     def checked(data, B, X0=None):
         n_factor = sim.solver.n_factor
         X = orig(data, B, X0)
-        A = sim.solver._csc(data)
+        A = sim.solver.matrix(data)
         Xd = spla.spsolve(A.tocsc(), np.asarray(B).T).T
         path = "factor" if sim.solver.n_factor > n_factor else "pcg"
         worst["n_pcg"] += path == "pcg"
@@ -86,7 +86,7 @@ def test_auto_solver_backs_off_after_cg_failures():
     def checked(data, B, X0=None):
         before = (solver.n_factor, solver.cg_failures, solver.cg_iters)
         X = orig(data, B, X0)
-        A = solver._csc(data)
+        A = solver.matrix(data)
         for c in range(2):
             bn = np.linalg.norm(B[c])
             if bn:

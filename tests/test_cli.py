@@ -32,8 +32,9 @@ def test_cli_shears_reports_and_saves(tmp_path):
     got = Simulator.load(tmp_path / "ck2.h5")
     assert abs(got.strain - 0.06) < 1e-9
     assert (got.strain, got.time, got.steps) == (want.strain, want.time, want.steps)
-    for name in ("pos", "angles", "xi"):
-        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+    for name in ("positions", "angles", "xi", "psi"):
+        np.testing.assert_array_equal(getattr(got.state, name), getattr(want.state, name),
+                                      err_msg=name)
     assert "   0.060 " in r.stdout  # the reported strain counts from the checkpoint's
 
 

@@ -20,7 +20,7 @@ Averages over the measuring window (per-step series of the simulator):
   is the standard error of the per-start window means (independent starts).
 
 The binding step limit is read off the steps taken: a step whose dt equals the contacts'
-caps (``Simulator._dt_stable``, normal modes, and ``Simulator._dt_spring``, the sticking-spring
+caps (``Simulator.policy.dt_stable``, normal modes, and ``.dt_spring``, the sticking-spring
 cap of ``SimConfig.spring_dt_fraction``) was set by the springs, any other by ``disp_max`` (or by
 landing on a requested strain, at most one step per observation).  ``--spring-dt-fraction``
 sweeps the cap ('none' = the old rule, dt set by disp_max alone).
@@ -160,12 +160,12 @@ def one_run(scene, integrator, dm, seed, frac, warmup, window, block,
     prevalence, sliding = acc["prevalence"], acc["sliding"]
     g_start, steps0 = acc["g_start"], acc["steps0"]
     tot = {k: sum(b[k] for b in acc["sums"]) for k in _SUM_KEYS}
-    stable = float(getattr(sim, "_dt_stable", np.nan))
+    stable = float(sim.policy.dt_stable)
     strain_done = tot["dg"]
     return dict(
         scene=scene, integrator=integrator, disp_max=dm, seed=seed, spring_dt_fraction=frac,
         n_particles=int(sim.config.n_particles),
-        dt_spring_cap=float(getattr(sim, "_dt_spring", np.inf)), warmup=warmup,
+        dt_spring_cap=float(sim.policy.dt_spring), warmup=warmup,
         window=window, block=block, jammed=jammed, strain_measured=strain_done,
         strain_at_window_start=float(g_start),  # < warmup: shear-jammed during the warm-up
         eta_t=tot["eta_dt"] / tot["dt_ok"] if tot["dt_ok"] > 0 else None,
@@ -201,7 +201,7 @@ def _block_sums(sim, tb, gb, rh) -> dict:
     rate = dg / np.where(dt > 0, dt, np.nan)
     eta_step = sim.target_stress / rate
     ok = np.isfinite(eta_step) & (dt > 0)
-    cap = min(float(getattr(sim, "_dt_stable", np.nan)), float(getattr(sim, "_dt_spring", np.inf)))
+    cap = min(float(sim.policy.dt_stable), float(sim.policy.dt_spring))
     return dict(dg=float(dg.sum()), dt=float(dt.sum()), dt_ok=float(dt[ok].sum()),
                 eta_dt=float(np.sum(eta_step[ok] * dt[ok])),
                 Z_dg=float(np.sum(np.asarray(rh["Z"]) * dg)),

@@ -110,7 +110,7 @@ def spring_rates(cfg, warm):
     return {"n_sticking": len(rates), "rate_median": float(np.median(rates)),
             "rate_max": float(rates.max()), "explicit_limit_2_over_max": float(2 / rates.max()),
             "dt_median": float(np.median(dts)), "dt_p90": float(np.percentile(dts, 90)),
-            "dt_stable_normal": float(s._dt_stable)}
+            "dt_stable_normal": float(s.policy.dt_stable)}
 
 
 def rheology(base, seed, dm, integ, cap):
