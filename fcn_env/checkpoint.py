@@ -4,7 +4,7 @@ A checkpoint (format :data:`CHECKPOINT_FORMAT`) is a
 :meth:`fcn_env.simulator.Simulator.state_dict`: one HDF5 group per piece (``simulator``,
 ``pairlist``, ``solver``), arrays as datasets and scalars as attributes, with the file
 attributes ``format``, ``version``, ``checksum`` (SHA-256 over every stored name and value,
-:func:`fcn_env.fileio.array_checksum`, so the order of the names does not matter) and
+:func:`fcn_common.fileio.array_checksum`, so the order of the names does not matter) and
 ``complete`` (written last; the file is written atomically).  Names added to a piece after
 its format was fixed (:data:`OPTIONAL_NAMES`) are read when present; an older file lacks
 them, its checksum covers the rest, and the simulator supplies their defaults.
@@ -24,8 +24,8 @@ import os
 import h5py
 import numpy as np
 
+from fcn_common.fileio import array_checksum, atomic_write
 from fcn_env.config import SimConfig
-from fcn_env.fileio import array_checksum, atomic_write
 from fcn_env.state import SimulationError
 from fcn_env.version import __version__
 

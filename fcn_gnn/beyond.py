@@ -73,7 +73,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
-from fcn_env.fileio import sha256_file
+from fcn_common.fileio import sha256_file
 from fcn_gnn import beyond_specs as specs
 from fcn_gnn.beyond_jobs import run_job
 from fcn_gnn.beyond_report import read_records, write_doc, write_study_outputs

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from fcn_env.fileio import sha256_file
+from fcn_common.fileio import sha256_file
 from fcn_gnn.baselines import Persistence, as_numpy, make_baselines
 from fcn_gnn.beyond_report import model_meta
 from fcn_gnn.dataset import graph_kwargs, split_train_val

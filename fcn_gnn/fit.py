@@ -27,7 +27,7 @@ import torch
 from hydra.utils import instantiate
 from tqdm.auto import tqdm
 
-from fcn_env.fileio import atomic_write, atomic_write_text, remove_stale_tmps, sha256_file
+from fcn_common.fileio import atomic_write, atomic_write_text, remove_stale_tmps, sha256_file
 from fcn_gnn.inference import concat_graphs, concat_logits
 from fcn_gnn.schema import TrainConfigError
 
@@ -174,7 +174,7 @@ def atomic_save(obj, path: Path) -> None:
     ``path``, then the side file is rewritten to the new digest alone (every step an atomic
     rename).  A process killed at any point leaves a pair that :func:`load_checkpoint`
     accepts: the old checkpoint or the new one (and at worst an orphan temporary file,
-    :func:`fcn_env.fileio.remove_stale_tmps`).
+    :func:`fcn_common.fileio.remove_stale_tmps`).
     """
     path = Path(path)
     side = _side(path)

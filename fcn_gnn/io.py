@@ -26,7 +26,7 @@ damaged chunk is reported on read instead of returning wrong numbers.
 Whole-file check (files written since 2026-12; no change of ``FORMAT_VERSION``, so cache keys
 are unchanged): root attribute ``dataset_sha256`` is a JSON object with the SHA-256 of every
 dataset (``"frames/positions"``, ``"rheology/strain"``, ...: name, dtype, shape and values,
-:func:`fcn_env.fileio.array_checksum`) and ``header_sha256`` the SHA-256 of the root
+:func:`fcn_common.fileio.array_checksum`) and ``header_sha256`` the SHA-256 of the root
 attributes ``format``, ``format_version``, ``n_frames``, ``complete``, ``config_json``,
 ``meta_json`` and ``dataset_sha256`` (not ``fcn_env_version``, which the version check reads).
 Every read (:func:`read_header` too) checks ``header_sha256`` and that the file holds exactly
@@ -41,7 +41,7 @@ observes a simulation (:func:`make_frame` turns a state and an observation someo
 into a :class:`Frame`; :func:`fcn_gnn.sample.frame_from_sim` observes a simulator).
 
 Writes are atomic: the file is written under a temporary name in the same directory and
-renamed over the target (:func:`fcn_env.fileio.atomic_write`), so a reader never sees half a
+renamed over the target (:func:`fcn_common.fileio.atomic_write`), so a reader never sees half a
 file.
 :func:`read_run` refuses incomplete, version-mismatched and corrupt files with a
 :class:`DatasetError` naming the file and the problem.
@@ -60,8 +60,8 @@ import h5py
 import numpy as np
 
 import fcn_env
+from fcn_common.fileio import array_checksum, atomic_write
 from fcn_env.config import ConfigError, SimConfig
-from fcn_env.fileio import array_checksum, atomic_write
 
 __all__ = ["FORMAT_VERSION", "FRAME_OBSERVATION_KEYS", "DatasetError", "IncompleteRunError",
            "StaleRunError",
@@ -193,7 +193,7 @@ def _ds(g, name, data, dtype=None):
 
 def write_run(path, config: SimConfig, frames: list[Frame], rheology: dict | None = None,
               meta: dict | None = None, complete: bool = True) -> Path:
-    """Write a run file atomically (:func:`fcn_env.fileio.atomic_write`).
+    """Write a run file atomically (:func:`fcn_common.fileio.atomic_write`).
 
     ``complete=False`` marks a checkpoint of an unfinished run (the sampler's ``.partial``
     files); :func:`read_run` refuses such a file unless ``allow_incomplete=True``.

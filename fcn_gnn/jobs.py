@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fcn_env.fileio import sha256_file
+from fcn_common.fileio import sha256_file
 from fcn_gnn.dataset import FCNDataset
 from fcn_gnn.io import read_run
 from fcn_gnn.keys import canonical_mode_kwargs, canonical_sim, content_digest

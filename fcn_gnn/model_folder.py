@@ -46,7 +46,7 @@ from pathlib import Path
 
 import torch
 
-from fcn_env.fileio import atomic_write, sha256_file
+from fcn_common.fileio import atomic_write, sha256_file
 from fcn_gnn.graphs import InputSpec
 from fcn_gnn.model import DeepGCN
 

@@ -21,7 +21,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from fcn_env.fileio import atomic_write
+from fcn_common.fileio import atomic_write
 from fcn_env.render import draw_fcn
 from fcn_gnn.beyond_specs import PAIR_STUDIES, STUDY_MODELS
 

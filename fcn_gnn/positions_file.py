@@ -20,7 +20,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from fcn_env.fileio import atomic_write
+from fcn_common.fileio import atomic_write
 
 __all__ = ["load_positions", "refuse_overwriting_inputs", "write_labels"]
 

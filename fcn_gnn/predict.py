@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fcn_env.fileio import sha256_file
+from fcn_common.fileio import sha256_file
 from fcn_gnn.graphs import GRAPH_DEFAULTS, build_inputs
 from fcn_gnn.model_folder import (
     CHECKSUMS,

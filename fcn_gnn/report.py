@@ -26,7 +26,7 @@ import os
 from importlib import resources
 from pathlib import Path
 
-from fcn_env.fileio import atomic_write_text
+from fcn_common.fileio import atomic_write_text
 from fcn_gnn import plots
 from fcn_gnn.metrics import METRIC_NAMES
 from fcn_gnn.studies import STUDIES
@@ -54,7 +54,7 @@ OPTIONAL_SUMMARY_KEYS = ("ci_over", "n_starts", "state", "n_arrested", "n_resume
 
 
 def atomic_text(path: Path, text: str) -> None:
-    """Write ``text`` atomically (:func:`fcn_env.fileio.atomic_write_text`)."""
+    """Write ``text`` atomically (:func:`fcn_common.fileio.atomic_write_text`)."""
     atomic_write_text(path, text)
 
 

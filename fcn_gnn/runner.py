@@ -22,7 +22,7 @@ from pathlib import Path
 
 from joblib import Parallel, delayed
 
-from fcn_env.fileio import FolderLockedError, folder_lock, remove_stale_tmps
+from fcn_common.fileio import FolderLockedError, folder_lock, remove_stale_tmps
 from fcn_gnn.io import read_run
 from fcn_gnn.jobs import StudyError
 
@@ -76,7 +76,7 @@ def _nested_results(folder: Path) -> bool:
 @contextlib.contextmanager
 def results_lock(out):
     """Hold the exclusive lock of results folder ``out`` (``out/runs/.study.lock``,
-    :func:`fcn_env.fileio.folder_lock`) for a study run; another process holding it is a
+    :func:`fcn_common.fileio.folder_lock`) for a study run; another process holding it is a
     :class:`~fcn_gnn.jobs.StudyError` naming the folder and its PID (no waiting).  Under the
     lock the temporary files of killed writers are removed from ``out`` (nested results
     folders excepted): no other study process writes there while it is held."""

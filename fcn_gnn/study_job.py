@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from fcn_env.fileio import sha256_file
+from fcn_common.fileio import sha256_file
 from fcn_gnn.baselines import make_baselines
 from fcn_gnn.dataset import graph_kwargs
 from fcn_gnn.evaluate import evaluate, rheology_by_start

@@ -272,7 +272,7 @@ def test_rheology_figure_draws_arrested_conditions_off_the_flowing_lines(arrest_
 def test_old_rule_rows_are_recomputed_without_retraining(arrest_study, monkeypatch):
     import fcn_gnn.fit as fit_mod
     import fcn_gnn.study as study_mod
-    from fcn_env.fileio import sha256_file
+    from fcn_common.fileio import sha256_file
 
     study, out, cache, res, _ = arrest_study
     key = "train_phi0.7__paper"

@@ -449,7 +449,7 @@ def test_rehash_script_restamps_legacy_records(smoke, tmp_path, monkeypatch):
     import importlib.util
     import shutil
 
-    from fcn_env.fileio import sha256_file
+    from fcn_common.fileio import sha256_file
     from fcn_gnn.jobs import config_hashes
 
     results, cache, _ = smoke

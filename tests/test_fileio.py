@@ -1,11 +1,11 @@
-"""fcn_env.fileio: the project's atomic write and the checkpoint checksum."""
+"""fcn_common.fileio: the project's atomic write and the checkpoint checksum."""
 
 import os
 
 import numpy as np
 import pytest
 
-from fcn_env.fileio import array_checksum, atomic_write, atomic_write_text
+from fcn_common.fileio import array_checksum, atomic_write, atomic_write_text
 
 
 def test_atomic_write_replaces_on_success_and_keeps_the_old_file_on_failure(tmp_path):
@@ -49,7 +49,7 @@ def test_remove_stale_tmps_removes_only_the_temporaries_of_killed_writers(tmp_pa
     import subprocess
     import sys
 
-    from fcn_env.fileio import remove_stale_tmps, tmp_writer_pid
+    from fcn_common.fileio import remove_stale_tmps, tmp_writer_pid
 
     dead = _dead_pid()
     live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
@@ -84,7 +84,7 @@ def test_folder_lock_refuses_a_second_holder_naming_the_folder_and_pid(tmp_path)
     """A second holder (another open of the lock file: flock locks conflict even within one
     process) is refused at once with the folder, the lock file and the holder's PID; the lock
     is free again after the first holder leaves."""
-    from fcn_env.fileio import FolderLockedError, folder_lock
+    from fcn_common.fileio import FolderLockedError, folder_lock
 
     lock = tmp_path / "out" / "runs" / ".study.lock"
     with folder_lock(lock, what="results folder out"):

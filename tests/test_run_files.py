@@ -80,7 +80,7 @@ def test_the_header_check_sees_an_edited_config_manifest_or_dataset_list(tmp_pat
             cfg["phi"] = 0.7
             f.attrs["config_json"] = json.dumps(cfg, sort_keys=True)
         elif edit == "manifest":
-            from fcn_env.fileio import array_checksum
+            from fcn_common.fileio import array_checksum
 
             labels = (1 - f["frames/node_labels"][()]).astype(np.int8)
             del f["frames/node_labels"]

@@ -378,7 +378,7 @@ def test_half_turn_augment_trains_a_study_job_on_the_doubled_split(smoke, tmp_pa
     """``data.half_turn_augment=true`` reaches a study job's training (the one trainer,
     fcn_gnn.trainer.training_split), not only its hash: the rows count twice the training
     graphs and the model differs from the unaugmented one of the same config otherwise."""
-    from fcn_env.fileio import sha256_file
+    from fcn_common.fileio import sha256_file
 
     results, _ = smoke
     res = run_study("smoke", tmp_path, cache, jobs=1, inputs=["engineered"], console=False,

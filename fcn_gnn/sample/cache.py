@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 import fcn_env
+from fcn_common.fileio import atomic_write_text
 from fcn_env.config import SimConfig
-from fcn_env.fileio import atomic_write_text
 from fcn_gnn.io import (
     FORMAT_VERSION,
     DatasetError,

@@ -104,7 +104,7 @@ class Checkpointer:
 
     def save(self, cfg, frames, rheo, meta, sim=None):
         if sim is not None:
-            sim.save(self.simckpt)  # atomic (fcn_env.fileio.atomic_write)
+            sim.save(self.simckpt)  # atomic (fcn_common.fileio.atomic_write)
             meta = {**meta, "sim_strain": float(sim.state.strain)}
         write_run(self.partial, cfg, frames, rheo_arrays(rheo), meta, complete=False)
         self._last = time.monotonic()

@@ -47,7 +47,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from fcn_env.fileio import atomic_write_text  # noqa: E402
+from fcn_common.fileio import atomic_write_text  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_OUT = ROOT / "docs" / "bench" / "convergence"

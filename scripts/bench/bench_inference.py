@@ -103,7 +103,7 @@ def main(argv=None):
     from bench_train import _rate  # the same repeat-for-2-s rate as the training benchmark
     from torch_geometric.loader import DataLoader
 
-    from fcn_env.fileio import atomic_write_text
+    from fcn_common.fileio import atomic_write_text
     from fcn_gnn import FCNPredictor
     from fcn_gnn.fit import predict_graphs
     from fcn_gnn.io import read_run

@@ -22,8 +22,8 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import scipy.sparse.linalg as spla  # noqa: E402
 
+from fcn_common.fileio import atomic_write_text  # noqa: E402
 from fcn_env import SimConfig, Simulator, contacts  # noqa: E402
-from fcn_env.fileio import atomic_write_text  # noqa: E402
 from fcn_env.geometry import periodic_difference_x  # noqa: E402
 from fcn_env.neighbors import pair_separations  # noqa: E402
 

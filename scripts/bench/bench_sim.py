@@ -31,9 +31,9 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from fcn_common.fileio import atomic_write_text  # noqa: E402
 from fcn_env import SimConfig, SimulationError, Simulator  # noqa: E402
 from fcn_env.analysis import block_average  # noqa: E402
-from fcn_env.fileio import atomic_write_text  # noqa: E402
 from fcn_env.geometry import periodic_difference_x  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]

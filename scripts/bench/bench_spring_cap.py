@@ -24,8 +24,8 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from fcn_common.fileio import atomic_write_text  # noqa: E402
 from fcn_env import Simulator  # noqa: E402
-from fcn_env.fileio import atomic_write_text  # noqa: E402
 from fcn_gnn.io import read_run  # noqa: E402
 from fcn_gnn.sample import ensure_dataset  # noqa: E402
 from fcn_gnn.studies import STUDIES  # noqa: E402

@@ -35,8 +35,8 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from fcn_common.fileio import atomic_write_text  # noqa: E402
 from fcn_env import SimConfig, Simulator  # noqa: E402
-from fcn_env.fileio import atomic_write_text  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 REFERENCE = dict(n_particles=400, phi=0.76, stress=10.0, mu_s=0.5, mu_r=0.0, critical_load=1.0,

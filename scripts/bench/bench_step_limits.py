@@ -31,8 +31,8 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
+from fcn_common.fileio import atomic_write_text  # noqa: E402
 from fcn_env import SimConfig, Simulator  # noqa: E402
-from fcn_env.fileio import atomic_write_text  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "scripts" / "bench"))  # bench_springs

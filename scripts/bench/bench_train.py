@@ -125,11 +125,10 @@ def bench_config(name, overrides, graphs_by_inputs, test_name, args, max_epochs)
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
-    from fcn_gnn.dataset import FCNDataset, split_train_val
+    from fcn_gnn.dataset import FCNDataset, graph_kwargs, split_train_val
     from fcn_gnn.fit import fit, predict_graphs, seed_everything
     from fcn_gnn.metrics import binary_metrics
     from fcn_gnn.predict import FCNPredictor
-    from fcn_gnn.dataset import graph_kwargs
 
     # a configuration's own max_epochs (a schedule's length) wins over the script's cap
     own = any(o.startswith("trainer.max_epochs=") for o in overrides)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from fcn_env.fileio import sha256_file
+from fcn_common.fileio import sha256_file
 from fcn_gnn.beyond import study_jobs
 from fcn_gnn.beyond_specs import STUDY_NAMES
 from fcn_gnn.jobs import atomic_json, config_hashes

@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from fcn_env.fileio import atomic_write_text
+from fcn_common.fileio import atomic_write_text
 
 ROOT = Path(__file__).resolve().parents[2]
 #: studies whose rows carry ``state`` (fcn_gnn.study); the beyond studies have no arrested rows

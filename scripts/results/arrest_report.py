@@ -32,7 +32,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from fcn_env.fileio import atomic_write_text  # noqa: E402
+from fcn_common.fileio import atomic_write_text  # noqa: E402
 
 #: (folder of the new runs, folder of the earlier runs of the same starts, N)
 SETS = (("arrest_n400", "convergence", 400), ("arrest_n1600", "convergence_n1600", 1600))
