@@ -172,7 +172,7 @@ class SimConfig:
     #: moves ~1%; use <= 1e-3 for viscosities
     disp_max: float = 2e-3
     #: the step never exceeds this fraction of the shortest relaxation time of a sticking
-    #: tangential (or rolling) spring, tau = zeta / (kt abar) (Simulator._spring_time_cap).
+    #: tangential (or rolling) spring, tau = zeta / (kt abar) (SimConfig.spring_step_cap).
     #: Explicit Euler is stable below 2 tau; without the cap (None) dense frictional samples
     #: run at that edge whatever disp_max is, and their eta_r is biased low and does not
     #: converge in disp_max (docs/convergence.md).  None is cheaper and keeps the contact

@@ -245,7 +245,7 @@ def transfer_springs(old_keys, old_xi, old_psi, new_keys, new_xi, new_psi):
 # and the force on the generalized coordinates is f g with f = -k (xi_t + h v_t), k = kt * ks.
 # The part -h k (g . U) g moves to the left-hand side, R + h sum_p k g g^T (symmetric positive
 # semi-definite, the pattern of R), and -h k c g joins the strain forcing F_E.  Explicit Euler
-# is stable only for h < 2 tau_t (Simulator._spring_time_cap); this form is stable for any h.
+# is stable only for h < 2 tau_t (SimConfig.spring_step_cap); this form is stable for any h.
 
 
 @njit(cache=True, inline="always")
