@@ -38,7 +38,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from fcn_env.hydro import _add_block
+from fcn_env.hydro import add_block
 
 
 @njit(cache=True, inline="always")
@@ -287,10 +287,10 @@ def implicit_tangential_stiffness(radii, pairs, dx, dy, r, state, kt, lfdem, h, 
         for a in range(6):
             for b in range(6):
                 M[a, b] = kh * g[a] * g[b]
-        _add_block(data, indptr, i, loc_ii[i], M, 0, 0)
-        _add_block(data, indptr, j, loc_ii[j], M, 3, 3)
-        _add_block(data, indptr, i, loc_ij[p], M, 3, 0)  # rows j, cols i
-        _add_block(data, indptr, j, loc_ji[p], M, 0, 3)  # rows i, cols j
+        add_block(data, indptr, i, loc_ii[i], M, 0, 0)
+        add_block(data, indptr, j, loc_ii[j], M, 3, 3)
+        add_block(data, indptr, i, loc_ij[p], M, 3, 0)  # rows j, cols i
+        add_block(data, indptr, j, loc_ji[p], M, 0, 3)  # rows i, cols j
         for a in range(3):
             F_E[3 * i + a] -= kh * c * g[a]
             F_E[3 * j + a] -= kh * c * g[3 + a]

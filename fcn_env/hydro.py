@@ -201,7 +201,10 @@ def build_pattern(n, pairs):
 
 
 @njit(cache=True, inline="always")
-def _add_block(data, indptr, I, loc, M, r0, c0):
+def add_block(data, indptr, I, loc, M, r0, c0):
+    """Add the 3x3 block of the 6x6 pair matrix ``M`` at rows ``r0..`` / columns ``c0..`` to the
+    CSC values ``data``: columns of particle ``I``, rows found through ``loc`` (the hydrodynamic
+    assembly and the implicit contact stiffnesses share it)."""
     # block rows r0.., cols c0.. of M go to rows of particle J (via loc) and cols of particle I
     for a in range(3):
         base = indptr[3 * I + a] + loc
@@ -240,10 +243,10 @@ def assemble(radii, pairs, dx, dy, r, delta, xi_max, indptr, loc_ii, loc_ij, loc
         cx = -dx[p] / r[p]
         cy = -dy[p] / r[p]
         M = pair_matrix(c, cx, cy)
-        _add_block(data, indptr, i, loc_ii[i], M, 0, 0)
-        _add_block(data, indptr, j, loc_ii[j], M, 3, 3)
-        _add_block(data, indptr, i, loc_ij[p], M, 3, 0)  # rows j, cols i
-        _add_block(data, indptr, j, loc_ji[p], M, 0, 3)  # rows i, cols j
+        add_block(data, indptr, i, loc_ii[i], M, 0, 0)
+        add_block(data, indptr, j, loc_ii[j], M, 3, 3)
+        add_block(data, indptr, i, loc_ij[p], M, 3, 0)  # rows j, cols i
+        add_block(data, indptr, j, loc_ji[p], M, 0, 3)  # rows i, cols j
         # strain forcing: particle i moves with E.r_ij relative to j, E_xy = E_yx = 1/2
         wx = 0.5 * dy[p]
         wy = 0.5 * dx[p]
