@@ -223,8 +223,18 @@ class SimConfig:
 
     # ------------------------------------------------------------------ validation
     def __post_init__(self):
-        # numpy scalars are numbers: store them as the Python int / float they stand for, so
-        # to_dict() stays JSON-serialisable and hashes like the same value typed in Python
+        """Validate every field (the first bad one raises a :class:`ConfigError` naming it, its
+        value and what is allowed), then the derived quantities and the packing's box."""
+        self._coerce_numpy_scalars()
+        self._check_physics()
+        self._check_numerics()
+        self._check_derived()
+        if not _GIVEN_BOX.get():
+            self._check_box()
+
+    def _coerce_numpy_scalars(self):
+        """numpy scalars are numbers: store them as the Python int / float they stand for, so
+        to_dict() stays JSON-serialisable and hashes like the same value typed in Python."""
         for f in fields(self):
             v = getattr(self, f.name)
             if isinstance(v, np.generic) and not isinstance(v, np.bool_):
@@ -234,52 +244,59 @@ class SimConfig:
                 if x is not None:
                     object.__setattr__(self, f.name, x)
 
-        def num(name, lo=None, hi=None, lo_open=False, hi_open=False, allowed=None):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise _bad(name, v, allowed or "must be a real number")
-            if not math.isfinite(v):
-                raise _bad(name, v, "must be finite" + (f"; {allowed}" if allowed else ""))
-            if lo is not None and (v < lo or (lo_open and v == lo)):
-                raise _bad(name, v, allowed)
-            if hi is not None and (v > hi or (hi_open and v == hi)):
-                raise _bad(name, v, allowed)
+    def _num(self, name, lo=None, hi=None, lo_open=False, hi_open=False, allowed=None):
+        """Field ``name`` must be a finite real number in [lo, hi] (open ends as flagged)."""
+        v = getattr(self, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise _bad(name, v, allowed or "must be a real number")
+        if not math.isfinite(v):
+            raise _bad(name, v, "must be finite" + (f"; {allowed}" if allowed else ""))
+        if lo is not None and (v < lo or (lo_open and v == lo)):
+            raise _bad(name, v, allowed)
+        if hi is not None and (v > hi or (hi_open and v == hi)):
+            raise _bad(name, v, allowed)
 
+    def _check_physics(self):
+        """The system and its force law: size, area fraction, control, friction, springs,
+        lubrication, step size."""
         if isinstance(self.n_particles, bool) or not isinstance(self.n_particles, int):
             raise _bad("n_particles", self.n_particles, "must be an integer >= 2")
         if self.n_particles < 2:
             raise _bad("n_particles", self.n_particles, "must be an integer >= 2")
         self._check_memory()
-        num("phi", 0.0, PHI_MAX, lo_open=True,
+        self._num("phi", 0.0, PHI_MAX, lo_open=True,
             allowed=f"area fraction must lie in (0, {PHI_MAX}] (random bidisperse disks jam near 0.84)")
-        num("size_ratio", 1.0, 10.0, allowed="large/small radius ratio must lie in [1, 10]")
+        self._num("size_ratio", 1.0, 10.0, allowed="large/small radius ratio must lie in [1, 10]")
         if self.control not in ("stress", "rate"):
             raise _bad("control", self.control, "must be 'stress' or 'rate'")
         big = f"<= MAX_SCALE = {MAX_SCALE:g}"
-        num("stress", 0.0, MAX_SCALE, lo_open=True,
+        self._num("stress", 0.0, MAX_SCALE, lo_open=True,
             allowed=f"imposed stress sigma/sigma0 must be > 0 and {big}")
-        num("shear_rate", 0.0, MAX_SCALE,
+        self._num("shear_rate", 0.0, MAX_SCALE,
             allowed=f"shear rate must be >= 0 (0 = quiescent fluid) and {big}")
-        num("mu_s", 0.0, MAX_SCALE, allowed=f"sliding friction must be >= 0 and {big}")
-        num("mu_r", 0.0, MAX_SCALE, allowed=f"rolling friction must be >= 0 and {big}")
-        num("critical_load", 0.0, MAX_SCALE,
+        self._num("mu_s", 0.0, MAX_SCALE, allowed=f"sliding friction must be >= 0 and {big}")
+        self._num("mu_r", 0.0, MAX_SCALE, allowed=f"rolling friction must be >= 0 and {big}")
+        self._num("critical_load", 0.0, MAX_SCALE,
             allowed=f"critical load F0 must be >= 0 (0 = rate-independent) and {big}")
         if self.contact_law not in CONTACT_LAWS:
             raise _bad("contact_law", self.contact_law, f"must be one of {list(CONTACT_LAWS)}")
         if self.kn is not None:
-            num("kn", 0.0, MAX_SCALE, lo_open=True,
+            self._num("kn", 0.0, MAX_SCALE, lo_open=True,
                 allowed=f"spring constant must be > 0 and {big} (or None for automatic)")
-        num("kn_per_stress", 0.0, lo_open=True, allowed="must be > 0")
-        num("kt_ratio", 0.0, lo_open=True, allowed="must be > 0")
-        num("kr_ratio", 0.0, lo_open=True, allowed="must be > 0")
-        num("lub_delta", 1.0 / MAX_SCALE, 1.0,
+        self._num("kn_per_stress", 0.0, lo_open=True, allowed="must be > 0")
+        self._num("kt_ratio", 0.0, lo_open=True, allowed="must be > 0")
+        self._num("kr_ratio", 0.0, lo_open=True, allowed="must be > 0")
+        self._num("lub_delta", 1.0 / MAX_SCALE, 1.0,
             allowed=f"regularisation must lie in [1/MAX_SCALE = {1.0 / MAX_SCALE:g}, 1] (the "
                     "squeeze resistance of touching disks ~ 1/lub_delta is a force scale too)")
-        num("lub_max_gap", 0.0, 5.0, lo_open=True, allowed="reduced gap cutoff must lie in (0, 5]")
-        num("disp_max", 0.0, 0.1, lo_open=True, allowed="displacement per step must lie in (0, 0.1] a")
+        self._num("lub_max_gap", 0.0, 5.0, lo_open=True, allowed="reduced gap cutoff must lie in (0, 5]")
+        self._num("disp_max", 0.0, 0.1, lo_open=True, allowed="displacement per step must lie in (0, 0.1] a")
         if self.spring_dt_fraction is not None:
-            num("spring_dt_fraction", 0.0, 2.0, lo_open=True,
+            self._num("spring_dt_fraction", 0.0, 2.0, lo_open=True,
                 allowed="fraction of the spring relaxation time must lie in (0, 2] (None: no cap)")
+
+    def _check_numerics(self):
+        """Integrator, spring treatment, seed, box, neighbour list, arrest, solver."""
         if self.integrator not in ("euler", "predictor_corrector"):
             raise _bad("integrator", self.integrator, "must be 'euler' or 'predictor_corrector'")
         if self.springs not in ("auto", "explicit", "implicit"):
@@ -295,28 +312,25 @@ class SimConfig:
                        f"'implicit' needs integrator='euler' (got {self.integrator!r})")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise _bad("seed", self.seed, "must be a non-negative integer")
-        num("aspect", 0.1, 10.0, allowed="Ly/Lx must lie in [0.1, 10]")
-        num("skin", 0.0, 2.0, lo_open=True, allowed="neighbour skin must lie in (0, 2] a")
-        num("jam_rate", 0.0, 1.0, lo_open=True, allowed="must lie in (0, 1]")
-        num("jam_strain", 0.0, lo_open=True, allowed="must be > 0")
+        self._num("aspect", 0.1, 10.0, allowed="Ly/Lx must lie in [0.1, 10]")
+        self._num("skin", 0.0, 2.0, lo_open=True, allowed="neighbour skin must lie in (0, 2] a")
+        self._num("jam_rate", 0.0, 1.0, lo_open=True, allowed="must lie in (0, 1]")
+        self._num("jam_strain", 0.0, lo_open=True, allowed="must be > 0")
         if isinstance(self.jam_confirm_windows, bool) \
                 or not isinstance(self.jam_confirm_windows, int) \
                 or not 0 <= self.jam_confirm_windows <= 1000:
             raise _bad("jam_confirm_windows", self.jam_confirm_windows,
                        "must be an integer in [0, 1000] (criterion windows that confirm an arrest)")
-        num("max_overlap_abort", 0.0, 1.0, lo_open=True, allowed="must lie in (0, 1] a")
+        self._num("max_overlap_abort", 0.0, 1.0, lo_open=True, allowed="must lie in (0, 1] a")
         if self.solver not in ("auto", "direct"):
             raise _bad("solver", self.solver, "must be 'auto' or 'direct'")
         if isinstance(self.refactor_iters, bool) or not isinstance(self.refactor_iters, int) \
                 or self.refactor_iters < 1:
             raise _bad("refactor_iters", self.refactor_iters, "must be an integer >= 1")
-        num("solver_rtol", 0.0, 1e-3, lo_open=True, allowed="must lie in (0, 1e-3]")
+        self._num("solver_rtol", 0.0, 1e-3, lo_open=True, allowed="must lie in (0, 1e-3]")
         if self.solver_backend not in ("auto", "qdldl", "cholmod"):
             raise _bad("solver_backend", self.solver_backend,
                        "must be 'auto', 'qdldl' or 'cholmod'")
-        self._check_derived()
-        if not _GIVEN_BOX.get():
-            self._check_box()
 
     def _check_memory(self):
         """Refuse an ``n_particles`` this machine cannot hold (:data:`MIN_BYTES_PER_PARTICLE`
