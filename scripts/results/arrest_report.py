@@ -16,6 +16,9 @@ window below the threshold stopped the run)::
         --seeds 11 12 13 --n-particles 1600 --out docs/bench/arrest_n1600
     python scripts/results/arrest_report.py
 
+A last section lists the partial scores of arrested conditions still being sampled
+(``docs/bench/arrested_partial_*.json`` of ``scripts/results/score_arrested.py``).
+
 Counts per scene: ``n_starts``, ``n_arrested``, ``n_resumed_episodes`` (slow episodes that met the
 criterion and flowed again, over all starts), the strain at arrest (median and range), and the
 viscosity of the starts that flowed through the whole run (mean and standard error over them).
@@ -147,6 +150,33 @@ def markdown(rows, summ) -> str:
     return "\n".join(lines) + "\n"
 
 
+def partial_markdown(bench: Path) -> list:
+    """Lines of the section on arrested conditions still being sampled (the JSON files of
+    ``scripts/results/score_arrested.py --out docs/bench/arrested_partial_*.json``)."""
+    files = sorted(bench.glob("arrested_partial_*.json"))
+    if not files:
+        return []
+    lines = ["", "## Arrested conditions being sampled (partial, not study rows)", "",
+             "Committed models scored on the arrested starts in the cache so far (sampler mode "
+             "`arrest`: one frame per start at confirmed arrest; intervals resample starts), by "
+             "`python scripts/results/score_arrested.py`.  A condition becomes a study row only "
+             "when all its starts are sampled (`python -m fcn_gnn.study`).", "",
+             "| file | cache key | starts arrested (flowed) | γ at arrest, median (range) | "
+             "FCN fraction | model | accuracy [95 % over starts] | MCC [95 %] |",
+             "|---|---|---|---|---|---|---|---|"]
+    for f in files:
+        d = json.loads(f.read_text())
+        g = d["strain_at_arrest"]
+        for m, v in d["models"].items():
+            lines.append(
+                f"| {f.name} | {d['cache_key']} | {d['n_frames']} ({d['n_starts_flowed']}) | "
+                f"{g['median']:.2f} ({g['min']:.2f}–{g['max']:.2f}) | {d['fcn_fraction']:.3f} | "
+                f"{Path(m).name} | {v['accuracy']:.4f} [{v['accuracy_ci_low']:.4f}, "
+                f"{v['accuracy_ci_high']:.4f}] | {v['mcc']:.4f} [{v['mcc_ci'][0]:.4f}, "
+                f"{v['mcc_ci'][1]:.4f}] |")
+    return lines
+
+
 def main():
     rows = []
     for new, old, n in SETS:
@@ -155,8 +185,9 @@ def main():
     summ = summary(rows)
     atomic_write_text(ROOT / "docs" / "bench" / "arrest_summary.json",
                       json.dumps({"scenes": summ, "starts": rows}, indent=1))
-    atomic_write_text(ROOT / "docs" / "arrest.md", markdown(rows, summ))
-    print(markdown(rows, summ))
+    text = markdown(rows, summ) + "\n".join(partial_markdown(ROOT / "docs" / "bench")) + "\n"
+    atomic_write_text(ROOT / "docs" / "arrest.md", text.rstrip("\n") + "\n")
+    print(text)
 
 
 if __name__ == "__main__":
