@@ -16,8 +16,8 @@ window below the threshold stopped the run)::
         --seeds 11 12 13 --n-particles 1600 --out docs/bench/arrest_n1600
     python scripts/results/arrest_report.py
 
-A last section lists the partial scores of arrested conditions still being sampled
-(``docs/bench/arrested_partial_*.json`` of ``scripts/results/score_arrested.py``).
+A last section lists the scores of arrested conditions outside the studies
+(``docs/bench/arrested_scores_*.json`` of ``scripts/results/score_arrested.py``).
 
 Counts per scene: ``n_starts``, ``n_arrested``, ``n_resumed_episodes`` (slow episodes that met the
 criterion and flowed again, over all starts), the strain at arrest (median and range), and the
@@ -152,15 +152,16 @@ def markdown(rows, summ) -> str:
 
 def partial_markdown(bench: Path) -> list:
     """Lines of the section on arrested conditions still being sampled (the JSON files of
-    ``scripts/results/score_arrested.py --out docs/bench/arrested_partial_*.json``)."""
-    files = sorted(bench.glob("arrested_partial_*.json"))
+    ``scripts/results/score_arrested.py --out docs/bench/arrested_scores_*.json``)."""
+    files = sorted(bench.glob("arrested_scores_*.json"))
     if not files:
         return []
-    lines = ["", "## Arrested conditions being sampled (partial, not study rows)", "",
-             "Committed models scored on the arrested starts in the cache so far (sampler mode "
+    lines = ["", "## Arrested conditions scored outside the studies (not study rows)", "",
+             "Committed models scored on the arrested starts in the cache (sampler mode "
              "`arrest`: one frame per start at confirmed arrest; intervals resample starts), by "
-             "`python scripts/results/score_arrested.py`.  A condition becomes a study row only "
-             "when all its starts are sampled (`python -m fcn_gnn.study`).", "",
+             "`python scripts/results/score_arrested.py` (no baselines).  A condition becomes a "
+             "study row, with `gap_exact`, `gap_fitted` and `majority` beside the network, through "
+             "`python -m fcn_gnn.study`.", "",
              "| file | cache key | starts arrested (flowed) | γ at arrest, median (range) | "
              "FCN fraction | model | accuracy [95 % over starts] | MCC [95 %] |",
              "|---|---|---|---|---|---|---|---|"]

@@ -3,14 +3,15 @@
 A condition of arrested starts (``fcn_gnn.studies``, names ending in ``_arrested``; sampler mode
 ``arrest``: one frame per start, at confirmed arrest) becomes a study row only when all its
 starts are in the cache (``python -m fcn_gnn.study``).  While it is being sampled, this script
-scores the frames already there, so that a partial condition can be looked at: one frame per
+scores the frames already there (all of them, or the starts sampled so far), so that the condition
+can be looked at before its study row exists: one frame per
 start, intervals resampling starts (``fcn_gnn.metrics.binary_metrics`` with ``groups``).  Its
-output is labelled partial and is not a study row.
+output says ``"study_row": false``: no baselines, not a row of ``results/``.
 
     python scripts/results/score_arrested.py data/cache/0982ebf7e6940d8a \\
         results/phi_sigma/models/train_phi0.7_stress100__paper \\
         results/phi_sigma/models/train_phi0.7_stress100__engineered \\
-        --out docs/bench/arrested_partial_phi0.80_s100.json
+        --out docs/bench/arrested_scores_phi0.80_s100.json
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ def score(cache_key: Path, models: list) -> dict:
            "strain_at_arrest": {"median": float(np.median(strains)), "min": float(strains.min()),
                                 "max": float(strains.max())},
            "fcn_fraction": float(np.mean(np.concatenate(labels))),
-           "partial": True, "models": {}}
+           "study_row": False, "models": {}}
     for m in models:
         pred = FCNPredictor.load(m)
         preds = [pred.predict(f.positions, f.radii, f.box, f.shift).astype(bool)
