@@ -7,12 +7,11 @@ The learning stack is made unimportable in a subprocess by a ``sys.meta_path`` f
 the ``gnn`` extra brings), so the checks hold on a machine that has them installed.
 """
 
+import importlib.metadata
 import os
 import subprocess
 import sys
 from pathlib import Path
-
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 LEARNING = ("torch", "torch_geometric", "hydra", "omegaconf", "tensorboard", "joblib")
@@ -78,17 +77,19 @@ def test_fcn_gnn_without_the_gnn_extra_names_the_extra():
 
 
 def test_base_install_leaves_the_learning_stack_to_the_gnn_extra():
-    """The base dependencies name none of LEARNING's distributions; the extra ``gnn`` names
-    them all, and the README's and CI's install commands include it."""
-    tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
-    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    """The installed distribution's base requirements name none of LEARNING's distributions;
+    the extra ``gnn`` names them all (read from the installed metadata, which pip built from
+    pyproject.toml, so this runs on every supported Python), and the README's and CI's
+    install commands include it."""
+    reqs = importlib.metadata.requires("fcn") or []
 
-    def names(reqs):
-        return {r.split(";")[0].split("[")[0].split("=")[0].split(">")[0].split("<")[0].strip()
-                for r in reqs}
+    def name(req):
+        return req.split(";")[0].split("[")[0].split("=")[0].split(">")[0].split("<")[0].strip()
 
+    base = {name(r) for r in reqs if ";" not in r}
+    gnn = {name(r) for r in reqs if 'extra == "gnn"' in r}
     learning = {"torch", "torch-geometric", "hydra-core", "tensorboard", "joblib"}
-    assert not names(project["dependencies"]) & learning
-    assert learning <= names(project["optional-dependencies"]["gnn"])
+    assert base and not base & learning, base
+    assert learning <= gnn, gnn
     assert '".[gnn,cpu,dev]"' in (ROOT / "README.md").read_text()
     assert '".[gnn,cpu,dev]"' in (ROOT / ".ci" / "run").read_text()
