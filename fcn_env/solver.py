@@ -421,6 +421,14 @@ class ResistanceSolver:
                    config.solver_backend)
 
     @property
+    def factorization(self):
+        """The current factorisation object of this solver's pattern (None before
+        :meth:`set_pattern`): a qdldl or CHOLMOD factor with ``name``, ``nnz``,
+        ``factorize(A)``, ``solve(B, X)`` and ``pcg(...)``.  Read-only; for benchmarks that time
+        a factorisation or a solve on their own (it is replaced at every :meth:`set_pattern`)."""
+        return self._fac
+
+    @property
     def backend_used(self) -> str | None:
         """The backend of the current pattern ("qdldl" or "cholmod"; None before a pattern)."""
         return None if self._fac is None else self._fac.name
