@@ -83,6 +83,7 @@ from fcn_gnn.jobs import (
     ROOT,
     StudyError,
     atomic_json,
+    compose_train_cfg,
     condition_paths,
     config_hash,
     job_done,
@@ -96,7 +97,6 @@ from fcn_gnn.runner import (
     sittings,
 )
 from fcn_gnn.studies import check_disjoint
-from fcn_gnn.study import compose_train_cfg
 
 log = logging.getLogger("fcn_gnn.study.beyond")
 

@@ -5,6 +5,8 @@ A *job* trains (or reuses) one model and scores it; it is finished when its rows
 (:func:`data_keys`) it was made with, and the model folder it names still verifies
 (:func:`job_done`).  This module holds what every runner needs for that:
 
+- config: :func:`compose_train_cfg` (the trainer config of an input set, :data:`INPUT_SETS`,
+  :data:`DEFAULT_MODELS`);
 - identity: :func:`config_hash` / :func:`config_hashes` (what a job computes, without progress
   bars, threads, locations), :func:`hash_in`, :func:`data_keys` (the cache keys of its data);
 - staleness: :func:`job_done`, :func:`model_complete`, the run folder's stamp
@@ -22,15 +24,19 @@ import json
 from pathlib import Path
 
 import numpy as np
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
 
 from fcn_common.fileio import sha256_file
+from fcn_gnn import schema
 from fcn_gnn.dataset import FCNDataset
 from fcn_gnn.io import read_run
 from fcn_gnn.keys import canonical_mode_kwargs, canonical_sim, content_digest
 from fcn_gnn.report import atomic_text
 from fcn_gnn.sample import ensure_dataset, run_path
 
-__all__ = ["ROOT", "RULE_VERSION", "StudyError", "atomic_json", "rel_path", "config_hash",
+__all__ = ["ROOT", "RULE_VERSION", "StudyError", "INPUT_SETS", "DEFAULT_MODELS",
+           "compose_train_cfg", "atomic_json", "rel_path", "config_hash",
            "config_hashes", "hash_in", "data_keys", "job_done", "model_complete",
            "stamp_stale", "write_stamp", "condition_paths", "condition_run_paths",
            "condition_graphs", "arrest_counts", "condition_jammed", "arrest_entry",
@@ -87,6 +93,29 @@ def summary_row(train_p, test_p, inputs, model, m, n_particles, n_train, jammed,
     if arrest is not None:
         row.update({k: arrest[k] for k in ("state", "n_arrested", "n_resumed_episodes")})
     return row
+
+
+# ---------------------------------------------------------------------------- config
+#: the input sets of a study job (``conf/inputs/NAME.yaml``)
+INPUT_SETS = ("paper", "engineered")
+#: model config (conf/model/) of each input set: the paper's inputs go to the DeepGCN whose
+#: edge encoder computes the surface gap from r and the radii inside the model (issue 8 §3);
+#: ``--model INPUTS=NAME`` chooses another (e.g. paper=deepgcn, the paper's linear encoder)
+DEFAULT_MODELS = {"paper": "deepgcn_gap", "engineered": "deepgcn"}
+
+
+def compose_train_cfg(inputs: str, overrides=(), model: str | None = None):
+    """The trainer config of one input set: ``conf/train.yaml`` + ``+inputs=NAME`` +
+    ``model=MODEL`` (default :data:`DEFAULT_MODELS`) + ``overrides``, validated by the
+    schema."""
+    if inputs not in INPUT_SETS:
+        raise StudyError(f"inputs={inputs!r} is invalid: allowed {list(INPUT_SETS)}")
+    schema.register()
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train", overrides=[f"+inputs={inputs}",
+                                          f"model={model or DEFAULT_MODELS[inputs]}", *overrides])
+    return schema.validate(cfg)
 
 
 # ---------------------------------------------------------------------------- identity

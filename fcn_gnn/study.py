@@ -70,8 +70,6 @@ import time
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
 from joblib import Parallel, delayed
 from omegaconf import OmegaConf
 
@@ -79,9 +77,11 @@ from fcn_gnn import report, schema
 from fcn_gnn.dataset import check_on_corrupt, graph_kwargs
 from fcn_gnn.fit import fit
 from fcn_gnn.jobs import (
-    ROOT,
+    DEFAULT_MODELS,
+    INPUT_SETS,
     StudyError,
     atomic_json,
+    compose_train_cfg,
     condition_graphs,
     condition_paths,
     condition_run_paths,
@@ -97,33 +97,11 @@ from fcn_gnn.trainer import build_model, training_split
 
 log = logging.getLogger("fcn_gnn.study")
 
-__all__ = ["StudyError", "run_study", "main", "INPUT_SETS", "DEFAULT_MODELS",
-           "compose_train_cfg", "write_outputs", "bench_parallel"]
-
-INPUT_SETS = ("paper", "engineered")
-#: model config (conf/model/) of each input set: the paper's inputs go to the DeepGCN whose
-#: edge encoder computes the surface gap from r and the radii inside the model (issue 8 §3);
-#: ``--model INPUTS=NAME`` chooses another (e.g. paper=deepgcn, the paper's linear encoder)
-DEFAULT_MODELS = {"paper": "deepgcn_gap", "engineered": "deepgcn"}
-
+__all__ = ["StudyError", "run_study", "main", "write_outputs", "bench_parallel"]
 
 
 def _group_label(fixed: dict) -> str:
     return "_".join(f"{k}{v:g}" for k, v in sorted(fixed.items())) or "all"
-
-
-def compose_train_cfg(inputs: str, overrides=(), model: str | None = None):
-    """The trainer config of one input set: ``conf/train.yaml`` + ``+inputs=NAME`` +
-    ``model=MODEL`` (default :data:`DEFAULT_MODELS`) + ``overrides``, validated by the
-    schema."""
-    if inputs not in INPUT_SETS:
-        raise StudyError(f"inputs={inputs!r} is invalid: allowed {list(INPUT_SETS)}")
-    schema.register()
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("train", overrides=[f"+inputs={inputs}",
-                                          f"model={model or DEFAULT_MODELS[inputs]}", *overrides])
-    return schema.validate(cfg)
 
 
 # ---------------------------------------------------------------------------- the study

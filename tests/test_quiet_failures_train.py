@@ -274,8 +274,7 @@ def test_cache_key_of_a_float_config_is_that_of_845cc14():
 def test_job_hash_of_10_and_10_0_is_one_and_old_hashes_are_kept():
     """The study's job hash: the paper job's digest of 845cc14 (anchor); data.sim.stress=10
     and data.on_corrupt=regenerate (an operational key) leave it unchanged."""
-    from fcn_gnn.jobs import config_hash
-    from fcn_gnn.study import compose_train_cfg
+    from fcn_gnn.jobs import compose_train_cfg, config_hash
 
     cfgs = {o: OmegaConf.to_container(compose_train_cfg("paper", [
         "trainer.tensorboard=false", "trainer.progress=false", *o]), resolve=True)

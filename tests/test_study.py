@@ -15,9 +15,8 @@ import pytest
 import torch
 
 import fcn_gnn.fit as fit_mod
-import fcn_gnn.study as study_mod
 import fcn_gnn.study_job as job_mod
-from fcn_gnn.jobs import condition_graphs, condition_jammed, condition_paths
+from fcn_gnn.jobs import compose_train_cfg, condition_graphs, condition_jammed, condition_paths
 from fcn_gnn.report import SUMMARY_KEYS
 from fcn_gnn.studies import STUDIES, check_disjoint
 from fcn_gnn.study import StudyError, run_study
@@ -91,7 +90,7 @@ def test_study_models_load_into_the_predictor_and_reproduce_the_rows(smoke, cach
     pred = FCNPredictor.load(ROOT / row["model_dir"])
     assert pred.meta["train_condition"] == "train_phi0.7" and pred.meta["inputs"] == "engineered"
     cond = next(c for c in STUDIES["smoke"].conditions() if c.name == "test_phi0.74")
-    cfg = study_mod.compose_train_cfg("engineered", FAST)
+    cfg = compose_train_cfg("engineered", FAST)
     graphs = condition_graphs(cond, condition_paths(cond, cache, False), graph_kwargs(cfg))
     acc = np.mean([np.mean(pred.predict(g.pos.numpy(), g.radius.numpy(), g.box.numpy()[0],
                                         float(g.shift.item())) == (g.y.numpy() > 0.5))

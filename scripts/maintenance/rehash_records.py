@@ -25,11 +25,10 @@ from omegaconf import OmegaConf
 from fcn_common.fileio import sha256_file
 from fcn_gnn.beyond import study_jobs
 from fcn_gnn.beyond_specs import STUDY_NAMES
-from fcn_gnn.jobs import atomic_json, config_hashes
+from fcn_gnn.jobs import DEFAULT_MODELS, INPUT_SETS, atomic_json, compose_train_cfg, config_hashes
 from fcn_gnn.model_folder import write_checksums
 from fcn_gnn.report import atomic_text
 from fcn_gnn.studies import STUDIES
-from fcn_gnn.study import DEFAULT_MODELS, INPUT_SETS, compose_train_cfg
 
 
 def _paper_hashes(results: Path) -> dict:
