@@ -17,6 +17,9 @@ Units (code units, used everywhere inside :mod:`fcn_env`)
 * time: ``1 / shear-rate unit``; strain is dimensionless.
 
 The 2D monolayer counts as a slab of thickness ``a``: stresses are forces per ``a * L``.
+
+What a config accepts (the limits, :class:`ConfigError`, the checks ``__post_init__`` runs) is in
+:mod:`fcn_env.config_checks`.
 """
 
 from __future__ import annotations
@@ -25,22 +28,15 @@ import contextlib
 import contextvars
 import dataclasses
 import math
-import numbers
-import os
 from dataclasses import dataclass, fields
 
 import numpy as np
 
-__all__ = ["SimConfig", "ConfigError", "as_real", "as_int", "machine_memory_bytes"]
+from fcn_env import hydro
+from fcn_env.config_checks import ConfigError, validate
 
+__all__ = ["SimConfig", "ConfigError", "LEGACY_VALUES", "given_box"]
 
-class ConfigError(ValueError):
-    """A configuration value is outside what the simulator accepts."""
-
-
-#: Highest area fraction the packing generator is asked to reach.  Random bidisperse
-#: disks (size ratio 1.4) jam near phi_J ~ 0.84, the largest value the generator is asked for.
-PHI_MAX = 0.84
 
 #: Fields added after the first stored configs (run files of format 2, checkpoints), each with
 #: the value under which the simulator behaves as it did before the field existed: a stored
@@ -51,25 +47,6 @@ LEGACY_VALUES = {"spring_dt_fraction": None, "springs": "explicit", "rolling_spr
                  "solver_backend": "auto",
                  # 0: a candidate arrest stops the run (the criterion alone, as before)
                  "jam_confirm_windows": 0}
-
-#: contact laws of :mod:`fcn_env.contacts`
-CONTACT_LAWS = ("lfdem", "unscaled")
-
-#: largest stress, shear rate, critical load, friction coefficient and spring constant accepted.
-#: Velocities and forces scale with these; their squares and sums over particles (norms, the
-#: adaptive step's speed) must stay finite in double precision (max ~1.8e308): 1e50 leaves room
-#: for products of six such quantities.  Beyond ~1e154 the squared speeds overflow and dt = 0.
-MAX_SCALE = 1e50
-
-#: a config whose steps cannot cover a unit strain (or, quiescent, a unit time) in fewer than
-#: this many steps is refused (:meth:`SimConfig.min_steps_per_unit`): at ~1 ms per step that
-#: is more than ten days of CPU for N = 400
-MAX_STEPS_PER_UNIT = 1e9
-
-#: a lower bound on the memory a simulation needs per particle (bytes): measured about 12 kB
-#: per particle at N = 3200 -> 12800 (peak RSS, phi = 0.76, three steps); the bound is a third
-#: of that, so only configs that cannot fit whatever the details are refused
-MIN_BYTES_PER_PARTICLE = 4096
 
 
 #: set while a config is made for disks in a given box (``Simulator.from_arrays``), whose box
@@ -85,39 +62,6 @@ def given_box():
         yield
     finally:
         _GIVEN_BOX.reset(token)
-
-
-def _bad(name, value, allowed):
-    return ConfigError(f"SimConfig.{name}={value!r} is invalid: {allowed}")
-
-
-def as_real(value):
-    """A Python float for any real number (numpy scalars included); None for non-numbers.
-
-    Booleans are not numbers here.  A single-precision numpy value becomes the float its decimal
-    form names (``np.float32(0.7)`` -> ``0.7``, not ``0.699999988``), as the user wrote it.
-    """
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        return None
-    if isinstance(value, np.floating) and np.dtype(type(value)).itemsize < 8:
-        return float(str(value))
-    return float(value)
-
-
-def machine_memory_bytes() -> int | None:
-    """Physical memory of this machine in bytes (``os.sysconf``); None where it is unknown."""
-    try:
-        pages, size = os.sysconf("SC_PHYS_PAGES"), os.sysconf("SC_PAGE_SIZE")
-    except (AttributeError, ValueError, OSError):
-        return None
-    return int(pages) * int(size) if pages > 0 and size > 0 else None
-
-
-def as_int(value):
-    """A Python int for any integer (numpy integers included); None for non-integers or bools."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
-        return None
-    return int(value)
 
 
 @dataclass(frozen=True)
@@ -224,169 +168,9 @@ class SimConfig:
     # ------------------------------------------------------------------ validation
     def __post_init__(self):
         """Validate every field (the first bad one raises a :class:`ConfigError` naming it, its
-        value and what is allowed), then the derived quantities and the packing's box."""
-        self._coerce_numpy_scalars()
-        self._check_physics()
-        self._check_numerics()
-        self._check_derived()
-        if not _GIVEN_BOX.get():
-            self._check_box()
-
-    def _coerce_numpy_scalars(self):
-        """numpy scalars are numbers: store them as the Python int / float they stand for, so
-        to_dict() stays JSON-serialisable and hashes like the same value typed in Python."""
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, np.generic) and not isinstance(v, np.bool_):
-                x = as_int(v)
-                if x is None:
-                    x = as_real(v)
-                if x is not None:
-                    object.__setattr__(self, f.name, x)
-
-    def _num(self, name, lo=None, hi=None, lo_open=False, hi_open=False, allowed=None):
-        """Field ``name`` must be a finite real number in [lo, hi] (open ends as flagged)."""
-        v = getattr(self, name)
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise _bad(name, v, allowed or "must be a real number")
-        if not math.isfinite(v):
-            raise _bad(name, v, "must be finite" + (f"; {allowed}" if allowed else ""))
-        if lo is not None and (v < lo or (lo_open and v == lo)):
-            raise _bad(name, v, allowed)
-        if hi is not None and (v > hi or (hi_open and v == hi)):
-            raise _bad(name, v, allowed)
-
-    def _check_physics(self):
-        """The system and its force law: size, area fraction, control, friction, springs,
-        lubrication, step size."""
-        if isinstance(self.n_particles, bool) or not isinstance(self.n_particles, int):
-            raise _bad("n_particles", self.n_particles, "must be an integer >= 2")
-        if self.n_particles < 2:
-            raise _bad("n_particles", self.n_particles, "must be an integer >= 2")
-        self._check_memory()
-        self._num("phi", 0.0, PHI_MAX, lo_open=True,
-            allowed=f"area fraction must lie in (0, {PHI_MAX}] (random bidisperse disks jam near 0.84)")
-        self._num("size_ratio", 1.0, 10.0, allowed="large/small radius ratio must lie in [1, 10]")
-        if self.control not in ("stress", "rate"):
-            raise _bad("control", self.control, "must be 'stress' or 'rate'")
-        big = f"<= MAX_SCALE = {MAX_SCALE:g}"
-        self._num("stress", 0.0, MAX_SCALE, lo_open=True,
-            allowed=f"imposed stress sigma/sigma0 must be > 0 and {big}")
-        self._num("shear_rate", 0.0, MAX_SCALE,
-            allowed=f"shear rate must be >= 0 (0 = quiescent fluid) and {big}")
-        self._num("mu_s", 0.0, MAX_SCALE, allowed=f"sliding friction must be >= 0 and {big}")
-        self._num("mu_r", 0.0, MAX_SCALE, allowed=f"rolling friction must be >= 0 and {big}")
-        self._num("critical_load", 0.0, MAX_SCALE,
-            allowed=f"critical load F0 must be >= 0 (0 = rate-independent) and {big}")
-        if self.contact_law not in CONTACT_LAWS:
-            raise _bad("contact_law", self.contact_law, f"must be one of {list(CONTACT_LAWS)}")
-        if self.kn is not None:
-            self._num("kn", 0.0, MAX_SCALE, lo_open=True,
-                allowed=f"spring constant must be > 0 and {big} (or None for automatic)")
-        self._num("kn_per_stress", 0.0, lo_open=True, allowed="must be > 0")
-        self._num("kt_ratio", 0.0, lo_open=True, allowed="must be > 0")
-        self._num("kr_ratio", 0.0, lo_open=True, allowed="must be > 0")
-        self._num("lub_delta", 1.0 / MAX_SCALE, 1.0,
-            allowed=f"regularisation must lie in [1/MAX_SCALE = {1.0 / MAX_SCALE:g}, 1] (the "
-                    "squeeze resistance of touching disks ~ 1/lub_delta is a force scale too)")
-        self._num("lub_max_gap", 0.0, 5.0, lo_open=True, allowed="reduced gap cutoff must lie in (0, 5]")
-        self._num("disp_max", 0.0, 0.1, lo_open=True, allowed="displacement per step must lie in (0, 0.1] a")
-        if self.spring_dt_fraction is not None:
-            self._num("spring_dt_fraction", 0.0, 2.0, lo_open=True,
-                allowed="fraction of the spring relaxation time must lie in (0, 2] (None: no cap)")
-
-    def _check_numerics(self):
-        """Integrator, spring treatment, seed, box, neighbour list, arrest, solver."""
-        if self.integrator not in ("euler", "predictor_corrector"):
-            raise _bad("integrator", self.integrator, "must be 'euler' or 'predictor_corrector'")
-        if self.springs not in ("auto", "explicit", "implicit"):
-            raise _bad("springs", self.springs, "must be 'auto', 'explicit' or 'implicit'")
-        if self.springs == "implicit" and self.integrator != "euler":
-            raise _bad("springs", self.springs,
-                       f"'implicit' needs integrator='euler' (got {self.integrator!r})")
-        if self.rolling_springs not in ("auto", "explicit", "implicit"):
-            raise _bad("rolling_springs", self.rolling_springs,
-                       "must be 'auto', 'explicit' or 'implicit'")
-        if self.rolling_springs == "implicit" and self.integrator != "euler":
-            raise _bad("rolling_springs", self.rolling_springs,
-                       f"'implicit' needs integrator='euler' (got {self.integrator!r})")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise _bad("seed", self.seed, "must be a non-negative integer")
-        self._num("aspect", 0.1, 10.0, allowed="Ly/Lx must lie in [0.1, 10]")
-        self._num("skin", 0.0, 2.0, lo_open=True, allowed="neighbour skin must lie in (0, 2] a")
-        self._num("jam_rate", 0.0, 1.0, lo_open=True, allowed="must lie in (0, 1]")
-        self._num("jam_strain", 0.0, lo_open=True, allowed="must be > 0")
-        if isinstance(self.jam_confirm_windows, bool) \
-                or not isinstance(self.jam_confirm_windows, int) \
-                or not 0 <= self.jam_confirm_windows <= 1000:
-            raise _bad("jam_confirm_windows", self.jam_confirm_windows,
-                       "must be an integer in [0, 1000] (criterion windows that confirm an arrest)")
-        self._num("max_overlap_abort", 0.0, 1.0, lo_open=True, allowed="must lie in (0, 1] a")
-        if self.solver not in ("auto", "direct"):
-            raise _bad("solver", self.solver, "must be 'auto' or 'direct'")
-        if isinstance(self.refactor_iters, bool) or not isinstance(self.refactor_iters, int) \
-                or self.refactor_iters < 1:
-            raise _bad("refactor_iters", self.refactor_iters, "must be an integer >= 1")
-        self._num("solver_rtol", 0.0, 1e-3, lo_open=True, allowed="must lie in (0, 1e-3]")
-        if self.solver_backend not in ("auto", "qdldl", "cholmod"):
-            raise _bad("solver_backend", self.solver_backend,
-                       "must be 'auto', 'qdldl' or 'cholmod'")
-
-    def _check_memory(self):
-        """Refuse an ``n_particles`` this machine cannot hold (:data:`MIN_BYTES_PER_PARTICLE`
-        bytes each, a lower bound, against :func:`machine_memory_bytes`)."""
-        mem = machine_memory_bytes()
-        need = self.n_particles * MIN_BYTES_PER_PARTICLE
-        if mem is not None and need > mem:
-            raise _bad("n_particles", self.n_particles,
-                       f"a simulation needs at least {MIN_BYTES_PER_PARTICLE} bytes per particle "
-                       f"({need / 2**30:.3g} GiB in all), more than this machine's "
-                       f"{mem / 2**30:.3g} GiB of memory; allowed: 2 <= n_particles <= "
-                       f"{mem // MIN_BYTES_PER_PARTICLE}")
-
-    def _check_derived(self):
-        """Quantities derived from several fields: spring constants, time scales and the number
-        of steps a unit strain takes must be finite and in range (a config that passes every
-        field check can still overflow, or crawl so slowly that ``advance`` never returns)."""
-        kn_from = ("kn" if self.kn is not None else
-                   f"kn_per_stress * max({'stress' if self.control == 'stress' else 'shear_rate'}"
-                   f", 1)")
-        for name, value in (("kn", self.kn_value), ("kt", self.kt_value), ("kr", self.kr_value)):
-            if not (math.isfinite(value) and 1.0 / MAX_SCALE <= value <= MAX_SCALE):
-                how = kn_from if name == "kn" else f"{name}_ratio * kn"
-                raise ConfigError(
-                    f"SimConfig: the spring constant {name} = {how} = {value:.6g} (kn_per_stress="
-                    f"{self.kn_per_stress!r}, stress={self.stress!r}, shear_rate="
-                    f"{self.shear_rate!r}, kn={self.kn!r}, kt_ratio={self.kt_ratio!r}, "
-                    f"kr_ratio={self.kr_ratio!r}) is out of range: allowed 1/MAX_SCALE = "
-                    f"{1.0 / MAX_SCALE:g} <= {name} <= MAX_SCALE = {MAX_SCALE:g}")
-        dt = self.normal_mode_step(1.0, max(1.0, self.size_ratio))
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ConfigError(
-                f"SimConfig: the normal-mode time step {dt!r} (relaxation of a contact: dashpot "
-                f"~ 1/lub_delta over kn; lub_delta={self.lub_delta!r}, kn={self.kn_value!r}) is "
-                "not a finite positive time")
-        steps, unit = self.min_steps_per_unit()
-        if not steps <= MAX_STEPS_PER_UNIT:
-            dt = self.largest_step()
-            raise ConfigError(
-                f"SimConfig: a unit {unit} would take at least {steps:.3g} steps (the step is at "
-                f"most {dt:.3g} time units: normal-mode and spring limits of kn={self.kn_value:g}, "
-                f"kt={self.kt_value:g}, kr={self.kr_value:g}; a step moves the strain by at most "
-                f"min(rate * dt, disp_max={self.disp_max!r}) with rate ~ "
-                f"{'stress' if self.control == 'stress' else 'shear_rate'}="
-                f"{self.stress if self.control == 'stress' else self.shear_rate!r}); allowed: at "
-                f"most MAX_STEPS_PER_UNIT = {MAX_STEPS_PER_UNIT:g} steps: raise the stress (or "
-                "shear rate) or lower the spring constants")
-        if self.control == "stress":
-            rate_c = self.jam_rate * self.stress
-            window = self.jam_strain / rate_c if rate_c > 0 else math.inf
-            if not math.isfinite(window):
-                raise ConfigError(
-                    f"SimConfig: the jamming window jam_strain / (jam_rate * stress) = "
-                    f"{self.jam_strain!r} / ({self.jam_rate!r} * {self.stress!r}) = {window!r} "
-                    "is not finite: allowed a finite time (lower jam_strain, raise jam_rate or "
-                    "stress)")
+        value and what is allowed), then the derived quantities and the packing's box
+        (:func:`fcn_env.config_checks.validate`)."""
+        validate(self, box=not _GIVEN_BOX.get())
 
     def min_steps_per_unit(self) -> tuple[float, str]:
         """``(steps, unit)``: a lower bound on the steps a unit strain takes ("strain"), or a
@@ -438,8 +222,6 @@ class SimConfig:
         ``zeta_r = 4/3 a_i^3 (g_YC(lambda) log(1/delta) + 1)`` with the rolling lever:
         ``tau_r = zeta_r / (kr ks a_ij l_i)``.
         """
-        from fcn_env import hydro
-
         lfdem = self.contact_law == "lfdem"
         kt, kr = self.kt_value, self.kr_value
         log_d = np.log(1.0 / self.lub_delta)
@@ -474,46 +256,6 @@ class SimConfig:
             tau_r = np.inf
         tau = min(tau_t, tau_r)
         return float(self.spring_dt_fraction * tau) if np.isfinite(tau) else np.inf
-
-    def _check_box(self):
-        """The box must be at least twice the pair-list range in x and y.
-
-        The minimum image is only unique for pairs closer than half the box, and the neighbour
-        list holds pairs up to ``r_list = 2 a_max (1 + lub_max_gap/2) + skin``.
-        """
-        from fcn_env.geometry import bidisperse_radii, box_for
-
-        radii = bidisperse_radii(self.n_particles, self.size_ratio)
-        Lx, Ly = (box_for(radii, self.phi, self.aspect) if self.phi * self.aspect > 0
-                  else (math.inf, math.inf))
-        self._check_cells(Lx, Ly)
-        need = 2.0 * self.list_range
-        if min(Lx, Ly) < need:
-            raise ConfigError(
-                f"SimConfig(n_particles={self.n_particles}, phi={self.phi}, "
-                f"aspect={self.aspect}) gives a box {Lx:.4g} x {Ly:.4g} a, smaller than twice "
-                f"the pair-list range 2 * {self.list_range:.4g} = {need:.4g} a (range = "
-                f"2 * {self.size_ratio:g} * (1 + lub_max_gap/2) + skin with lub_max_gap="
-                f"{self.lub_max_gap}, skin={self.skin}); use more particles, a lower phi, an "
-                f"aspect nearer 1, or a smaller lub_max_gap / skin")
-
-    def _check_cells(self, Lx, Ly):
-        """The neighbour search bins the box into cells no smaller than a large disk's diameter
-        (the packing generator's search): a dilute box of many cells must fit in memory
-        (8 bytes a cell, besides :data:`MIN_BYTES_PER_PARTICLE` a particle)."""
-        if not (math.isfinite(Lx) and math.isfinite(Ly)):
-            raise _bad("phi", self.phi, f"the box of {self.n_particles} disks at this area "
-                                        f"fraction (aspect={self.aspect}) is not finite")
-        width = 2.0 * max(1.0, self.size_ratio)
-        cells = math.floor(Lx / width) * math.floor(Ly / width)
-        mem = machine_memory_bytes()
-        need = 8 * cells + self.n_particles * MIN_BYTES_PER_PARTICLE
-        if mem is not None and need > mem:
-            raise _bad("phi", self.phi,
-                       f"{self.n_particles} disks at this area fraction fill a box {Lx:.4g} x "
-                       f"{Ly:.4g} a, whose {cells:.3g} neighbour cells need {need / 2**30:.3g} "
-                       f"GiB, more than this machine's {mem / 2**30:.3g} GiB of memory; use a "
-                       "larger phi")
 
     @property
     def list_range(self) -> float:

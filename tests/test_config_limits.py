@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from fcn_env import SimConfig, SimulationError, Simulator
-from fcn_env.config import MAX_SCALE, MAX_STEPS_PER_UNIT, ConfigError, machine_memory_bytes
+from fcn_env.config_checks import MAX_SCALE, MAX_STEPS_PER_UNIT, ConfigError, machine_memory_bytes
 from fcn_env.progress import STALL_STEPS
 
 SMALL = dict(n_particles=24, phi=0.7, seed=1)
