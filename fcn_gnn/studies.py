@@ -41,7 +41,7 @@ Protocol (paper scale, DESIGN.md section 6 and the paper-studies issue):
   :data:`ARRESTED_TRAIN_SEEDS` (160 starts, split 128 / 32 by start).  They are sampled at the
   converged near-jamming step ``disp_max = 5e-4`` (:data:`NEAR_JAMMING_SIM`,
   docs/convergence.md; the flowing conditions keep 2e-3).  ``phi_sigma``: test phi = 0.80 at
-  sigma/sigma0 = 10, 50, 100 (for the phi = 0.70 training conditions, and the phi = 0.80 ones
+  sigma/sigma0 = 50, 100 (for the phi = 0.70 training conditions, and the phi = 0.80 ones
   of the same group); ``mu_s``: test phi = 0.80 at mu_s = 0.5, 1, 10 and train at phi = 0.80,
   mu_s = 0.5 from arrested starts.  Only these, resumable, 2 processes::
 
@@ -75,7 +75,7 @@ from fcn_gnn.conditions import Condition
 from fcn_gnn.sample import ensure_dataset
 
 __all__ = ["ARREST", "ARRESTED_TEST_SEEDS", "ARRESTED_TRAIN_SEEDS", "BASE_SIM", "CONVERGED",
-           "NEAR_JAMMING_SIM", "STEADY", "TRAIN_SEEDS", "TEST_SEEDS", "Study", "STUDIES",
+           "NEAR_JAMMING_PHI", "NEAR_JAMMING_SIM", "STEADY", "TRAIN_SEEDS", "TEST_SEEDS", "Study", "STUDIES",
            "check_disjoint", "is_arrested", "main", "sample_conditions"]
 
 #: the simulator's default, converged time stepping (implicit tangential springs, the spring
@@ -94,6 +94,12 @@ TEST_SEEDS = tuple(range(1000, 1004))
 ARREST = dict(mode="arrest", n_frames=1, max_strain=3.0, rheology_interval=0.01)
 #: the converged time step near jamming (docs/convergence.md): max displacement per step, in a
 NEAR_JAMMING_SIM = dict(disp_max=5e-4)
+#: conditions at phi >= NEAR_JAMMING_PHI are sampled at NEAR_JAMMING_SIM (issue 19 section 4:
+#: docs/convergence.md finds eta_g at phi = 0.80 18-21 % low at disp_max 2e-3 and 1e-3 against
+#: 2.5e-4, and within 4 % at 5e-4; 2e-3 is converged at phi = 0.76).  Until 2026-12-18 the
+#: flowing phi = 0.78 and 0.80 conditions were sampled at 2e-3; their data carry other cache
+#: keys now, and the jobs that trained or tested on them run again.
+NEAR_JAMMING_PHI = 0.78
 #: independent starts (= packing seeds) of arrested test / training conditions: disjoint from
 #: TRAIN_SEEDS and from each other (check_disjoint)
 ARRESTED_TEST_SEEDS = tuple(range(1000, 1080))
@@ -136,9 +142,7 @@ class Study:
                     continue
                 for over in lst:
                     # "_sim": SimConfig fields left out of the name (e.g. the time step)
-                    sim = {k: v for k, v in {**BASE_SIM, **self.base, **fixed, **over,
-                                             **over.get("_sim", {})}.items()
-                           if not k.startswith("_")}
+                    sim = _sim_config({**self.base, **fixed, **over})
                     samp = {**sampling, **over.get("_sampling", {})}
                     name = _name(r, {**fixed, **over})
                     if name in seen:
@@ -148,6 +152,18 @@ class Study:
                                          tuple(over.get("_seeds", seeds)),
                                          dict(over.get("_select", {}))))
         return out
+
+
+def _sim_config(over: dict) -> dict:
+    """The SimConfig fields of a condition: :data:`BASE_SIM`, then ``over`` (its ``"_sim"``
+    entry holds fields left out of the condition's name, e.g. the time step); at
+    phi >= :data:`NEAR_JAMMING_PHI` the time step is :data:`NEAR_JAMMING_SIM` unless
+    ``"_sim"`` sets it."""
+    sim = {**BASE_SIM, **over}
+    if sim["phi"] >= NEAR_JAMMING_PHI - 1e-12:
+        sim.update(NEAR_JAMMING_SIM)
+    sim.update(over.get("_sim", {}))
+    return {k: v for k, v in sim.items() if not k.startswith("_")}
 
 
 def _name(role, over) -> str:
@@ -197,8 +213,12 @@ _STRAINS_STEADY = dict(mode="strains", n_frames=5, strains=[1.0, 2.0, 5.0], fram
 _PHI_TEST = [{"phi": p} for p in (0.70, 0.72, 0.74, 0.76, 0.78, 0.80)]
 _MU_S_TEST = [{"mu_s": m} for m in (0.01, 0.1, 0.5, 1.0, 10.0)]
 
-#: the paper's grid points where N = 400 shear-jams: their arrested conditions
-_PHI_ARRESTED_STRESSES = (10.0, 50.0, 100.0)
+#: the paper's grid points where N = 400 shear-jams: their arrested conditions.  Not
+#: sigma/sigma0 = 10: with the arrest confirmed, 8 of its 9 starts flow through gamma = 3
+#: (docs/arrest.md), so its row is a flowing one (the frames of its flowing starts), and an
+#: arrested condition there would cost ~900 CPU-s for every start that flows, ~18 CPU-h for
+#: some 9 frames
+_PHI_ARRESTED_STRESSES = (50.0, 100.0)
 _MU_S_ARRESTED = (0.5, 1.0, 10.0)
 
 STUDIES = {

@@ -311,3 +311,21 @@ def test_old_rule_rows_are_recomputed_without_retraining(arrest_study, monkeypat
     res3 = study_mod.run_study(study.name, out.parent, cache, jobs=1, inputs=["paper"],
                                overrides=FAST, console=False, train=False)
     assert res3["skipped_jobs"] == [key] and res3["ran_jobs"] == []
+
+
+def test_paper_grid_samples_near_jamming_at_the_converged_step():
+    """Issue 19 section 4: every condition of the paper grid at phi >= 0.78 is sampled at the
+    near-jamming step (disp_max 5e-4), every one below at the default 2e-3; the arrested
+    conditions are the paper's shear-jamming grid points except sigma/sigma0 = 10, where the
+    confirmed count says the sample flows."""
+    from fcn_gnn.studies import STUDIES
+
+    seen = 0
+    for name in ("phi_sigma", "mu_s", "mu_r", "strain"):
+        for c in STUDIES[name].conditions():
+            want = 5e-4 if c.sim["phi"] >= 0.78 else 2e-3
+            assert c.sim["disp_max"] == want, (name, c.name, c.sim["disp_max"])
+            seen += c.sim["phi"] >= 0.78
+    assert seen >= 20
+    arrested = {c.name for c in STUDIES["phi_sigma"].conditions() if c.name.endswith("_arrested")}
+    assert arrested == {"test_phi0.8_stress50_arrested", "test_phi0.8_stress100_arrested"}
