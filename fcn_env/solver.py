@@ -4,8 +4,8 @@ The resistance matrix changes a little every step (gaps change by ~disp_max), bu
 pattern only changes when the neighbour list is rebuilt.  A fresh sparse LDL^T factorisation
 (qdldl, AMD ordering, symbolic analysis reused by ``update``) costs ~1.5 ms for N = 400, about as
 much as the rest of a step.  So in ``auto`` mode the last factor is kept as the preconditioner of
-a conjugate-gradient solve (numba, both right-hand sides in lockstep, so each sweep through
-the matrix and the factor serves both); when CG needs more than ``refactor_iters``
+a conjugate-gradient solve (:mod:`fcn_env.pcg`: numba, both right-hand sides in lockstep, so
+each sweep through the matrix and the factor serves both); when CG needs more than ``refactor_iters``
 iterations, the next matrix is factorised afresh and solved directly.
 ``direct`` mode factorises every step (the reference for tests and benchmarks).
 
@@ -28,7 +28,9 @@ import time
 import numpy as np
 import qdldl
 import scipy.sparse as sp
-from numba import njit
+from cvxopt import cholmod, matrix, spmatrix
+
+from fcn_env.pcg import ldl_solve2, pcg2, pcg2_ldl
 
 #: factorisation backends of :class:`ResistanceSolver`
 BACKENDS = ("auto", "qdldl", "cholmod")
@@ -43,181 +45,6 @@ CHOLMOD_MIN_ORDER = 3 * 1000
 #: ratio measured once and fixed here, so the solver's decisions depend on iteration counts
 #: only, never on timings
 CHOLMOD_BREAK_EVEN_ITERS = 8
-
-
-
-@njit(cache=True)
-def _matvec2(indptr, indices, data, X, Y):
-    """Y = A X for X of shape (n, 2): one sweep through A serves both columns."""
-    Y[:, :] = 0.0
-    for c in range(X.shape[0]):
-        x0 = X[c, 0]
-        x1 = X[c, 1]
-        for k in range(indptr[c], indptr[c + 1]):
-            r = indices[k]
-            a = data[k]
-            Y[r, 0] += a * x0
-            Y[r, 1] += a * x1
-
-
-@njit(cache=True)
-def _ldl_solve2(Lp, Li, Lx, D, perm, B, out, work):
-    """out = A^{-1} B for B of shape (n, 2), both columns in one sweep through L."""
-    n = B.shape[0]
-    for k in range(n):
-        work[k, 0] = B[perm[k], 0]
-        work[k, 1] = B[perm[k], 1]
-    for j in range(n):
-        w0 = work[j, 0]
-        w1 = work[j, 1]
-        for k in range(Lp[j], Lp[j + 1]):
-            i = Li[k]
-            l = Lx[k]
-            work[i, 0] -= l * w0
-            work[i, 1] -= l * w1
-    for j in range(n):
-        work[j, 0] /= D[j]
-        work[j, 1] /= D[j]
-    for j in range(n - 1, -1, -1):
-        s0 = work[j, 0]
-        s1 = work[j, 1]
-        for k in range(Lp[j], Lp[j + 1]):
-            i = Li[k]
-            l = Lx[k]
-            s0 -= l * work[i, 0]
-            s1 -= l * work[i, 1]
-        work[j, 0] = s0
-        work[j, 1] = s1
-    for k in range(n):
-        out[perm[k], 0] = work[k, 0]
-        out[perm[k], 1] = work[k, 1]
-
-
-@njit(cache=True)
-def _cg_start(B, Q, R, bn, rtol, active):
-    """R = B - Q (Q = A X0); column norms of B into bn; active columns (as in :func:`_pcg2`).
-
-    Returns whether a column is still active.  A column of B that is zero is not active."""
-    n = B.shape[0]
-    for c in range(2):
-        s = 0.0
-        t = 0.0
-        for k in range(n):
-            R[k, c] = B[k, c] - Q[k, c]
-            s += B[k, c] * B[k, c]
-            t += R[k, c] * R[k, c]
-        bn[c] = np.sqrt(s)
-        active[c] = np.sqrt(t) > rtol * bn[c] and bn[c] != 0.0
-    return active[0] or active[1]
-
-
-@njit(cache=True, inline="always")
-def _col_dot(A, B, c):
-    """<A[:, c], B[:, c]>, summed in row order (the CG kernels' one dot product)."""
-    s = 0.0
-    for k in range(A.shape[0]):
-        s += A[k, c] * B[k, c]
-    return s
-
-
-@njit(cache=True)
-def _cg_direction(R, Z, P, rz, active, first):
-    """P = Z + beta P for each active column (P = Z on the first sweep); rz = <R, Z>."""
-    n = R.shape[0]
-    for c in range(2):
-        if not active[c]:
-            continue
-        s = _col_dot(R, Z, c)
-        beta = 0.0 if first else s / rz[c]
-        rz[c] = s
-        for k in range(n):
-            P[k, c] = Z[k, c] + beta * P[k, c]
-
-
-@njit(cache=True)
-def _cg_update(P, Q, X, R, rz, bn, rtol, active):
-    """X += alpha P, R -= alpha Q for each active column; returns whether one is still active."""
-    n = R.shape[0]
-    for c in range(2):
-        if not active[c]:
-            continue
-        alpha = rz[c] / _col_dot(P, Q, c)
-        t = 0.0
-        for k in range(n):
-            X[k, c] += alpha * P[k, c]
-            R[k, c] -= alpha * Q[k, c]
-            t += R[k, c] * R[k, c]
-        if np.sqrt(t) <= rtol * bn[c]:
-            active[c] = False
-    return active[0] or active[1]
-
-
-@njit(cache=True)
-def _pcg2(indptr, indices, data, Lp, Li, Lx, D, perm, B, X, rtol, max_iter):
-    """Two preconditioned CG solves in lockstep (B, X of shape (n, 2)); X is overwritten.
-
-    Each column keeps its own step lengths; a converged column stops changing.  Returns the
-    iteration count, or -1 if a column did not converge within max_iter.
-    """
-    n = B.shape[0]
-    R = np.empty((n, 2))
-    Z = np.empty((n, 2))
-    P = np.zeros((n, 2))
-    Q = np.empty((n, 2))
-    work = np.empty((n, 2))
-    bn = np.zeros(2)
-    rz = np.zeros(2)
-    active = np.zeros(2, dtype=np.bool_)
-    _matvec2(indptr, indices, data, X, Q)
-    any_active = _cg_start(B, Q, R, bn, rtol, active)
-    for c in range(2):
-        if bn[c] == 0.0:
-            X[:, c] = 0.0
-    if not any_active:
-        return 0
-    _ldl_solve2(Lp, Li, Lx, D, perm, R, Z, work)
-    _cg_direction(R, Z, P, rz, active, True)
-    it = 0
-    while it < max_iter:
-        it += 1
-        _matvec2(indptr, indices, data, P, Q)
-        if not _cg_update(P, Q, X, R, rz, bn, rtol, active):
-            return it
-        _ldl_solve2(Lp, Li, Lx, D, perm, R, Z, work)
-        _cg_direction(R, Z, P, rz, active, False)
-    return -1
-
-
-def pcg2(indptr, indices, data, precondition, B, X, rtol, max_iter, R, Z):
-    """Two preconditioned CG solves in lockstep, the preconditioner a Python callable.
-
-    The algorithm of :func:`_pcg2` (same stopping rule, per-column step lengths), for
-    preconditioners outside numba: ``precondition()`` sets ``Z = M^-1 R`` for the arrays ``R``
-    and ``Z`` (n, 2) given here (any memory layout; they may be views of the preconditioner's
-    own buffers).  ``X`` (n, 2) holds the initial guess and is overwritten.  Returns the
-    iteration count, or -1 if a column did not converge within ``max_iter``."""
-    n = B.shape[0]
-    P = np.zeros((n, 2))
-    Q = np.empty((n, 2))
-    bn = np.zeros(2)
-    rz = np.zeros(2)
-    active = np.zeros(2, dtype=np.bool_)
-    _matvec2(indptr, indices, data, X, Q)
-    any_active = _cg_start(B, Q, R, bn, rtol, active)
-    X[:, bn == 0.0] = 0.0
-    if not any_active:
-        return 0
-    precondition()
-    _cg_direction(R, Z, P, rz, active, True)
-    it = 0
-    while it < max_iter:
-        it += 1
-        _matvec2(indptr, indices, data, P, Q)
-        if not _cg_update(P, Q, X, R, rz, bn, rtol, active):
-            return it
-        precondition()
-        _cg_direction(R, Z, P, rz, active, False)
-    return -1
 
 
 class _QdldlFactor:
@@ -253,10 +80,10 @@ class _QdldlFactor:
 
     def solve(self, B, X):
         """X = A^-1 B for B, X of shape (n, 2), C order."""
-        _ldl_solve2(*self.arrays, B, X, np.empty_like(B))
+        ldl_solve2(*self.arrays, B, X, np.empty_like(B))
 
     def pcg(self, indptr, indices, data, B, X, rtol, max_iter):
-        return _pcg2(indptr, indices, data, *self.arrays, B, X, rtol, max_iter)
+        return pcg2_ldl(indptr, indices, data, *self.arrays, B, X, rtol, max_iter)
 
 
 class _CholmodFactor:
@@ -272,9 +99,6 @@ class _CholmodFactor:
     break_even_iters = CHOLMOD_BREAK_EVEN_ITERS
 
     def __init__(self, indptr, indices, perm=None):
-        from cvxopt import matrix, spmatrix
-
-        self._matrix = matrix
         n = len(indptr) - 1
         cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
         self._upper = np.flatnonzero(indices <= cols)
@@ -293,16 +117,14 @@ class _CholmodFactor:
         self.Z = np.asarray(self._Zm)
 
     def _options(self):
-        from cvxopt import cholmod
-
+        """Set CHOLMOD's (global) options for this factor's analysis."""
         cholmod.options["supernodal"] = 2  # LL^T on supernodes (BLAS-3)
         cholmod.options["postorder"] = True
         # a given permutation is used as it is (nmethods = 1); otherwise CHOLMOD's default
         # (AMD here: the wheel's CHOLMOD has no METIS)
         cholmod.options["nmethods"] = 0 if self._perm is None else 1
-        return cholmod
 
-    def _symbolic(self, cholmod):
+    def _symbolic(self):
         if self._perm is None:
             return cholmod.symbolic(self._M, uplo="U")
         return cholmod.symbolic(self._M, p=self._perm, uplo="U")
@@ -311,10 +133,10 @@ class _CholmodFactor:
         """Numeric factorisation of the csc matrix ``A`` on this pattern (its values used).
 
         Raises numpy.linalg.LinAlgError when the matrix is not positive definite."""
-        cholmod = self._options()
-        self._M.V = self._matrix(np.ascontiguousarray(A.data[self._order]))
+        self._options()
+        self._M.V = matrix(np.ascontiguousarray(A.data[self._order]))
         if self._F is None:
-            self._F = self._symbolic(cholmod)
+            self._F = self._symbolic()
         try:
             cholmod.numeric(self._M, self._F)
         except ArithmeticError as e:
@@ -332,22 +154,18 @@ class _CholmodFactor:
         which would make later numeric factorisations ~3x slower)."""
         if not self.factored:
             return 0
-        cholmod = self._options()
-        F = self._symbolic(cholmod)
+        self._options()
+        F = self._symbolic()
         cholmod.numeric(self._M, F)
         return int(len(cholmod.getfactor(F).V))
 
     def solve(self, B, X):
         """X = A^-1 B for B, X of shape (n, 2)."""
-        from cvxopt import cholmod
-
-        Xm = self._matrix(B)
+        Xm = matrix(B)
         cholmod.solve(self._F, Xm)
         X[:, :] = np.asarray(Xm)
 
     def _precondition(self):
-        from cvxopt import cholmod
-
         self.Z[:, :] = self.R
         cholmod.solve(self._F, self._Zm)
 
