@@ -19,7 +19,7 @@ limit ``limit`` (:attr:`fcn_env.Simulator.step_limits`) and the velocities ``U``
 positions moved with (the pair list counts them as displacement).
 
 Measured accuracy and the predictor–corrector's behaviour on stiff tangential springs:
-docs/benchmarks/simulator.md ("Predictor–corrector").
+docs/benchmarks/simulator_predictor_corrector.md.
 """
 
 from __future__ import annotations

@@ -73,7 +73,7 @@ def concat_logits(model, graphs, device, batch_size: int = 8) -> list[np.ndarray
     A batch is evaluated in pieces of at most :data:`CHUNK_EDGES` edges
     (:func:`batch_chunks`; the result does not depend on the batching), with the model's
     :meth:`~fcn_gnn.model.DeepGCN.infer` where it has one (its ``forward`` otherwise): large
-    batches used to be slower per graph on a CPU (docs/benchmarks/simulator.md, "Inference").  The
+    batches used to be slower per graph on a CPU (docs/benchmarks/simulator_inference_batch.md).  The
     trainer's evaluation and :class:`~fcn_gnn.predictor.FCNPredictor` use it."""
     out = []
     graphs = list(graphs)

@@ -141,7 +141,7 @@ def test_rate_control_at_the_measured_rate_gives_back_the_imposed_stress():
     Rate-independent scene (F0 = 0, phi = 0.72, N = 100): rigid-particle dynamics per unit strain
     is then the same under both controls, so sigma / <rate>_t (stress control) and
     <sigma>_t / rate (rate control) are both the strain average of eta_r and must agree; with the
-    Critical Load Model they need not at N = 100 (docs/benchmarks/simulator.md).  Measured:
+    Critical Load Model they need not at N = 100 (docs/benchmarks/simulator_rate_control.md).  Measured:
     <sigma> = 10.47 +- 0.62 against 10 +- 1.0 (stress-run error)."""
     base = SimConfig(n_particles=100, phi=0.72, stress=10.0, seed=3, disp_max=2e-3, kn=1e4,
                      critical_load=0.0, **NO_CAP)

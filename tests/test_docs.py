@@ -1,6 +1,7 @@
 """The documentation keeps up with the code: every module of ``fcn_common``, ``fcn_env`` and
-``fcn_gnn`` is named in ``docs/architecture.md``, and every relative link of ``README.md``,
-``docs/**/*.md`` and ``results/README.md`` points to a file that exists.
+``fcn_gnn`` is named in ``docs/architecture.md``, every relative link of ``README.md``,
+``docs/**/*.md`` and ``results/README.md`` points to a file that exists, and the simulator's
+benchmark pages are what their generator writes from the committed data.
 
 A module is named when its path inside the package (``state.py``, or ``sample/cache.py`` for a
 subpackage) appears in backticks in the package's section of architecture.md (the text after
@@ -72,3 +73,26 @@ def test_the_link_check_sees_links():
     docs index and the index links the benchmark pages."""
     assert "docs/index.md" in relative_links(ROOT / "README.md")
     assert "benchmarks/index.md" in relative_links(ROOT / "docs" / "index.md")
+
+
+def test_the_simulator_benchmark_pages_are_what_the_report_writes(tmp_path, monkeypatch):
+    """``python scripts/bench/bench_sim.py report`` run on the committed ``docs/bench/`` data
+    writes exactly the committed pages ``docs/benchmarks/simulator*.md``: one page per
+    benchmark and their index, none missing, none stale, each linked from the index (the
+    plots go to ``tmp_path``; nothing is measured)."""
+    monkeypatch.syspath_prepend(str(ROOT / "scripts" / "bench"))
+    import bench_sim  # (scripts/bench, on the path from here on)
+    import bench_sim_pages
+    import bench_sim_report
+
+    monkeypatch.setattr(bench_sim_report, "DOCS", tmp_path)
+    monkeypatch.setattr(bench_sim_report, "INDEX", tmp_path / "simulator.md")
+    monkeypatch.setattr(bench_sim_pages, "FIG", tmp_path / "figures")
+    bench_sim_report.write_report(bench_sim.SCALING_VARIANTS)
+    docs = ROOT / "docs" / "benchmarks"
+    written = sorted(p.name for p in tmp_path.glob("simulator*.md"))
+    assert written == sorted(p.name for p in docs.glob("simulator*.md"))
+    assert len(written) > 10
+    stale = [n for n in written if (tmp_path / n).read_text() != (docs / n).read_text()]
+    assert not stale, f"run python scripts/bench/bench_sim.py report: {stale} differ"
+    assert set(relative_links(docs / "simulator.md")) >= set(written) - {"simulator.md"}

@@ -64,7 +64,7 @@ SEEDS = (11, 12, 13)
 
 
 #: what the runs near jamming show (their numbers are in the table above; the step-limit
-#: measurements in docs/benchmarks/simulator.md, python scripts/bench/bench_step_limits.py)
+#: measurements in docs/benchmarks/simulator_step_limits.md, python scripts/bench/bench_step_limits.py)
 NEAR_JAMMING = (
     "**Correction (2026-12-17): the 'jammed' counts in this table used the jamming criterion "
     "alone**, which stopped a run at the first window whose mean shear rate fell below "
@@ -96,7 +96,7 @@ NEAR_JAMMING = (
     "speed of sliding contacts (`Simulator.step_limits`: the slip limit and the implicit "
     "step's rung bind more than 95 % of the steps, the fastest particle the rest), and that "
     "speed grows with the step: halving disp_max from 2e-3 to 5e-4 cuts the CPU time per "
-    "strain instead of doubling it (docs/benchmarks/simulator.md, `python scripts/bench/bench_step_limits.py`, "
+    "strain instead of doubling it (docs/benchmarks/simulator_step_limits.md, `python scripts/bench/bench_step_limits.py`, "
     "and the CPU-s/strain column above).  Near jamming use disp_max = 5e-4: the cheapest of the "
     "values tried there (2.5e-4 costs more again) and, over one window from one state, within "
     "4 % of 2.5e-4 in η_g where 1e-3 and 2e-3 are 18-21 % below it.  The default (2e-3) is "

@@ -3,7 +3,8 @@
     OPENBLAS_NUM_THREADS=1 NUMBA_NUM_THREADS=1 python scripts/bench/bench_pc.py [--seeds 1,2]
 
 Writes ``docs/bench/predictor_corrector.json`` and prints the tables of the
-"Predictor–corrector" section of docs/benchmarks/simulator.md.  About 5 CPU-minutes.
+predictor–corrector page, docs/benchmarks/simulator_predictor_corrector.md (written from
+docs/bench/sections/10_predictor_corrector.md).  About 5 CPU-minutes.
 """
 
 from __future__ import annotations
