@@ -112,8 +112,8 @@ class SimConfig:
     #: lubrication range: pairs with reduced gap xi < lub_max_gap interact
     lub_max_gap: float = 0.5
     #: maximum displacement per step (units of a) used by the adaptive time step.
-    #: Measured (docs/benchmarks/simulator.md): 2e-3 biases eta_r ~20% low at phi = 0.76 while Z_mu
-    #: moves ~1%; use <= 1e-3 for viscosities
+    #: Measured (docs/benchmarks/simulator_seeds.md): 2e-3 biases eta_r ~20% low at phi = 0.76
+    #: while Z_mu moves ~1%; use <= 1e-3 for viscosities
     disp_max: float = 2e-3
     #: the step never exceeds this fraction of the shortest relaxation time of a sticking
     #: tangential (or rolling) spring, tau = zeta / (kt abar) (SimConfig.spring_step_cap).
@@ -125,9 +125,10 @@ class SimConfig:
     #: "implicit": the tangential springs of sticking contacts are integrated by linearised
     #: backward Euler inside the solve (evaluation.evaluate), stable at any step, so dt follows
     #: disp_max and spring_dt_fraction caps only the rolling springs; near jamming it reaches
-    #: the capped explicit viscosity at 2.5-6x less CPU (docs/benchmarks/simulator.md).  Needs
-    #: integrator="euler".  "explicit": forward Euler on every spring stretch.  "auto"
-    #: (default): implicit with Euler, explicit with the predictor-corrector (``implicit_springs``)
+    #: the capped explicit viscosity at 2.5-6x less CPU
+    #: (docs/benchmarks/simulator_implicit_springs_speed.md).  Needs integrator="euler".
+    #: "explicit": forward Euler on every spring stretch.  "auto" (default): implicit with
+    #: Euler, explicit with the predictor-corrector (``implicit_springs``)
     springs: str = "auto"
     #: the rolling springs of frictional contacts below their rolling cap: "implicit"
     #: (linearised backward Euler inside the solve, as the tangential springs; stable at any

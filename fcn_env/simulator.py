@@ -15,7 +15,10 @@ assembles from its config, and it is the only one to replace that state:
 * :class:`fcn_env.solver.ResistanceSolver` — factor reuse and PCG;
 * :class:`fcn_env.arrest.ArrestMonitor` — candidate arrests and their confirmation;
 * :mod:`fcn_env.observation` — what :meth:`Simulator.observe` returns;
-* :mod:`fcn_env.checkpoint` — :meth:`Simulator.save` / :meth:`Simulator.load`.
+* :mod:`fcn_env.checkpoint` — :meth:`Simulator.save` / :meth:`Simulator.load`;
+* :mod:`fcn_env.disk_checks` — the checks of given disks (:meth:`Simulator.from_arrays`) and of
+  the box against the pair-list range;
+* :class:`fcn_env.rheology_log.RheologyLog` — the per-step log of :meth:`Simulator.rheology`.
 
 Units are those of :mod:`fcn_env.config`; stresses leave the simulator in sigma0 units.
 """
@@ -32,20 +35,15 @@ from fcn_env import checkpoint, observables
 from fcn_env.arrest import ArrestMonitor
 from fcn_env.checkpoint import check_array
 from fcn_env.config import ConfigError, SimConfig, given_box
+from fcn_env.disk_checks import check_box, given_disks
 from fcn_env.evaluation import EvaluationError, ForceModel, evaluate
-from fcn_env.geometry import (
-    bidisperse_radii,
-    box_for,
-    check_disks,
-    lees_edwards_shift,
-    wrap_positions,
-)
+from fcn_env.geometry import bidisperse_radii, box_for, lees_edwards_shift, wrap_positions
 from fcn_env.integrators import INTEGRATORS
-from fcn_env.neighbors import find_pairs, pair_separations
 from fcn_env.observation import Observation, observation
 from fcn_env.packing import random_packing
 from fcn_env.pairlist import PairList
 from fcn_env.progress import advance_to
+from fcn_env.rheology_log import RheologyLog
 from fcn_env.solver import ResistanceSolver
 from fcn_env.state import SimState, SimulationError
 from fcn_env.timestep import StepPolicy
@@ -90,7 +88,7 @@ class Simulator:
         self.solver = ResistanceSolver.from_config(config)
         #: arrest classification of the criterion windows (fcn_env.arrest); ``jammed`` = arrested
         self.arrest = ArrestMonitor(config.jam_confirm_windows)
-        self._check_box(radii, box)
+        check_box(box, radii, self.pairlist.r_list, config.lub_max_gap, config.skin)
         self._integrate = INTEGRATORS[config.integrator]
         self._target_stress = float(config.stress)
         #: the step rule (fcn_env.timestep): disp_max, the stability caps, the spring ladder
@@ -110,22 +108,12 @@ class Simulator:
             ("neighbors", "contacts", "assembly", "solve", "stress", "integrate"), 0.0)
         self._warm_start = np.zeros((2, 3 * len(radii)))
         self._eval_cpu = 0.0
-        self._rheo = {k: [] for k in ("strain", "time", "shear_rate", "eta_r", "Z", "Z_mu")}
+        self._rheo = RheologyLog()
         rate = float(config.shear_rate) if config.control == "rate" else 0.0
         self._state = SimState(pos, np.ascontiguousarray(angles, dtype=np.float64).copy(),
                                radii, box, strain, 0.0, lees_edwards_shift(strain, *box),
                                shear_rate=rate, spring_h=self.policy.spring_h_min)
         self._rebuild_list()
-
-    def _check_box(self, radii, box):
-        r_list = self.pairlist.r_list
-        if min(box) < 2.0 * r_list:
-            raise ConfigError(
-                f"box {box[0]:.4g} x {box[1]:.4g} a is smaller than twice the pair-list range "
-                f"2 * {r_list:.4g} = {2.0 * r_list:.4g} a (2 a_max (1 + lub_max_gap/2) "
-                f"+ skin, a_max={radii.max():g}, lub_max_gap={self.config.lub_max_gap}, "
-                f"skin={self.config.skin}): the minimum image would not be unique; use a larger "
-                f"box (more particles or lower phi) or a smaller lub_max_gap / skin")
 
     @classmethod
     def from_arrays(cls, config: SimConfig, positions, radii, box, angles=None,
@@ -133,28 +121,18 @@ class Simulator:
         """Start from given disks: positions (N, 2), radii (N,), box = (Lx, Ly).
 
         ``strain`` sets the initial accumulated strain, hence the Lees–Edwards offset
-        ``strain * Ly mod Lx`` of the periodic images.
+        ``strain * Ly mod Lx`` of the periodic images.  The disks are checked by
+        :func:`fcn_env.disk_checks.given_disks` (ConfigError naming what is wrong).
         """
-        pos, rad, box = check_disks(positions, radii, box, error=ConfigError)
-        if pos.shape[0] < 2:
-            raise ConfigError(f"need at least 2 particles, got {pos.shape[0]}")
-        if angles is None:
-            angles = np.zeros(len(rad))
-        if not np.isfinite(strain):
-            raise ConfigError(f"strain={strain!r} must be finite")
-        # positions outside the box re-enter through the sheared boundary with the offset of
-        # this strain
-        shift = lees_edwards_shift(float(strain), box[0], box[1])
-        wrap_positions(pos, box[0], box[1], shift)
-        _check_overlaps(pos, rad, box, shift, config.max_overlap_abort)
+        pos, rad, box, angles, strain = given_disks(positions, radii, box, angles, strain,
+                                                    config.max_overlap_abort)
         cfg = config
         if config.n_particles != len(rad):
             # the constructor checks the given box against the list range of the real radii;
             # the config's own box check (about a generated packing) does not apply here
             with given_box():
                 cfg = config.replace(n_particles=len(rad))
-        return cls(cfg, _arrays=(pos, rad, box, np.asarray(angles, dtype=np.float64),
-                                 float(strain)))
+        return cls(cfg, _arrays=(pos, rad, box, np.asarray(angles, dtype=np.float64), strain))
 
     # ------------------------------------------------------------------ state (read-only)
     @property
@@ -309,13 +287,7 @@ class Simulator:
         self.last_eta_r = float(eta)
         nf = int(np.count_nonzero(ev.buf.cstate >= 2))
         z, z_mu = observables.coordination_numbers(self.n, ev.n_contact, nf)
-        rh = self._rheo
-        rh["strain"].append(state.strain)
-        rh["time"].append(state.time)
-        rh["shear_rate"].append(ev.shear_rate)
-        rh["eta_r"].append(eta)
-        rh["Z"].append(z)
-        rh["Z_mu"].append(z_mu)
+        self._rheo.append(state.strain, state.time, ev.shear_rate, eta, z, z_mu)
         return ev.dt
 
     def _close_jam_window(self, cfg):
@@ -380,12 +352,9 @@ class Simulator:
 
     # ------------------------------------------------------------------ observables
     def rheology(self, clear=False) -> dict:
-        """Per-step time series (strain, time, shear_rate, eta_r, Z, Z_mu) since the last clear."""
-        out = {k: np.asarray(v, dtype=np.float64) for k, v in self._rheo.items()}
-        if clear:
-            for v in self._rheo.values():
-                v.clear()
-        return out
+        """Per-step time series (strain, time, shear_rate, eta_r, Z, Z_mu) since the last clear
+        (:class:`fcn_env.rheology_log.RheologyLog`)."""
+        return self._rheo.series(clear)
 
     def observe(self) -> Observation:
         """Contacts, forces, stresses and labels of the current configuration (no side effects
@@ -489,20 +458,3 @@ class Simulator:
         sim.load_state_dict(state)
         return sim
 
-
-def _check_overlaps(pos, radii, box, shift, limit):
-    """Refuse given disks (ConfigError naming the particles) of which a pair overlaps by more
-    than ``limit`` (units of a; ``max_overlap_abort``, where a step would abort) or whose centres
-    coincide (no contact normal exists)."""
-    pairs = find_pairs(pos, radii, box, shift, 0.0)  # r < a_i + a_j
-    r = pair_separations(pos, pairs, float(box[0]), float(box[1]), float(shift))[2]
-    overlap = radii[pairs[:, 0]] + radii[pairs[:, 1]] - r
-    bad = np.nonzero((overlap > limit) | (r == 0.0))[0]
-    if len(bad):
-        k = bad[np.argmax(overlap[bad])]
-        i, j = (int(x) for x in pairs[k])
-        what = "their centres coincide" if r[k] == 0.0 else f"centres {r[k]:.4g} a apart"
-        raise ConfigError(
-            f"positions: particles {i} and {j} overlap by {overlap[k]:.4g} a ({what}), more than "
-            f"max_overlap_abort={limit} a; {len(bad)} pair(s) overlap that much. Allowed: "
-            f"overlaps <= max_overlap_abort (separate the disks, or raise max_overlap_abort)")

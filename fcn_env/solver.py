@@ -4,9 +4,9 @@ The resistance matrix changes a little every step (gaps change by ~disp_max), bu
 pattern only changes when the neighbour list is rebuilt.  A fresh sparse LDL^T factorisation
 (qdldl, AMD ordering, symbolic analysis reused by ``update``) costs ~1.5 ms for N = 400, about as
 much as the rest of a step.  So in ``auto`` mode the last factor is kept as the preconditioner of
-a conjugate-gradient solve (:mod:`fcn_env.pcg`: numba, both right-hand sides in lockstep, so
-each sweep through the matrix and the factor serves both); when CG needs more than ``refactor_iters``
-iterations, the next matrix is factorised afresh and solved directly.
+a conjugate-gradient solve (:mod:`fcn_env.pcg`: numba, both right-hand sides in lockstep,
+so each sweep through the matrix and the factor serves both); when CG needs more than
+``refactor_iters`` iterations, the next matrix is factorised afresh and solved directly.
 ``direct`` mode factorises every step (the reference for tests and benchmarks).
 
 The result does not depend on the solve path beyond the CG tolerance: the stress-control identity
@@ -15,8 +15,9 @@ is enforced from the velocities actually used, so it holds to round-off either w
 Two factorisation backends (``backend``): ``"qdldl"`` (simplicial LDL^T, the solves in numba) and
 ``"cholmod"`` (CHOLMOD's supernodal LL^T through ``cvxopt.cholmod``, BLAS-3 on dense supernodes,
 symbolic analysis once per pattern, its own triangular solves).  The supernodal numeric
-factorisation is ~4x cheaper than qdldl's from N ~ 1600 on (docs/benchmarks/simulator.md, "Cost against N");
-at N = 400 the two cost about the same and qdldl's all-numba CG is cheaper per iteration.
+factorisation is ~4x cheaper than qdldl's from N ~ 1600 on
+(docs/benchmarks/simulator_scaling.md); at N = 400 the two cost about the same and qdldl's
+all-numba CG is cheaper per iteration.
 ``"auto"`` picks by the matrix order alone (:data:`CHOLMOD_MIN_ORDER`), so a run's solve path is
 a function of its config and N, never of timings.
 """
@@ -36,9 +37,9 @@ from fcn_env.pcg import ldl_solve2, pcg2, pcg2_ldl
 BACKENDS = ("auto", "qdldl", "cholmod")
 
 #: ``backend="auto"`` uses CHOLMOD for matrices of at least this order (3 N unknowns), qdldl
-#: below: measured crossover of a step's cost (docs/benchmarks/simulator.md, "Cost against N") lies between
-#: N = 400 (qdldl's all-numba CG is cheaper; factorisations cost about the same) and N = 1600
-#: (CHOLMOD's supernodal factorisation ~4x cheaper)
+#: below: measured crossover of a step's cost (docs/benchmarks/simulator_scaling.md) lies
+#: between N = 400 (qdldl's all-numba CG is cheaper; factorisations cost about the same) and
+#: N = 1600 (CHOLMOD's supernodal factorisation ~4x cheaper)
 CHOLMOD_MIN_ORDER = 3 * 1000
 
 #: CG iterations allowed with the CHOLMOD backend (:attr:`ResistanceSolver.max_cg_iters`): a cost
