@@ -335,7 +335,7 @@ def sec_ordering(args):
             s.set_pattern(sim.pairlist.indptr, sim.pairlist.indices)
             s.factorize(sim.pairlist.buf.data)  # the first one includes the symbolic analysis
             first = 1e3 * (time.perf_counter() - t)
-            f, A, X = s._fac, s.matrix(sim.pairlist.buf.data), np.empty_like(B)
+            f, A, X = s.factorization, s.matrix(sim.pairlist.buf.data), np.empty_like(B)
             row[name] = {"first_factorisation_ms": first,
                          "numeric_ms": _median_ms(partial(f.factorize, A)),
                          "solve2_ms": _median_ms(partial(f.solve, B, X)),

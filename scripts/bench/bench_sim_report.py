@@ -48,8 +48,9 @@ def section_page(path):
     rel = path.relative_to(ROOT).as_posix()
     return [promote(path.read_text().rstrip("\n")), "",
             f"Hand-written from the run that measured it, in `{rel}` (its text names the "
-            f"command and the date); this page is written from it by `{CMD} report` "
-            "([all simulator benchmarks](simulator.md)).", ""]
+            f"command and the date); this page is written from it by `{CMD} report`.  The "
+            "sections were once one page: a section 'above', 'below' or 'next' is a page listed "
+            "before or after this one in [the list of simulator benchmarks](simulator.md).", ""]
 
 
 def section_slug(path):
