@@ -82,20 +82,13 @@ from fcn_gnn.conditions import Condition
 from fcn_gnn.jobs import (
     ROOT,
     StudyError,
-    atomic_json,
     compose_train_cfg,
-    condition_paths,
+    condition_run_paths,
     config_hash,
     job_done,
     rel_path,
 )
-from fcn_gnn.runner import (
-    open_results,
-    results_lock,
-    run_files_cpu,
-    run_jobs,
-    sittings,
-)
+from fcn_gnn.runner import open_results, results_lock, run_jobs, write_cost
 from fcn_gnn.studies import check_disjoint
 
 log = logging.getLogger("fcn_gnn.study.beyond")
@@ -312,29 +305,20 @@ def _run(study, scale, results_dir, cache_dir, jobs, only, overrides, console) -
             "missing": missing}
 
 
+#: what the numbers of a beyond study's ``cost.json`` mean (:func:`fcn_gnn.runner.write_cost`)
+COST_NOTE = ("per job: CPU seconds of the job's process (training includes the graphs of its "
+             "split, evaluation the baselines' fits and all predictions); data_cpu_s: simulation "
+             "CPU recorded in the run files the study reads (whoever sampled them; the "
+             "noise/edges/future studies share phi_sigma's; run_files: per file, kept across "
+             "sittings)")
+
+
 def _write_cost(study, out, sitting, cache_dir, scale) -> dict:
-    """``cost.json``: per job its record's cost, their totals, the simulation CPU recorded in
-    the run files the study reads, and the sittings (this one appended)."""
-    jobs = {r["key"]: r["cost"] for r in read_records(out)}
-    tot = {}
-    for k in ("training_cpu_s", "training_wall_s", "evaluation_cpu_s", "graphs_cpu_s",
-              "fit_cpu_s", "features_mlp_fit_cpu_s", "wall_s"):
-        v = [c[k] for c in jobs.values() if k in c]
-        if v:
-            tot[k] = float(sum(v))
-    # a condition counts once all its runs are in the cache (nothing is sampled here)
-    data_cpu, n_files = run_files_cpu(
-        [p for c in specs.sampled_conditions(data_study(study), scale)
-         for p in condition_paths(c, cache_dir, False) or ()])
-    cost = {"study": study, "scale": scale, "totals": tot, "data_cpu_s": data_cpu,
-            "data_files": n_files, "jobs": jobs,
-            "sittings": sittings(out / "cost.json", sitting),
-            "note": "per job: CPU seconds of the job's process (training includes the graphs "
-                    "of its split, evaluation the baselines' fits and all predictions); "
-                    "data_cpu_s: simulation CPU recorded in the run files the study reads "
-                    "(whoever sampled them; the noise/edges/future studies share phi_sigma's)"}
-    atomic_json(out / "cost.json", cost)
-    return cost
+    """``cost.json`` (:func:`fcn_gnn.runner.write_cost`): per job its record's cost and the
+    run files the study reads."""
+    return write_cost(out, study, {r["key"]: r["cost"] for r in read_records(out)}, sitting,
+                      [p for c in specs.sampled_conditions(data_study(study), scale)
+                       for p in condition_run_paths(c, cache_dir)], COST_NOTE, scale=scale)
 
 
 # ---------------------------------------------------------------------------- CLI

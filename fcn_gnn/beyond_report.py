@@ -20,8 +20,9 @@ from fcn_gnn.beyond_specs import PAIR_STUDIES, STUDY_MODELS, STUDY_NAMES
 from fcn_gnn.plots import beyond_figure
 from fcn_gnn.report import atomic_text, ci_text, template, write_summary
 
-__all__ = ["EXTRA_KEYS", "STUDY_PARAMS", "half_turn_markdown", "model_meta", "read_records",
-           "study_markdown", "write_doc", "write_study_outputs"]
+__all__ = ["EXTRA_KEYS", "STUDY_PARAMS", "cost_lines", "half_turn_markdown", "model_meta",
+           "read_records", "size_cost_table", "study_markdown", "write_doc",
+           "write_study_outputs"]
 
 #: row keys beside the paper studies': ``level`` ("node" / "edge"), ``mcc_ci`` (95 % bootstrap
 #: interval of the MCC, over independent starts or, in rows scored before, over graphs)
@@ -262,7 +263,11 @@ def model_meta(model_dir: Path) -> dict:
         return {}
 
 
-def _cost_lines(d: Path) -> list:
+def cost_lines(d: Path) -> list:
+    """The cost lines of a beyond study in ``docs/beyond.md`` from study folder ``d``: per job
+    that trained its epochs and seconds (its rows file), then the totals, ``data_cpu_s`` and
+    ``data_files`` of ``d/cost.json`` (:func:`fcn_gnn.runner.write_cost`, or a file written
+    before it: the same keys); none without a readable ``cost.json``."""
     try:
         c = json.loads((d / "cost.json").read_text())
     except (OSError, ValueError):
@@ -286,7 +291,7 @@ def _cost_lines(d: Path) -> list:
             f"reads: {c.get('data_cpu_s', 0):.0f} CPU-s ({c.get('data_files', 0)} runs).\n"]
 
 
-def _size_cost_table(d: Path) -> list:
+def size_cost_table(d: Path) -> list:
     """The size study's cost per configuration against N (from ``cost.json``; what was read
     before an unreadable entry)."""
     out = []
@@ -368,12 +373,12 @@ def _study_section(study: str, d: Path, doc_path: Path) -> list:
     else:
         parts.append(study_markdown(study, rows))
     if study == "size":
-        parts += _size_cost_table(d)
+        parts += size_cost_table(d)
     for fig in ("mcc_vs_noise.png", "edge_mcc_vs_noise.png", "sliding_mcc_vs_noise.png",
                 "mcc_vs_delta_strain.png", "accuracy_vs_n_particles.png"):
         if (d / fig).is_file():
             parts.append(f"![{fig}]({os.path.relpath(d / fig, doc_path.parent)})\n")
-    return parts + _cost_lines(d)
+    return parts + cost_lines(d)
 
 
 def write_doc(results_dir="results", doc_path="docs/beyond.md") -> Path:

@@ -32,7 +32,8 @@ from fcn_gnn.metrics import METRIC_NAMES
 from fcn_gnn.studies import STUDIES
 
 __all__ = ["atomic_text", "main", "template", "write_metrics", "metrics_markdown", "write_plots",
-           "SUMMARY_KEYS", "write_summary", "summary_markdown", "study_figures", "write_studies_doc"]
+           "SUMMARY_KEYS", "write_summary", "summary_markdown", "study_figures",
+           "study_cost_markdown", "write_studies_doc"]
 
 CSV_FIELDS = ["condition", "param", "value", "model"] + list(METRIC_NAMES)
 #: keys of every row of ``results/<study>/summary.json`` (``model_dir`` only on deepgcn rows):
@@ -283,6 +284,31 @@ def near_jamming_markdown(summary_path: Path) -> str:
         + out[-1] + "\n"
 
 
+def study_cost_markdown(c: dict) -> list:
+    """The cost lines of a paper study in ``docs/studies.md`` from its ``cost.json`` ``c``
+    (:func:`fcn_gnn.runner.write_cost`; files written before it have the same phase keys):
+    CPU and wall seconds per phase, the simulation CPU of its run files, and the training
+    conditions that have no model because every start shear-jammed (latest sitting that
+    tried them)."""
+    parts = ["Measured cost on this machine (CPU seconds / wall seconds):\n",
+             "| phase | CPU s | wall s |\n|---|---|---|"]
+    for phase in ("sampling", "training", "evaluation"):
+        p = c.get(phase, {})
+        parts.append(f"| {phase} | {_fmt(p.get('cpu_s'), 0)} | {_fmt(p.get('wall_s'), 0)} |")
+    if c.get("data_cpu_s") is not None:
+        parts.append(f"| simulation CPU of the study's data (run files' metadata) | "
+                     f"{c['data_cpu_s']:.0f} | – |")
+    parts.append("")
+    unt = {}
+    for sit in c.get("sittings", []):
+        for u in sit.get("untrainable", []):
+            unt[u["train"]] = u
+    for u in unt.values():
+        parts.append(f"Training condition `{u['train']}`: all {u['starts']} starts "
+                     f"shear-jammed ({u['frames']} frames), so it has no model and no rows.\n")
+    return parts
+
+
 def write_studies_doc(results_dir: Path, doc_path: Path, studies) -> Path:
     """Regenerate ``docs/studies.md``: per study its command, table, figures and cost; it
     opens with the near-jamming statement (:func:`near_jamming_markdown`)."""
@@ -312,27 +338,7 @@ def write_studies_doc(results_dir: Path, doc_path: Path, studies) -> Path:
                 parts.append(f"![{fig}]({rel})\n")
         cost = d / "cost.json"
         if cost.is_file():
-            c = json.loads(cost.read_text())
-            parts.append("Measured cost on this machine (CPU seconds / wall seconds):\n")
-            parts.append("| phase | CPU s | wall s |\n|---|---|---|")
-            for phase in ("sampling", "training", "evaluation"):
-                p = c.get(phase, {})
-                parts.append(f"| {phase} | {_fmt(p.get('cpu_s'), 0)} | "
-                             f"{_fmt(p.get('wall_s'), 0)} |")
-            if c.get("data_cpu_s") is not None:
-                parts.append(f"| simulation CPU of the study's data (run files' metadata) | "
-                             f"{c['data_cpu_s']:.0f} | – |")
-            parts.append("")
-            # training conditions without a model: every start shear-jammed (latest sitting
-            # that tried them)
-            unt = {}
-            for sit in c.get("sittings", []):
-                for u in sit.get("untrainable", []):
-                    unt[u["train"]] = u
-            for u in unt.values():
-                parts.append(f"Training condition `{u['train']}`: all {u['starts']} starts "
-                             f"shear-jammed ({u['frames']} frames), so it has no model and no "
-                             "rows.\n")
+            parts += study_cost_markdown(json.loads(cost.read_text()))
     bench = results_dir / "bench_parallel.json"
     if bench.is_file():
         b = json.loads(bench.read_text())

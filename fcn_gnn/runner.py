@@ -1,5 +1,5 @@
 """The runner every study shares (:mod:`fcn_gnn.study`, :mod:`fcn_gnn.beyond`): its results
-folder, log, lock, workers and the sittings of ``cost.json``.
+folder, log, lock, workers and ``cost.json``.
 
 A study is a list of job dictionaries (its definition); :func:`run_jobs` runs them one after
 the other or in joblib processes, each calling the study's job function, which writes the
@@ -8,7 +8,30 @@ job's rows file (:mod:`fcn_gnn.jobs`).  Around that:
 - :func:`open_results`: ``<results>/<study>/`` with ``runs/`` (checkpoints and histories,
   ignored by git) and the log ``study.log`` (:func:`setup_logging`);
 - :func:`results_lock`: one process at a time per results folder (``runs/.study.lock``);
-- :func:`sittings`, :func:`run_files_cpu`: what ``cost.json`` records across sittings.
+- :func:`write_cost`: ``<results>/<study>/cost.json``, one format for every study (below),
+  with :func:`cost_totals` and :func:`run_file_ledger`.
+
+``cost.json`` (seconds; CPU of the processes that did the work, wall of the work):
+
+- ``study``, ``scale`` (beyond studies: ``full`` or ``smoke``; absent for the paper studies);
+- ``jobs``: ``{job key: cost}``, the ``cost`` of every finished job's rows file as the job
+  wrote it (a paper study job: ``{"graphs" | "training" | "evaluation": {"cpu_s", "wall_s"},
+  "threads"}``; a beyond job: flat ``training_cpu_s``, ``evaluation_cpu_s``, ``wall_s``, ...,
+  and the size study's ``per_size``); ``jobs_finished``: their number;
+- ``totals``: flat sums (:func:`cost_totals`): every job's seconds under one flat key each
+  (``training_cpu_s`` whether the job wrote ``training_cpu_s`` or ``training: {cpu_s}``),
+  summed over the finished jobs, and ``sampling_cpu_s`` / ``sampling_wall_s`` summed over
+  the sittings that sampled (the paper studies);
+- ``graphs``, ``training``, ``evaluation``, ``sampling``: the same totals by phase,
+  ``{"cpu_s", "wall_s"}`` (the keys the totals hold), for the readers of the paper studies;
+- ``run_files``: the ledger ``{"<cache key>/<run file>": simulation CPU seconds}`` of the
+  study's run files (:func:`run_file_ledger`: merged over sittings, so a file gone from the
+  cache keeps its entry and a file read again replaces it); ``before_ledger``: what an older
+  ``cost.json`` counted that the ledger has not seen (``{"cpu_s", "files"}``), absent when
+  nothing; ``data_cpu_s`` and ``data_files``: the ledger's sum and count plus
+  ``before_ledger``'s;
+- ``sittings``: one entry per sitting of the study (what the runner passed), oldest first;
+  ``note``: what the numbers mean.
 """
 
 from __future__ import annotations
@@ -24,12 +47,12 @@ from joblib import Parallel, delayed
 
 from fcn_common.fileio import FolderLockedError, folder_lock, remove_stale_tmps
 from fcn_gnn.io import read_run
-from fcn_gnn.jobs import StudyError
+from fcn_gnn.jobs import StudyError, atomic_json
 
 log = logging.getLogger("fcn_gnn.study")
 
-__all__ = ["RESULTS_LOCK", "open_results", "results_lock", "run_jobs", "run_files_cpu",
-           "setup_logging", "sittings"]
+__all__ = ["RESULTS_LOCK", "PHASES", "open_results", "results_lock", "run_jobs",
+           "run_file_ledger", "setup_logging", "cost_totals", "write_cost"]
 
 #: the lock file of a results folder, relative to it (in ``runs/``, which git ignores)
 RESULTS_LOCK = Path("runs") / ".study.lock"
@@ -103,25 +126,132 @@ def run_jobs(job_fn, todo: list, workers: int) -> list:
         return Parallel(n_jobs=min(workers, len(todo)))(delayed(job_fn)(j) for j in todo)
 
 
-def sittings(cost_path: Path, sitting: dict) -> list:
-    """The sittings recorded in ``cost_path`` (none if unreadable) followed by ``sitting``."""
+# ---------------------------------------------------------------------------- cost.json
+#: the phases ``cost.json`` also gives as ``{phase: {"cpu_s", "wall_s"}}``
+PHASES = ("graphs", "training", "evaluation", "sampling")
+
+#: the order of the totals (the beyond studies' order of old); other keys follow, sorted
+_TOTALS_ORDER = ("training_cpu_s", "training_wall_s", "evaluation_cpu_s", "evaluation_wall_s",
+                 "graphs_cpu_s", "graphs_wall_s", "fit_cpu_s", "features_mlp_fit_cpu_s",
+                 "wall_s", "sampling_cpu_s", "sampling_wall_s")
+
+
+def _read_json(path: Path) -> dict:
+    """The JSON object in ``path``, {} if missing or unreadable."""
     try:
-        old = json.loads(Path(cost_path).read_text())
+        old = json.loads(Path(path).read_text())
     except (OSError, ValueError):
-        old = {}
-    return [*old.get("sittings", []), sitting]
+        return {}
+    return old if isinstance(old, dict) else {}
 
 
-def run_files_cpu(paths) -> tuple[float, int]:
-    """(simulation CPU seconds recorded in the run files ``paths``, files read): each distinct
-    existing file once; an unreadable file is skipped (sampling reports it)."""
-    cpu, n = 0.0, 0
-    for p in dict.fromkeys(paths):
-        if not Path(p).is_file():
-            continue
-        try:
-            cpu += float(read_run(p, frames=False).attrs["meta"].get("cpu_time", 0.0))
-            n += 1
-        except Exception:  # noqa: BLE001 - an unreadable file is reported by sampling
-            pass
-    return cpu, n
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _flat_seconds(cost: dict) -> dict:
+    """The seconds of one job's cost under flat keys: a number under a key ending in ``_s``
+    as it is, a phase's ``{"cpu_s": c, "wall_s": w}`` as ``<phase>_cpu_s`` / ``<phase>_wall_s``;
+    anything else (``threads``, the size study's ``per_size``) is not a time to sum."""
+    out = {}
+    for k, v in cost.items():
+        if _number(v) and k.endswith("_s"):
+            out[k] = float(v)
+        elif isinstance(v, dict):
+            out.update({f"{k}_{kk}": float(vv) for kk, vv in v.items()
+                        if kk in ("cpu_s", "wall_s") and _number(vv)})
+    return out
+
+
+def cost_totals(job_costs, sits) -> dict:
+    """``totals`` of ``cost.json``: the flat seconds of the costs ``job_costs`` summed key by
+    key, then ``sampling_cpu_s`` / ``sampling_wall_s`` summed over the sittings ``sits`` that
+    record ``sampling``; in :data:`_TOTALS_ORDER`, other keys after it, sorted."""
+    tot: dict = {}
+    for c in job_costs:
+        for k, v in _flat_seconds(c).items():
+            tot[k] = tot.get(k, 0.0) + v
+    samp = [s["sampling"] for s in sits if isinstance(s.get("sampling"), dict)]
+    if samp:
+        for k in ("cpu_s", "wall_s"):
+            tot[f"sampling_{k}"] = float(sum(s.get(k, 0.0) for s in samp))
+    order = [k for k in _TOTALS_ORDER if k in tot] + sorted(set(tot) - set(_TOTALS_ORDER))
+    return {k: tot[k] for k in order}
+
+
+def _phases(totals: dict) -> dict:
+    """The totals of :data:`PHASES` as ``{phase: {"cpu_s", "wall_s"}}`` (keys the totals hold)."""
+    out = {}
+    for ph in PHASES:
+        d = {k: totals[f"{ph}_{k}"] for k in ("cpu_s", "wall_s") if f"{ph}_{k}" in totals}
+        if d:
+            out[ph] = d
+    return out
+
+
+def _run_file_cpu(path: Path):
+    """Simulation CPU seconds recorded in run file ``path`` (``meta["cpu_time"]``), None when
+    it is missing or unreadable (sampling reports that)."""
+    if not path.is_file():
+        return None
+    try:
+        return float(read_run(path, frames=False).attrs["meta"].get("cpu_time", 0.0))
+    except Exception:  # noqa: BLE001 - an unreadable file is reported by sampling
+        return None
+
+
+def run_file_ledger(old: dict, run_paths) -> tuple[dict, dict | None]:
+    """``(run_files, before_ledger)`` of ``cost.json`` (module docstring) from the previous
+    ``cost.json`` ``old`` ({} if none) and the study's run files now ``run_paths``.
+
+    Every readable file of ``run_paths`` enters the ledger (``"<cache key>/<file name>"``) with
+    the CPU it records, replacing its entry (a file sampled again); entries of files not in the
+    cache keep their value; entries not among ``run_paths`` (files the study no longer reads)
+    are dropped.  An ``old`` with ``data_cpu_s`` but no ledger (written before it) leaves the
+    part of its total the cache does not hold now as ``before_ledger``; a file entering the
+    ledger later takes its CPU (and one file) out of ``before_ledger``, never below zero, so the
+    total neither shrinks below the old one nor counts a file twice."""
+    wanted = {f"{Path(p).parent.name}/{Path(p).name}": Path(p) for p in run_paths}
+    prev = old.get("run_files")
+    ledger = {k: float(v) for k, v in (prev or {}).items() if k in wanted}
+    known = set(ledger)
+    for k, p in wanted.items():
+        cpu = _run_file_cpu(p)
+        if cpu is not None:
+            ledger[k] = cpu
+    ledger = dict(sorted(ledger.items()))
+    if prev is None and _number(old.get("data_cpu_s")):  # seeding from an older format
+        before = {"cpu_s": float(old["data_cpu_s"]) - sum(ledger.values()),
+                  "files": int(old.get("data_files", 0)) - len(ledger)}
+    else:
+        before = dict(old.get("before_ledger") or {"cpu_s": 0.0, "files": 0})
+        new = [k for k in ledger if k not in known]
+        before["cpu_s"] -= sum(ledger[k] for k in new)
+        before["files"] -= len(new)
+    before = {"cpu_s": max(0.0, before["cpu_s"]), "files": max(0, before["files"])}
+    if before["cpu_s"] <= 1e-6 and before["files"] == 0:
+        before = None
+    return ledger, before
+
+
+def write_cost(out: Path, study: str, job_costs: dict, sitting: dict, run_paths, note: str,
+               scale: str | None = None) -> dict:
+    """Write ``out/cost.json`` (module docstring) and return it: the finished jobs' costs
+    ``job_costs`` (``{key: cost}``), the sittings so far with ``sitting`` appended, the ledger
+    of the study's run files ``run_paths`` (cache paths, present or not) merged with the
+    previous file's, and ``note``."""
+    path = Path(out) / "cost.json"
+    old = _read_json(path)
+    sits = [*old.get("sittings", []), sitting]
+    totals = cost_totals(job_costs.values(), sits)
+    ledger, before = run_file_ledger(old, run_paths)
+    b = before or {"cpu_s": 0.0, "files": 0}
+    cost = {"study": study, **({} if scale is None else {"scale": scale}),
+            "totals": totals, **_phases(totals),
+            "data_cpu_s": float(sum(ledger.values())) + b["cpu_s"],
+            "data_files": len(ledger) + b["files"], "jobs_finished": len(job_costs),
+            "jobs": dict(job_costs), "run_files": ledger,
+            **({} if before is None else {"before_ledger": before}),
+            "sittings": sits, "note": note}
+    atomic_json(path, cost)
+    return cost

@@ -90,7 +90,7 @@ from fcn_gnn.jobs import (
     job_done,
     model_complete,
 )
-from fcn_gnn.runner import open_results, results_lock, run_files_cpu, run_jobs, sittings
+from fcn_gnn.runner import open_results, results_lock, run_jobs, write_cost
 from fcn_gnn.studies import STUDIES, check_disjoint, sample_conditions
 from fcn_gnn.study_job import run_job
 from fcn_gnn.trainer import build_model, training_split
@@ -235,13 +235,13 @@ def _run_study(name, results_dir, cache_dir, jobs, threads, sample_workers, inpu
             "ran_jobs": [j["key"] for j in todo], "missing_data": missing}
 
 
-def _records(name: str, out: Path) -> list:
-    """Rows files of the jobs the study defines now, in the study's order; a job whose
-    training data were sampled under another definition (its recorded cache key is not the
-    condition's key now: another time-step rule, another protocol) is left out until the
+def _records(name: str, out: Path) -> dict:
+    """``{job key: rows file}`` of the jobs the study defines now, in the study's order; a job
+    whose training data were sampled under another definition (its recorded cache key is not
+    the condition's key now: another time-step rule, another protocol) is left out until the
     runner has done it again, so a summary never mixes two sampling rules."""
     study = STUDIES[name]
-    recs = []
+    recs = {}
     for _, trains, _ in study.group_conditions():
         for tc in trains:
             for i in INPUT_SETS:
@@ -253,14 +253,14 @@ def _records(name: str, out: Path) -> list:
                     log.info("%s: rows of %s__%s are from data of another sampling: left out "
                              "of the summary until the job runs again", name, tc.name, i)
                     continue
-                recs.append(rec)
+                recs[f"{tc.name}__{i}"] = rec
     return recs
 
 
 def write_outputs(name: str, out: Path) -> list:
     """summary.{json,csv,md}, rheology.json and the figures from the finished jobs."""
     study = STUDIES[name]
-    recs = _records(name, out)
+    recs = list(_records(name, out).values())
     rows = [r for rec in recs for r in rec["rows"]]
     rheo = {}
     for rec in recs:
@@ -273,29 +273,19 @@ def write_outputs(name: str, out: Path) -> list:
     return rows
 
 
+#: what the numbers of a paper study's ``cost.json`` mean (:func:`fcn_gnn.runner.write_cost`)
+COST_NOTE = ("training/evaluation/graphs: sums over finished jobs (CPU of the job's process, wall "
+             "of the job); sampling: sums over sittings (CPU of the sampler processes); "
+             "data_cpu_s: simulation CPU recorded in the study's run files (run_files: per file, "
+             "kept across sittings)")
+
+
 def _write_cost(name: str, out: Path, sitting: dict, cache_dir: Path) -> dict:
-    """``cost.json``: per phase the sums over finished jobs and sittings, and the simulation
-    CPU of every run file of the study in the cache."""
-    path = out / "cost.json"
-    sits = sittings(path, sitting)
-    recs = _records(name, out)
-    tot = {}
-    for phase in ("graphs", "training", "evaluation"):
-        tot[phase] = {k: float(sum(r["cost"][phase][k] for r in recs))
-                      for k in ("cpu_s", "wall_s")}
-    tot["sampling"] = {k: float(sum(s["sampling"][k] for s in sits))
-                       for k in ("cpu_s", "wall_s")}
-    # simulation CPU of every run file of the study in the cache (whoever sampled it)
-    data_cpu, n_files = run_files_cpu(p for c in STUDIES[name].conditions()
-                                      for p in condition_run_paths(c, cache_dir))
-    cost = {"study": name, **tot, "data_cpu_s": data_cpu, "data_files": n_files,
-            "jobs_finished": len(recs), "sittings": sits,
-            "note": "training/evaluation/graphs: sums over finished jobs (CPU of the job's "
-                    "process, wall of the job); sampling: sums over sittings (CPU of the "
-                    "sampler processes); data_cpu_s: simulation CPU recorded in the study's "
-                    "run files"}
-    atomic_json(path, cost)
-    return cost
+    """``cost.json`` (:func:`fcn_gnn.runner.write_cost`) of the finished jobs and every run
+    file of the study (whoever sampled it)."""
+    return write_cost(out, name, {k: r["cost"] for k, r in _records(name, out).items()}, sitting,
+                      [p for c in STUDIES[name].conditions()
+                       for p in condition_run_paths(c, cache_dir)], COST_NOTE)
 
 
 # ---------------------------------------------------------------------------- parallel bench
