@@ -12,6 +12,10 @@ black lines between the centres.  With ``predicted`` given, misclassified partic
 from __future__ import annotations
 
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection, PatchCollection
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
 
 from fcn_env.geometry import min_image_array
 
@@ -43,6 +47,68 @@ def _images(x, y, rad, lx, ly, shift):
     return out
 
 
+def _new_axes(lx: float, ly: float):
+    """A full-figure Axes on a new Agg figure 5 inches wide with the box's aspect ratio."""
+    fig = Figure(figsize=(5, 5 * ly / lx), dpi=100)
+    FigureCanvasAgg(fig)
+    return fig.add_axes([0, 0, 1, 1])
+
+
+def _particle_classes(radii, node_labels, predicted):
+    """``(wrong, in_fcn, large)`` boolean arrays of the N particles: misclassified
+    (``predicted != node_labels``), in the FCN (``node_labels``), the larger size."""
+    n = len(radii)
+    wrong = np.zeros(n, dtype=bool)
+    if predicted is not None:
+        if node_labels is None:
+            raise ValueError("predicted labels need node_labels to mark misclassified particles")
+        predicted = np.asarray(predicted).reshape(-1)
+        if predicted.shape != (n,):
+            raise ValueError(f"predicted must have shape ({n},), got {predicted.shape}")
+        wrong = predicted.astype(bool) != np.asarray(node_labels).reshape(-1).astype(bool)
+    in_fcn = (np.zeros(n, dtype=bool) if node_labels is None
+              else np.asarray(node_labels).reshape(-1).astype(bool))
+    large = radii > 0.5 * (radii.min() + radii.max()) if n and radii.max() > radii.min() \
+        else np.zeros(n, dtype=bool)
+    return wrong, in_fcn, large
+
+
+def _draw_disks(ax, positions, radii, lx, ly, shift, wrong, in_fcn, large) -> None:
+    """The disks and their periodic images that enter the box, coloured by size (red when
+    misclassified), FCN particles outlined in black."""
+    patches, faces, edgecolors, widths = [], [], [], []
+    for k in range(len(radii)):
+        face = WRONG_COLOR if wrong[k] else (LARGE_COLOR if large[k] else SMALL_COLOR)
+        for ox, oy in _images(positions[k, 0], positions[k, 1], radii[k], lx, ly, shift):
+            patches.append(Circle((positions[k, 0] + ox, positions[k, 1] + oy), radii[k]))
+            faces.append(face)
+            edgecolors.append(FCN_NODE_EDGE if in_fcn[k] else "#555555")
+            widths.append(0.9 if in_fcn[k] else 0.3)
+    ax.add_collection(PatchCollection(patches, facecolors=faces, edgecolors=edgecolors,
+                                      linewidths=widths, zorder=1))
+
+
+def _draw_contacts(ax, positions, lx, ly, shift, contact_pairs, edge_frictional) -> None:
+    """The frictional pairs as black lines between the centres (minimum image); a pair across
+    the boundary is drawn from both sides."""
+    cp = np.asarray(contact_pairs, dtype=np.int64).reshape(-1, 2)
+    fr = np.asarray(edge_frictional).reshape(-1).astype(bool)
+    if len(fr) != len(cp):
+        raise ValueError(f"edge_frictional has {len(fr)} entries for {len(cp)} contact pairs")
+    cp = cp[fr]
+    if not len(cp):
+        return
+    d = min_image_array(positions[cp[:, 1]] - positions[cp[:, 0]], (lx, ly), shift)
+    p0 = positions[cp[:, 0]]
+    segs = [np.stack([p0, p0 + d], axis=1)]
+    p1 = positions[cp[:, 1]]
+    crossing = np.any(np.abs(p0 + d - p1) > 1e-9, axis=1)
+    if np.any(crossing):  # pairs across the boundary: draw the half from j's side too
+        segs.append(np.stack([p1[crossing], p1[crossing] - d[crossing]], axis=1))
+    ax.add_collection(LineCollection(np.concatenate(segs), colors="black", linewidths=1.4,
+                                     zorder=2))
+
+
 def draw_fcn(positions, radii, box, shift, contact_pairs, edge_frictional, node_labels=None,
              predicted=None, ax=None, title=None, show_box=True):
     """Draw disks and the frictional contact network into ``ax`` and return ``ax``.
@@ -58,9 +124,6 @@ def draw_fcn(positions, radii, box, shift, contact_pairs, edge_frictional, node_
             are filled red (needs ``node_labels``).
         ax: a matplotlib Axes; a new Agg figure is made when None.
     """
-    from matplotlib.collections import LineCollection, PatchCollection
-    from matplotlib.patches import Circle
-
     positions = np.asarray(positions, dtype=np.float64)
     radii = np.asarray(radii, dtype=np.float64)
     lx, ly = float(box[0]), float(box[1])
@@ -69,52 +132,10 @@ def draw_fcn(positions, radii, box, shift, contact_pairs, edge_frictional, node_
     if positions.shape != (n, 2):
         raise ValueError(f"positions must have shape ({n}, 2), got {positions.shape}")
     if ax is None:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=(5, 5 * ly / lx), dpi=100)
-        FigureCanvasAgg(fig)
-        ax = fig.add_axes([0, 0, 1, 1])
-
-    wrong = np.zeros(n, dtype=bool)
-    if predicted is not None:
-        if node_labels is None:
-            raise ValueError("predicted labels need node_labels to mark misclassified particles")
-        predicted = np.asarray(predicted).reshape(-1)
-        if predicted.shape != (n,):
-            raise ValueError(f"predicted must have shape ({n},), got {predicted.shape}")
-        wrong = predicted.astype(bool) != np.asarray(node_labels).reshape(-1).astype(bool)
-    in_fcn = (np.zeros(n, dtype=bool) if node_labels is None
-              else np.asarray(node_labels).reshape(-1).astype(bool))
-    large = radii > 0.5 * (radii.min() + radii.max()) if n and radii.max() > radii.min() \
-        else np.zeros(n, dtype=bool)
-
-    patches, faces, edgecolors, widths = [], [], [], []
-    for k in range(n):
-        face = WRONG_COLOR if wrong[k] else (LARGE_COLOR if large[k] else SMALL_COLOR)
-        for ox, oy in _images(positions[k, 0], positions[k, 1], radii[k], lx, ly, shift):
-            patches.append(Circle((positions[k, 0] + ox, positions[k, 1] + oy), radii[k]))
-            faces.append(face)
-            edgecolors.append(FCN_NODE_EDGE if in_fcn[k] else "#555555")
-            widths.append(0.9 if in_fcn[k] else 0.3)
-    ax.add_collection(PatchCollection(patches, facecolors=faces, edgecolors=edgecolors,
-                                      linewidths=widths, zorder=1))
-
-    cp = np.asarray(contact_pairs, dtype=np.int64).reshape(-1, 2)
-    fr = np.asarray(edge_frictional).reshape(-1).astype(bool)
-    if len(fr) != len(cp):
-        raise ValueError(f"edge_frictional has {len(fr)} entries for {len(cp)} contact pairs")
-    cp = cp[fr]
-    if len(cp):
-        d = min_image_array(positions[cp[:, 1]] - positions[cp[:, 0]], (lx, ly), shift)
-        p0 = positions[cp[:, 0]]
-        segs = [np.stack([p0, p0 + d], axis=1)]
-        p1 = positions[cp[:, 1]]
-        crossing = np.any(np.abs(p0 + d - p1) > 1e-9, axis=1)
-        if np.any(crossing):  # pairs across the boundary: draw the half from j's side too
-            segs.append(np.stack([p1[crossing], p1[crossing] - d[crossing]], axis=1))
-        ax.add_collection(LineCollection(np.concatenate(segs), colors="black", linewidths=1.4,
-                                         zorder=2))
+        ax = _new_axes(lx, ly)
+    wrong, in_fcn, large = _particle_classes(radii, node_labels, predicted)
+    _draw_disks(ax, positions, radii, lx, ly, shift, wrong, in_fcn, large)
+    _draw_contacts(ax, positions, lx, ly, shift, contact_pairs, edge_frictional)
     if show_box:
         ax.plot([0, lx, lx, 0, 0], [0, 0, ly, ly, 0], color="0.3", lw=0.8, zorder=3)
     ax.set_xlim(0, lx)
@@ -129,9 +150,6 @@ def draw_fcn(positions, radii, box, shift, contact_pairs, edge_frictional, node_
 def render_rgb(positions, radii, box, shift, contact_pairs, edge_frictional, node_labels=None,
                predicted=None, size=480, title=None) -> np.ndarray:
     """Draw with :func:`draw_fcn` into an Agg canvas of ``size`` pixels wide; (H, W, 3) uint8."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
     lx, ly = float(box[0]), float(box[1])
     dpi = 100
     fig = Figure(figsize=(size / dpi, size / dpi * ly / lx), dpi=dpi)
