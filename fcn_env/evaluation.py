@@ -121,47 +121,19 @@ def evaluate(model: ForceModel, pl, pos, strain, shift, xi, psi, solver, X0, tar
     module).
     """
     b = pl.buf
-    pairs = pl.pairs
-    radii = model.radii
     t0 = _cpu()
-    dx, dy, r, _k = pair_separations(pos, pairs, model.Lx, model.Ly, shift)
-    S_c = np.zeros((2, 2))
-    n_contact, max_ov = contacts.contact_forces(
-        radii, pairs, dx, dy, r, xi, psi, model.kn, model.kt, model.kr,
-        model.mu_s, model.mu_r, model.critical_load, model.use_slide, model.use_roll,
-        model.lfdem, b.F_C, b.fn, b.ft, b.fr, b.cstate, b.rcap, S_c)
+    dx, dy, r, S_c, n_contact, max_ov = _contacts(model, pl, pos, shift, xi, psi)
     t1 = _cpu()
-    hydro.assemble(radii, pairs, dx, dy, r, model.lub_delta, model.lub_max_gap,
-                   pl.indptr, pl.loc_ii, pl.loc_ij, pl.loc_ji, b.data, b.F_E, b.coef)
-    implicit = spring_h > 0.0 and model.implicit_slide
-    if implicit:
-        contacts.implicit_tangential_stiffness(
-            radii, pairs, dx, dy, r, b.cstate, model.kt, model.lfdem, spring_h, pl.indptr,
-            pl.loc_ii, pl.loc_ij, pl.loc_ji, b.data, b.F_E)
-    if spring_h > 0.0 and model.implicit_roll:
-        contacts.implicit_rolling_stiffness(
-            radii, pairs, b.cstate, b.rcap, psi, model.kr, model.lfdem, spring_h, pl.indptr,
-            pl.loc_ii, pl.loc_ij, pl.loc_ji, b.data)
+    implicit = _assemble(model, pl, dx, dy, r, psi, spring_h)
     t2 = _cpu()
-    B = np.empty((2, 3 * len(radii)))
+    B = np.empty((2, 3 * len(model.radii)))
     B[0] = b.F_E
     B[1] = b.F_C
     B[1] += external_force.reshape(-1)
     X = solver.solve(b.data, B, X0)
     t3 = _cpu()
     U_H, U_C = X[0], X[1]
-    S_H = hydro.lubrication_forces(pairs, dx, dy, r, b.coef, U_H, 1.0, b.flub)
-    S_C = hydro.lubrication_forces(pairs, dx, dy, r, b.coef, U_C, 0.0, b.flub)
-    V = model.volume
-    # xy components of -sym(virial)/V in code units; solvent 2 eta0 E: eta0 = 1/(6 pi)
-    sig_H = 1.0 / SIX_PI - 0.5 * (S_H[0, 1] + S_H[1, 0]) / V
-    sig_C = -0.5 * (S_C[0, 1] + S_C[1, 0] + S_c[0, 1] + S_c[1, 0]) / V
-    if implicit:  # the implicit part of the sticking springs' forces, per unit rate and at 0
-        args = (radii, pairs, dx, dy, r, b.cstate, model.kt, model.lfdem, spring_h)
-        S_kH = contacts.implicit_tangential_virial(*args, U_H, 1.0)
-        S_kC = contacts.implicit_tangential_virial(*args, U_C, 0.0)
-        sig_H -= 0.5 * (S_kH[0, 1] + S_kH[1, 0]) / V
-        sig_C -= 0.5 * (S_kC[0, 1] + S_kC[1, 0]) / V
+    sig_H, sig_C = _stresses(model, pl, dx, dy, r, S_c, U_H, U_C, spring_h if implicit else 0.0)
     if model.stress_control:
         gd = (target_stress / SIX_PI - sig_C) / sig_H
     else:
@@ -180,6 +152,59 @@ def evaluate(model: ForceModel, pl, pos, strain, shift, xi, psi, solver, X0, tar
     ev = Evaluation(gd, U, U_H, U_C, dx, dy, r, n_contact, max_ov, sig_H, sig_C, buf=b)
     if with_slip:
         ev.vslip = contacts.contact_velocities(
-            radii, pairs, dx, dy, r, b.cstate, U, gd, model.use_slide, model.use_roll,
-            b.slip, b.roll)
+            model.radii, pl.pairs, dx, dy, r, b.cstate, U, gd, model.use_slide,
+            model.use_roll, b.slip, b.roll)
     return ev
+
+
+def _contacts(model: ForceModel, pl, pos, shift, xi, psi):
+    """Pair separations and contact forces (into ``pl.buf``; the stretches capped in place):
+    ``(dx, dy, r, contact virial S_c, contacts, largest overlap)``."""
+    b = pl.buf
+    dx, dy, r, _k = pair_separations(pos, pl.pairs, model.Lx, model.Ly, shift)
+    S_c = np.zeros((2, 2))
+    n_contact, max_ov = contacts.contact_forces(
+        model.radii, pl.pairs, dx, dy, r, xi, psi, model.kn, model.kt, model.kr,
+        model.mu_s, model.mu_r, model.critical_load, model.use_slide, model.use_roll,
+        model.lfdem, b.F_C, b.fn, b.ft, b.fr, b.cstate, b.rcap, S_c)
+    return dx, dy, r, S_c, n_contact, max_ov
+
+
+def _assemble(model: ForceModel, pl, dx, dy, r, psi, spring_h: float) -> bool:
+    """The resistance matrix and ``F_E`` into ``pl.buf``, with the implicit sticking springs'
+    and rolling springs' stiffness over a step ``spring_h`` where the model has them; returns
+    whether the sticking springs are implicit in this evaluation."""
+    b, radii, pairs = pl.buf, model.radii, pl.pairs
+    hydro.assemble(radii, pairs, dx, dy, r, model.lub_delta, model.lub_max_gap,
+                   pl.indptr, pl.loc_ii, pl.loc_ij, pl.loc_ji, b.data, b.F_E, b.coef)
+    implicit = spring_h > 0.0 and model.implicit_slide
+    if implicit:
+        contacts.implicit_tangential_stiffness(
+            radii, pairs, dx, dy, r, b.cstate, model.kt, model.lfdem, spring_h, pl.indptr,
+            pl.loc_ii, pl.loc_ij, pl.loc_ji, b.data, b.F_E)
+    if spring_h > 0.0 and model.implicit_roll:
+        contacts.implicit_rolling_stiffness(
+            radii, pairs, b.cstate, b.rcap, psi, model.kr, model.lfdem, spring_h, pl.indptr,
+            pl.loc_ii, pl.loc_ij, pl.loc_ji, b.data)
+    return implicit
+
+
+def _stresses(model: ForceModel, pl, dx, dy, r, S_c, U_H, U_C, implicit_h: float):
+    """``(sigma_H, sigma_C)``: the xy stress per unit shear rate (solvent 2 eta0 E, eta0 =
+    1/(6 pi), and lubrication of ``U_H``) and at zero rate (lubrication of ``U_C``, contacts),
+    in code units; ``implicit_h`` > 0 adds the implicit part of the sticking springs' forces
+    over a step of that length."""
+    b, pairs = pl.buf, pl.pairs
+    S_H = hydro.lubrication_forces(pairs, dx, dy, r, b.coef, U_H, 1.0, b.flub)
+    S_C = hydro.lubrication_forces(pairs, dx, dy, r, b.coef, U_C, 0.0, b.flub)
+    V = model.volume
+    # xy components of -sym(virial)/V in code units; solvent 2 eta0 E: eta0 = 1/(6 pi)
+    sig_H = 1.0 / SIX_PI - 0.5 * (S_H[0, 1] + S_H[1, 0]) / V
+    sig_C = -0.5 * (S_C[0, 1] + S_C[1, 0] + S_c[0, 1] + S_c[1, 0]) / V
+    if implicit_h > 0.0:  # the implicit sticking springs' forces, per unit rate and at 0
+        args = (model.radii, pairs, dx, dy, r, b.cstate, model.kt, model.lfdem, implicit_h)
+        S_kH = contacts.implicit_tangential_virial(*args, U_H, 1.0)
+        S_kC = contacts.implicit_tangential_virial(*args, U_C, 0.0)
+        sig_H -= 0.5 * (S_kH[0, 1] + S_kH[1, 0]) / V
+        sig_C -= 0.5 * (S_kC[0, 1] + S_kC[1, 0]) / V
+    return sig_H, sig_C
