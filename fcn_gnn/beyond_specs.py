@@ -11,9 +11,11 @@ study reads them for delta_strain = 0.05, 0.2 and samples its own condition with
 
 from __future__ import annotations
 
+import dataclasses
+
 from fcn_gnn.studies import STEADY, STUDIES, Study, is_arrested
 
-__all__ = ["NOISE_LEVELS", "PAIR_STUDIES", "SCALES", "STUDY_MODELS", "STUDY_NAMES",
+__all__ = ["BEYOND_DISP_MAX", "NOISE_LEVELS", "PAIR_STUDIES", "SCALES", "STUDY_MODELS", "STUDY_NAMES",
            "data_study", "spec", "sampled_conditions"]
 
 STUDY_NAMES = ("noise", "edges", "sliding", "future", "size")
@@ -37,13 +39,27 @@ _SMOKE_SAMPLING = dict(mode="steady", n_frames=6, warmup_strain=0.05, frame_inte
                        rheology_interval=0.01)
 
 
+#: the time step these studies were sampled and trained at, at every phi (disp_max; strain
+#: units per step of the fastest particle, in units of the small radius).  phi_sigma samples
+#: phi >= 0.78 at 5e-4 since 2026-12-18 (fcn_gnn.studies.NEAR_JAMMING_PHI, issue 19 section 4);
+#: these studies keep the 2e-3 data they were run on, so their committed jobs stay finished:
+#: their questions (noise, pair labels, sliding, the FCN a strain later) compare models on the
+#: same frames, and moving them to 5e-4 is a rerun of every job (docs/beyond.md says so)
+BEYOND_DISP_MAX = 2e-3
+
+
 def _phi_sigma_stress(stress: float) -> tuple:
-    """(training conditions, test conditions) of the phi_sigma group at ``stress``; the
-    group's arrested test conditions (sampler mode ``arrest``, issue 19, added to phi_sigma
-    after these studies were run) are not the beyond studies' tests."""
+    """(training conditions, test conditions) of the phi_sigma group at ``stress``, at
+    :data:`BEYOND_DISP_MAX`; the group's arrested test conditions (sampler mode ``arrest``,
+    issue 19, added to phi_sigma after these studies were run) are not the beyond studies'
+    tests."""
     (_, tr, te), = [g for g in STUDIES["phi_sigma"].group_conditions()
                     if g[0] == {"stress": stress}]
-    return tr, [c for c in te if not is_arrested(c.sampling)]
+
+    def pinned(c):
+        return dataclasses.replace(c, sim={**c.sim, "disp_max": BEYOND_DISP_MAX})
+
+    return [pinned(c) for c in tr], [pinned(c) for c in te if not is_arrested(c.sampling)]
 
 
 def spec(study: str, scale: str = "full") -> dict:
@@ -70,14 +86,16 @@ def spec(study: str, scale: str = "full") -> dict:
                 # phi_sigma's other training phi, 0.70, and test at 0.76 (and 0.80, jammed)
                 phi_tr = 0.80 if stress == 10.0 else 0.70
                 train = [c for c in tr if c.sim["phi"] == phi_tr][0]
+                pin = {"disp_max": BEYOND_DISP_MAX}
                 s01 = Study("future001", "phi", base=dict(critical_load=1.0, mu_s=0.5,
                                                           mu_r=0.0),
                             train_sampling=dict(_STEADY_001), test_sampling=dict(_STEADY_001),
                             train_seeds=tuple(range(4)), test_seeds=(1000, 1001),
                             groups=(({"stress": stress},
-                                     [{"phi": phi_tr,
+                                     [{"phi": phi_tr, "_sim": pin,
                                        "_label": f"phi{phi_tr:g}_stress{stress:g}_every0.01"}],
-                                     [{"phi": p, "_label": f"phi{p:g}_stress{stress:g}_every0.01"}
+                                     [{"phi": p, "_sim": pin,
+                                       "_label": f"phi{p:g}_stress{stress:g}_every0.01"}
                                       for p in (0.76, 0.80)]),))
                 (_, tr01, te01), = s01.group_conditions()
                 out[stress] = {
