@@ -286,9 +286,10 @@ def cost_lines(d: Path) -> list:
                  "|---|---|---|---|---|---|", *per, ""]
     t = c.get("totals", {})
     parts = [f"{k.replace('_', ' ')} {v:.0f}" for k, v in t.items()]
-    return lines + [f"Measured cost on this 2-core machine, shared with other jobs (seconds, summed over "
-            f"the study's jobs): {', '.join(parts)}; simulation CPU of the run files the study "
-            f"reads: {c.get('data_cpu_s', 0):.0f} CPU-s ({c.get('data_files', 0)} runs).\n"]
+    return lines + [f"Measured cost on this 2-core machine, shared with other jobs (seconds, "
+                    f"summed over the study's jobs): {', '.join(parts)}; simulation CPU of the "
+                    f"run files the study reads: {c.get('data_cpu_s', 0):.0f} CPU-s "
+                    f"({c.get('data_files', 0)} runs).\n"]
 
 
 def size_cost_table(d: Path) -> list:
