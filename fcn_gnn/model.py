@@ -43,10 +43,7 @@ from torch import nn
 from torch_geometric.nn import DeepGCNLayer, GENConv
 from torch_geometric.nn.aggr import SoftmaxAggregation
 
-from fcn_gnn.aggregate import (dst_indptr, softmax_aggregate, softmax_aggregate_sorted,
-                               sorted_fast_path)
-
-__all__ = ["DeepGCN", "GapRBFEncoder", "AGGREGATIONS", "EDGE_ENCODERS", "GAP_TRANSFORMS"]
+__all__ = ["DeepGCN", "GapRBFEncoder", "softmax_aggregate", "AGGREGATIONS", "EDGE_ENCODERS", "GAP_TRANSFORMS"]
 
 #: aggregations accepted by :class:`DeepGCN` (those of GENConv)
 AGGREGATIONS = ("softmax", "powermean", "mean", "max", "add", "sum")
@@ -331,10 +328,9 @@ class DeepGCN(nn.Module):
         The same function as ``forward`` up to float32 round-off (the softmax's division is
         done per node after the sum instead of per edge; the labels ``logit > 0`` agree):
         the edges are sorted by destination once (stable, so each node's terms are summed in
-        the same order), and the ``softmax`` aggregation of GENConv runs as
-        :mod:`fcn_gnn.aggregate` (on a CPU one numba loop over the nodes; elsewhere in-place
-        operations on one message tensor) instead of PyG's chain of fresh (E, hidden) tensors
-        and gathers.  Fewer and smaller temporaries
+        the same order), and the ``softmax`` aggregation of GENConv runs as in-place
+        operations on one message tensor of the edges (:func:`softmax_aggregate`) instead of
+        PyG's chain of fresh (E, hidden) tensors and gathers.  Fewer and smaller temporaries
         matter on a CPU: each large fresh tensor is new memory from the OS (page faults)
         and a pass through memory.  Other aggregations use GENConv itself.  Raises like
         ``forward`` on wrong feature counts; the model must be in eval mode.
@@ -347,10 +343,9 @@ class DeepGCN(nn.Module):
         edge_index, edge_attr = edge_index[:, perm], edge_attr[perm]
         h, e = self._encode(x, edge_index, edge_attr)
         src, dst = edge_index[0].contiguous(), edge_index[1].contiguous()
-        indptr = dst_indptr(dst, h.shape[0]) if sorted_fast_path(h, e) else None
-        h = _conv(self.layers[0].conv, h, edge_index, src, dst, indptr, e)
+        h = _conv(self.layers[0].conv, h, edge_index, src, dst, e)
         for layer in self.layers[1:]:
-            h = h + _conv(layer.conv, layer.act(layer.norm(h)), edge_index, src, dst, indptr, e)
+            h = h + _conv(layer.conv, layer.act(layer.norm(h)), edge_index, src, dst, e)
         first = self.layers[0]
         out = self.head(first.act(first.norm(h)))
         return out.squeeze(-1) if out.shape[-1] == 1 else out
@@ -360,16 +355,34 @@ class DeepGCN(nn.Module):
 _GENCONV_EXTRAS = ("lin_src", "lin_edge", "lin_aggr_out", "msg_norm", "lin_dst")
 
 
-def _conv(conv, h, edge_index, src, dst, indptr, e):
-    """``conv(h, edge_index, e)`` of a GENConv in eval mode, with the aggregation of
-    :mod:`fcn_gnn.aggregate` where it is a softmax and the conv has no input/output
-    projections (edges sorted by destination, ``indptr`` their offsets per node)."""
+def _conv(conv, h, edge_index, src, dst, e):
+    """``conv(h, edge_index, e)`` of a GENConv in eval mode, with :func:`softmax_aggregate`
+    where its aggregation is a softmax and it has no input/output projections."""
     agg = conv.aggr_module
     if (not isinstance(agg, SoftmaxAggregation) or agg.channels != 1
             or any(hasattr(conv, k) for k in _GENCONV_EXTRAS)):
         return conv(h, edge_index, e)
-    if sorted_fast_path(h, e):
-        out = softmax_aggregate_sorted(h, src, indptr, e, agg.t, conv.eps)
-    else:
-        out = softmax_aggregate(h, src, dst, e, agg.t, conv.eps)
+    out = softmax_aggregate(h, src, dst, e, agg.t, conv.eps)
     return conv.mlp(out.add_(h))
+
+
+def softmax_aggregate(h, src, dst, e, t, eps):
+    """GENConv's message ``m = relu(h[src] + e) + eps`` aggregated at ``dst`` with PyG's
+    ``SoftmaxAggregation``: ``sum_k m_k softmax_k(t m_k)`` over each node's incoming edges
+    (nodes without edges get 0), in place on one (E, C) message tensor.
+
+    Args:
+        h: (N, C) node features; e: (E, C) edge features (ordered like ``src``/``dst``).
+        src, dst: (E,) int64 source and destination of each edge, best sorted by ``dst``.
+        t: softmax temperature (float or a 1-element tensor); eps: GENConv's message offset.
+    Returns:
+        (N, C) float tensor.  Inference only (in-place operations, no autograd).
+    """
+    n, c = h.shape
+    msg = h.index_select(0, src).add_(e).relu_().add_(eps)
+    a = msg * t
+    idx = dst[:, None].expand(-1, c)
+    mx = a.new_zeros(n, c).scatter_reduce_(0, idx, a, "amax", include_self=False)
+    a.sub_(mx.index_select(0, dst)).exp_()
+    total = a.new_zeros(n, c).index_add_(0, dst, a).add_(1e-16)
+    return a.new_zeros(n, c).index_add_(0, dst, msg.mul_(a)).div_(total)

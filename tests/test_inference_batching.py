@@ -12,8 +12,7 @@ from torch_geometric.nn.aggr import SoftmaxAggregation
 from fcn_env.packing import random_packing
 from fcn_gnn import FCNPredictor
 from fcn_gnn.inference import CHUNK_EDGES, batch_chunks, concat_logits
-from fcn_gnn.aggregate import dst_indptr, softmax_aggregate, softmax_aggregate_sorted
-from fcn_gnn.model import DeepGCN
+from fcn_gnn.model import DeepGCN, softmax_aggregate
 
 torch.set_num_threads(1)
 
@@ -119,25 +118,6 @@ def test_softmax_aggregate_equals_pyg_on_unsorted_edges_and_isolated_nodes(learn
     got = softmax_aggregate(h, src, dst, e, agg.t, 1e-7)
     torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6)
     assert torch.equal(got[-5:], torch.zeros(5, c))
-
-
-@pytest.mark.parametrize("t", [1.7, 40.0])
-def test_sorted_numba_aggregate_equals_pyg_with_isolated_nodes(t):
-    """The CPU loop over destination-sorted edges against PyG's SoftmaxAggregation of the same
-    messages, with nodes that receive no edge and a temperature large enough that an
-    unshifted exp would overflow float32 (t m ~ 200)."""
-    g = torch.Generator().manual_seed(2)
-    n, n_e, c = 40, 300, 8
-    h, e = 2 * torch.randn(n, c, generator=g), 2 * torch.randn(n_e, c, generator=g)
-    src = torch.randint(0, n, (n_e,), generator=g)
-    dst = torch.sort(torch.randint(3, n - 4, (n_e,), generator=g)).values  # 0-2, n-4.. empty
-    msg = (h[src] + e).relu() + 1e-7
-    with torch.no_grad():
-        want = SoftmaxAggregation(t=t, learn=False)(msg, dst, dim_size=n)
-    got = softmax_aggregate_sorted(h, src, dst_indptr(dst, n), e, t, 1e-7)
-    assert got.dtype == torch.float32 and torch.isfinite(got).all()
-    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
-    assert torch.equal(got[:3], torch.zeros(3, c)) and torch.equal(got[-4:], torch.zeros(4, c))
 
 
 def test_infer_falls_back_to_genconv_for_other_aggregations_and_refuses_train_mode():
