@@ -85,7 +85,7 @@ def bench_transient(cfg, n_starts, cache):
     return dict(cpu=c1 - c0, wall=w1 - w0, n=len(run.frames), size=path.stat().st_size)
 
 
-def main(argv=None):
+def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--frames", type=int, default=40, help="steady frames to sample (400 = full)")
     ap.add_argument("--starts", type=int, default=8, help="transient starts to sample")
@@ -93,9 +93,12 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.frames < 2:
         ap.error("--frames must be >= 2 (the per-frame cost needs two frames)")
+    return args
 
-    cfg = SimConfig(n_particles=400, phi=0.76, stress=10.0)
-    load0 = os.getloadavg()[1]
+
+def git_revision() -> str:
+    """The short commit of the tree, '(fcn_env modified)' when fcn_env/ has changes, or
+    'unknown' without git."""
     try:
         import subprocess
 
@@ -106,21 +109,13 @@ def main(argv=None):
         rev += " (fcn_env modified)" if dirty else ""
     except (OSError, subprocess.CalledProcessError):
         rev = "unknown"
-    with tempfile.TemporaryDirectory() as tmp:
-        s = bench_steady(cfg, args.frames, Path(tmp) / "steady")
-        t = bench_transient(cfg, args.starts, Path(tmp) / "transient")
-    load1 = os.getloadavg()[1]
+    return rev
 
-    full = 400
-    measured_full = s["n"] == full
-    if measured_full:
-        est_cpu, est_wall = s["total_cpu"], s["total_wall"]
-    else:
-        est_cpu = s["warm_cpu"] + (full - 1) * s["per_cpu"] + s["write_cpu"] * full / s["n"]
-        est_wall = s["warm_wall"] + (full - 1) * s["per_wall"]
-    fps_cpu = 1.0 / s["per_cpu"]
-    fps_all = s["n"] / s["total_cpu"]
-    lines = [
+
+def header_lines(args, cfg, rev, load0, load1) -> list:
+    """The page's title, how it was produced (command, versions, machine, load) and the
+    condition sampled."""
+    return [
         "# Sampling benchmarks",
         "",
         f"Produced by `python scripts/bench/bench_sampling.py --frames {args.frames} --starts "
@@ -140,6 +135,21 @@ def main(argv=None):
         "Critical Load Model (F0 = 1), all other SimConfig fields at their defaults "
         f"(kn = {cfg.kn_value:g}, disp_max = {cfg.disp_max:g}, solver = {cfg.solver}).",
         "",
+    ]
+
+
+def steady_lines(s, full=400) -> list:
+    """The steady-state table of :func:`bench_steady`'s results ``s``, with the time of a
+    ``full``-frame dataset (measured if ``s`` has that many frames, else estimated)."""
+    measured_full = s["n"] == full
+    if measured_full:
+        est_cpu, est_wall = s["total_cpu"], s["total_wall"]
+    else:
+        est_cpu = s["warm_cpu"] + (full - 1) * s["per_cpu"] + s["write_cpu"] * full / s["n"]
+        est_wall = s["warm_wall"] + (full - 1) * s["per_wall"]
+    fps_cpu = 1.0 / s["per_cpu"]
+    fps_all = s["n"] / s["total_cpu"]
+    lines = [
         "## Steady state (warm-up strain 1.0, a frame every 0.05 of strain)",
         "",
         "| quantity | value |",
@@ -166,7 +176,12 @@ def main(argv=None):
             "cost should not drift; run with `--frames 400` to measure it.",
             "",
         ]
-    lines += [
+    return lines
+
+
+def transient_lines(t) -> list:
+    """The transient-start table of :func:`bench_transient`'s results ``t``."""
+    return [
         "## Transient starts (fresh packing sheared to strain 0.04, one frame each)",
         "",
         "| quantity | value |",
@@ -181,6 +196,18 @@ def main(argv=None):
         "(`python -m fcn_gnn.sample -m hydra/launcher=joblib ...`) scales with the cores.",
         "",
     ]
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    cfg = SimConfig(n_particles=400, phi=0.76, stress=10.0)
+    load0 = os.getloadavg()[1]
+    rev = git_revision()
+    with tempfile.TemporaryDirectory() as tmp:
+        s = bench_steady(cfg, args.frames, Path(tmp) / "steady")
+        t = bench_transient(cfg, args.starts, Path(tmp) / "transient")
+    load1 = os.getloadavg()[1]
+    lines = header_lines(args, cfg, rev, load0, load1) + steady_lines(s) + transient_lines(t)
     Path(args.out).write_text("\n".join(lines))
     print("\n".join(lines))
 
