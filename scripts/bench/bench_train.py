@@ -40,7 +40,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts" / "results"))  # ablate_model
 
-#: name -> (description, Hydra overrides of conf/train.yaml)
+#: name -> (description, Hydra overrides of fcn_gnn/conf/train.yaml)
 CONFIGS = {
     "engineered_linear": (
         "engineered inputs (paper + overlap/1e-3 a, standardised), paper model (linear "
@@ -85,10 +85,10 @@ def compose(overrides):
     from hydra import compose as hcompose
     from hydra import initialize_config_dir
 
-    from fcn_gnn import schema
+    from fcn_gnn import CONF_DIR, schema
 
     schema.register()
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         return hcompose("train", overrides=overrides)
 
 
@@ -199,7 +199,7 @@ def bench_config(name, overrides, graphs_by_inputs, test_name, args, max_epochs)
             "inference_graphs_per_s": rates}
 
 
-def main():
+def parse_args():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--configs", default="paper_gap,paper_gap_h32",
                     help="configurations trained to early stop")
@@ -218,18 +218,71 @@ def main():
     ap.add_argument("--out", default=str(ROOT / "docs/benchmarks/training.md"))
     ap.add_argument("--json", default=str(ROOT / "docs/bench/bench_train.json"))
     ap.add_argument("--run-dir", default=str(ROOT / "outputs/bench_train"))
-    args = ap.parse_args()
+    return ap.parse_args()
+
+
+def load_graphs(args, configs, train_c, test_c, test_spec):
+    """The training and test graphs of each input kind (``paper``, ``engineered``) one of
+    ``configs`` reads, with the seeds they came from; exits saying what to sample when a
+    condition has no files (the script never samples)."""
+    from ablate_model import condition_graphs, study_sample_command
+
+    from fcn_gnn.dataset import no_graphs_message
+
+    graphs_by_inputs = {}
+    for key, gkw in (("paper", {}), ("engineered", {"extra_edge_features": ("overlap",)})):
+        if not any((key == "engineered") == ("+inputs=engineered" in CONFIGS[c][1])
+                   for c in configs):
+            continue
+        tr, tr_seeds = condition_graphs(train_c, args.cache, **gkw)
+        te, te_seeds = condition_graphs(test_c, args.cache, max_seeds=4, **gkw)
+        for c, g in ((train_c, tr), (test_c, te)):  # the script never samples: say how to
+            if not g:
+                raise SystemExit("error: " + no_graphs_message(
+                    c.name, study_sample_command(c, args.cache[0])) + (
+                    f" (the test condition --test {args.test} has none either)"
+                    if c is test_c and test_spec != args.test else ""))
+        graphs_by_inputs[key] = {"train": tr, "test": te, "seeds": (tr_seeds, te_seeds)}
+    return graphs_by_inputs
+
+
+def condition_files(args, test_c, seeds):
+    """The run file of each test seed, the first cache of ``args.cache`` that has it."""
+    from fcn_gnn.sample import run_path
+
+    s = dict(test_c.sampling)
+    mode, nf = s.pop("mode"), s.pop("n_frames")
+    return [next(q for q in (run_path(c, test_c.sim_config(sd), mode, nf, sd, **s)
+                             for c in args.cache) if q.exists())
+            for sd in seeds]
+
+
+def run_configs(args, names, probes, graphs_by_inputs, test_spec) -> dict:
+    """:func:`bench_config` of every configuration, ``names`` to early stop (at most
+    ``--max-epochs``) and ``probes`` for ``--probe-epochs``, printing each as it ends."""
+    results = {}
+    for c in names + probes:
+        results[c] = bench_config(c, CONFIGS[c][1], graphs_by_inputs, test_spec, args,
+                                  max_epochs=args.max_epochs if c in names else
+                                  args.probe_epochs)
+        results[c]["probe"] = c in probes
+        r = results[c]
+        print(f"{c}: {r['train_time_s']:.0f} s, {r['epochs_run']} epochs, test acc "
+              f"{r['test']['accuracy']:.4f}, inference {r['inference_graphs_per_s']}", flush=True)
+    return results
+
+
+def main():
+    args = parse_args()
     names = [c for c in args.configs.split(",") if c]
     probes = [c for c in args.probe.split(",") if c and c not in names]
     for c in names + probes:
         if c not in CONFIGS:
             raise SystemExit(f"--configs entry {c!r} is unknown; allowed: {list(CONFIGS)}")
     torch.set_num_threads(args.threads)
-    from ablate_model import condition_graphs, study_sample_command
+    from ablate_model import condition_graphs
 
-    from fcn_gnn.dataset import no_graphs_message
     from fcn_gnn.io import read_run
-    from fcn_gnn.sample import run_path
     from fcn_gnn.studies import STUDIES
 
     conds = {c.name: c for c in STUDIES["phi_sigma"].conditions()}
@@ -241,41 +294,16 @@ def main():
         test_spec = "train_phi0.8_stress10"
         test_c = conds[test_spec]
     t0 = time.perf_counter()
-    graphs_by_inputs = {}
-    for key, gkw in (("paper", {}), ("engineered", {"extra_edge_features": ("overlap",)})):
-        if not any((key == "engineered") == ("+inputs=engineered" in CONFIGS[c][1])
-                   for c in names + probes):
-            continue
-        tr, tr_seeds = condition_graphs(train_c, args.cache, **gkw)
-        te, te_seeds = condition_graphs(test_c, args.cache, max_seeds=4, **gkw)
-        for c, g in ((train_c, tr), (test_c, te)):  # the script never samples: say how to
-            if not g:
-                raise SystemExit("error: " + no_graphs_message(
-                    c.name, study_sample_command(c, args.cache[0])) + (
-                    f" (the test condition --test {args.test} has none either)"
-                    if c is test_c and test_spec != args.test else ""))
-        graphs_by_inputs[key] = {"train": tr, "test": te, "seeds": (tr_seeds, te_seeds)}
+    graphs_by_inputs = load_graphs(args, names + probes, train_c, test_c, test_spec)
     t_graphs = time.perf_counter() - t0
-    s = dict(test_c.sampling)
-    mode, nf = s.pop("mode"), s.pop("n_frames")
     seeds_used = next(iter(graphs_by_inputs.values()))["seeds"]
-    test_paths = [next(q for q in (run_path(c, test_c.sim_config(sd), mode, nf, sd, **s)
-                                   for c in args.cache) if q.exists())
-                  for sd in seeds_used[1]]
+    test_paths = condition_files(args, test_c, seeds_used[1])
     frames = [fr for p in test_paths[:1] for fr in read_run(p).frames]
     for d in graphs_by_inputs.values():
         d["frames"] = frames
     wall_strain, cpu_strain = sim_cost(test_paths)
     load0 = os.getloadavg()
-    results = {}
-    for c in names + probes:
-        results[c] = bench_config(c, CONFIGS[c][1], graphs_by_inputs, test_spec, args,
-                                  max_epochs=args.max_epochs if c in names else
-                                  args.probe_epochs)
-        results[c]["probe"] = c in probes
-        r = results[c]
-        print(f"{c}: {r['train_time_s']:.0f} s, {r['epochs_run']} epochs, test acc "
-              f"{r['test']['accuracy']:.4f}, inference {r['inference_graphs_per_s']}", flush=True)
+    results = run_configs(args, names, probes, graphs_by_inputs, test_spec)
     load1 = os.getloadavg()
     meta = {"command": "python scripts/bench/bench_train.py " + " ".join(sys.argv[1:]),
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
