@@ -62,7 +62,7 @@ VARIANTS = {
     "gap_rbf_noraw": ("gap_rbf without the raw edge features in the encoder",
                       dict(BASE, standardize=True, **GAP, num_rbf=32, edge_mlp_layers=2,
                            raw_edge_features=False), {}),
-    "gap_rbf_raw": ("gap_rbf without input standardisation: conf/model/deepgcn_gap.yaml, "
+    "gap_rbf_raw": ("gap_rbf without input standardisation: fcn_gnn/conf/model/deepgcn_gap.yaml, "
                     "recommended",
                     dict(BASE, standardize=False, **GAP, num_rbf=32, edge_mlp_layers=2), {}),
     "gap_rbf_h32": ("gap_rbf with 32 hidden channels (faster)",
@@ -321,7 +321,7 @@ def markdown(results, meta):
             f"network's own float32 inputs (gap = float32 r - a_i - a_j): {f32}.\n")
 
 
-def main():
+def parse_args():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--seeds", default="0")
@@ -349,11 +349,72 @@ def main():
                          "instead of training")
     ap.add_argument("--merge", action="store_true",
                     help="keep the variants already in --out that this call does not run")
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    from fcn_gnn.dataset import FCNDataset, split_train_val
+    return ap.parse_args()
+
+
+def train_or_load(name, seed, args, train, val, pos_fraction):
+    """Variant ``name``'s model of ``seed`` and its fit record: trained on ``train`` (early
+    stopping on ``val``) and saved under ``--model-root``, or with ``--eval-only`` loaded from
+    there; ``pos_fraction`` = (positive labels, nodes) of ``train`` for the balanced loss."""
     from fcn_gnn.model import DeepGCN
     from fcn_gnn.predict import FCNPredictor, save_model
+
+    _, kw, topt = VARIANTS[name]
+    mdir = Path(args.model_root) / f"{name}_s{seed}"
+    if args.eval_only:
+        pred = FCNPredictor.load(mdir)
+        return pred.model, pred.meta["fit"]
+    n_pos, n_tot = pos_fraction
+    torch.manual_seed(seed)
+    model = DeepGCN(node_dim=1, edge_dim=5, **kw)
+    if kw.get("standardize"):
+        model.fit_scaler(train)
+    pw = (n_tot - n_pos) / n_pos if topt.get("balanced") else None
+    info = fit(model, train, val, batch_size=args.batch_size,
+               max_epochs=args.max_epochs, patience=args.patience, seed=seed,
+               pos_weight=pw)
+    save_model(mdir, model, graph_kwargs={"node_features": "radius",
+                                          "edge_features": "paper"},
+               meta={"variant": name, "seed": seed, "fit": info,
+                     "train": args.train, "pos_weight": pw})
+    return model, info
+
+
+def run_variant(name, args, train, val, evalsets, pos_fraction) -> dict:
+    """Variant ``name`` over every ``--seeds`` seed: its record in the JSON's ``variants``
+    (each seed's fit, metrics on ``evalsets`` and encoder weight scale)."""
+    what, kw, topt = VARIANTS[name]
+    runs = []
+    for seed in [int(s) for s in args.seeds.split(",")]:
+        model, info = train_or_load(name, seed, args, train, val, pos_fraction)
+        met = {c: evaluate(model, gs) for c, gs in evalsets.items()}
+        runs.append({"seed": seed, "fit": info, "metrics": met,
+                     "encoder_weight": encoder_weight_scale(model)})
+        print(f"{name} seed {seed}: {info['epochs']} epochs ({info['train_time_s']:.0f} s) "
+              + " ".join(f"{c}={m['accuracy']:.4f}/{m['mcc']:.3f}" for c, m in met.items()),
+              flush=True)
+    return {"what": what, "model": kw, "train_options": topt,
+            "n_parameters": int(sum(p.numel() for p in model.parameters())),
+            "runs": runs}
+
+
+def write_outputs(out, meta, results, args, train, val) -> None:
+    """``--out`` (every number) and beside it the .md table with its command line."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"meta": meta, "variants": results}, indent=1) + "\n")
+    md = markdown(results, meta)
+    out.with_suffix(".md").write_text(
+        f"Command: `{meta['command']}` ({meta['date']}; {meta['machine']}).\n"
+        f"Train {args.train}: {len(train)} / {len(val)} graphs (split by start); "
+        + ", ".join(f"{c}: {n} graphs" for c, n in meta["n_graphs"].items()
+                    if c not in ("train", "val")) + ".\n\n" + md)
+    print(md)
+
+
+def main():
+    args = parse_args()
+    torch.set_num_threads(args.threads)
+    from fcn_gnn.dataset import FCNDataset, split_train_val
 
     names = [v for v in args.variants.split(",") if v]
     for v in names:
@@ -376,35 +437,7 @@ def main():
     diag = {c: float32_rule(gs) for c, gs in evalsets.items()}
     print("float32 diagnostic:", json.dumps(diag), flush=True)
     for name in names:
-        what, kw, topt = VARIANTS[name]
-        runs = []
-        for seed in [int(s) for s in args.seeds.split(",")]:
-            mdir = Path(args.model_root) / f"{name}_s{seed}"
-            if args.eval_only:
-                pred = FCNPredictor.load(mdir)
-                model, info = pred.model, pred.meta["fit"]
-            else:
-                torch.manual_seed(seed)
-                model = DeepGCN(node_dim=1, edge_dim=5, **kw)
-                if kw.get("standardize"):
-                    model.fit_scaler(train)
-                pw = (n_tot - n_pos) / n_pos if topt.get("balanced") else None
-                info = fit(model, train, val, batch_size=args.batch_size,
-                           max_epochs=args.max_epochs, patience=args.patience, seed=seed,
-                           pos_weight=pw)
-                save_model(mdir, model, graph_kwargs={"node_features": "radius",
-                                                      "edge_features": "paper"},
-                           meta={"variant": name, "seed": seed, "fit": info,
-                                 "train": args.train, "pos_weight": pw})
-            met = {c: evaluate(model, gs) for c, gs in evalsets.items()}
-            runs.append({"seed": seed, "fit": info, "metrics": met,
-                         "encoder_weight": encoder_weight_scale(model)})
-            print(f"{name} seed {seed}: {info['epochs']} epochs ({info['train_time_s']:.0f} s) "
-                  + " ".join(f"{c}={m['accuracy']:.4f}/{m['mcc']:.3f}" for c, m in met.items()),
-                  flush=True)
-        results[name] = {"what": what, "model": kw, "train_options": topt,
-                         "n_parameters": int(sum(p.numel() for p in model.parameters())),
-                         "runs": runs}
+        results[name] = run_variant(name, args, train, val, evalsets, (n_pos, n_tot))
     meta = {"command": "python scripts/results/ablate_model.py " + " ".join(sys.argv[1:]),
             "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
             "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores (shared), "
@@ -417,15 +450,7 @@ def main():
             "training": {"lr": 5e-3, "batch_size": args.batch_size, "patience": args.patience,
                          "max_epochs": args.max_epochs, "loss": "BCEWithLogitsLoss"},
             "float32_diagnostic": diag}
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"meta": meta, "variants": results}, indent=1) + "\n")
-    md = markdown(results, meta)
-    out.with_suffix(".md").write_text(
-        f"Command: `{meta['command']}` ({meta['date']}; {meta['machine']}).\n"
-        f"Train {args.train}: {len(train)} / {len(val)} graphs (split by start); "
-        + ", ".join(f"{c}: {n} graphs" for c, n in meta["n_graphs"].items()
-                    if c not in ("train", "val")) + ".\n\n" + md)
-    print(md)
+    write_outputs(out, meta, results, args, train, val)
 
 
 if __name__ == "__main__":
