@@ -10,8 +10,13 @@ that installs the ``gnn`` extra when the learning stack is missing; import the s
 """
 
 from importlib.util import find_spec
+from pathlib import Path
 
-__all__ = ["io", "sample", "FCNPredictor"]
+__all__ = ["io", "sample", "FCNPredictor", "CONF_DIR"]
+
+#: the Hydra configs of ``python -m fcn_gnn.train`` / ``sample`` and of the studies' trainer
+#: (``train.yaml``, ``sample.yaml``, ``exp/``, ``model/``, ...), shipped inside the package
+CONF_DIR = Path(__file__).resolve().parent / "conf"
 
 #: top-level modules of the ``gnn`` extra that fcn_gnn needs (looked up, not imported)
 _LEARNING_STACK = ("torch", "torch_geometric", "hydra")

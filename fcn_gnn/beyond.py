@@ -22,7 +22,7 @@ a job does: :mod:`fcn_gnn.beyond_jobs`; tables, figures and ``docs/beyond.md``:
     positions, labels of the clean simulation.  Training: the 400 frames of ``phi_sigma``'s
     phi = 0.80, sigma/sigma0 = 10 condition, ``draws`` (8) noise draws each (2720 graphs from
     the 340 frames that flow), split 80/20 by start; one DeepGCN (paper inputs,
-    ``conf/model/deepgcn_gap``) per level and one on the mixture (a frame's level rotates over
+    ``fcn_gnn/conf/model/deepgcn_gap``) per level and one on the mixture (a frame's level rotates over
     the draws).  Test: the phi = 0.70 ... 0.80 test starts (seeds 1000-1003, disjoint from
     training), one draw each, at the model's level (the mixture model at every level).  Models: ``deepgcn``, ``gap_exact`` (the simulator's
     rule on the noisy positions), ``gap_fitted`` (overlap thresholds per size pair fitted on the

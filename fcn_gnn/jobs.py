@@ -28,7 +28,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
 from fcn_common.fileio import sha256_file
-from fcn_gnn import schema
+from fcn_gnn import CONF_DIR, schema
 from fcn_gnn.dataset import FCNDataset
 from fcn_gnn.io import read_run
 from fcn_gnn.keys import canonical_mode_kwargs, canonical_sim, content_digest
@@ -96,23 +96,23 @@ def summary_row(train_p, test_p, inputs, model, m, n_particles, n_train, jammed,
 
 
 # ---------------------------------------------------------------------------- config
-#: the input sets of a study job (``conf/inputs/NAME.yaml``)
+#: the input sets of a study job (``fcn_gnn/conf/inputs/NAME.yaml``)
 INPUT_SETS = ("paper", "engineered")
-#: model config (conf/model/) of each input set: the paper's inputs go to the DeepGCN whose
+#: model config (fcn_gnn/conf/model/) of each input set: the paper's inputs go to the DeepGCN whose
 #: edge encoder computes the surface gap from r and the radii inside the model (issue 8 §3);
 #: ``--model INPUTS=NAME`` chooses another (e.g. paper=deepgcn, the paper's linear encoder)
 DEFAULT_MODELS = {"paper": "deepgcn_gap", "engineered": "deepgcn"}
 
 
 def compose_train_cfg(inputs: str, overrides=(), model: str | None = None):
-    """The trainer config of one input set: ``conf/train.yaml`` + ``+inputs=NAME`` +
+    """The trainer config of one input set: ``fcn_gnn/conf/train.yaml`` + ``+inputs=NAME`` +
     ``model=MODEL`` (default :data:`DEFAULT_MODELS`) + ``overrides``, validated by the
     schema."""
     if inputs not in INPUT_SETS:
         raise StudyError(f"inputs={inputs!r} is invalid: allowed {list(INPUT_SETS)}")
     schema.register()
     GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("train", overrides=[f"+inputs={inputs}",
                                           f"model={model or DEFAULT_MODELS[inputs]}", *overrides])
     return schema.validate(cfg)

@@ -1,6 +1,6 @@
 """The one schema of the trainer's config: dataclasses registered with Hydra's ConfigStore.
 
-``conf/train.yaml`` starts from the schema node ``train_schema`` (its defaults list), so Hydra
+``fcn_gnn/conf/train.yaml`` starts from the schema node ``train_schema`` (its defaults list), so Hydra
 checks keys and types while it composes; :func:`validate` checks a config built any other way
 (a hand-made ``DictConfig``, a test that edits a composed one) against the same dataclasses and
 turns OmegaConf's errors into :class:`TrainConfigError` / :class:`DatasetConfigError` naming

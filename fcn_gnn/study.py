@@ -7,9 +7,9 @@
    (:func:`fcn_gnn.studies.check_disjoint`; an overlap is an error before anything runs);
 2. samples what is missing into the cache (``--cache-dir``, ``$FCN_CACHE`` or ``data/cache``)
    with :func:`fcn_gnn.studies.sample_conditions` (``--sample-workers`` processes);
-3. for every training condition x input set (``paper``, ``engineered``: ``conf/inputs/``)
+3. for every training condition x input set (``paper``, ``engineered``: ``fcn_gnn/conf/inputs/``)
    trains a DeepGCN with the one trainer (:func:`fcn_gnn.trainer.train_model`; the trainer
-   config ``conf/train.yaml`` + ``+inputs=NAME`` + the given overrides; 320 / 80 split by
+   config ``fcn_gnn/conf/train.yaml`` + ``+inputs=NAME`` + the given overrides; 320 / 80 split by
    independent start, half-turns added when ``data.half_turn_augment``, early stopping),
    saves it as ``results/<study>/models/<train>__<inputs>/`` (``fcn_gnn.predict.save_model``),
    fits the baselines on the training split and evaluates all of them on every test
@@ -345,7 +345,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sample-workers", type=int, default=2)
     ap.add_argument("--inputs", nargs="+", default=list(INPUT_SETS), choices=INPUT_SETS)
     ap.add_argument("--model", action="append", default=[], metavar="INPUTS=NAME",
-                    help="model config (conf/model/) of an input set; default "
+                    help="model config (fcn_gnn/conf/model/) of an input set; default "
                          + ", ".join(f"{k}={v}" for k, v in DEFAULT_MODELS.items()))
     ap.add_argument("--group", action="append", default=None,
                     help="run only this group (repeatable), e.g. stress10; default: all")
@@ -369,7 +369,7 @@ def main(argv=None) -> int:
             k, sep, v = m.partition("=")
             if not sep or k not in INPUT_SETS or not v:
                 raise StudyError(f"--model {m!r} is invalid: INPUTS=NAME with INPUTS in "
-                                 f"{list(INPUT_SETS)} and NAME a file of conf/model/")
+                                 f"{list(INPUT_SETS)} and NAME a file of fcn_gnn/conf/model/")
             models[k] = v
         res = run_study(a.name, a.results, a.cache_dir, a.jobs, a.threads, a.sample_workers,
                         a.inputs, a.group, not a.no_sample, a.overrides, models=models,

@@ -26,7 +26,7 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from fcn_gnn import report, schema
+from fcn_gnn import CONF_DIR, report, schema
 from fcn_gnn.baselines import make_baselines
 from fcn_gnn.datamodule import load_run_data
 from fcn_gnn.dataset import graph_kwargs
@@ -107,7 +107,7 @@ def main():
     """Console entry point (``python -m fcn_gnn.train``)."""
     import hydra
 
-    conf = str(Path(__file__).resolve().parents[1] / "conf")
+    conf = str(CONF_DIR)
     return hydra.main(version_base="1.3", config_path=conf, config_name="train")(_task)()
 
 

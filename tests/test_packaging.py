@@ -93,3 +93,20 @@ def test_base_install_leaves_the_learning_stack_to_the_gnn_extra():
     assert learning <= gnn, gnn
     assert '".[gnn,cpu,dev]"' in (ROOT / "README.md").read_text()
     assert '".[gnn,cpu,dev]"' in (ROOT / ".ci" / "run").read_text()
+
+
+def test_wheel_ships_the_hydra_configs_and_templates(tmp_path):
+    """A non-editable install (a wheel: what ``pip install "fcn[gnn] @ git+..."`` builds on a
+    cluster) carries every Hydra config of ``fcn_gnn/conf`` (``fcn_gnn.CONF_DIR``, which
+    ``python -m fcn_gnn.train`` / ``sample`` and the studies compose from) and every document
+    template, so those commands work outside a checkout."""
+    import zipfile
+
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
+                    "-q", "-w", str(tmp_path), str(ROOT)], check=True, capture_output=True)
+    wheel, = tmp_path.glob("fcn-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    want = {p.relative_to(ROOT).as_posix() for d in ("fcn_gnn/conf", "fcn_gnn/templates")
+            for p in (ROOT / d).rglob("*") if p.is_file() and p.suffix in (".yaml", ".md")}
+    assert len(want) >= 30
+    assert want <= names, sorted(want - names)

@@ -19,6 +19,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from fcn_gnn import CONF_DIR
+
 ROOT = Path(__file__).resolve().parents[1]
 N_GRAPHS, N_NODES = 16, 20
 
@@ -42,22 +44,22 @@ def _graphs():
 
 
 def _trainer_cfg(epochs):
-    """conf/trainer/default.yaml under the schema, with conf/exp/smoke.yaml's trainer
+    """fcn_gnn/conf/trainer/default.yaml under the schema, with fcn_gnn/conf/exp/smoke.yaml's trainer
     settings, a fixed number of epochs, and resume from this run's last checkpoint."""
     from omegaconf import OmegaConf
 
     from fcn_gnn.schema import TrainerConfig
 
-    smoke = OmegaConf.load(ROOT / "conf/exp/smoke.yaml")
+    smoke = OmegaConf.load(CONF_DIR / "exp/smoke.yaml")
     return OmegaConf.merge(OmegaConf.structured(TrainerConfig),
-                           OmegaConf.load(ROOT / "conf/trainer/default.yaml"), smoke.trainer,
+                           OmegaConf.load(CONF_DIR / "trainer/default.yaml"), smoke.trainer,
                            {"max_epochs": epochs, "patience": 10**6, "progress": False,
                             "tensorboard": False, "device": "cpu", "resume": "auto",
                             "batch_size": 4})
 
 
 def _train(out_dir, epochs):
-    """Build the smoke experiment's model (conf/exp/smoke.yaml on conf/model/deepgcn.yaml) and
+    """Build the smoke experiment's model (fcn_gnn/conf/exp/smoke.yaml on fcn_gnn/conf/model/deepgcn.yaml) and
     fit it, resuming from ``out_dir``'s last checkpoint; returns the final state dict."""
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
@@ -67,8 +69,8 @@ def _train(out_dir, epochs):
     torch.set_num_threads(1)
     graphs = _graphs()
     tr, va = graphs[:12], graphs[12:]
-    mcfg = OmegaConf.merge(OmegaConf.load(ROOT / "conf/model/deepgcn.yaml"),
-                           OmegaConf.load(ROOT / "conf/exp/smoke.yaml").model)
+    mcfg = OmegaConf.merge(OmegaConf.load(CONF_DIR / "model/deepgcn.yaml"),
+                           OmegaConf.load(CONF_DIR / "exp/smoke.yaml").model)
     seed_everything(0)
     model = instantiate(mcfg, node_dim=1, edge_dim=3)
     if model.standardize:
@@ -215,6 +217,7 @@ def test_every_kill_point_inside_atomic_save_leaves_the_old_or_the_new_checkpoin
 # ---------------------------------------------------------------------------- one process a folder
 _HOLDER = """
 import contextlib, pathlib, sys, time
+from fcn_gnn import CONF_DIR
 from fcn_gnn.runner import results_lock
 with contextlib.ExitStack() as stack:
     for folder in sys.argv[1:]:

@@ -20,6 +20,7 @@ import fcn_env
 import fcn_gnn.sample.cache as cache_mod
 import fcn_gnn.sample.record as record_mod
 from fcn_env import SimConfig, Simulator
+from fcn_gnn import CONF_DIR
 from fcn_gnn.io import (
     DatasetError,
     IncompleteRunError,
@@ -340,10 +341,10 @@ def test_sim_presets_match_simconfig():
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    names = sorted(p.stem for p in (ROOT / "conf" / "sim").glob("*.yaml"))
+    names = sorted(p.stem for p in (CONF_DIR / "sim").glob("*.yaml"))
     assert {"default", "phi_sigma", "sliding_friction", "rolling_friction", "strain"} <= set(names)
     defaults = {f.name: f.default for f in fields(SimConfig)}
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         for name in names:
             cfg = compose(config_name="sample", overrides=[f"sim={name}"])
             sim = OmegaConf.to_container(cfg.sim)
@@ -351,7 +352,7 @@ def test_sim_presets_match_simconfig():
             SimConfig.from_dict(sim)  # valid
             if name == "default":
                 assert sim == {k: v for k, v in defaults.items() if k != "seed"}, \
-                    "conf/sim/default.yaml must list every SimConfig field with its default"
+                    "fcn_gnn/conf/sim/default.yaml must list every SimConfig field with its default"
         strain = compose(config_name="sample", overrides=["sim=strain"]).sim
         assert strain.critical_load == 0.0 and strain.phi == 0.76 and strain.mu_s == 0.5
 

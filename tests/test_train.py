@@ -16,13 +16,14 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
+from fcn_gnn import CONF_DIR
 from fcn_gnn.dataset import DatasetConfigError
 from fcn_gnn.fit import EarlyStopping
 from fcn_gnn.train import TrainConfigError, train
 
 torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[1]
-CONF = ROOT / "conf"
+CONF = CONF_DIR
 EXPS = sorted(p.stem for p in (CONF / "exp").glob("*.yaml"))
 TINY_STEADY = {"warmup_strain": 0.02, "frame_interval": 0.01}
 MODELS = {"deepgcn", "gap_exact", "gap_fitted", "majority"}
@@ -268,7 +269,7 @@ def test_config_errors_name_key_value_allowed(override, match, tmp_path, cache):
 
 
 def test_schema_rejects_unknown_keys_at_composition():
-    """conf/train.yaml starts from the registered schema: a misspelt key without '+' fails
+    """fcn_gnn/conf/train.yaml starts from the registered schema: a misspelt key without '+' fails
     while Hydra composes, naming the key."""
     from hydra.errors import ConfigCompositionException
 
@@ -420,7 +421,7 @@ def test_loop_batches_equal_pyg_collation():
 
 
 def test_fast_trainer_is_the_benchmarked_schedule():
-    """conf/trainer/fast.yaml composes to the trainer node that scripts/bench/bench_train.py measured
+    """fcn_gnn/conf/trainer/fast.yaml composes to the trainer node that scripts/bench/bench_train.py measured
     as paper_gap_h32_cosine30_lr1e-2 (docs/benchmarks/training_schedule.md)."""
     import importlib.util
 

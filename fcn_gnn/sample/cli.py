@@ -1,8 +1,8 @@
 """The sampler's command line: ``python -m fcn_gnn.sample [overrides]`` (Hydra).
 
-``conf/sample.yaml`` starts from the structured config :data:`SampleConfig` (registered as
+``fcn_gnn/conf/sample.yaml`` starts from the structured config :data:`SampleConfig` (registered as
 ``sample_schema``), whose sampling keys and defaults are
-:class:`fcn_gnn.sample.spec.SamplingSpec`'s; presets in ``conf/sim/``::
+:class:`fcn_gnn.sample.spec.SamplingSpec`'s; presets in ``fcn_gnn/conf/sim/``::
 
     python -m fcn_gnn.sample sim=phi_sigma sim.phi=0.76 n_frames=400 seeds=0
     python -m fcn_gnn.sample -m sim=strain mode=transient target_strain=0.04 seeds=0,1
@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import typing
-from pathlib import Path
 from typing import Any
 
 import hydra
@@ -24,6 +23,7 @@ from hydra.utils import to_absolute_path
 from omegaconf import OmegaConf
 
 from fcn_env.config import SimConfig
+from fcn_gnn import CONF_DIR
 from fcn_gnn.episodes import Protocol
 from fcn_gnn.sample.cache import ensure_dataset
 from fcn_gnn.sample.spec import DEFAULTS, SamplingSpec
@@ -58,8 +58,8 @@ def _fields_of(cls, types=None, factories=None) -> list:
 ProtocolConfig = _schema_class("ProtocolConfig", _fields_of(Protocol),
                                "The fields of fcn_gnn.episodes.Protocol, overridable by Hydra.")
 
-_MISSING = "???"  # omegaconf.MISSING: the value comes from conf/sample.yaml
-#: the structured config of ``python -m fcn_gnn.sample`` (``conf/sample.yaml`` starts from it,
+_MISSING = "???"  # omegaconf.MISSING: the value comes from fcn_gnn/conf/sample.yaml
+#: the structured config of ``python -m fcn_gnn.sample`` (``fcn_gnn/conf/sample.yaml`` starts from it,
 #: registered as ``sample_schema``): the command line's own keys (values in the YAML), then
 #: every :class:`SamplingSpec` parameter with SamplingSpec's default (the only place of
 #: those), then ``protocol``; Hydra checks keys and types while it composes.
@@ -109,6 +109,6 @@ def run(cfg) -> list[str]:
 
 
 def main():
-    """``python -m fcn_gnn.sample [overrides]``: Hydra composes ``conf/sample.yaml``."""
-    conf_dir = str(Path(__file__).resolve().parents[2] / "conf")
+    """``python -m fcn_gnn.sample [overrides]``: Hydra composes ``fcn_gnn/conf/sample.yaml``."""
+    conf_dir = str(CONF_DIR)
     hydra.main(version_base="1.3", config_path=conf_dir, config_name="sample")(run)()
