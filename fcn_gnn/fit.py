@@ -33,7 +33,7 @@ from fcn_gnn.schema import TrainConfigError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["EarlyStopping", "fit", "run_epoch", "predict_graphs", "seed_everything",
+__all__ = ["EarlyStopping", "fit", "run_epoch", "predict_graphs", "seed_everything", "train_batches",
            "pick_device", "atomic_save", "load_checkpoint", "HISTORY_FIELDS",
            "CHECKPOINT_FORMAT", "TrainingDivergedError", "check_trainer"]
 
@@ -228,7 +228,7 @@ def _set_rng_state(st: dict) -> None:
         torch.cuda.set_rng_state_all(st["cuda"])
 
 
-def _batches(graphs, batch_size, shuffle, seed=0):
+def train_batches(graphs, batch_size, shuffle, seed=0):
     """Mini-batches of ``graphs`` as ``(x, edge_index, edge_attr, y, batch, num_graphs)``:
     the tensors the loop reads, concatenated (:func:`fcn_gnn.inference.concat_graphs`), with
     ``batch`` the graph index of every node.  The order is that of PyG's
@@ -260,7 +260,7 @@ def run_epoch(model, graphs, device, loss_fn, optimizer=None, batch_size=16, see
     train = optimizer is not None
     model.train(train)
     tot_loss, tot_nodes, accs = 0.0, 0, []
-    for x, ei, ea, y, bvec, n_g in _batches(graphs, batch_size, shuffle=train, seed=seed):
+    for x, ei, ea, y, bvec, n_g in train_batches(graphs, batch_size, shuffle=train, seed=seed):
         x, ei, ea, y, bvec = (t.to(device) for t in (x, ei, ea, y, bvec))
         with torch.set_grad_enabled(train):
             logits = model(x, ei, ea)

@@ -387,13 +387,13 @@ def test_inference_predictions_match_checkpoint(tmp_path, cache):
 
 
 def test_loop_batches_equal_pyg_collation():
-    """The loop's own batching (``fcn_gnn.fit._batches``) gives, batch by batch, the tensors
+    """The loop's own batching (``fcn_gnn.fit.train_batches``) gives, batch by batch, the tensors
     and the graph order PyG's DataLoader gives with the same generator seed (graphs of
     different sizes, shuffled and in order)."""
     from torch_geometric.data import Data
     from torch_geometric.loader import DataLoader
 
-    from fcn_gnn.fit import _batches
+    from fcn_gnn.fit import train_batches
 
     rng = np.random.default_rng(3)
     graphs = []
@@ -408,7 +408,7 @@ def test_loop_batches_equal_pyg_collation():
         gen = torch.Generator()
         gen.manual_seed(seed)
         ref = list(DataLoader(graphs, batch_size=4, shuffle=shuffle, generator=gen))
-        got = list(_batches(graphs, 4, shuffle, seed))
+        got = list(train_batches(graphs, 4, shuffle, seed))
         assert len(got) == len(ref) == 3
         for (x, ei, ea, y, bvec, n_g), b in zip(got, ref, strict=True):
             assert n_g == b.num_graphs

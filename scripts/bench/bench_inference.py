@@ -100,7 +100,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if a.repeats < 1:
         raise SystemExit(f"--repeats={a.repeats} is invalid: must be >= 1")
-    from bench_train import _rate  # the same repeat-for-2-s rate as the training benchmark
+    from bench_train import rate_per_s  # the same repeat-for-2-s rate as the training benchmark
     from torch_geometric.loader import DataLoader
 
     from fcn_common.fileio import atomic_write_text
@@ -134,18 +134,18 @@ def main(argv=None):
 
     same = all(np.array_equal(x, y) for x, y in zip(pyg64(), predict_graphs(model, graphs, dev),
                                                     strict=True))
-    rates = {"pyg_collate_64": _rate(pyg64, n),
-             "trainer_predict_graphs": _rate(lambda: predict_graphs(model, graphs, dev), n)}
+    rates = {"pyg_collate_64": rate_per_s(pyg64, n),
+             "trainer_predict_graphs": rate_per_s(lambda: predict_graphs(model, graphs, dev), n)}
     for th in (1, 2):
         torch.set_num_threads(th)
-        rates[f"predictor_graphs_threads_{th}"] = _rate(lambda: pred.predict_graphs(graphs), n)
+        rates[f"predictor_graphs_threads_{th}"] = rate_per_s(lambda: pred.predict_graphs(graphs), n)
     torch.set_num_threads(1)
     from fcn_gnn.sample import run_path
 
     s = dict(cond.sampling)
     mode, nf = s.pop("mode"), s.pop("n_frames")
     frames = read_run(run_path(a.cache, cond.sim_config(1000), mode, nf, 1000, **s)).frames
-    rates["predictor_from_positions"] = _rate(
+    rates["predictor_from_positions"] = rate_per_s(
         lambda: [pred.predict(f.positions, f.radii, f.box, f.shift) for f in frames], len(frames))
     sweep = batch_sweep(pred, graphs, a.repeats)
     out = dict(model=os.path.relpath(a.model, ROOT), graphs=n, condition=cond.name,

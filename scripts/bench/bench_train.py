@@ -71,7 +71,7 @@ PYG_LOOP = {"paper_gap_h32_pygloop"}
 
 
 def _pyg_batches(graphs, batch_size, shuffle, seed=0):
-    """The batches of ``fcn_gnn.fit._batches`` made by PyG's DataLoader collation."""
+    """The batches of ``fcn_gnn.fit.train_batches`` made by PyG's DataLoader collation."""
     from torch_geometric.loader import DataLoader
 
     gen = torch.Generator()
@@ -107,7 +107,7 @@ def sim_cost(paths):
     return float(np.sum(walls) / tot), float(np.sum(cpus) / tot)
 
 
-def _rate(fn, n, min_s=2.0):
+def rate_per_s(fn, n, min_s=2.0):
     """Items per wall second and per CPU second (of this process, all threads) of ``fn``
     (processing ``n`` items), repeated for >= min_s.  On a shared machine the CPU rate is
     the steadier number; on an idle one the two agree for one thread."""
@@ -151,16 +151,16 @@ def bench_config(name, overrides, graphs_by_inputs, test_name, args, max_epochs)
     out_dir = Path(args.run_dir) / name
     import fcn_gnn.fit as fit_mod
 
-    own_batches = fit_mod._batches
+    own_batches = fit_mod.train_batches
     if name in PYG_LOOP:
-        fit_mod._batches = _pyg_batches
+        fit_mod.train_batches = _pyg_batches
     try:
         c0 = time.process_time()
         info = fit(model, train, val, cfg.trainer, out_dir, 0, torch.device("cpu"),
                    json.dumps(OmegaConf.to_container(cfg, resolve=True)))
         train_cpu = time.process_time() - c0
     finally:
-        fit_mod._batches = own_batches
+        fit_mod.train_batches = own_batches
     model.eval()
     pred = FCNPredictor(model, gkw)
     labels = [g.y.numpy() > 0.5 for g in test]
@@ -171,11 +171,11 @@ def bench_config(name, overrides, graphs_by_inputs, test_name, args, max_epochs)
     vmet = binary_metrics([g.y.numpy() > 0.5 for g in val],
                           pred.predict_graphs(val, batch_size=8))
     n = len(test)
-    rates = {"trainer_predict_graphs": _rate(
+    rates = {"trainer_predict_graphs": rate_per_s(
         lambda: predict_graphs(model, test, torch.device("cpu"), batch_size=64), n)}
     for th in (1, 2):
         torch.set_num_threads(th)
-        rates[f"predictor_graphs_{th}thread"] = _rate(
+        rates[f"predictor_graphs_{th}thread"] = rate_per_s(
             lambda: pred.predict_graphs(test, batch_size=8), n)
     torch.set_num_threads(args.threads)
     frames = data["frames"]
@@ -184,7 +184,7 @@ def bench_config(name, overrides, graphs_by_inputs, test_name, args, max_epochs)
         for fr in frames:
             pred.predict(fr.positions, fr.radii, fr.box, fr.shift)
 
-    rates["predictor_from_positions"] = _rate(from_positions, len(frames))
+    rates["predictor_from_positions"] = rate_per_s(from_positions, len(frames))
     return {"description": CONFIGS[name][0], "overrides": overrides,
             "model": OmegaConf.to_container(cfg.model, resolve=True), "graph_kwargs": gkw,
             "batch_size": int(cfg.trainer.batch_size), "threads": args.threads,
