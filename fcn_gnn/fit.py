@@ -33,8 +33,8 @@ from fcn_gnn.schema import TrainConfigError
 
 log = logging.getLogger(__name__)
 
-__all__ = ["EarlyStopping", "fit", "run_epoch", "predict_graphs", "seed_everything", "train_batches",
-           "pick_device", "atomic_save", "load_checkpoint", "HISTORY_FIELDS",
+__all__ = ["EarlyStopping", "fit", "run_epoch", "predict_graphs", "seed_everything",
+           "train_batches", "pick_device", "atomic_save", "load_checkpoint", "HISTORY_FIELDS",
            "CHECKPOINT_FORMAT", "TrainingDivergedError", "check_trainer"]
 
 #: 2: weights_only-loadable (RNG states as tensors, config as JSON), SHA-256 side file
