@@ -239,10 +239,12 @@ def _records(name: str, out: Path) -> dict:
     """``{job key: rows file}`` of the jobs the study defines now, in the study's order; a job
     whose training data were sampled under another definition (its recorded cache key is not
     the condition's key now: another time-step rule, another protocol) is left out until the
-    runner has done it again, so a summary never mixes two sampling rules."""
+    runner has done it again, and so are a job's rows (and rheology entries) on a test
+    condition sampled under another definition (:func:`_drop_stale_tests`), so a summary
+    never mixes two sampling rules."""
     study = STUDIES[name]
     recs = {}
-    for _, trains, _ in study.group_conditions():
+    for _, trains, tests in study.group_conditions():
         for tc in trains:
             for i in INPUT_SETS:
                 p = out / "rows" / f"{tc.name}__{i}.json"
@@ -253,8 +255,27 @@ def _records(name: str, out: Path) -> dict:
                     log.info("%s: rows of %s__%s are from data of another sampling: left out "
                              "of the summary until the job runs again", name, tc.name, i)
                     continue
-                recs[f"{tc.name}__{i}"] = rec
+                recs[f"{tc.name}__{i}"] = _drop_stale_tests(name, f"{tc.name}__{i}", rec, tests)
     return recs
+
+
+def _drop_stale_tests(name: str, key: str, rec: dict, tests: list) -> dict:
+    """``rec`` without its rows and rheology entries of the test conditions whose recorded
+    cache key is not theirs now (a row is matched to its condition by its test parameters and
+    its ``state``; rows of rule 1 have no state and were flowing conditions)."""
+    keys, param = rec.get("data_keys") or {}, STUDIES[name].param
+    stale = [c for c in tests if c.name in keys and keys[c.name] != c.data_key()]
+    if not stale:
+        return rec
+    log.info("%s: rows of %s on %s are from data of another sampling: left out of the summary "
+             "until the job runs again", name, key, ", ".join(c.name for c in stale))
+    drop = {(json.dumps(c.params(param), sort_keys=True), "arrested" if c.arrested else
+             "flowing") for c in stale}
+    rows = [r for r in rec["rows"] if (json.dumps(r["test"], sort_keys=True),
+                                       r.get("state") or "flowing") not in drop]
+    rheo = {k: v for k, v in (rec.get("rheology") or {}).items()
+            if k not in {c.name for c in stale}}
+    return {**rec, "rows": rows, "rheology": rheo}
 
 
 def write_outputs(name: str, out: Path) -> list:

@@ -392,3 +392,27 @@ def test_half_turn_augment_trains_a_study_job_on_the_doubled_split(smoke, tmp_pa
     assert meta["n_train_graphs"] == 18
     assert sha256_file(tmp_path / "smoke/models" / key / "weights.pt") != sha256_file(
         results / "smoke/models" / key / "weights.pt")
+
+
+def test_rows_on_a_test_condition_sampled_another_way_leave_the_summary():
+    """A job's rows on a test condition whose data were sampled under another definition (its
+    recorded cache key is not the condition's key now: here phi = 0.80 before it moved to the
+    near-jamming step) leave the summary with their rheology entry; the others, and the
+    arrested condition's rows at the same phi, stay."""
+    from fcn_gnn.study import _drop_stale_tests
+
+    (_, _, tests), = [g for g in STUDIES["phi_sigma"].group_conditions()
+                      if g[0] == {"stress": 100.0}]
+    flow80 = next(c for c in tests if c.name == "test_phi0.8_stress100")
+    keys = {c.name: c.data_key() for c in tests}
+    rows = [{"test": c.params("phi"), "state": "arrested" if c.arrested else "flowing",
+             "model": "deepgcn"} for c in tests]
+    rows.append({"test": flow80.params("phi"), "model": "majority"})  # rule 1: no state
+    rec = {"rows": rows, "data_keys": keys, "rheology": {c.name: {} for c in tests}}
+    assert _drop_stale_tests("phi_sigma", "job", rec, tests) is rec
+    old = {**rec, "data_keys": {**keys, flow80.name: "0123456789abcdef"}}
+    got = _drop_stale_tests("phi_sigma", "job", old, tests)
+    assert len(got["rows"]) == len(tests) - 1 and flow80.name not in got["rheology"]
+    assert {(r["test"]["phi"], r["state"]) for r in got["rows"]} == {
+        (c.params("phi")["phi"], "arrested" if c.arrested else "flowing")
+        for c in tests if c is not flow80}
