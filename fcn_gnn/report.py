@@ -23,6 +23,7 @@ import io
 import json
 import math
 import os
+import statistics
 from importlib import resources
 from pathlib import Path
 
@@ -117,7 +118,7 @@ def _check_rows(rows, extra_keys=()) -> None:
 
 
 def ci_text(ci, over=None, digits: int = 3) -> str:
-    """``[lo, hi]`` of an interval; ``†`` marks one over graphs (rows written before intervals
+    """``[lo, hi]`` of an interval (``digits`` decimals); ``†`` marks one over graphs (rows written before intervals
     resampled independent starts); ``[n/a]`` where fewer than two starts give none."""
     if ci is None or ci[0] is None:
         return "[n/a]"
@@ -284,6 +285,49 @@ def near_jamming_markdown(summary_path: Path) -> str:
         + out[-1] + "\n"
 
 
+def arrested_markdown(results_dir: Path, studies) -> str:
+    """The shear-jammed states of the studies' arrested conditions, one line each: how many
+    independent starts arrested, the strain at arrest, Z_mu of the network at arrest (from
+    ``results/<study>/rheology.json``) and the DeepGCN's score on them with its interval over
+    starts (``summary.json``, paper inputs, every training condition); empty when no study
+    has scored one yet."""
+    lines = []
+    for name in studies:
+        d = Path(results_dir) / name
+        if name == "smoke" or not (d / "rheology.json").is_file():
+            continue
+        rheo = json.loads((d / "rheology.json").read_text())
+        rows = json.loads((d / "summary.json").read_text()) if (d / "summary.json").is_file() \
+            else []
+        for cname, e in rheo.items():
+            if e.get("state") != "arrested" or not e.get("n_starts"):
+                continue
+            g = [x for x in e.get("strain_at_arrest") or [] if x is not None]
+            at = (f", at γ = {statistics.median(g):.2f} (median; {min(g):.2f}–{max(g):.2f})"
+                  if g else "")
+            scores = [f"train {_changed(r['train'], r['test'])}: {r['accuracy']:.4f} "
+                      f"{ci_text(r['accuracy_ci'], r.get('ci_over'), 4)}"
+                      for r in rows if r.get("state") == "arrested" and r["model"] == "deepgcn"
+                      and r["inputs"] == "paper" and r["test"] == e["params"]
+                      and r["accuracy"] is not None]
+            par = ", ".join(f"{k} = {v:g}" for k, v in e["params"].items())
+            lines.append(f"{name} {par} ({cname}): {e.get('n_arrested')} of {e['n_starts']} "
+                         f"independent starts arrest{at}, {e.get('n_resumed_episodes', 0)} slow "
+                         f"episodes resumed on the way; Z_μ at arrest {e['Z_mu']:.2f} ± "
+                         f"{e['Z_mu_err']:.2g} (standard error over starts).  Its frictional contact network, DeepGCN (paper "
+                         f"inputs): " + ("; ".join(scores) or "not scored yet") + ".")
+    if not lines:
+        return ""
+    return ("\nThe shear-jammed states themselves (arrested conditions: one frame per "
+            "independent start at confirmed arrest, N = 400, disp_max = 5e-4):\n\n"
+            + "\n".join(f"* {x}" for x in lines) + "\n\n")
+
+
+def _changed(train: dict, test: dict) -> str:
+    """``"phi = 0.7"``: the training parameters that differ from the test's."""
+    return ", ".join(f"{k} = {v:g}" for k, v in train.items() if v != test.get(k)) or "the same"
+
+
 def study_cost_markdown(c: dict) -> list:
     """The cost lines of a paper study in ``docs/studies.md`` from its ``cost.json`` ``c``
     (:func:`fcn_gnn.runner.write_cost`; files written before it have the same phase keys):
@@ -314,6 +358,7 @@ def write_studies_doc(results_dir: Path, doc_path: Path, studies) -> Path:
     opens with the near-jamming statement (:func:`near_jamming_markdown`)."""
     results_dir, doc_path = Path(results_dir), Path(doc_path)
     jamming = near_jamming_markdown(doc_path.parent / "bench" / "arrest_summary.json")
+    jamming += arrested_markdown(results_dir, studies)
     parts = [template("studies_intro.md").replace(
         "\n\nStudies beyond the paper", "\n\n" + jamming + "\nStudies beyond the paper", 1)]
     for name, study in studies.items():

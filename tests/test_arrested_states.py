@@ -236,6 +236,26 @@ def test_all_arrested_is_jammed_and_the_arrested_condition_has_scores(arrest_stu
     assert {r["state"] for r in summary} == {"flowing", "arrested"}
 
 
+def test_studies_doc_states_each_arrested_condition_with_its_score(arrest_study):
+    """docs/studies.md's near-jamming statement lists every scored arrested condition: its
+    arrest count out of its starts, the strain at arrest, Z_mu, and the DeepGCN's score with
+    the interval over starts, as they stand in rheology.json and summary.json."""
+    from fcn_gnn.report import arrested_markdown
+
+    study, out, _, _, _ = arrest_study
+    md = arrested_markdown(out.parent, {study.name: study})
+    rheo = json.loads((out / "rheology.json").read_text())["test_phi0.83_arrested"]
+    row = next(r for r in json.loads((out / "summary.json").read_text())
+               if r["state"] == "arrested" and r["model"] == "deepgcn")
+    line, = [x for x in md.splitlines() if x.startswith("* ")]
+    assert "(test_phi0.83_arrested): 3 of 3 independent starts arrest" in line
+    assert f"Z_μ at arrest {rheo['Z_mu']:.2f}" in line
+    lo, hi = row["accuracy_ci"]
+    assert "DeepGCN (paper inputs): train phi = 0.7, stress = 10," in line
+    assert line.endswith(f": {row['accuracy']:.4f} [{lo:.4f}, {hi:.4f}].")
+    assert arrested_markdown(out.parent / "nowhere", {study.name: study}) == ""
+
+
 def test_accuracy_figure_marks_arrested_points_with_their_own_marker(arrest_study):
     from fcn_gnn.plots import ARRESTED_MARKERS, _accuracy_figure
 
