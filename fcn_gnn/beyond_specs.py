@@ -51,15 +51,16 @@ BEYOND_DISP_MAX = 2e-3
 def _phi_sigma_stress(stress: float) -> tuple:
     """(training conditions, test conditions) of the phi_sigma group at ``stress``, at
     :data:`BEYOND_DISP_MAX`; the group's arrested test conditions (sampler mode ``arrest``,
-    issue 19, added to phi_sigma after these studies were run) are not the beyond studies'
-    tests."""
+    issue 19, added to phi_sigma after these studies were run) and its test conditions at
+    another system size (N = 1600, issue 19 section 3) are not the beyond studies' tests."""
     (_, tr, te), = [g for g in STUDIES["phi_sigma"].group_conditions()
                     if g[0] == {"stress": stress}]
 
     def pinned(c):
         return dataclasses.replace(c, sim={**c.sim, "disp_max": BEYOND_DISP_MAX})
 
-    return [pinned(c) for c in tr], [pinned(c) for c in te if not is_arrested(c.sampling)]
+    return [pinned(c) for c in tr], [pinned(c) for c in te if not is_arrested(c.sampling)
+                                     and c.sim["n_particles"] == tr[0].sim["n_particles"]]
 
 
 def spec(study: str, scale: str = "full") -> dict:

@@ -197,6 +197,32 @@ def _is_arrested(r) -> bool:
     return r.get("state") == "arrested"
 
 
+#: marker of scores and rheology at another system size than the training one (N = 1600)
+LARGE_N_MARKER = "s"
+
+
+def _base_size(items) -> int | None:
+    """The system size most rows (or rheology entries) have; None when none says."""
+    sizes = [r.get("n_particles") for r in items if r.get("n_particles") is not None]
+    return max(set(sizes), key=sizes.count) if sizes else None
+
+
+def _other_size(r, base) -> bool:
+    return base is not None and r.get("n_particles", base) != base
+
+
+def _large_points(ax, sub, tr, model, col, label, base) -> None:
+    """Scores of ``model`` trained on ``tr`` at another system size than ``base`` (gid
+    ``large_n``): unconnected squares, labelled with their N."""
+    pts = sorted((float(r["test"][ax._fcn_param]), r["accuracy"], r["n_particles"]) for r in sub
+                 if r["train"] == tr and r["model"] == model and _other_size(r, base)
+                 and r["accuracy"] is not None and not _is_arrested(r))
+    for x, y, n in pts:
+        ax.plot([x], [y], ls="none", marker=LARGE_N_MARKER, ms=6, color="k" if model ==
+                "gap_exact" else col, mfc="none", gid="large_n", label=f"{model}, train {label}, "
+                f"N = {n}" if model == "deepgcn" else None)
+
+
 def _arrested_points(ax, sub, tr, model, col, label) -> bool:
     """Scores of ``model`` trained on ``tr`` on the arrested test conditions of ``sub``, as
     markers (gid ``arrested``); True when there were any."""
@@ -232,6 +258,7 @@ def _accuracy_figure(rows, param: str, groups):
                 if r["train"] not in trains:
                     trains.append(r["train"])
             xs_all = sorted({float(r["test"][param]) for r in sub})
+            base = _base_size(sub)
             exact_done = arrested_exact_done = False
             for ti, tr in enumerate(trains):
                 col = colours[ti % len(colours)]
@@ -240,11 +267,14 @@ def _accuracy_figure(rows, param: str, groups):
                     if not (model == "gap_exact" and arrested_exact_done):
                         arrested_exact_done |= (_arrested_points(ax, sub, tr, model, col, label)
                                                 and model == "gap_exact")
+                    if model in ("deepgcn", "gap_fitted"):
+                        _large_points(ax, sub, tr, model, col, label, base)
                     if model == "gap_exact" and exact_done:
                         continue
                     pts = sorted((float(r["test"][param]), r["accuracy"]) for r in sub
                                  if r["train"] == tr and r["model"] == model
-                                 and not _is_arrested(r) and r["accuracy"] is not None)
+                                 and not _is_arrested(r) and not _other_size(r, base)
+                                 and r["accuracy"] is not None)
                     if not pts:
                         continue
                     kw = dict(marker="o" if model == "deepgcn" else None, ms=4)
@@ -287,10 +317,13 @@ def study_rheology(rheology: dict, param: str, groups, path) -> Path:
     groups = list(groups) or [("all", {})]
     any_jam = any_arr = False
     for gi, (lab, fixed) in enumerate(groups):
-        pts, arr = {}, []
+        pts, arr, large = {}, [], []
+        base = _base_size(rheology.values())
         for e in rheology.values():
             if _matches(e["params"], fixed) and param in e["params"] and _is_arrested(e):
                 arr.append((float(e["params"][param]), e))
+            elif _matches(e["params"], fixed) and param in e["params"] and _other_size(e, base):
+                large.append((float(e["params"][param]), e))
             elif _matches(e["params"], fixed) and param in e["params"]:
                 x = float(e["params"][param])
                 if x not in pts or (e.get("n_starts") or 0) > (pts[x].get("n_starts") or 0):
@@ -302,6 +335,12 @@ def study_rheology(rheology: dict, param: str, groups, path) -> Path:
                 ax.plot(*zip(*sel, strict=True), ls="none", marker="*", ms=10, color=f"C{gi}",
                         gid="arrested", label="arrested starts" if not any_arr else None)
                 any_arr = True
+        for ax, key in ((axes[0], "eta_r"), (axes[1], "Z"), (axes[2], "Z_mu")):
+            sel = [(x, e) for x, e in large if e.get(key) is not None]
+            for x, e in sel:
+                ax.errorbar([x], [e[key]], yerr=[e.get(f"{key}_err") or 0.0], ls="none",
+                            marker=LARGE_N_MARKER, mfc="none", capsize=3, color=f"C{gi}",
+                            gid="large_n", label=f"{lab}, N = {e['n_particles']}")
         if not xs:
             continue
         for ax, key, label in ((axes[0], "eta_r", r"$\eta_r = \sigma/\langle\dot\gamma\rangle$"),

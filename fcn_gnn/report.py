@@ -117,6 +117,13 @@ def _check_rows(rows, extra_keys=()) -> None:
                              + (f" plus any of {sorted(extra_keys)}" if extra_keys else ""))
 
 
+def _base_size(rows) -> int | None:
+    """The system size most rows of ``rows`` have (the training size): rows at another N
+    (``n_particles``; issue 19 section 3's N = 1600 test conditions) are labelled with it."""
+    sizes = [r.get("n_particles") for r in rows if r.get("n_particles") is not None]
+    return max(set(sizes), key=sizes.count) if sizes else None
+
+
 def ci_text(ci, over=None, digits: int = 3) -> str:
     """``[lo, hi]`` of an interval (``digits`` decimals); ``†`` marks one over graphs (rows written before intervals
     resampled independent starts); ``[n/a]`` where fewer than two starts give none."""
@@ -147,15 +154,18 @@ def summary_markdown(rows, param: str) -> str:
         varying = [k for k in sub[0]["train"] if len({r["train"][k] for r in rows}) > 1] \
             or [param]
         seen = {}
+        base_n = _base_size(sub)
         for r in sorted(sub, key=keyf):
             seen.setdefault((json.dumps(r["train"], sort_keys=True),
                              json.dumps(r["test"], sort_keys=True),
-                             r.get("state", "flowing")), {})[r["model"]] = r
-        for (tr, te, state), by_model in seen.items():
+                             r.get("state", "flowing"), r.get("n_particles")), {})[r["model"]] = r
+        for (tr, te, state, n), by_model in seen.items():
             tr, te = json.loads(tr), json.loads(te)
             train_l = ", ".join(f"{k}={tr[k]:g}" for k in tr if k in varying)
             test_l = ", ".join(f"{k}={te[k]:g}" for k in te if te[k] != tr.get(k))
             test_l = test_l or "(training condition)"
+            if n is not None and n != base_n:
+                test_l += f", N={n}"
             any_r = next(iter(by_model.values()))
             if state == "arrested":
                 test_l += f" (arrested: {any_r.get('n_arrested')} starts)"
@@ -242,7 +252,11 @@ def _grid_markdown(study) -> str:
         ps = [c.params(study.param) for c in trains]
         vary = [k for k in ps[0] if len({p[k] for p in ps}) > 1] or [study.param]
         tr = "; ".join(", ".join(f"{k}={p[k]:g}" for k in vary) for p in ps)
-        te = ", ".join(f"{c.params(study.param)[study.param]:g}" for c in tests)
+        base_n = trains[0].sim["n_particles"]
+        te = ", ".join(f"{c.params(study.param)[study.param]:g}"
+                       + (" (arrested)" if c.arrested else "")
+                       + (f" (N = {c.sim['n_particles']})" if c.sim["n_particles"] != base_n
+                          else "") for c in tests)
         lines.append(f"| {lab} | {tr} | {study.param} = {te} | "
                      f"{sorted({c.n_graphs for c in tests})} |")
     return "\n".join(lines) + "\n"

@@ -56,6 +56,15 @@ Protocol (paper scale, DESIGN.md section 6 and the paper-studies issue):
   episode that resumed) and 0.24; about 300 CPU-s per unit strain, so a start that flows to
   ``max_strain`` costs ~900 CPU-s.
 
+* N = 1600 test conditions (issue 19 section 3; :data:`N_LARGE`): phi = 0.80 at
+  sigma/sigma0 = 10 in ``phi_sigma`` and mu_s = 10 at phi = 0.76 in ``mu_s``, near jamming at
+  N = 400 (there the criterion alone called 7 of 9 and 12 of 20 starts jammed; confirmed, 1 of
+  the 9 arrests, docs/arrest.md) while N = 1600 flows (docs/convergence_n1600.md): does a model
+  trained at N = 400 transfer to the larger, flowing system there?  4 starts x 5 frames,
+  tested by the N = 400 models of the group; their rows carry ``n_particles`` 1600 and stand
+  apart in the tables and figures.  Not sampled yet (about 1,300 CPU-s per start at phi =
+  0.80).
+
 A test condition of the strain study selects its frames from runs that hold several strains
 (``Condition.select``: the listed strain and the window of frames after it).  Conditions are
 :class:`fcn_gnn.conditions.Condition` values.
@@ -75,7 +84,7 @@ from fcn_gnn.conditions import Condition
 from fcn_gnn.sample import ensure_dataset
 
 __all__ = ["ARREST", "ARRESTED_TEST_SEEDS", "ARRESTED_TRAIN_SEEDS", "BASE_SIM", "CONVERGED",
-           "NEAR_JAMMING_PHI", "NEAR_JAMMING_SIM", "STEADY", "TRAIN_SEEDS", "TEST_SEEDS", "Study", "STUDIES",
+           "N_LARGE", "NEAR_JAMMING_PHI", "NEAR_JAMMING_SIM", "STEADY", "TRAIN_SEEDS", "TEST_SEEDS", "Study", "STUDIES",
            "check_disjoint", "is_arrested", "main", "sample_conditions"]
 
 #: the simulator's default, converged time stepping (implicit tangential springs, the spring
@@ -219,6 +228,11 @@ _MU_S_TEST = [{"mu_s": m} for m in (0.01, 0.1, 0.5, 1.0, 10.0)]
 #: arrested condition there would cost ~900 CPU-s for every start that flows, ~18 CPU-h for
 #: some 9 frames
 _PHI_ARRESTED_STRESSES = (50.0, 100.0)
+#: N = 1600 test conditions where N = 400 shear-jams but the larger system flows (issue 19
+#: section 3; docs/convergence_n1600.md): the models trained at N = 400 tested on 4 starts x 5
+#: frames = 20 graphs, 32,000 test nodes, rows with n_particles 1600
+N_LARGE = 1600
+_LARGE = {"n_particles": N_LARGE, "_sampling": {"n_frames": 5}}
 _MU_S_ARRESTED = (0.5, 1.0, 10.0)
 
 STUDIES = {
@@ -226,12 +240,15 @@ STUDIES = {
         "phi_sigma", "phi", base=dict(critical_load=1.0, mu_s=0.5, mu_r=0.0),
         groups=tuple(({"stress": s}, [{"phi": 0.70}, {"phi": 0.80}],
                       _PHI_TEST + ([arrested({"phi": 0.80})] if s in _PHI_ARRESTED_STRESSES
-                                   else []))
+                                   else [])
+                      + ([{"phi": 0.80, **_LARGE, "_label": f"phi0.8_stress{s:g}_N{N_LARGE}"}]
+                         if s == 10.0 else []))
                      for s in (10.0, 5.0, 50.0, 100.0))),
     "mu_s": Study(
         "mu_s", "mu_s", base=dict(critical_load=0.0, mu_r=0.0),
         groups=(({"phi": 0.70}, [{"mu_s": 0.01}, {"mu_s": 10.0}], _MU_S_TEST),
-                ({"phi": 0.76}, [{"mu_s": 0.01}, {"mu_s": 10.0}], _MU_S_TEST),
+                ({"phi": 0.76}, [{"mu_s": 0.01}, {"mu_s": 10.0}],
+                 _MU_S_TEST + [{"mu_s": 10.0, **_LARGE, "_label": f"mu_s10_phi0.76_N{N_LARGE}"}]),
                 ({"phi": 0.80}, [{"mu_s": 0.01}, {"mu_s": 0.5},
                                  arrested({"mu_s": 0.5}, ARRESTED_TRAIN_SEEDS)],
                  _MU_S_TEST + [arrested({"mu_s": m}) for m in _MU_S_ARRESTED]))),

@@ -261,8 +261,9 @@ def _records(name: str, out: Path) -> dict:
 
 def _drop_stale_tests(name: str, key: str, rec: dict, tests: list) -> dict:
     """``rec`` without its rows and rheology entries of the test conditions whose recorded
-    cache key is not theirs now (a row is matched to its condition by its test parameters and
-    its ``state``; rows of rule 1 have no state and were flowing conditions)."""
+    cache key is not theirs now (a row is matched to its condition by its test parameters, its
+    ``state`` and its ``n_particles``; rows of rule 1 have no state and were flowing
+    conditions)."""
     keys, param = rec.get("data_keys") or {}, STUDIES[name].param
     stale = [c for c in tests if c.name in keys and keys[c.name] != c.data_key()]
     if not stale:
@@ -270,9 +271,10 @@ def _drop_stale_tests(name: str, key: str, rec: dict, tests: list) -> dict:
     log.info("%s: rows of %s on %s are from data of another sampling: left out of the summary "
              "until the job runs again", name, key, ", ".join(c.name for c in stale))
     drop = {(json.dumps(c.params(param), sort_keys=True), "arrested" if c.arrested else
-             "flowing") for c in stale}
+             "flowing", int(c.sim["n_particles"])) for c in stale}
     rows = [r for r in rec["rows"] if (json.dumps(r["test"], sort_keys=True),
-                                       r.get("state") or "flowing") not in drop]
+                                       r.get("state") or "flowing",
+                                       int(r.get("n_particles", 400))) not in drop]
     rheo = {k: v for k, v in (rec.get("rheology") or {}).items()
             if k not in {c.name for c in stale}}
     return {**rec, "rows": rows, "rheology": rheo}

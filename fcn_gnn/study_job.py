@@ -207,14 +207,16 @@ def _job_rows(job: dict, cfg, data: dict, model, device) -> tuple[list, dict]:
             if met is None:
                 r["n_graphs"] = len(g)
             rows.append(r)
-        rheo[c.name] = {"role": "test", "params": c.params(param), "jammed": bool(jammed),
+        rheo[c.name] = {"role": "test", "params": c.params(param),
+                        "n_particles": int(c.sim["n_particles"]), "jammed": bool(jammed),
                         "jammed_starts": n_j, "starts": n, **rheology_by_start(g),
                         **arrest_entry(arrest)}
     # a training condition trains on the frames of its flowing starts and those its arrested
     # starts wrote before they arrested (or, arrested, on its frames at arrest)
     paths = data["paths"]
     t_jam, t_nj, t_n = condition_jammed(paths)
-    rheo[train_c.name] = {"role": "train", "params": tp, "jammed": bool(t_jam),
+    rheo[train_c.name] = {"role": "train", "params": tp,
+                          "n_particles": int(train_c.sim["n_particles"]), "jammed": bool(t_jam),
                           "jammed_starts": t_nj, "starts": t_n,
                           **rheology_by_start(data["graphs"]),
                           **arrest_entry({**arrest_counts(paths), "state": "arrested"

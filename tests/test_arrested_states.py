@@ -349,3 +349,76 @@ def test_paper_grid_samples_near_jamming_at_the_converged_step():
     assert seen >= 20
     arrested = {c.name for c in STUDIES["phi_sigma"].conditions() if c.name.endswith("_arrested")}
     assert arrested == {"test_phi0.8_stress50_arrested", "test_phi0.8_stress100_arrested"}
+
+
+def test_large_system_test_conditions_are_in_the_grid_and_apart_in_tables_and_figures():
+    """Issue 19 section 3: phi = 0.80, sigma/sigma0 = 10 and mu_s = 10 at phi = 0.76 at
+    N = 1600, >= 32,000 test nodes from >= 4 starts, tested by the N = 400 models of their
+    group; their rows (n_particles 1600) get their own table line and their own markers, off
+    the N = 400 lines."""
+    from fcn_gnn.plots import LARGE_N_MARKER, _accuracy_figure
+    from fcn_gnn.report import summary_markdown
+    from fcn_gnn.studies import STUDIES
+
+    for study, fixed, name in (("phi_sigma", {"stress": 10.0}, "test_phi0.8_stress10_N1600"),
+                               ("mu_s", {"phi": 0.76}, "test_mu_s10_phi0.76_N1600")):
+        (_, trains, tests), = [g for g in STUDIES[study].group_conditions() if g[0] == fixed]
+        c = next(t for t in tests if t.name == name)
+        assert c.sim["n_particles"] == 1600 and len(c.seeds) >= 4
+        assert c.n_graphs * 1600 >= 32000
+        assert all(t.sim["n_particles"] == 400 for t in trains)
+    tr = {"phi": 0.7, "stress": 10.0, "mu_s": 0.5, "mu_r": 0.0}
+    rows = []
+    for n, acc in ((400, 0.9990), (1600, 0.9970)):
+        for phi in (0.76, 0.80):
+            for m in ("deepgcn", "gap_exact", "gap_fitted", "majority"):
+                rows.append({"train": tr, "test": {**tr, "phi": phi}, "inputs": "paper",
+                             "model": m, "accuracy": acc, "accuracy_ci": [acc - 1e-4, acc],
+                             "ci_over": "starts", "mcc": 0.99, "prevalence": 0.7,
+                             "n_graphs": 20, "n_particles": n, "jammed": False,
+                             "state": "flowing"})
+    rows = [r for r in rows if r["n_particles"] == 400 or r["test"]["phi"] == 0.80]
+    md = summary_markdown(rows, "phi")
+    assert md.count("| phi=0.7 | phi=0.8, N=1600 |") == 1 and md.count("| phi=0.7 | phi=0.8 |") == 1
+    fig = _accuracy_figure(rows, "phi", [("stress10", {"stress": 10.0})])
+    ax = fig.axes[0]
+    large = [ln for ln in ax.get_lines() if ln.get_gid() == "large_n"]
+    assert large and all(ln.get_marker() == LARGE_N_MARKER for ln in large)
+    assert {tuple(ln.get_xdata()) for ln in large} == {(0.8,)}
+    lines = [ln for ln in ax.get_lines() if ln.get_gid() is None and len(set(ln.get_xdata())) > 1]
+    # the N = 400 curves hold phi 0.76 and 0.80 at 0.9990 only, not the N = 1600 score
+    assert lines and all(set(ln.get_ydata()) == {0.9990} for ln in lines)
+
+
+def test_rheology_figure_draws_large_system_entries_off_the_lines(tmp_path):
+    """A rheology entry at N = 1600 (``n_particles``) is drawn as its own marker, not joined
+    to (or replacing) the N = 400 point at the same phi."""
+    from matplotlib.image import imread
+
+    import fcn_gnn.plots as plots
+
+    def entry(phi, n, eta):
+        return {"role": "test", "params": {"phi": phi, "stress": 10.0, "mu_s": 0.5,
+                                           "mu_r": 0.0},
+                "n_particles": n, "jammed": False, "n_starts": 4, "eta_r": eta,
+                "eta_r_err": 1.0, "Z": 3.0, "Z_err": 0.1, "Z_mu": 2.5, "Z_mu_err": 0.1}
+
+    rheo = {"a": entry(0.76, 400, 300.0), "b": entry(0.80, 400, 1600.0),
+            "c": entry(0.80, 1600, 1333.0)}
+    drawn = {}
+    real = plots.Figure.savefig
+
+    def keep(fig, path, **kw):
+        drawn["fig"] = fig
+        return real(fig, path, **kw)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(plots.Figure, "savefig", keep)
+        path = plots.study_rheology(rheo, "phi", [("stress10", {"stress": 10.0})],
+                                    tmp_path / "r.png")
+    assert imread(path).size > 0
+    ax = drawn["fig"].axes[0]
+    large = [c for c in ax.containers if c.lines[0].get_gid() == "large_n"]
+    assert len(large) == 1 and tuple(large[0].lines[0].get_ydata()) == (1333.0,)
+    flowing = [c for c in ax.containers if c.lines[0].get_gid() != "large_n"]
+    assert [tuple(c.lines[0].get_ydata()) for c in flowing] == [(300.0, 1600.0)]
