@@ -180,7 +180,7 @@ def summary_markdown(rows, param: str) -> str:
                         cells.append("–")
                         continue
                     cells.append(f"{r['accuracy']:.4f} "
-                                 f"{ci_text(r['accuracy_ci'], r.get('ci_over'))} / {r['mcc']:.3f}")
+                                 f"{ci_text(r['accuracy_ci'], r.get('ci_over'), 4)} / {r['mcc']:.3f}")
                 prev = _fmt(any_r["prevalence"], 3)
             out.append(f"| {train_l} | {test_l} | {prev} | " + " | ".join(cells) +
                        f" | {any_r['n_graphs']} |")
