@@ -156,15 +156,17 @@ def partial_markdown(bench: Path) -> list:
     files = sorted(bench.glob("arrested_scores_*.json"))
     if not files:
         return []
-    lines = ["", "## Arrested conditions scored outside the studies (not study rows)", "",
+    lines = ["", "## Arrested conditions scored by scripts/results/score_arrested.py", "",
              "Committed models scored on the arrested starts in the cache (sampler mode "
              "`arrest`: one frame per start at confirmed arrest; intervals resample starts), by "
              "`python scripts/results/score_arrested.py` (no baselines).  A condition becomes a "
              "study row, with `gap_exact`, `gap_fitted` and `majority` beside the network, through "
-             "`python -m fcn_gnn.study`.", "",
+             "`python -m fcn_gnn.study`; the last column names the study whose "
+             "`rheology.json` already scores the same data (cache key) as a study row.", "",
              "| file | cache key | starts arrested (flowed) | γ at arrest, median (range) | "
-             "FCN fraction | model | accuracy [95 % over starts] | MCC [95 %] |",
-             "|---|---|---|---|---|---|---|---|"]
+             "FCN fraction | model | accuracy [95 % over starts] | MCC [95 %] | study row |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    rows_of = study_rows_by_key()
     for f in files:
         d = json.loads(f.read_text())
         g = d["strain_at_arrest"]
@@ -174,8 +176,25 @@ def partial_markdown(bench: Path) -> list:
                 f"{g['median']:.2f} ({g['min']:.2f}–{g['max']:.2f}) | {d['fcn_fraction']:.3f} | "
                 f"{Path(m).name} | {v['accuracy']:.4f} [{v['accuracy_ci_low']:.4f}, "
                 f"{v['accuracy_ci_high']:.4f}] | {v['mcc']:.4f} [{v['mcc_ci'][0]:.4f}, "
-                f"{v['mcc_ci'][1]:.4f}] |")
+                f"{v['mcc_ci'][1]:.4f}] | {rows_of.get(d['cache_key'], '–')} |")
     return lines
+
+
+def study_rows_by_key() -> dict:
+    """``{cache key: "results/<study> (<condition>)"}`` of the arrested conditions that a
+    paper study has scored (an entry with ``state: "arrested"`` in its ``rheology.json``)."""
+    from fcn_gnn.studies import STUDIES
+
+    out = {}
+    for name, study in STUDIES.items():
+        path = ROOT / "results" / name / "rheology.json"
+        if name == "smoke" or not path.is_file():
+            continue
+        rheo = json.loads(path.read_text())
+        for c in study.conditions():
+            if c.arrested and rheo.get(c.name, {}).get("state") == "arrested":
+                out[c.data_key()] = f"results/{name} ({c.name})"
+    return out
 
 
 def main():
