@@ -15,8 +15,8 @@ import dataclasses
 
 from fcn_gnn.studies import STEADY, STUDIES, Study, is_arrested
 
-__all__ = ["BEYOND_DISP_MAX", "NOISE_LEVELS", "PAIR_STUDIES", "SCALES", "STUDY_MODELS", "STUDY_NAMES",
-           "data_study", "spec", "sampled_conditions"]
+__all__ = ["BEYOND_DISP_MAX", "NOISE_LEVELS", "PAIR_STUDIES", "SCALES", "STUDY_MODELS",
+           "STUDY_NAMES", "data_study", "spec", "sampled_conditions"]
 
 STUDY_NAMES = ("noise", "edges", "sliding", "future", "size")
 #: the studies that read the noise study's conditions and node models

@@ -201,8 +201,10 @@ def _is_arrested(r) -> bool:
 LARGE_N_MARKER = "s"
 
 
-def _base_size(items) -> int | None:
-    """The system size most rows (or rheology entries) have; None when none says."""
+def base_size(items) -> int | None:
+    """The system size most rows (or rheology entries) have, i.e. the training size: items
+    at another N (``n_particles``; issue 19 section 3's N = 1600 test conditions) are drawn
+    and labelled apart; None when none says."""
     sizes = [r.get("n_particles") for r in items if r.get("n_particles") is not None]
     return max(set(sizes), key=sizes.count) if sizes else None
 
@@ -218,9 +220,9 @@ def _large_points(ax, sub, tr, model, col, label, base) -> None:
                  if r["train"] == tr and r["model"] == model and _other_size(r, base)
                  and r["accuracy"] is not None and not _is_arrested(r))
     for x, y, n in pts:
-        ax.plot([x], [y], ls="none", marker=LARGE_N_MARKER, ms=6, color="k" if model ==
-                "gap_exact" else col, mfc="none", gid="large_n", label=f"{model}, train {label}, "
-                f"N = {n}" if model == "deepgcn" else None)
+        ax.plot([x], [y], ls="none", marker=LARGE_N_MARKER, ms=6, color=col, mfc="none",
+                gid="large_n",
+                label=f"{model}, train {label}, N = {n}" if model == "deepgcn" else None)
 
 
 def _arrested_points(ax, sub, tr, model, col, label) -> bool:
@@ -258,7 +260,7 @@ def _accuracy_figure(rows, param: str, groups):
                 if r["train"] not in trains:
                     trains.append(r["train"])
             xs_all = sorted({float(r["test"][param]) for r in sub})
-            base = _base_size(sub)
+            base = base_size(sub)
             exact_done = arrested_exact_done = False
             for ti, tr in enumerate(trains):
                 col = colours[ti % len(colours)]
@@ -316,9 +318,9 @@ def study_rheology(rheology: dict, param: str, groups, path) -> Path:
     fig, axes = _figure(12.0, 3.5, 3)
     groups = list(groups) or [("all", {})]
     any_jam = any_arr = False
+    base = base_size(rheology.values())
     for gi, (lab, fixed) in enumerate(groups):
         pts, arr, large = {}, [], []
-        base = _base_size(rheology.values())
         for e in rheology.values():
             if _matches(e["params"], fixed) and param in e["params"] and _is_arrested(e):
                 arr.append((float(e["params"][param]), e))

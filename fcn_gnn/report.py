@@ -117,16 +117,10 @@ def _check_rows(rows, extra_keys=()) -> None:
                              + (f" plus any of {sorted(extra_keys)}" if extra_keys else ""))
 
 
-def _base_size(rows) -> int | None:
-    """The system size most rows of ``rows`` have (the training size): rows at another N
-    (``n_particles``; issue 19 section 3's N = 1600 test conditions) are labelled with it."""
-    sizes = [r.get("n_particles") for r in rows if r.get("n_particles") is not None]
-    return max(set(sizes), key=sizes.count) if sizes else None
-
-
 def ci_text(ci, over=None, digits: int = 3) -> str:
-    """``[lo, hi]`` of an interval (``digits`` decimals); ``†`` marks one over graphs (rows written before intervals
-    resampled independent starts); ``[n/a]`` where fewer than two starts give none."""
+    """``[lo, hi]`` of an interval (``digits`` decimals); ``†`` marks one over graphs (rows
+    written before intervals resampled independent starts); ``[n/a]`` where fewer than two
+    starts give none."""
     if ci is None or ci[0] is None:
         return "[n/a]"
     return f"[{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]" + ("" if over == "starts" else "†")
@@ -154,7 +148,7 @@ def summary_markdown(rows, param: str) -> str:
         varying = [k for k in sub[0]["train"] if len({r["train"][k] for r in rows}) > 1] \
             or [param]
         seen = {}
-        base_n = _base_size(sub)
+        base_n = plots.base_size(sub)
         for r in sorted(sub, key=keyf):
             seen.setdefault((json.dumps(r["train"], sort_keys=True),
                              json.dumps(r["test"], sort_keys=True),
@@ -180,7 +174,8 @@ def summary_markdown(rows, param: str) -> str:
                         cells.append("–")
                         continue
                     cells.append(f"{r['accuracy']:.4f} "
-                                 f"{ci_text(r['accuracy_ci'], r.get('ci_over'), 4)} / {r['mcc']:.3f}")
+                                 f"{ci_text(r['accuracy_ci'], r.get('ci_over'), 4)} / "
+                                 f"{r['mcc']:.3f}")
                 prev = _fmt(any_r["prevalence"], 3)
             out.append(f"| {train_l} | {test_l} | {prev} | " + " | ".join(cells) +
                        f" | {any_r['n_graphs']} |")
@@ -328,8 +323,9 @@ def arrested_markdown(results_dir: Path, studies) -> str:
             lines.append(f"{name} {par} ({cname}): {e.get('n_arrested')} of {e['n_starts']} "
                          f"independent starts arrest{at}, {e.get('n_resumed_episodes', 0)} slow "
                          f"episodes resumed on the way; Z_μ at arrest {e['Z_mu']:.2f} ± "
-                         f"{e['Z_mu_err']:.2g} (standard error over starts).  Its frictional contact network, DeepGCN (paper "
-                         f"inputs): " + ("; ".join(scores) or "not scored yet") + ".")
+                         f"{e['Z_mu_err']:.2g} (standard error over starts).  Its frictional "
+                         "contact network, DeepGCN (paper inputs): "
+                         + ("; ".join(scores) or "not scored yet") + ".")
     if not lines:
         return ""
     return ("\nThe shear-jammed states themselves (arrested conditions: one frame per "

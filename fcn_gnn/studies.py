@@ -84,8 +84,8 @@ from fcn_gnn.conditions import Condition
 from fcn_gnn.sample import ensure_dataset
 
 __all__ = ["ARREST", "ARRESTED_TEST_SEEDS", "ARRESTED_TRAIN_SEEDS", "BASE_SIM", "CONVERGED",
-           "N_LARGE", "NEAR_JAMMING_PHI", "NEAR_JAMMING_SIM", "STEADY", "TRAIN_SEEDS", "TEST_SEEDS", "Study", "STUDIES",
-           "check_disjoint", "is_arrested", "main", "sample_conditions"]
+           "N_LARGE", "NEAR_JAMMING_PHI", "NEAR_JAMMING_SIM", "STEADY", "TRAIN_SEEDS",
+           "TEST_SEEDS", "Study", "STUDIES", "check_disjoint", "is_arrested", "main", "sample_conditions"]
 
 #: the simulator's default, converged time stepping (implicit tangential springs, the spring
 #: cap on sticking rolling springs only; docs/convergence.md)

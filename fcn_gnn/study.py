@@ -221,14 +221,15 @@ def _run_study(name, results_dir, cache_dir, jobs, threads, sample_workers, inpu
     # training conditions whose every start shear-jammed: no model, reported in cost.json
     untrainable = [r["untrainable"] for r in results if isinstance(r, dict) and "untrainable" in r]
     # report: every finished job of the study, this sitting's and earlier ones
-    summary = write_outputs(name, out)
+    recs = _records(name, out)
+    summary = write_outputs(name, out, recs)
     sitting = {"finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                "wall_s": time.perf_counter() - t_start,
                "runner_cpu_s": time.process_time() - c_start, "sampling": samp,
                "jobs_run": [j["key"] for j in todo], "jobs_skipped": skipped,
                "untrainable": untrainable,
                "jobs_wall_s": jobs_wall, "jobs": jobs, "threads": threads}
-    cost = _write_cost(name, out, sitting, cache_dir)
+    cost = _write_cost(name, out, sitting, cache_dir, recs)
     log.info("study %s: %d rows in %s (%.0f s this sitting)", name, len(summary),
              out / "summary.json", sitting["wall_s"])
     return {"rows": summary, "cost": cost, "skipped_jobs": skipped, "untrainable": untrainable,
@@ -274,16 +275,17 @@ def _drop_stale_tests(name: str, key: str, rec: dict, tests: list) -> dict:
              "flowing", int(c.sim["n_particles"])) for c in stale}
     rows = [r for r in rec["rows"] if (json.dumps(r["test"], sort_keys=True),
                                        r.get("state") or "flowing",
-                                       int(r.get("n_particles", 400))) not in drop]
+                                       int(r["n_particles"])) not in drop]
     rheo = {k: v for k, v in (rec.get("rheology") or {}).items()
             if k not in {c.name for c in stale}}
     return {**rec, "rows": rows, "rheology": rheo}
 
 
-def write_outputs(name: str, out: Path) -> list:
-    """summary.{json,csv,md}, rheology.json and the figures from the finished jobs."""
+def write_outputs(name: str, out: Path, recs: dict | None = None) -> list:
+    """summary.{json,csv,md}, rheology.json and the figures from the finished jobs (their
+    records ``recs``, :func:`_records`, read from ``out`` when not given)."""
     study = STUDIES[name]
-    recs = list(_records(name, out).values())
+    recs = list((_records(name, out) if recs is None else recs).values())
     rows = [r for rec in recs for r in rec["rows"]]
     rheo = {}
     for rec in recs:
@@ -303,10 +305,10 @@ COST_NOTE = ("training/evaluation/graphs: sums over finished jobs (CPU of the jo
              "kept across sittings)")
 
 
-def _write_cost(name: str, out: Path, sitting: dict, cache_dir: Path) -> dict:
-    """``cost.json`` (:func:`fcn_gnn.runner.write_cost`) of the finished jobs and every run
-    file of the study (whoever sampled it)."""
-    return write_cost(out, name, {k: r["cost"] for k, r in _records(name, out).items()}, sitting,
+def _write_cost(name: str, out: Path, sitting: dict, cache_dir: Path, recs: dict) -> dict:
+    """``cost.json`` (:func:`fcn_gnn.runner.write_cost`) of the finished jobs (their records
+    ``recs``) and every run file of the study (whoever sampled it)."""
+    return write_cost(out, name, {k: r["cost"] for k, r in recs.items()}, sitting,
                       [p for c in STUDIES[name].conditions()
                        for p in condition_run_paths(c, cache_dir)], COST_NOTE)
 

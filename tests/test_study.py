@@ -406,8 +406,9 @@ def test_rows_on_a_test_condition_sampled_another_way_leave_the_summary():
     flow80 = next(c for c in tests if c.name == "test_phi0.8_stress100")
     keys = {c.name: c.data_key() for c in tests}
     rows = [{"test": c.params("phi"), "state": "arrested" if c.arrested else "flowing",
-             "model": "deepgcn"} for c in tests]
-    rows.append({"test": flow80.params("phi"), "model": "majority"})  # rule 1: no state
+             "model": "deepgcn", "n_particles": c.sim["n_particles"]} for c in tests]
+    rows.append({"test": flow80.params("phi"), "model": "majority",  # rule 1: no state
+                 "n_particles": 400})
     rec = {"rows": rows, "data_keys": keys, "rheology": {c.name: {} for c in tests}}
     assert _drop_stale_tests("phi_sigma", "job", rec, tests) is rec
     old = {**rec, "data_keys": {**keys, flow80.name: "0123456789abcdef"}}
