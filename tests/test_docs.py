@@ -1,7 +1,8 @@
 """The documentation keeps up with the code: every module of ``fcn_common``, ``fcn_env`` and
 ``fcn_gnn`` is named in ``docs/architecture.md``, every relative link of ``README.md``,
-``docs/**/*.md`` and ``results/README.md`` points to a file that exists, and the simulator's
-benchmark pages are what their generator writes from the committed data.
+``docs/**/*.md`` and ``results/README.md`` points to a file that exists, every committed study
+row names a model folder that exists (repository-relative), and the simulator's benchmark pages
+are what their generator writes from the committed data.
 
 A module is named when its path inside the package (``state.py``, or ``sample/cache.py`` for a
 subpackage) appears in backticks in the package's section of architecture.md (the text after
@@ -66,6 +67,23 @@ def test_every_relative_link_points_to_a_file():
     broken = [f"{page.relative_to(ROOT)}: {t}" for page in doc_pages()
               for t in relative_links(page) if not (page.parent / t).exists()]
     assert not broken, broken
+
+
+def test_every_committed_row_names_a_model_folder_of_the_repository():
+    """``model_dir`` of the committed summaries is relative to the repository root and the
+    folder is committed (rows once carried the path of the sitting that scored them)."""
+    import json
+
+    bad, seen = [], 0
+    for f in sorted((ROOT / "results").glob("*/summary.json")):
+        for r in json.loads(f.read_text()):
+            md = r.get("model_dir")
+            if md is None:
+                continue
+            seen += 1
+            if Path(md).is_absolute() or not (ROOT / md / "model.json").is_file():
+                bad.append(f"{f.relative_to(ROOT)}: {md}")
+    assert seen > 100 and not bad, bad
 
 
 def test_the_link_check_sees_links():
