@@ -6,6 +6,8 @@ Used by :class:`fcn_gnn.predictor.FCNPredictor` and by the trainer's evaluation
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import torch
 
@@ -14,6 +16,7 @@ __all__ = ["CHUNK_EDGES", "batch_chunks", "concat_graphs", "concat_logits", "tor
 #: most edges :func:`concat_logits` gives the model at once (about 8 graphs of N = 400 at the
 #: paper's max_gap 0.5): larger batches are cut into pieces of this size, whose (E, hidden)
 #: tensors stay in cache and are reused by the allocator instead of fresh memory from the OS
+#: (8192 was measured too, 2026-12-18: no difference that stood out of the run-to-run spread)
 CHUNK_EDGES = 16384
 
 
@@ -73,16 +76,32 @@ def concat_logits(model, graphs, device, batch_size: int = 8) -> list[np.ndarray
     A batch is evaluated in pieces of at most :data:`CHUNK_EDGES` edges
     (:func:`batch_chunks`; the result does not depend on the batching), with the model's
     :meth:`~fcn_gnn.model.DeepGCN.infer` where it has one (its ``forward`` otherwise): large
-    batches used to be slower per graph on a CPU (docs/benchmarks/simulator_inference_batch.md).  The
-    trainer's evaluation and :class:`~fcn_gnn.predictor.FCNPredictor` use it."""
-    out = []
+    batches used to be slower per graph on a CPU (docs/benchmarks/simulator_inference_batch.md).
+    On a CPU with ``T = torch.get_num_threads() > 1``, the pieces run on ``T`` Python threads
+    of one torch thread each (torch's operators release the GIL) and torch's thread count is
+    restored afterwards: the pieces of an N = 400 graph are too small for torch's own
+    threads to pay.  The logits are bitwise those of one thread (each piece is computed
+    alone either way).  The trainer's evaluation and
+    :class:`~fcn_gnn.predictor.FCNPredictor` use it."""
     graphs = list(graphs)
     run = getattr(model, "infer", model)
-    with torch.inference_mode():
-        for s, e in batch_chunks([int(g.edge_index.shape[1]) for g in graphs], batch_size):
-            chunk = graphs[s:e]
-            sizes = [int(g.x.shape[0]) for g in chunk]
-            x, ei, ea = concat_graphs(chunk)
+    device = torch.device(device)
+
+    def piece(chunk):
+        x, ei, ea = concat_graphs(chunk)
+        with torch.inference_mode():
             lg = run(x.to(device), ei.to(device), ea.to(device))
-            out.extend(np.split(lg.double().cpu().numpy(), np.cumsum(sizes)[:-1]))
-    return out
+        return np.split(lg.double().cpu().numpy(),
+                        np.cumsum([int(g.x.shape[0]) for g in chunk])[:-1])
+
+    chunks = [graphs[s:e] for s, e in
+              batch_chunks([int(g.edge_index.shape[1]) for g in graphs], batch_size)]
+    threads = torch.get_num_threads()
+    if device.type != "cpu" or threads < 2 or len(chunks) < 2:
+        return [lg for ch in chunks for lg in piece(ch)]
+    torch.set_num_threads(1)
+    try:
+        with ThreadPoolExecutor(min(threads, len(chunks))) as pool:
+            return [lg for part in pool.map(piece, chunks) for lg in part]
+    finally:
+        torch.set_num_threads(threads)

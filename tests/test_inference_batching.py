@@ -131,3 +131,39 @@ def test_infer_falls_back_to_genconv_for_other_aggregations_and_refuses_train_mo
     torch.testing.assert_close(m.infer(x, ei, ea), want, rtol=1e-5, atol=1e-6)
     with pytest.raises(RuntimeError, match="eval mode"):
         m.train().infer(x, ei, ea)
+
+
+def test_two_threads_give_the_logits_of_one_and_restore_the_thread_count(committed):
+    """With torch at 2 threads the pieces run on 2 Python threads of one torch thread each:
+    the logits are bitwise those of 1 thread (each piece is computed alone either way), the
+    pieces really ran on two threads, and torch's thread count is 2 again afterwards, also when
+    a piece raises."""
+    import threading
+
+    pred, graphs = committed
+    many = graphs * 4
+    one = concat_logits(pred.model, many, "cpu", batch_size=2)
+    seen = set()
+
+    class Recorder(torch.nn.Module):
+        def infer(self, x, edge_index, edge_attr):
+            seen.add((threading.get_ident(), torch.get_num_threads()))
+            return pred.model.infer(x, edge_index, edge_attr)
+
+    torch.set_num_threads(2)
+    try:
+        two = concat_logits(Recorder(), many, "cpu", batch_size=2)
+        assert torch.get_num_threads() == 2
+        assert {n for _, n in seen} == {1} and len({t for t, _ in seen}) == 2
+
+        class Broken(torch.nn.Module):
+            def infer(self, x, edge_index, edge_attr):
+                raise RuntimeError("broken piece")
+
+        with pytest.raises(RuntimeError, match="broken piece"):
+            concat_logits(Broken(), many, "cpu", batch_size=2)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(1)
+    for a, b in zip(one, two, strict=True):
+        np.testing.assert_array_equal(a, b)
