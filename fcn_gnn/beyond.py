@@ -85,6 +85,7 @@ from fcn_gnn.jobs import (
     compose_train_cfg,
     condition_run_paths,
     config_hash,
+    intervals_over_graphs,
     job_done,
     rel_path,
 )
@@ -114,6 +115,8 @@ def job_finished(job) -> bool:
     except (OSError, ValueError):
         return False
     if rec.get("config_hash") not in (job["hash"], job["legacy_hash"]):
+        return False
+    if intervals_over_graphs(rec):  # scored before intervals resampled starts: score again
         return False
     if job.get("own_model"):
         if rec.get("fit", {}).get("untrainable"):  # no model to check: its rows say why

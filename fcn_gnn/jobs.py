@@ -37,7 +37,8 @@ from fcn_gnn.sample import ensure_dataset, run_path
 
 __all__ = ["ROOT", "RULE_VERSION", "StudyError", "INPUT_SETS", "DEFAULT_MODELS",
            "compose_train_cfg", "atomic_json", "rel_path", "config_hash",
-           "config_hashes", "hash_in", "data_keys", "job_done", "model_complete",
+           "config_hashes", "hash_in", "data_keys", "intervals_over_graphs", "job_done",
+           "model_complete",
            "stamp_stale", "write_stamp", "condition_paths", "condition_run_paths",
            "condition_graphs", "arrest_counts", "condition_jammed", "arrest_entry",
            "summary_row"]
@@ -208,14 +209,26 @@ def _old_rule(rec: dict) -> bool:
         r.get("jammed") for r in rec.get("rows", []))
 
 
+def intervals_over_graphs(rec: dict) -> bool:
+    """A record scored before intervals resampled independent starts (issue 19 section 5): a
+    row with metrics whose ``ci_over`` is not ``"starts"`` (its frames were resampled as if
+    independent, too narrow).  Its job is scored again from the same model."""
+    return any(r.get("ci_over") != "starts" and (r.get("accuracy") is not None
+                                                 or r.get("mcc") is not None)
+               for r in rec.get("rows", []))
+
+
 def job_done(rows_path: Path, model_dir: Path, test_names, cfg_hash=None,
              keys: dict | None = None) -> bool:
     """A finished job: rows file readable, covering ``test_names``, made with the config of
     hash ``cfg_hash`` (if given; a str or the tuple of :func:`config_hashes`) from the data of
-    cache keys ``keys`` (if given: every listed condition recorded with that key), and a model
-    folder whose ``model.json`` and weights match the recorded checksums."""
+    cache keys ``keys`` (if given: every listed condition recorded with that key), whose
+    intervals resample starts (:func:`intervals_over_graphs`), and a model folder whose
+    ``model.json`` and weights match the recorded checksums."""
     try:
         rec = json.loads(Path(rows_path).read_text())
+        if intervals_over_graphs(rec):
+            return False
         if cfg_hash is not None and not hash_in(rec.get("config_hash"), cfg_hash):
             return False
         if keys is not None:

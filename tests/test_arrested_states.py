@@ -333,6 +333,44 @@ def test_old_rule_rows_are_recomputed_without_retraining(arrest_study, monkeypat
     assert res3["skipped_jobs"] == [key] and res3["ran_jobs"] == []
 
 
+def test_rows_with_intervals_over_graphs_are_scored_again_without_retraining(arrest_study,
+                                                                             monkeypatch):
+    """Issue 19 section 5: a record scored when intervals resampled graphs (``ci_over:
+    "graphs"``) is not finished; the next sitting scores it again from the same model, and its
+    rows then resample starts.  Rows without metrics (a jammed condition) do not count."""
+    import fcn_gnn.fit as fit_mod
+    import fcn_gnn.study as study_mod
+    from fcn_common.fileio import sha256_file
+
+    study, out, cache, _, _ = arrest_study
+    key = "train_phi0.7__paper"
+    rows_path, model_dir = out / "rows" / f"{key}.json", out / "models" / key
+    rec = json.loads(rows_path.read_text())
+    tests = [c.name for c in study.conditions("test")]
+    assert jobs.job_done(rows_path, model_dir, tests)
+    scored = [r for r in rec["rows"] if r["accuracy"] is not None]
+    assert scored and all(r["ci_over"] == "starts" for r in scored)
+    unscored = [dict(r, ci_over=None) for r in rec["rows"] if r["accuracy"] is None]
+    assert not jobs.intervals_over_graphs({"rows": [*scored, *unscored]})
+    old = dict(rec, rows=[dict(r, ci_over="graphs") if r["accuracy"] is not None else r
+                          for r in rec["rows"]])
+    rows_path.write_text(json.dumps(old))
+    assert jobs.intervals_over_graphs(old) and not jobs.job_done(rows_path, model_dir, tests)
+    model_json = sha256_file(model_dir / "model.json")
+
+    def no_training(*a, **k):
+        raise AssertionError("retrained a complete model")
+
+    monkeypatch.setattr(fit_mod, "fit", no_training)
+    res = study_mod.run_study(study.name, out.parent, cache, jobs=1, inputs=["paper"],
+                              overrides=FAST, console=False)
+    assert res["ran_jobs"] == [key]
+    new = json.loads(rows_path.read_text())
+    assert new["rows"] == rec["rows"] and new["fit"] == {"reloaded": True}
+    assert sha256_file(model_dir / "model.json") == model_json
+    assert jobs.job_done(rows_path, model_dir, tests)
+
+
 def test_paper_grid_samples_near_jamming_at_the_converged_step():
     """Issue 19 section 4: every condition of the paper grid at phi >= 0.78 is sampled at the
     near-jamming step (disp_max 5e-4), every one below at the default 2e-3; the arrested
