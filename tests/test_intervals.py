@@ -127,3 +127,18 @@ def test_paired_mcc_resamples_starts_and_keeps_the_graph_draws():
     m = binary_metrics(labels, preds, groups=groups, mcc_ci=True)
     assert m["mcc_ci"] == mcc_interval(labels, preds, groups=groups)
     assert list(m)[-1] == "mcc_ci" and "mcc_ci" not in binary_metrics(labels, preds)
+
+
+def test_the_documented_coverage_of_the_bootstrap_over_few_starts():
+    """docs/studies.md says the nominal 95 % interval over starts covers about 80 % with 4
+    starts and about 94 % with 80 (scripts/results/bootstrap_coverage.py): the same draws of
+    normal start means, fewer trials."""
+    from fcn_gnn.metrics import bootstrap_ci
+
+    def cover(n, trials=300):
+        rng = np.random.default_rng(0)
+        return np.mean([lo <= 0.0 <= hi for lo, hi in
+                        (bootstrap_ci(rng.normal(0.0, 1.0, n), seed=t) for t in range(trials))])
+
+    four, eighty = cover(4), cover(80)
+    assert 0.70 < four < 0.88 and 0.90 < eighty < 0.98 and four < eighty - 0.05
