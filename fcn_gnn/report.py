@@ -34,7 +34,8 @@ from fcn_gnn.studies import STUDIES
 
 __all__ = ["atomic_text", "main", "template", "write_metrics", "metrics_markdown", "write_plots",
            "SUMMARY_KEYS", "write_summary", "summary_markdown", "study_figures",
-           "study_cost_markdown", "write_studies_doc"]
+           "study_cost_markdown", "write_studies_doc", "study_rows_by_key",
+           "outside_arrested_markdown"]
 
 CSV_FIELDS = ["condition", "param", "value", "model"] + list(METRIC_NAMES)
 #: keys of every row of ``results/<study>/summary.json`` (``model_dir`` only on deepgcn rows):
@@ -333,6 +334,48 @@ def arrested_markdown(results_dir: Path, studies) -> str:
             + "\n".join(f"* {x}" for x in lines) + "\n\n")
 
 
+def study_rows_by_key(results_dir: Path, studies) -> dict:
+    """``{cache key: "results/<study> (<condition>)"}`` of the arrested conditions that a
+    paper study has scored (an entry with ``state: "arrested"`` in its ``rheology.json``)."""
+    out = {}
+    for name, study in studies.items():
+        path = Path(results_dir) / name / "rheology.json"
+        if name == "smoke" or not path.is_file():
+            continue
+        rheo = json.loads(path.read_text())
+        for c in study.conditions():
+            if c.arrested and rheo.get(c.name, {}).get("state") == "arrested":
+                out[c.data_key()] = f"results/{name} ({c.name})"
+    return out
+
+
+def outside_arrested_markdown(bench_dir: Path, results_dir: Path, studies) -> str:
+    """The arrested conditions scored so far only outside the studies (the
+    ``arrested_scores_*.json`` of ``scripts/results/score_arrested.py`` whose cache key no
+    study has scored), one line each: starts, strain at arrest, FCN fraction and each
+    committed model's accuracy with its interval over starts; empty when there are none."""
+    scored = study_rows_by_key(results_dir, studies)
+    lines = []
+    for f in sorted(Path(bench_dir).glob("arrested_scores_*.json")):
+        d = json.loads(f.read_text())
+        if d["cache_key"] in scored:
+            continue
+        c, g = d["sampling"]["config"], d["strain_at_arrest"]
+        models = "; ".join(f"{Path(m).name} {v['accuracy']:.4f} [{v['accuracy_ci_low']:.4f}, "
+                           f"{v['accuracy_ci_high']:.4f}]" for m, v in d["models"].items())
+        lines.append(f"φ = {c['phi']:g}, σ/σ0 = {c['stress']:g}, μs = {c['mu_s']:g}, "
+                     f"N = {c['n_particles']}: {d['n_frames']} starts arrested "
+                     f"({d['n_starts_flowed']} flowed), at γ = {g['median']:.2f} (median; "
+                     f"{g['min']:.2f}–{g['max']:.2f}), FCN fraction {d['fcn_fraction']:.3f}; "
+                     f"{models} ([bench/{f.name}](bench/{f.name})).")
+    if not lines:
+        return ""
+    return ("Arrested conditions scored so far only outside the studies, with committed "
+            "models and no baselines (`python scripts/results/score_arrested.py`; their study "
+            "rows wait for the training conditions of their group):\n\n"
+            + "\n".join(f"* {x}" for x in lines) + "\n\n")
+
+
 def _changed(train: dict, test: dict) -> str:
     """``"phi = 0.7"``: the training parameters that differ from the test's."""
     return ", ".join(f"{k} = {v:g}" for k, v in train.items() if v != test.get(k)) or "the same"
@@ -369,6 +412,7 @@ def write_studies_doc(results_dir: Path, doc_path: Path, studies) -> Path:
     results_dir, doc_path = Path(results_dir), Path(doc_path)
     jamming = near_jamming_markdown(doc_path.parent / "bench" / "arrest_summary.json")
     jamming += arrested_markdown(results_dir, studies)
+    jamming += outside_arrested_markdown(doc_path.parent / "bench", results_dir, studies)
     parts = [template("studies_intro.md").replace(
         "\n\nStudies beyond the paper", "\n\n" + jamming + "\nStudies beyond the paper", 1)]
     for name, study in studies.items():

@@ -460,3 +460,32 @@ def test_rheology_figure_draws_large_system_entries_off_the_lines(tmp_path):
     assert len(large) == 1 and tuple(large[0].lines[0].get_ydata()) == (1333.0,)
     flowing = [c for c in ax.containers if c.lines[0].get_gid() != "large_n"]
     assert [tuple(c.lines[0].get_ydata()) for c in flowing] == [(300.0, 1600.0)]
+
+
+def test_studies_doc_lists_arrested_scores_that_no_study_row_holds_yet(arrest_study, tmp_path):
+    """docs/studies.md names the arrested conditions scored only by score_arrested.py, and
+    leaves out one whose data (cache key) a study already scores as an arrested row."""
+    from fcn_gnn.report import outside_arrested_markdown, study_rows_by_key
+
+    study, out, _, _, _ = arrest_study
+    scored = study_rows_by_key(out.parent, {study.name: study})
+    assert scored, "the mini study scores its arrested condition"
+    bench = tmp_path / "bench"
+    bench.mkdir()
+
+    def score_file(name, key):
+        (bench / name).write_text(json.dumps({
+            "cache_key": key, "n_frames": 80, "n_starts_flowed": 0,
+            "sampling": {"config": {"phi": 0.8, "stress": 10.0, "mu_s": 1.0, "n_particles": 400}},
+            "strain_at_arrest": {"median": 0.09, "min": 0.03, "max": 0.25}, "fcn_fraction": 0.868,
+            "models": {"results/x/models/m__paper": {"accuracy": 0.99371875,
+                                                     "accuracy_ci_low": 0.9925,
+                                                     "accuracy_ci_high": 0.9949}}}))
+
+    score_file("arrested_scores_new.json", "not_a_study_key")
+    score_file("arrested_scores_old.json", next(iter(scored)))
+    text = outside_arrested_markdown(bench, out.parent, {study.name: study})
+    assert "m__paper 0.9937 [0.9925, 0.9949]" in text and "μs = 1, N = 400: 80 starts" in text
+    assert "arrested_scores_new.json" in text and "arrested_scores_old.json" not in text
+    (bench / "arrested_scores_new.json").unlink()
+    assert outside_arrested_markdown(bench, out.parent, {study.name: study}) == ""

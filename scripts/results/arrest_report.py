@@ -36,6 +36,8 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from fcn_common.fileio import atomic_write_text  # noqa: E402
+from fcn_gnn.report import study_rows_by_key  # noqa: E402
+from fcn_gnn.studies import STUDIES  # noqa: E402
 
 #: (folder of the new runs, folder of the earlier runs of the same starts, N)
 SETS = (("arrest_n400", "convergence", 400), ("arrest_n1600", "convergence_n1600", 1600))
@@ -166,7 +168,7 @@ def partial_markdown(bench: Path) -> list:
              "| file | cache key | starts arrested (flowed) | γ at arrest, median (range) | "
              "FCN fraction | model | accuracy [95 % over starts] | MCC [95 %] | study row |",
              "|---|---|---|---|---|---|---|---|---|"]
-    rows_of = study_rows_by_key()
+    rows_of = study_rows_by_key(ROOT / "results", STUDIES)
     for f in files:
         d = json.loads(f.read_text())
         g = d["strain_at_arrest"]
@@ -178,23 +180,6 @@ def partial_markdown(bench: Path) -> list:
                 f"{v['accuracy_ci_high']:.4f}] | {v['mcc']:.4f} [{v['mcc_ci'][0]:.4f}, "
                 f"{v['mcc_ci'][1]:.4f}] | {rows_of.get(d['cache_key'], '–')} |")
     return lines
-
-
-def study_rows_by_key() -> dict:
-    """``{cache key: "results/<study> (<condition>)"}`` of the arrested conditions that a
-    paper study has scored (an entry with ``state: "arrested"`` in its ``rheology.json``)."""
-    from fcn_gnn.studies import STUDIES
-
-    out = {}
-    for name, study in STUDIES.items():
-        path = ROOT / "results" / name / "rheology.json"
-        if name == "smoke" or not path.is_file():
-            continue
-        rheo = json.loads(path.read_text())
-        for c in study.conditions():
-            if c.arrested and rheo.get(c.name, {}).get("state") == "arrested":
-                out[c.data_key()] = f"results/{name} ({c.name})"
-    return out
 
 
 def main():
