@@ -27,8 +27,10 @@ NEAR_JAMMING = (
     "([arrest.md](arrest.md), `python scripts/results/arrest_report.py`), 1 of the 9 N = 400 starts at "
     "σ/σ0 = 10, disp_max 5e-4 arrests and 8 flow through γ = 3 (η_g = 1609 ± 120 over those 8); "
     "the criterion alone had called 7 of them jammed, mostly slow episodes that flow on.  At "
-    "σ/σ0 = 100 and N = 1600 the first start rerun with confirmation flowed to γ = 1 (its window "
-    "is still running).  The text below is the earlier reading of these rows.  "
+    "σ/σ0 = 100 and N = 1600 the first start rerun with confirmation (seed 11, which the "
+    "criterion alone had stopped as jammed at γ = 0.35) flows through γ = 3, with two slow "
+    "episodes that resumed (η_g = 4086 over the window, Z_μ = 2.71; 2 more starts are running, "
+    "[arrest.md](arrest.md)).  The text below is the earlier reading of these rows.  "
     "**Near jamming (φ = 0.80).**  At σ/σ0 = 10 and N = 400 most starts shear-jam under every "
     "converged scheme: 2 of 3 at each disp_max of 2e-3, 1e-3 and the capped explicit springs, "
     "and 7 of 9 at disp_max 5e-4 ('γ at jam': 3 during the warm-up, 4 in the window; which "
@@ -57,6 +59,37 @@ NEAR_JAMMING = (
     "4 % of 2.5e-4 in η_g where 1e-3 and 2e-3 are 18-21 % below it.  The default (2e-3) is "
     "converged at φ = 0.76.")
 
+
+
+def confirmed_lines(n_parts) -> list:
+    """Lines on this size's scenes rerun with the arrest confirmation (docs/bench/
+    arrest_summary.json of ``scripts/results/arrest_report.py``): the table above has the
+    jamming criterion alone for them."""
+    path = ROOT / "docs" / "bench" / "arrest_summary.json"
+    d = json.loads(path.read_text()) if path.is_file() else {"scenes": [], "starts": []}
+    scenes = [s for s in d["scenes"] if s["n_particles"] in n_parts]
+    if not scenes:
+        return []
+    out = ["", "**Rerun with the arrest confirmed** over three more windows (the 'jammed' "
+           "counts above used the jamming criterion alone, which stopped a run at the first "
+           "window below 10⁻⁴·σ; per start: [arrest.md](arrest.md), `python "
+           "scripts/results/arrest_report.py`):", ""]
+    for s in scenes:
+        rng = s["strain_at_arrest_range"]
+        at = ("" if rng is None else f", at γ = {s['strain_at_arrest_median']:.2f} "
+              f"({rng[0]:.2f}–{rng[1]:.2f})")
+        eta = ("" if s["eta_g_flowing"] is None else
+               f"; η_g of the {s['n_flowing']} flowing through γ = 3: {s['eta_g_flowing']:.4g}"
+               + ("" if s["eta_g_flowing_se"] is None else f" ± {s['eta_g_flowing_se']:.2g}"))
+        zmu = [r["Z_mu"] for r in d["starts"] if (r["scene"], r["n_particles"]) ==
+               (s["scene"], s["n_particles"]) and r["state"] == "flowing" and r.get("Z_mu")]
+        eta += f", Z_μ {np.mean(zmu):.3f}" if zmu else ""
+        out.append(f"* {s['scene']}, N = {s['n_particles']}: {s['n_arrested']} of "
+                   f"{s['n_starts']} starts arrest{at} (the criterion alone: "
+                   f"{s['old_n_jammed']} of {s['old_n_compared']}), "
+                   f"{s['n_resumed_episodes']} slow episodes resumed{eta}; "
+                   f"{s['cpu_s'] / 60:.0f} CPU-min.")
+    return out
 
 def _mean_se(v):
     v = np.asarray([x for x in v if x is not None and np.isfinite(x)], dtype=float)
@@ -268,6 +301,8 @@ def write_report(out: Path, default_out: bool, n_particles: int) -> None:
     lines = _intro(summary, args, n_parts) + _table(rows)
     if default_out:
         lines += ["", NEAR_JAMMING]
+    else:
+        lines += confirmed_lines(n_parts)
     (ROOT / "docs" / f"{name}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     try:
