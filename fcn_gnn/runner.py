@@ -189,7 +189,7 @@ def _phases(totals: dict) -> dict:
     return out
 
 
-def _run_file_cpu(path: Path):
+def run_file_cpu(path: Path):
     """Simulation CPU seconds recorded in run file ``path`` (``meta["cpu_time"]``), None when
     it is missing or unreadable (sampling reports that)."""
     if not path.is_file():
@@ -216,7 +216,7 @@ def run_file_ledger(old: dict, run_paths) -> tuple[dict, dict | None]:
     ledger = {k: float(v) for k, v in (prev or {}).items() if k in wanted}
     known = set(ledger)
     for k, p in wanted.items():
-        cpu = _run_file_cpu(p)
+        cpu = run_file_cpu(p)
         if cpu is not None:
             ledger[k] = cpu
     ledger = dict(sorted(ledger.items()))

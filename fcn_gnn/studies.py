@@ -77,6 +77,7 @@ import os
 import re
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from joblib import Parallel, delayed
 
@@ -309,10 +310,53 @@ def sample_conditions(conditions, cache_dir, workers: int = 2, log=print,
     return out
 
 
+def condition_status(conditions, cache_dir) -> list[dict]:
+    """Per condition, what the cache holds: ``runs`` of ``of`` run files present (a run file
+    appears only when its run is complete), the simulation ``cpu_s`` they record, and an
+    estimate ``cpu_s_left`` for the missing ones (their mean CPU per run so far; None when no
+    run is there yet)."""
+    from fcn_gnn.jobs import condition_run_paths
+    from fcn_gnn.runner import run_file_cpu
+
+    out = []
+    for c in conditions:
+        paths = condition_run_paths(c, cache_dir)
+        cpu = [run_file_cpu(Path(p)) for p in paths if Path(p).is_file()]
+        cpu = [x for x in cpu if x is not None]
+        left, sim = len(paths) - len(cpu), c.sim_config()
+        out.append({"study": c.study, "condition": c.name, "n_particles": sim.n_particles,
+                    "disp_max": sim.disp_max, "runs": len(cpu), "of": len(paths),
+                    "cpu_s": float(sum(cpu)),
+                    "cpu_s_left": float(left * sum(cpu) / len(cpu)) if cpu else None})
+    return out
+
+
+def status_table(rows: list[dict]) -> str:
+    """:func:`condition_status` as a plain-text table with a total line per study."""
+    lines = [f"{'study':10} {'condition':34} {'N':>5} {'disp_max':>8} {'runs':>9} "
+             f"{'CPU-s':>9} {'CPU-s left (est.)':>17}"]
+    for r in rows:
+        left = "-" if r["runs"] == r["of"] else (
+            "?" if r["cpu_s_left"] is None else f"{r['cpu_s_left']:.0f}")
+        lines.append(f"{r['study']:10} {r['condition']:34} {r['n_particles']:>5} "
+                     f"{r['disp_max']:>8g} {r['runs']:>4}/{r['of']:<4} {r['cpu_s']:>9.0f} "
+                     f"{left:>17}")
+    for s in dict.fromkeys(r["study"] for r in rows):
+        rs = [r for r in rows if r["study"] == s]
+        done = sum(r["runs"] == r["of"] for r in rs)
+        unknown = sum(r["runs"] < r["of"] and r["cpu_s_left"] is None for r in rs)
+        est = sum(r["cpu_s_left"] or 0.0 for r in rs if r["runs"] < r["of"])
+        lines.append(f"{s}: {done} of {len(rs)} conditions complete; about {est:.0f} CPU-s "
+                     f"left in those begun" + (f", {unknown} not begun" if unknown else ""))
+    return "\n".join(lines)
+
+
 def main(argv=None) -> None:
-    """``python -m fcn_gnn.studies sample|list NAME [NAME ...] [--role R] [--only RE]``."""
+    """``python -m fcn_gnn.studies sample|list|status NAME [NAME ...] [--role R] [--only RE]``."""
     ap = argparse.ArgumentParser(description="Sample the data of paper studies into the cache")
-    ap.add_argument("command", choices=["sample", "list"])
+    ap.add_argument("command", choices=["sample", "list", "status"],
+                    help="sample what is missing; list the conditions; status: what the "
+                         "cache holds of each (runs, CPU, an estimate of what is left)")
     ap.add_argument("studies", nargs="+", choices=sorted(STUDIES))
     ap.add_argument("--role", choices=["train", "test"], default=None)
     ap.add_argument("--only", default=None,
@@ -327,6 +371,8 @@ def main(argv=None) -> None:
     if a.command == "list":
         for c in conds:
             print(c.study, c.name, c.n_graphs, c.sim, c.sampling)
+    elif a.command == "status":
+        print(status_table(condition_status(conds, a.cache_dir)))
     else:
         sample_conditions(conds, a.cache_dir, a.workers)
 

@@ -5,6 +5,7 @@ frames into a study.  Files written before the record existed read with a warnin
 
 import json
 import logging
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -142,3 +143,32 @@ def test_a_run_file_without_content_hashes_reads_with_one_warning(tmp_path, capl
     assert runs[0].config == ref.config and len(runs[0].frames) == 3
     for a, b in zip(runs[0].frames, ref.frames, strict=True):
         np.testing.assert_array_equal(a.node_labels, b.node_labels)
+
+
+def test_studies_status_counts_the_runs_in_the_cache_and_estimates_what_is_left(tmp_path,
+                                                                                capsys):
+    """``python -m fcn_gnn.studies status``: a condition with one of two runs sampled shows
+    1/2, the CPU its run file records and, for the missing run, that CPU again as the estimate;
+    an untouched condition 0/2 with no estimate."""
+    from fcn_gnn.conditions import Condition
+    from fcn_gnn.runner import run_file_cpu
+    from fcn_gnn.studies import condition_status, sample_conditions, status_table
+
+    def cond(name, seeds):
+        return Condition("smoke", "train", name, dict(n_particles=24, phi=0.70, stress=10.0,
+                                                      mu_s=0.5),
+                         dict(mode="steady", n_frames=1, warmup_strain=0.01,
+                              frame_interval=0.01), seeds)
+
+    ((_, _, path, _),) = sample_conditions([cond("a", (0,))], tmp_path, 1, log=lambda m: None)
+    cpu = run_file_cpu(Path(path))
+    assert cpu is not None and cpu > 0.0
+    half, none = cond("a", (0, 1)), Condition("smoke", "test", "b", dict(
+        n_particles=24, phi=0.72, stress=10.0, mu_s=0.5), dict(
+        mode="steady", n_frames=1, warmup_strain=0.01, frame_interval=0.01), (1000, 1001))
+    rows = condition_status([half, none], tmp_path)
+    assert [(r["runs"], r["of"]) for r in rows] == [(1, 2), (0, 2)]
+    assert rows[0]["cpu_s"] == pytest.approx(cpu) and rows[0]["cpu_s_left"] == pytest.approx(cpu)
+    assert rows[1]["cpu_s"] == 0.0 and rows[1]["cpu_s_left"] is None
+    text = status_table(rows)
+    assert "smoke: 0 of 2 conditions complete" in text and "1 not begun" in text
