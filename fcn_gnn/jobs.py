@@ -224,7 +224,8 @@ def job_done(rows_path: Path, model_dir: Path, test_names, cfg_hash=None,
     hash ``cfg_hash`` (if given; a str or the tuple of :func:`config_hashes`) from the data of
     cache keys ``keys`` (if given: every listed condition recorded with that key), whose
     intervals resample starts (:func:`intervals_over_graphs`), and a model folder whose
-    ``model.json`` and weights match the recorded checksums."""
+    ``model.json`` and weights match the recorded checksums and whose training set has the
+    size its rows name."""
     try:
         rec = json.loads(Path(rows_path).read_text())
         if intervals_over_graphs(rec):
@@ -238,6 +239,14 @@ def job_done(rows_path: Path, model_dir: Path, test_names, cfg_hash=None,
         if _old_rule(rec):
             return False
         if rec.get("model_json_sha256") != sha256_file(Path(model_dir) / "model.json"):
+            return False
+        # rows that name more (or fewer) training graphs than the model was trained on: the
+        # condition gives other frames now (an older jammed rule dropped some), retrain
+        n_model = json.loads((Path(model_dir) / "model.json").read_text())["meta"].get(
+            "n_train_graphs")
+        if n_model is not None and any(
+                r.get("model") == "deepgcn" and r.get("n_train_graphs") not in (None, n_model)
+                for r in rec.get("rows", [])):
             return False
         if not model_complete(model_dir):
             return False

@@ -159,6 +159,7 @@ def _job_model(job: dict, cfg, tr: list, va: list, device) -> tuple:
     # the stamp covers the trainer config and the training data's cache key: a change of
     # either drops the checkpoints and the model
     _drop_stale(job, chash, legacy, data_keys([train_c])[train_c.name])
+    _drop_other_graphs(job, len(tr))
     if job.get("no_train") and not model_complete(model_dir):
         raise StudyError(f"{study}/{key}: --no-train, but the model folder {model_dir} is not "
                          "complete")
@@ -180,6 +181,34 @@ def _job_model(job: dict, cfg, tr: list, va: list, device) -> tuple:
         "n_val_graphs": len(va), "val_accuracy": val_acc,
         "best_epoch": fit_info["best_epoch"], "epochs_run": fit_info["epochs_run"]})
     return model.to(device), fit_info, chash
+
+
+def trained_on(model_dir: Path) -> int | None:
+    """Training graphs a complete model folder records (``meta.n_train_graphs``), else None."""
+    try:
+        return int(json.loads((Path(model_dir) / "model.json").read_text())["meta"]
+                   ["n_train_graphs"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _drop_other_graphs(job: dict, n_train: int) -> None:
+    """Drop the model (and checkpoints) of a job whose model was trained on another number of
+    graphs than its training condition gives now: the same cache key, but frames that an
+    older jammed rule dropped (rule 1 cut a start at its first slow episode), so the model
+    has not seen the data its rows would name."""
+    model_dir = Path(job["model_dir"])
+    n_old = trained_on(model_dir) if model_complete(model_dir) else None
+    if n_old is None or n_old == n_train:
+        return
+    if job.get("no_train"):
+        raise StudyError(f"{job['study']}/{job['key']}: --no-train, but the model was trained "
+                         f"on {n_old} graphs and the training condition now gives {n_train}: "
+                         "it would be trained afresh")
+    log.warning("%s/%s: the model was trained on %d graphs, the training condition now gives "
+                "%d: training afresh", job["study"], job["key"], n_old, n_train)
+    shutil.rmtree(Path(job["run_dir"]) / "checkpoints", ignore_errors=True)
+    shutil.rmtree(model_dir, ignore_errors=True)
 
 
 def _job_rows(job: dict, cfg, data: dict, model, device) -> tuple[list, dict]:

@@ -489,3 +489,36 @@ def test_studies_doc_lists_arrested_scores_that_no_study_row_holds_yet(arrest_st
     assert "arrested_scores_new.json" in text and "arrested_scores_old.json" not in text
     (bench / "arrested_scores_new.json").unlink()
     assert outside_arrested_markdown(bench, out.parent, {study.name: study}) == ""
+
+
+def test_a_model_trained_on_other_graphs_is_trained_afresh(arrest_study, tmp_path):
+    """A complete model folder whose recorded training set (``meta.n_train_graphs``) differs
+    from what its training condition gives now is dropped (or, with --no-train, refused by
+    name): same cache key, frames an older jammed rule dropped."""
+    import shutil
+
+    from fcn_gnn import study_job
+
+    study, out, _, _, _ = arrest_study
+    key = "train_phi0.7__paper"
+    model_dir = tmp_path / "models" / key
+    shutil.copytree(out / "models" / key, model_dir)
+    n = study_job.trained_on(model_dir)
+    assert n is not None and n > 0
+    job = {"study": study.name, "key": key, "model_dir": str(model_dir),
+           "run_dir": str(tmp_path / "runs" / key), "no_train": False}
+    study_job._drop_other_graphs(job, n)  # the same graphs: kept
+    assert (model_dir / "model.json").is_file()
+    with pytest.raises(jobs.StudyError, match=rf"trained on {n} graphs .* now gives {n + 5}"):
+        study_job._drop_other_graphs({**job, "no_train": True}, n + 5)
+    assert (model_dir / "model.json").is_file()
+    # the finished job's rows name the model's graphs; rows naming more make it unfinished
+    rec = json.loads((out / "rows" / f"{key}.json").read_text())
+    tests = [c.name for c in study.conditions("test")]
+    (tmp_path / "rows.json").write_text(json.dumps(rec))
+    assert jobs.job_done(tmp_path / "rows.json", model_dir, tests)
+    more = dict(rec, rows=[dict(r, n_train_graphs=n + 5) for r in rec["rows"]])
+    (tmp_path / "rows.json").write_text(json.dumps(more))
+    assert not jobs.job_done(tmp_path / "rows.json", model_dir, tests)
+    study_job._drop_other_graphs(job, n + 5)
+    assert not model_dir.exists()
