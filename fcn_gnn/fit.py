@@ -409,8 +409,21 @@ class _Checkpoints:
                          "best_model": best_state, "history": history, "epoch": epoch,
                          "rng": _rng_state(), **self.meta}, self.dir / "last.pt")
         if improved:
-            atomic_save({"format": CHECKPOINT_FORMAT, "model": best_state, "epoch": epoch,
-                         **self.meta}, self.dir / "best.pt")
+            self.save_best(best_state, epoch)
+
+    def save_best(self, best_state, epoch) -> None:
+        atomic_save({"format": CHECKPOINT_FORMAT, "model": best_state, "epoch": epoch,
+                     **self.meta}, self.dir / "best.pt")
+
+    def restore_best(self, best_state, epoch) -> None:
+        """Write ``best.pt`` again from a resumed run's best weights when it is missing or
+        does not match its side file: a run killed between the side file and the rename of
+        its first ``best.pt`` left none, and a resumed run that never improves again would
+        not write it."""
+        path, side = self.dir / "best.pt", _side(self.dir / "best.pt")
+        if path.is_file() and (not side.exists() or sha256_file(path) in _side_digests(side)):
+            return
+        self.save_best(best_state, epoch)
 
 
 def _train_epoch(model, train_graphs, val_graphs, tcfg, device, loss_fn, optimizer, seed,
@@ -448,6 +461,8 @@ def fit(model, train_graphs, val_graphs, tcfg, out_dir: Path, seed: int, device,
     epoch_log = _EpochLog(out_dir, history, tcfg.tensorboard)
     checkpoints = _Checkpoints(ckpt_dir, tcfg.checkpoint_every,
                                json.loads(json.dumps(getattr(model, "hparams", {}))), config_json)
+    if start_epoch > 0 and stopper.best_epoch >= 0:
+        checkpoints.restore_best(best_state, stopper.best_epoch)
     t0, c0 = time.perf_counter(), time.process_time()
     bar = tqdm(range(start_epoch, tcfg.max_epochs), desc="train", disable=not tcfg.progress,
                initial=start_epoch, total=tcfg.max_epochs, dynamic_ncols=True)

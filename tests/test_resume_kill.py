@@ -294,3 +294,22 @@ def test_results_lock_removes_what_killed_writers_left_outside_nested_results(tm
     with results_lock(out):
         assert not any(f.exists() for f in stale)
         assert all(f.exists() for f in kept)
+
+
+def test_a_resumed_run_writes_a_missing_best_checkpoint_again(tmp_path):
+    """A run killed between the side file and the rename of its first best.pt leaves
+    best.pt.sha256 without best.pt; a resumed run that never improves again (here: nothing left
+    to train) writes best.pt again from the best weights last.pt holds, matching its side file."""
+    from fcn_gnn.fit import load_checkpoint
+
+    _train(tmp_path, 3)
+    ck = tmp_path / "checkpoints"
+    (ck / "best.pt").unlink()
+    assert (ck / "best.pt.sha256").is_file()
+    _train(tmp_path, 3)  # resumes at epoch 3 of 3: no epoch runs
+    best = load_checkpoint(ck / "best.pt")  # checks the side file
+    last = torch.load(ck / "last.pt", weights_only=True)
+    assert best["epoch"] == last["stopper"]["best_epoch"]
+    for name, v in last["best_model"].items():
+        assert torch.equal(best["model"][name], v), name
+    assert sorted(os.listdir(ck)) == ["best.pt", "best.pt.sha256", "last.pt", "last.pt.sha256"]
