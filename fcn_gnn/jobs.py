@@ -39,7 +39,8 @@ __all__ = ["ROOT", "RULE_VERSION", "StudyError", "INPUT_SETS", "DEFAULT_MODELS",
            "compose_train_cfg", "atomic_json", "rel_path", "config_hash",
            "config_hashes", "hash_in", "data_keys", "intervals_over_graphs", "job_done",
            "model_complete",
-           "stamp_stale", "write_stamp", "condition_paths", "condition_run_paths",
+           "stamp_stale", "trained_on", "write_stamp", "condition_paths",
+           "condition_run_paths",
            "condition_graphs", "arrest_counts", "condition_jammed", "arrest_entry",
            "summary_row"]
 
@@ -218,6 +219,15 @@ def intervals_over_graphs(rec: dict) -> bool:
                for r in rec.get("rows", []))
 
 
+def trained_on(model_dir: Path) -> int | None:
+    """Training graphs a model folder records (``meta.n_train_graphs``), else None."""
+    try:
+        return int(json.loads((Path(model_dir) / "model.json").read_text())["meta"]
+                   ["n_train_graphs"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 def job_done(rows_path: Path, model_dir: Path, test_names, cfg_hash=None,
              keys: dict | None = None) -> bool:
     """A finished job: rows file readable, covering ``test_names``, made with the config of
@@ -242,8 +252,7 @@ def job_done(rows_path: Path, model_dir: Path, test_names, cfg_hash=None,
             return False
         # rows that name more (or fewer) training graphs than the model was trained on: the
         # condition gives other frames now (an older jammed rule dropped some), retrain
-        n_model = json.loads((Path(model_dir) / "model.json").read_text())["meta"].get(
-            "n_train_graphs")
+        n_model = trained_on(model_dir)
         if n_model is not None and any(
                 r.get("model") == "deepgcn" and r.get("n_train_graphs") not in (None, n_model)
                 for r in rec.get("rows", [])):

@@ -41,6 +41,7 @@ from fcn_gnn.jobs import (
     rel_path,
     stamp_stale,
     summary_row,
+    trained_on,
     write_stamp,
 )
 from fcn_gnn.model_folder import save_model
@@ -124,10 +125,12 @@ def _job_data(job: dict, cfg) -> dict:
     return {"train": tr, "val": va, "graphs": graphs, "paths": train_paths, "tests": tests}
 
 
-def _drop_stale(job: dict, chash: str, legacy: str, train_key: str) -> None:
+def _drop_stale(job: dict, chash: str, legacy: str, train_key: str, n_train: int) -> None:
     """Drop the checkpoints and the model folder of a job whose trainer config or training
-    data changed since they were made (never resume or reuse across them); stamp the run
-    folder with the config and data it trains with now."""
+    data changed since they were made (never resume or reuse across them), or whose model
+    was trained on another number of graphs than the training condition's ``n_train`` now
+    (the same cache key, but frames an older jammed rule dropped: rule 1 cut a start at its
+    first slow episode); stamp the run folder with the config and data it trains with now."""
     run_dir, model_dir = Path(job["run_dir"]), Path(job["model_dir"])
     try:  # a model from an earlier sitting (perhaps committed) records its training data
         old_key = json.loads(Path(job["rows_path"]).read_text()).get("data_keys", {}).get(
@@ -135,17 +138,25 @@ def _drop_stale(job: dict, chash: str, legacy: str, train_key: str) -> None:
     except (OSError, ValueError, AttributeError):
         old_key = None
     stale = stamp_stale(run_dir, (chash, legacy), train_key)
+    n_old = trained_on(model_dir) if model_complete(model_dir) else None
     if stale or (old_key is not None and old_key != train_key):
-        if job.get("no_train"):
-            raise StudyError(f"{job['study']}/{job['key']}: --no-train, but the trainer config "
-                             "or the training data changed since the model was made: it would "
-                             "be trained afresh")
-        log.warning("%s/%s: the trainer config or the training data changed since the last "
-                    "sitting (%s -> %s): training afresh", job["study"], job["key"],
-                    (run_dir / "config_hash").read_text().strip() if stale else old_key,
-                    f"{chash} {train_key}")
-        shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
-        shutil.rmtree(model_dir, ignore_errors=True)
+        refused = ("the trainer config or the training data changed since the model was "
+                   "made")
+        why = (f"the trainer config or the training data changed since the last sitting ("
+               f"{(run_dir / 'config_hash').read_text().strip() if stale else old_key} -> "
+               f"{chash} {train_key})")
+    elif n_old is not None and n_old != n_train:
+        refused = why = (f"the model was trained on {n_old} graphs and the training condition "
+                         f"now gives {n_train}")
+    else:
+        write_stamp(run_dir, chash, train_key)
+        return
+    if job.get("no_train"):
+        raise StudyError(f"{job['study']}/{job['key']}: --no-train, but {refused}: it would "
+                         "be trained afresh")
+    log.warning("%s/%s: %s: training afresh", job["study"], job["key"], why)
+    shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
+    shutil.rmtree(model_dir, ignore_errors=True)
     write_stamp(run_dir, chash, train_key)
 
 
@@ -158,8 +169,7 @@ def _job_model(job: dict, cfg, tr: list, va: list, device) -> tuple:
     chash, legacy = config_hashes(job["cfg"])
     # the stamp covers the trainer config and the training data's cache key: a change of
     # either drops the checkpoints and the model
-    _drop_stale(job, chash, legacy, data_keys([train_c])[train_c.name])
-    _drop_other_graphs(job, len(tr))
+    _drop_stale(job, chash, legacy, data_keys([train_c])[train_c.name], len(tr))
     if job.get("no_train") and not model_complete(model_dir):
         raise StudyError(f"{study}/{key}: --no-train, but the model folder {model_dir} is not "
                          "complete")
@@ -181,34 +191,6 @@ def _job_model(job: dict, cfg, tr: list, va: list, device) -> tuple:
         "n_val_graphs": len(va), "val_accuracy": val_acc,
         "best_epoch": fit_info["best_epoch"], "epochs_run": fit_info["epochs_run"]})
     return model.to(device), fit_info, chash
-
-
-def trained_on(model_dir: Path) -> int | None:
-    """Training graphs a complete model folder records (``meta.n_train_graphs``), else None."""
-    try:
-        return int(json.loads((Path(model_dir) / "model.json").read_text())["meta"]
-                   ["n_train_graphs"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-
-
-def _drop_other_graphs(job: dict, n_train: int) -> None:
-    """Drop the model (and checkpoints) of a job whose model was trained on another number of
-    graphs than its training condition gives now: the same cache key, but frames that an
-    older jammed rule dropped (rule 1 cut a start at its first slow episode), so the model
-    has not seen the data its rows would name."""
-    model_dir = Path(job["model_dir"])
-    n_old = trained_on(model_dir) if model_complete(model_dir) else None
-    if n_old is None or n_old == n_train:
-        return
-    if job.get("no_train"):
-        raise StudyError(f"{job['study']}/{job['key']}: --no-train, but the model was trained "
-                         f"on {n_old} graphs and the training condition now gives {n_train}: "
-                         "it would be trained afresh")
-    log.warning("%s/%s: the model was trained on %d graphs, the training condition now gives "
-                "%d: training afresh", job["study"], job["key"], n_old, n_train)
-    shutil.rmtree(Path(job["run_dir"]) / "checkpoints", ignore_errors=True)
-    shutil.rmtree(model_dir, ignore_errors=True)
 
 
 def _job_rows(job: dict, cfg, data: dict, model, device) -> tuple[list, dict]:

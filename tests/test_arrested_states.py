@@ -503,14 +503,19 @@ def test_a_model_trained_on_other_graphs_is_trained_afresh(arrest_study, tmp_pat
     key = "train_phi0.7__paper"
     model_dir = tmp_path / "models" / key
     shutil.copytree(out / "models" / key, model_dir)
-    n = study_job.trained_on(model_dir)
+    n = jobs.trained_on(model_dir)
     assert n is not None and n > 0
     job = {"study": study.name, "key": key, "model_dir": str(model_dir),
-           "run_dir": str(tmp_path / "runs" / key), "no_train": False}
-    study_job._drop_other_graphs(job, n)  # the same graphs: kept
+           "run_dir": str(tmp_path / "runs" / key), "no_train": False,
+           "rows_path": str(tmp_path / "no_rows.json"), "train": study.conditions("train")[0]}
+
+    def drop(job, n_train):  # the same config and data key: only the graph count differs
+        study_job._drop_stale(job, "hash", "hash", "key", n_train)
+
+    drop(job, n)  # the same graphs: kept
     assert (model_dir / "model.json").is_file()
     with pytest.raises(jobs.StudyError, match=rf"trained on {n} graphs .* now gives {n + 5}"):
-        study_job._drop_other_graphs({**job, "no_train": True}, n + 5)
+        drop({**job, "no_train": True}, n + 5)
     assert (model_dir / "model.json").is_file()
     # the finished job's rows name the model's graphs; rows naming more make it unfinished
     rec = json.loads((out / "rows" / f"{key}.json").read_text())
@@ -520,5 +525,5 @@ def test_a_model_trained_on_other_graphs_is_trained_afresh(arrest_study, tmp_pat
     more = dict(rec, rows=[dict(r, n_train_graphs=n + 5) for r in rec["rows"]])
     (tmp_path / "rows.json").write_text(json.dumps(more))
     assert not jobs.job_done(tmp_path / "rows.json", model_dir, tests)
-    study_job._drop_other_graphs(job, n + 5)
+    drop(job, n + 5)
     assert not model_dir.exists()
