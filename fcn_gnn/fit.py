@@ -166,6 +166,15 @@ def _side_digests(side: Path) -> list[str]:
     return [ln.strip() for ln in side.read_text().splitlines() if ln.strip()]
 
 
+def _matching_digest(path: Path) -> str | None:
+    """The SHA-256 of checkpoint ``path`` when it is a file that its side file lists (or that
+    has no side file); None otherwise (missing, or not what its side file says)."""
+    if not path.is_file():
+        return None
+    side, digest = _side(path), sha256_file(path)
+    return digest if not side.exists() or digest in _side_digests(side) else None
+
+
 def atomic_save(obj, path: Path) -> None:
     """``torch.save`` to a temporary name, then rename; ``<path>.sha256`` holds its SHA-256.
 
@@ -181,11 +190,9 @@ def atomic_save(obj, path: Path) -> None:
     with atomic_write(path) as tmp:
         torch.save(obj, tmp)
         digest = sha256_file(tmp)
-        keep = []  # the checkpoint in place, while it matches its side file (or has none)
-        if path.is_file():
-            current = sha256_file(path)
-            if not side.exists() or current in _side_digests(side):
-                keep = [current]
+        # the checkpoint in place, while it matches its side file (or has none)
+        current = _matching_digest(path)
+        keep = [] if current is None else [current]
         atomic_write_text(side, "\n".join([digest, *keep]) + "\n")
     atomic_write_text(side, digest + "\n")
 
@@ -420,10 +427,8 @@ class _Checkpoints:
         does not match its side file: a run killed between the side file and the rename of
         its first ``best.pt`` left none, and a resumed run that never improves again would
         not write it."""
-        path, side = self.dir / "best.pt", _side(self.dir / "best.pt")
-        if path.is_file() and (not side.exists() or sha256_file(path) in _side_digests(side)):
-            return
-        self.save_best(best_state, epoch)
+        if _matching_digest(self.dir / "best.pt") is None:
+            self.save_best(best_state, epoch)
 
 
 def _train_epoch(model, train_graphs, val_graphs, tcfg, device, loss_fn, optimizer, seed,
