@@ -86,7 +86,8 @@ from fcn_gnn.sample import ensure_dataset
 
 __all__ = ["ARREST", "ARRESTED_TEST_SEEDS", "ARRESTED_TRAIN_SEEDS", "BASE_SIM", "CONVERGED",
            "N_LARGE", "NEAR_JAMMING_PHI", "NEAR_JAMMING_SIM", "STEADY", "TRAIN_SEEDS",
-           "TEST_SEEDS", "Study", "STUDIES", "check_disjoint", "is_arrested", "main", "sample_conditions"]
+           "TEST_SEEDS", "Study", "STUDIES", "check_disjoint", "condition_status",
+           "is_arrested", "main", "sample_conditions", "status_table"]
 
 #: the simulator's default, converged time stepping (implicit tangential springs, the spring
 #: cap on sticking rolling springs only; docs/convergence.md)
@@ -321,8 +322,7 @@ def condition_status(conditions, cache_dir) -> list[dict]:
     out = []
     for c in conditions:
         paths = condition_run_paths(c, cache_dir)
-        cpu = [run_file_cpu(Path(p)) for p in paths if Path(p).is_file()]
-        cpu = [x for x in cpu if x is not None]
+        cpu = [x for x in (run_file_cpu(Path(p)) for p in paths) if x is not None]
         left, sim = len(paths) - len(cpu), c.sim_config()
         out.append({"study": c.study, "condition": c.name, "n_particles": sim.n_particles,
                     "disp_max": sim.disp_max, "runs": len(cpu), "of": len(paths),
