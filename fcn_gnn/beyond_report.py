@@ -18,7 +18,7 @@ from pathlib import Path
 
 from fcn_gnn.beyond_specs import PAIR_STUDIES, STUDY_MODELS, STUDY_NAMES
 from fcn_gnn.plots import beyond_figure
-from fcn_gnn.report import atomic_text, ci_text, template, write_summary
+from fcn_gnn.report import atomic_text, row_ci, template, write_summary
 
 __all__ = ["EXTRA_KEYS", "STUDY_PARAMS", "cost_lines", "half_turn_markdown", "model_meta",
            "read_records", "size_cost_table", "study_markdown", "write_doc",
@@ -71,10 +71,9 @@ def study_markdown(study: str, rows) -> str:
             cs = []
             for m in models:
                 r = by.get(m)
-                over = r.get("ci_over") if r is not None else None
                 cs.append("–" if r is None or r["accuracy"] is None else
-                          f"{r['accuracy']:.4f} {ci_text(r['accuracy_ci'], over)} / "
-                          f"{r['mcc']:.3f} {ci_text(r['mcc_ci'], over)}")
+                          f"{r['accuracy']:.4f} {row_ci(r)} / "
+                          f"{r['mcc']:.3f} {row_ci(r, 'mcc_ci')}")
             prev = f"{any_r['prevalence']:.3f}"
         lines.append(f"| {inputs} | {tr} | {te} | {prev} | " + " | ".join(cs) +
                      f" | {any_r['n_graphs']} |")
@@ -98,11 +97,10 @@ def _cell(r, acc=True) -> str:
         return "–"
     if r["jammed"] or r["mcc"] is None:
         return "shear-jammed"
-    over = r.get("ci_over")
-    m = f"{r['mcc']:.3f} {ci_text(r['mcc_ci'], over)}"
+    m = f"{r['mcc']:.3f} {row_ci(r, 'mcc_ci')}"
     if not acc:
         return m
-    return f"{r['accuracy']:.4f} {ci_text(r['accuracy_ci'], over)} / {m}"
+    return f"{r['accuracy']:.4f} {row_ci(r)} / {m}"
 
 
 def _noise_tables(rows, models, phis) -> list:
@@ -170,7 +168,7 @@ def _findings(study: str, rows) -> list:
             others = ", ".join(f"{m} {max(r['mcc'] for r in v):.3f}" for m, v in cands.items()
                                if v and m != "deepgcn")
             out.append(f"At σ_x = 1e-2 a, test φ = {phi:g}: best DeepGCN ({mix}) MCC "
-                       f"{best['mcc']:.3f} {ci_text(best['mcc_ci'], best.get('ci_over'))}, "
+                       f"{best['mcc']:.3f} {row_ci(best, 'mcc_ci')}, "
                        f"accuracy {best['accuracy']:.4f}; {others}"
                        + (f"; the issue's goal MCC ≥ 0.8 is {'met' if best['mcc'] >= 0.8 else 'not met'}"
                           if study == "noise" else "") + ".")
@@ -183,7 +181,7 @@ def _findings(study: str, rows) -> list:
             d = at["deepgcn"][0]
             out.append(f"Clean positions, test φ = {phi:g} (sliding fraction "
                        f"{d['prevalence']:.3f}): " + ", ".join(
-                           f"{m} {v[0]['mcc']:.3f} {ci_text(v[0]['mcc_ci'], v[0].get('ci_over'))}"
+                           f"{m} {v[0]['mcc']:.3f} {row_ci(v[0], 'mcc_ci')}"
                            for m, v in at.items() if v) + ".")
         return [" ".join(out) + "\n"] if out else []
     if study == "future":
@@ -247,7 +245,7 @@ def _variant_lines(d: Path, rows) -> list:
             base = next((r for r in rows if r["model"] == "deepgcn" and r["train"] == v["train"]
                          and r["test"] == v["test"]), None)
             fmt = lambda r: "–" if r is None or r["mcc"] is None else (  # noqa: E731
-                f"{r['mcc']:.3f} {ci_text(r['mcc_ci'], r.get('ci_over'))} / "
+                f"{r['mcc']:.3f} {row_ci(r, 'mcc_ci')} / "
                 f"{r['accuracy']:.4f}")
             out.append(f"| {v['train']['noise_sigma']:g} | {v['test']['phi']:g} | "
                        f"{v['test']['noise_sigma']:g} | {fmt(base)} | {fmt(v)} |")

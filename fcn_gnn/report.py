@@ -118,19 +118,36 @@ def _check_rows(rows, extra_keys=()) -> None:
                              + (f" plus any of {sorted(extra_keys)}" if extra_keys else ""))
 
 
-def ci_text(ci, over=None, digits: int = 3) -> str:
+#: intervals over fewer starts than this are marked ``‡`` (:func:`ci_text`): the percentile
+#: bootstrap of 2 or 3 start means holds the true mean in about 51 % or 76 % of draws, not 95 %
+#: (docs/bench/bootstrap_coverage.json)
+FEW_STARTS = 4
+
+
+def ci_text(ci, over=None, digits: int = 3, n_starts=None) -> str:
     """``[lo, hi]`` of an interval (``digits`` decimals); ``†`` marks one over graphs (rows
-    written before intervals resampled independent starts); ``[n/a]`` where fewer than two
-    starts give none."""
+    written before intervals resampled independent starts), ``‡`` one over fewer than
+    :data:`FEW_STARTS` starts (``n_starts``); ``[n/a]`` where fewer than two starts give
+    none."""
     if ci is None or ci[0] is None:
         return "[n/a]"
-    return f"[{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]" + ("" if over == "starts" else "†")
+    mark = "†" if over != "starts" else (
+        "‡" if n_starts is not None and int(n_starts) < FEW_STARTS else "")
+    return f"[{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]" + mark
+
+
+def row_ci(r: dict, key: str = "accuracy_ci", digits: int = 3) -> str:
+    """:func:`ci_text` of a summary row's interval ``key`` (its ``ci_over`` and ``n_starts``)."""
+    return ci_text(r[key], r.get("ci_over"), digits, r.get("n_starts"))
 
 
 #: the note under every table whose intervals may be over graphs
 CI_NOTE = ("Intervals: 95 % percentile bootstrap over independent starts (each start's frames "
            "resampled together); † marks an interval over graphs, from rows scored before "
-           "2026-12-17 (frames of one start are correlated, so those are too narrow).")
+           "2026-12-17 (frames of one start are correlated, so those are too narrow); ‡ marks "
+           "one over 2 or 3 starts, which holds the mean in about 51 % or 76 % of draws rather "
+           "than 95 % (docs/bench/bootstrap_coverage.json): read it as a spread, not an "
+           "interval.")
 
 
 def summary_markdown(rows, param: str) -> str:
@@ -175,7 +192,7 @@ def summary_markdown(rows, param: str) -> str:
                         cells.append("–")
                         continue
                     cells.append(f"{r['accuracy']:.4f} "
-                                 f"{ci_text(r['accuracy_ci'], r.get('ci_over'), 4)} / "
+                                 f"{row_ci(r, digits=4)} / "
                                  f"{r['mcc']:.3f}")
                 prev = _fmt(any_r["prevalence"], 3)
             out.append(f"| {train_l} | {test_l} | {prev} | " + " | ".join(cells) +
@@ -316,7 +333,7 @@ def arrested_markdown(results_dir: Path, studies) -> str:
             at = (f", at γ = {statistics.median(g):.2f} (median; {min(g):.2f}–{max(g):.2f})"
                   if g else "")
             scores = [f"train {_changed(r['train'], r['test'])}: {r['accuracy']:.4f} "
-                      f"{ci_text(r['accuracy_ci'], r.get('ci_over'), 4)}"
+                      f"{row_ci(r, digits=4)}"
                       for r in rows if r.get("state") == "arrested" and r["model"] == "deepgcn"
                       and r["inputs"] == "paper" and r["test"] == e["params"]
                       and r["accuracy"] is not None]

@@ -142,3 +142,26 @@ def test_the_documented_coverage_of_the_bootstrap_over_few_starts():
 
     four, eighty = cover(4), cover(80)
     assert 0.70 < four < 0.88 and 0.90 < eighty < 0.98 and four < eighty - 0.05
+
+
+def test_tables_mark_intervals_over_few_starts():
+    """An interval over 2 or 3 starts covers the mean in about half or three quarters of draws
+    (scripts/results/bootstrap_coverage.py): tables mark it ‡; 4 starts and more unmarked,
+    intervals over graphs †, none [n/a]."""
+    from fcn_gnn.report import FEW_STARTS, ci_text, row_ci
+
+    ci = [0.99, 0.995]
+    assert FEW_STARTS == 4
+    assert ci_text(ci, "starts", 3, 2).endswith("‡") and ci_text(ci, "starts", 3, 3).endswith("‡")
+    assert ci_text(ci, "starts", 3, 4) == "[0.990, 0.995]"
+    assert ci_text(ci, "starts") == "[0.990, 0.995]"  # rows without n_starts: unmarked
+    assert ci_text(ci, "graphs", 3, 2).endswith("†") and ci_text(None, "starts") == "[n/a]"
+    row = {"accuracy_ci": ci, "mcc_ci": [0.9, 0.95], "ci_over": "starts", "n_starts": 2}
+    assert row_ci(row, digits=4) == "[0.9900, 0.9950]‡"
+    assert row_ci({**row, "n_starts": 80}, "mcc_ci") == "[0.900, 0.950]"
+
+    rng = np.random.default_rng(0)
+    from fcn_gnn.metrics import bootstrap_ci
+    two = np.mean([lo <= 0.0 <= hi for lo, hi in
+                   (bootstrap_ci(rng.normal(0.0, 1.0, 2), seed=t) for t in range(300))])
+    assert 0.35 < two < 0.65  # the documented 51 %
