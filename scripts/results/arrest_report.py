@@ -16,8 +16,10 @@ window below the threshold stopped the run)::
         --seeds 11 12 13 --n-particles 1600 --out docs/bench/arrest_n1600
     python scripts/results/arrest_report.py
 
-A last section lists the scores of arrested conditions outside the studies
-(``docs/bench/arrested_scores_*.json`` of ``scripts/results/score_arrested.py``).
+Two last sections list the scores of arrested conditions outside the studies
+(``docs/bench/arrested_scores_*.json`` of ``scripts/results/score_arrested.py``) and the learning
+curve over arrested training starts (``docs/bench/arrested_learning_curve.json`` of
+``scripts/results/arrested_learning_curve.py``).
 
 Counts per scene: ``n_starts``, ``n_arrested``, ``n_resumed_episodes`` (slow episodes that met the
 criterion and flowed again, over all starts), the strain at arrest (median and range), and the
@@ -182,6 +184,70 @@ def partial_markdown(bench: Path) -> list:
     return lines
 
 
+def learning_curve_markdown(bench: Path) -> list:
+    """Lines of the section on training from arrested starts
+    (``scripts/results/arrested_learning_curve.py --out docs/bench/arrested_learning_curve.json``):
+    per training-set size, the held-out accuracy of each model seed and the other pools'."""
+    f = bench / "arrested_learning_curve.json"
+    if not f.is_file():
+        return []
+    d = json.loads(f.read_text())
+    sets = list(d["sets"])
+    conds = d.get("set_conditions", {})
+
+    def label(k):
+        c = conds.get(k)
+        what = k if c is None else (f"φ {c['phi']:g}, σ/σ0 {c['stress']:g}, μs {c['mu_s']:g}"
+                                    + ("" if c["critical_load"] else ", no CLM"))
+        return ("held out: " if k == "held_out" else "") + f"{what} ({d['sets'][k]} starts)"
+
+    head = " | ".join(label(k) for k in sets)
+    lines = ["", "## Training on arrested starts: does more help?", "",
+             f"`{d['command']}`: the paper's DeepGCN (`+inputs={d['inputs']}`, the study "
+             f"trainer) trained on k arrested starts of cache key {d['pool']} (one graph per "
+             "start; 20 % of them for validation, split by start) and scored on "
+             f"{d['sets']['held_out']} held-out starts of the same pool and on the other pools "
+             "of arrested starts (every start).  Per k: the mean accuracy over the model seeds, "
+             "the seeds' range in parentheses; `reference` rows are committed models trained on "
+             "flowing frames (their accuracy and its 95 % interval over starts).", "",
+             f"| training set | model seeds | training graphs | {head} |",
+             "|---|---|---|" + "---|" * len(sets)]
+    for m, v in d["reference"].items():
+        cells = [f"{v[k]['accuracy']:.4f} [{v[k]['accuracy_ci_low']:.4f}, "
+                 f"{v[k]['accuracy_ci_high']:.4f}]" for k in sets]
+        lines.append(f"| reference: {Path(m).name} | – | – | " + " | ".join(cells) + " |")
+    by_k = {}
+    for r in d["runs"].values():
+        by_k.setdefault(r["n_starts"], []).append(r)
+    for k, runs in sorted(by_k.items()):
+        cells = []
+        for name in sets:
+            acc = [r["scores"][name]["accuracy"] for r in runs]
+            cells.append(f"{np.mean(acc):.4f} ({min(acc):.4f}–{max(acc):.4f})")
+        ntr = sorted({r["n_train_graphs"] for r in runs})
+        lines.append(f"| {k} arrested starts | {len(runs)} | "
+                     f"{', '.join(map(str, ntr))} | " + " | ".join(cells) + " |")
+    maj = next(iter(d["runs"].values()))["majority"] if d["runs"] else None
+    if maj:
+        lines.append("| majority (of a training set) | – | – | " + " | ".join(
+            f"{maj[k]['accuracy']:.4f}" for k in sets) + " |")
+    if len(by_k) > 1:
+        lo, hi = min(by_k), max(by_k)
+        parts = []
+        for name in sets:
+            a_lo = [r["scores"][name]["accuracy"] for r in by_k[lo]]
+            a_hi = [r["scores"][name]["accuracy"] for r in by_k[hi]]
+            sep = ("the seeds' ranges do not overlap" if min(a_hi) > max(a_lo) or
+                   max(a_hi) < min(a_lo) else "the seeds' ranges overlap")
+            parts.append(f"{label(name)}: {np.mean(a_hi) - np.mean(a_lo):+.4f} ({sep})")
+        lines += ["", f"From {lo} to {hi} training starts the mean accuracy changes by: "
+                  + "; ".join(parts) + "."]
+    cpu = sum(r["training_cpu_s"] for r in d["runs"].values())
+    lines += ["", f"Training CPU, all {len(d['runs'])} models: {cpu:.0f} CPU-s (one thread, "
+              "machine shared with the samplers)."]
+    return lines
+
+
 def main():
     rows = []
     for new, old, n in SETS:
@@ -190,7 +256,9 @@ def main():
     summ = summary(rows)
     atomic_write_text(ROOT / "docs" / "bench" / "arrest_summary.json",
                       json.dumps({"scenes": summ, "starts": rows}, indent=1))
-    text = markdown(rows, summ) + "\n".join(partial_markdown(ROOT / "docs" / "bench")) + "\n"
+    bench = ROOT / "docs" / "bench"
+    text = (markdown(rows, summ) + "\n".join(partial_markdown(bench) + learning_curve_markdown(bench))
+            + "\n")
     atomic_write_text(ROOT / "docs" / "arrest.md", text.rstrip("\n") + "\n")
     print(text)
 
