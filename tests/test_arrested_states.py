@@ -2,6 +2,7 @@
 sampler mode (section 1, study level): smoke scale, N = 40."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,6 +11,8 @@ import fcn_gnn.jobs as jobs
 from fcn_env import SimConfig, Simulator
 from fcn_gnn.io import read_run
 from fcn_gnn.sample import ensure_dataset, sample_run, sampling_key
+
+ROOT = Path(__file__).resolve().parents[1]
 
 # tests/test_arrest.py's arresting case: dense, very frictional, tiny: arrests at gamma ~ 0.017
 ARRESTS = dict(n_particles=40, phi=0.83, stress=1000.0, mu_s=10.0, mu_r=10.0, jam_strain=1e-3,
@@ -527,3 +530,44 @@ def test_a_model_trained_on_other_graphs_is_trained_afresh(arrest_study, tmp_pat
     assert not jobs.job_done(tmp_path / "rows.json", model_dir, tests)
     drop(job, n + 5)
     assert not model_dir.exists()
+
+
+def test_arrested_learning_curve_trains_on_nested_starts_and_resumes(arrest_study, tmp_path,
+                                                                    monkeypatch):
+    """scripts/results/arrested_learning_curve.py on the mini study's arrested condition (three
+    starts, one frame each at arrest): one start held out, a model trained on the other two and
+    scored on the held-out start and on another pool; a second call trains nothing (resumes),
+    and a call with another split is refused by name."""
+    import importlib.util
+
+    from fcn_gnn.studies import STUDIES
+
+    study, _, cache, _, _ = arrest_study
+    monkeypatch.setitem(STUDIES, study.name, study)
+    arr = next(c for c in study.conditions() if c.arrested)
+    pool = jobs.condition_paths(arr, cache, True)[0].parent
+    spec = importlib.util.spec_from_file_location(
+        "arrested_learning_curve", ROOT / "scripts" / "results" / "arrested_learning_curve.py")
+    lc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(lc)
+    out = tmp_path / "curve.json"
+    argv = [str(pool), "--other", str(pool), "--sizes", "2", "--test-starts", "1",
+            "--model-seeds", "0", "--work-dir", str(tmp_path / "runs"), "--out", str(out),
+            "--override", *FAST]
+    assert lc.main(argv) == 0
+    d = json.loads(out.read_text())
+    run = d["runs"]["k2_seed0"]
+    assert run["n_starts"] == 2 and run["n_train_graphs"] + run["n_val_graphs"] == 2
+    assert d["sets"] == {"held_out": 1, pool.name: 3} and len(d["test_seeds"]) == 1
+    assert d["set_conditions"]["held_out"]["phi"] == pytest.approx(0.83)
+    held = run["scores"]["held_out"]
+    assert held["n_starts"] == 1 and 0.0 <= held["accuracy"] <= 1.0
+    assert run["scores"][pool.name]["n_starts"] == 3
+
+    def no_training(*a, **k):
+        raise AssertionError("a finished (size, seed) was trained again")
+
+    monkeypatch.setattr(lc, "train_model", no_training)
+    assert lc.main(argv) == 0 and json.loads(out.read_text())["runs"] == d["runs"]
+    with pytest.raises(SystemExit, match="another pool, split or overrides"):
+        lc.main([*argv, "trainer.max_epochs=3"])

@@ -102,11 +102,14 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--work-dir", type=Path, default=ROOT / "data" / "learning_curve")
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--override", nargs="*", default=[],
+                    help="trainer config overrides (e.g. trainer.max_epochs=100); they change "
+                         "what is trained: use another --out")
     a = ap.parse_args(argv)
     torch.set_num_threads(a.threads)
 
     base = ["trainer.tensorboard=false", "trainer.progress=false",
-            f"trainer.num_threads={a.threads}"]
+            f"trainer.num_threads={a.threads}", *a.override]
     cfg0 = compose_train_cfg(a.inputs, base)
     gkw = graph_kwargs(cfg0)
     pool = pool_graphs(a.pool, gkw)
@@ -121,12 +124,14 @@ def main(argv=None) -> int:
         sets[p.name] = list(pool_graphs(p, gkw).values())
 
     out = json.loads(a.out.read_text()) if a.out.exists() else {}
-    if out and (out.get("pool") != a.pool.name or out.get("test_seeds") != test_seeds):
-        raise SystemExit(f"{a.out} was written for another pool or split: remove it or give "
-                         "another --out")
+    if out and (out.get("pool") != a.pool.name or out.get("test_seeds") != test_seeds
+                or out.get("overrides", []) != list(a.override)):
+        raise SystemExit(f"{a.out} was written for another pool, split or overrides: remove it "
+                         "or give another --out")
     conds = {"held_out": condition_of(a.pool), **{p.name: condition_of(p) for p in a.other}}
     out.update({"pool": a.pool.name, "test_seeds": test_seeds, "inputs": a.inputs,
                 "sets": {k: len(v) for k, v in sets.items()}, "set_conditions": conds,
+                "overrides": list(a.override),
                 "command": "python scripts/results/arrested_learning_curve.py "
                            + " ".join(sys.argv[1:] if argv is None else argv)})
     out.setdefault("reference", {})
