@@ -155,7 +155,10 @@ def sec_scaling(args):
             key = f"phi={phi:.2f},N={n}"
             print(key, flush=True)
             cfg = SimConfig(n_particles=n, phi=phi, stress=10.0, disp_max=dm, seed=7)
-            state = tmp / f"{key}.h5"
+            warm_strain = (SCALING_WARMUP.get(n, 0.05) if args.scaling_warmup is None
+                           else args.scaling_warmup)
+            state = tmp / (f"{key}.h5" if args.scaling_warmup is None
+                           else f"{key},warm={warm_strain:g}.h5")
             t = time.process_time()
             if state.exists():  # a warmed state kept by --state-dir (same config: checked)
                 sim = Simulator.load(state)
@@ -163,10 +166,11 @@ def sec_scaling(args):
                     raise SystemExit(f"{state}: config differs from {cfg}; remove the file")
                 warm_cpu = old.get("runs", {}).get(key, {}).get("warmup_cpu_s", float("nan"))
             else:
-                sim = warm(cfg, SCALING_WARMUP.get(n, 0.05))
+                sim = warm(cfg, warm_strain)
                 warm_cpu = time.process_time() - t
                 sim.save(state)
-            window = SCALING_WINDOW[phi].get(n, SCALING_WINDOW[phi][6400])
+            window = (SCALING_WINDOW[phi].get(n, SCALING_WINDOW[phi][6400])
+                      if args.scaling_window is None else args.scaling_window)
             reps = {v: [] for v in variants}
             for _ in range(args.repeats):
                 for v in variants:
@@ -175,7 +179,7 @@ def sec_scaling(args):
                     reps[v].append(measure_steps(s, window))
                     print(" ", v, f"{reps[v][-1]['ms_per_step']:.2f} ms/step", flush=True)
             A = sim.solver.matrix(sim.pairlist.buf.data)
-            res = {"config": cfg.to_dict(), "warmup_strain": SCALING_WARMUP.get(n, 0.05),
+            res = {"config": cfg.to_dict(), "warmup_strain": warm_strain,
                    "warmup_cpu_s": warm_cpu, "window": window, "n_unknowns": int(A.shape[0]),
                    "nnz": int(A.nnz), "variants": {}}
             prev = out["runs"].get(key, {})
@@ -408,6 +412,11 @@ def main(argv=None):
                     help=f"scaling: solver variants, of {','.join(SCALING_VARIANTS)}")
     ap.add_argument("--repeats", type=int, default=2, help="scaling: alternations of variants")
     ap.add_argument("--tag", default="", help="scaling: write scaling_<tag>.json instead")
+    ap.add_argument("--scaling-warmup", type=float, default=None,
+                    help="scaling: warm-up strain from the random packing (default: 0.2, 0.05 "
+                         "at N = 6400)")
+    ap.add_argument("--scaling-window", type=float, default=None,
+                    help="scaling: measured strain window (default: per phi and N, the page's)")
     ap.add_argument("--state-dir", default="",
                     help="scaling: keep the warmed states here and reuse them (default: none)")
     args = ap.parse_args(argv)
