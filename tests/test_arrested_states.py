@@ -255,7 +255,9 @@ def test_studies_doc_states_each_arrested_condition_with_its_score(arrest_study)
     assert f"Z_μ at arrest {rheo['Z_mu']:.2f}" in line
     lo, hi = row["accuracy_ci"]
     assert "DeepGCN (paper inputs): train phi = 0.7, stress = 10," in line
-    assert line.endswith(f": {row['accuracy']:.4f} [{lo:.4f}, {hi:.4f}].")
+    # 3 starts: the interval is marked as one over too few starts (fcn_gnn.report.FEW_STARTS)
+    assert row["n_starts"] == 3
+    assert line.endswith(f": {row['accuracy']:.4f} [{lo:.4f}, {hi:.4f}]‡.")
     assert arrested_markdown(out.parent / "nowhere", {study.name: study}) == ""
 
 
