@@ -26,12 +26,8 @@ NEAR_JAMMING = (
     "10⁻⁴·σ.  Rerun from the same packings with the arrest confirmed over three more windows "
     "([arrest.md](arrest.md), `python scripts/results/arrest_report.py`), 1 of the 9 N = 400 starts at "
     "σ/σ0 = 10, disp_max 5e-4 arrests and 8 flow through γ = 3 (η_g = 1609 ± 120 over those 8); "
-    "the criterion alone had called 7 of them jammed, mostly slow episodes that flow on.  At "
-    "σ/σ0 = 100 and N = 1600 the first two starts rerun with confirmation (seeds 11 and 12, "
-    "which the criterion alone had stopped as jammed by γ = 0.62) flow through γ = 3, with "
-    "slow episodes that resumed (η_g = 4086 and 4921 over the window, Z_μ = 2.71; a third "
-    "start is running, [arrest.md](arrest.md)).  The text below is the earlier reading of "
-    "these rows.  "
+    "the criterion alone had called 7 of them jammed, mostly slow episodes that flow on.  "
+    "{n1600_s100}The text below is the earlier reading of these rows.  "
     "**Near jamming (φ = 0.80).**  At σ/σ0 = 10 and N = 400 most starts shear-jam under every "
     "converged scheme: 2 of 3 at each disp_max of 2e-3, 1e-3 and the capped explicit springs, "
     "and 7 of 9 at disp_max 5e-4 ('γ at jam': 3 during the warm-up, 4 in the window; which "
@@ -62,12 +58,40 @@ NEAR_JAMMING = (
 
 
 
+def _arrest_summary() -> dict:
+    path = ROOT / "docs" / "bench" / "arrest_summary.json"
+    return json.loads(path.read_text()) if path.is_file() else {"scenes": [], "starts": []}
+
+
+def n1600_s100_text(d: dict) -> str:
+    """The sentence of :data:`NEAR_JAMMING` on N = 1600, σ/σ0 = 100 rerun with confirmation,
+    from ``arrest_summary.json`` (``d``): how many of the starts arrest, their η_g and Z_μ."""
+    s = next((x for x in d["scenes"] if (x["scene"], x["n_particles"]) ==
+              ("phi0.80_s100", 1600)), None)
+    if s is None:
+        return ""
+    starts = sorted((r for r in d["starts"] if (r["scene"], r["n_particles"]) ==
+                     ("phi0.80_s100", 1600)), key=lambda r: r["seed"])
+    seeds = ", ".join(str(r["seed"]) for r in starts)
+    flow = [r for r in starts if r["state"] == "flowing"]
+    eta = " and ".join(f"{r['eta_g']:.0f}" for r in flow if r.get("eta_g") is not None)
+    zmu = [r["Z_mu"] for r in flow if r.get("Z_mu")]
+    what = (f"{s['n_flowing']} of them flow through γ = 3" if s["n_arrested"] == 0 else
+            f"{s['n_arrested']} arrest and {s['n_flowing']} flow through γ = 3")
+    return (f"At σ/σ0 = 100 and N = 1600, {s['n_starts']} starts rerun with confirmation "
+            f"(seeds {seeds}; the criterion alone had stopped {s['old_n_jammed']} of "
+            f"{s['old_n_compared']} of them as jammed by γ = 0.62): {what}, with "
+            f"{s['n_resumed_episodes']} slow episodes that resumed"
+            + (f" (η_g = {eta} over the window" if eta else "")
+            + (f", Z_μ = {np.mean(zmu):.2f}" if zmu else "") + (")" if eta else "")
+            + ", [arrest.md](arrest.md)).  ")
+
+
 def confirmed_lines(n_parts) -> list:
     """Lines on this size's scenes rerun with the arrest confirmation (docs/bench/
     arrest_summary.json of ``scripts/results/arrest_report.py``): the table above has the
     jamming criterion alone for them."""
-    path = ROOT / "docs" / "bench" / "arrest_summary.json"
-    d = json.loads(path.read_text()) if path.is_file() else {"scenes": [], "starts": []}
+    d = _arrest_summary()
     scenes = [s for s in d["scenes"] if s["n_particles"] in n_parts]
     if not scenes:
         return []
@@ -301,7 +325,7 @@ def write_report(out: Path, default_out: bool, n_particles: int) -> None:
              f" --out {os.path.relpath(out.resolve(), ROOT)} --n-particles {n_parts[0]}")
     lines = _intro(summary, args, n_parts) + _table(rows)
     if default_out:
-        lines += ["", NEAR_JAMMING]
+        lines += ["", NEAR_JAMMING.replace("{n1600_s100}", n1600_s100_text(_arrest_summary()))]
     else:
         lines += confirmed_lines(n_parts)
     (ROOT / "docs" / f"{name}.md").write_text("\n".join(lines) + "\n")
