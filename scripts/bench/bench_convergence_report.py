@@ -74,7 +74,8 @@ def n1600_s100_text(d: dict) -> str:
                      ("phi0.80_s100", 1600)), key=lambda r: r["seed"])
     seeds = ", ".join(str(r["seed"]) for r in starts)
     flow = [r for r in starts if r["state"] == "flowing"]
-    eta = " and ".join(f"{r['eta_g']:.0f}" for r in flow if r.get("eta_g") is not None)
+    etas = [f"{r['eta_g']:.0f}" for r in flow if r.get("eta_g") is not None]
+    eta = ", ".join(etas[:-1]) + (" and " if len(etas) > 1 else "") + (etas[-1] if etas else "")
     zmu = [r["Z_mu"] for r in flow if r.get("Z_mu")]
     what = (f"{s['n_flowing']} of them flow through γ = 3" if s["n_arrested"] == 0 else
             f"{s['n_arrested']} arrest and {s['n_flowing']} flow through γ = 3")
