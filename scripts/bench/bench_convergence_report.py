@@ -63,6 +63,12 @@ def _arrest_summary() -> dict:
     return json.loads(path.read_text()) if path.is_file() else {"scenes": [], "starts": []}
 
 
+def _starts_of(d: dict, scene: str, n_particles: int) -> list:
+    """The starts of ``arrest_summary.json`` (``d``) of one scene and size, by seed."""
+    return sorted((r for r in d["starts"] if (r["scene"], r["n_particles"]) ==
+                   (scene, n_particles)), key=lambda r: r["seed"])
+
+
 def n1600_s100_text(d: dict) -> str:
     """The sentence of :data:`NEAR_JAMMING` on N = 1600, σ/σ0 = 100 rerun with confirmation,
     from ``arrest_summary.json`` (``d``): how many of the starts arrest, their η_g and Z_μ."""
@@ -70,22 +76,20 @@ def n1600_s100_text(d: dict) -> str:
               ("phi0.80_s100", 1600)), None)
     if s is None:
         return ""
-    starts = sorted((r for r in d["starts"] if (r["scene"], r["n_particles"]) ==
-                     ("phi0.80_s100", 1600)), key=lambda r: r["seed"])
+    starts = _starts_of(d, "phi0.80_s100", 1600)
     seeds = ", ".join(str(r["seed"]) for r in starts)
     flow = [r for r in starts if r["state"] == "flowing"]
     etas = [f"{r['eta_g']:.0f}" for r in flow if r.get("eta_g") is not None]
-    eta = ", ".join(etas[:-1]) + (" and " if len(etas) > 1 else "") + (etas[-1] if etas else "")
     zmu = [r["Z_mu"] for r in flow if r.get("Z_mu")]
+    nums = ([f"η_g = {', '.join(etas[:-1])}{' and ' if len(etas) > 1 else ''}{etas[-1]} over "
+             "the window"] if etas else []) + ([f"Z_μ = {np.mean(zmu):.2f}"] if zmu else [])
     what = (f"{s['n_flowing']} of them flow through γ = 3" if s["n_arrested"] == 0 else
             f"{s['n_arrested']} arrest and {s['n_flowing']} flow through γ = 3")
     return (f"At σ/σ0 = 100 and N = 1600, {s['n_starts']} starts rerun with confirmation "
             f"(seeds {seeds}; the criterion alone had stopped {s['old_n_jammed']} of "
             f"{s['old_n_compared']} of them as jammed by γ = 0.62): {what}, with "
             f"{s['n_resumed_episodes']} slow episodes that resumed"
-            + (f" (η_g = {eta} over the window" if eta else "")
-            + (f", Z_μ = {np.mean(zmu):.2f}" if zmu else "") + (")" if eta else "")
-            + ", [arrest.md](arrest.md)).  ")
+            + (f" ({', '.join(nums)})" if nums else "") + ", [arrest.md](arrest.md)).  ")
 
 
 def confirmed_lines(n_parts) -> list:
@@ -107,8 +111,8 @@ def confirmed_lines(n_parts) -> list:
         eta = ("" if s["eta_g_flowing"] is None else
                f"; η_g of the {s['n_flowing']} flowing through γ = 3: {s['eta_g_flowing']:.4g}"
                + ("" if s["eta_g_flowing_se"] is None else f" ± {s['eta_g_flowing_se']:.2g}"))
-        zmu = [r["Z_mu"] for r in d["starts"] if (r["scene"], r["n_particles"]) ==
-               (s["scene"], s["n_particles"]) and r["state"] == "flowing" and r.get("Z_mu")]
+        zmu = [r["Z_mu"] for r in _starts_of(d, s["scene"], s["n_particles"])
+               if r["state"] == "flowing" and r.get("Z_mu")]
         eta += f", Z_μ {np.mean(zmu):.3f}" if zmu else ""
         out.append(f"* {s['scene']}, N = {s['n_particles']}: {s['n_arrested']} of "
                    f"{s['n_starts']} starts arrest{at} (the criterion alone: "

@@ -88,7 +88,6 @@ def gil_speedup(make, reps: int) -> dict:
 def factorisers(A):
     """``{name: factory}``: each factory returns a callable that factorises ``A`` afresh."""
     import scipy.sparse.linalg as sla
-    from cvxopt import cholmod  # noqa: F401  (imported for the CHOLMOD factor)
 
     ip = A.indptr.astype(np.int64)
     ix = A.indices.astype(np.int64)

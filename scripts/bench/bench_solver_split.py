@@ -135,8 +135,9 @@ def age_curve(state: Path, strain: float, period: int) -> dict:
             rec.append((age[0], obj.cg_iters - it0))
         return x
 
-    for cls in (solver_mod._CholmodFactor, solver_mod._QdldlFactor):
-        cls._saved_cap = cls.break_even_iters
+    caps = {cls: cls.break_even_iters
+            for cls in (solver_mod._CholmodFactor, solver_mod._QdldlFactor)}
+    for cls in caps:
         cls.break_even_iters = 60
     solver_mod.ResistanceSolver.solve = solve
     try:
@@ -145,9 +146,8 @@ def age_curve(state: Path, strain: float, period: int) -> dict:
         cpu = time.process_time() - c
     finally:
         solver_mod.ResistanceSolver.solve = orig_solve
-        for cls in (solver_mod._CholmodFactor, solver_mod._QdldlFactor):
-            cls.break_even_iters = cls._saved_cap
-            del cls._saved_cap
+        for cls, cap in caps.items():
+            cls.break_even_iters = cap
     rec = np.array(rec).reshape(-1, 2)
     by_age = {}
     for a in range(1, period + 1):

@@ -219,11 +219,13 @@ def learning_curve_markdown(bench: Path) -> list:
     by_k = {}
     for r in d["runs"].values():
         by_k.setdefault(r["n_starts"], []).append(r)
+
+    def acc(k, name):  # the accuracies of the model seeds trained on k starts
+        return [r["scores"][name]["accuracy"] for r in by_k[k]]
+
     for k, runs in sorted(by_k.items()):
-        cells = []
-        for name in sets:
-            acc = [r["scores"][name]["accuracy"] for r in runs]
-            cells.append(f"{np.mean(acc):.4f} ({min(acc):.4f}–{max(acc):.4f})")
+        cells = [f"{np.mean(acc(k, n)):.4f} ({min(acc(k, n)):.4f}–{max(acc(k, n)):.4f})"
+                 for n in sets]
         ntr = sorted({r["n_train_graphs"] for r in runs})
         lines.append(f"| {k} arrested starts | {len(runs)} | "
                      f"{', '.join(map(str, ntr))} | " + " | ".join(cells) + " |")
@@ -235,8 +237,7 @@ def learning_curve_markdown(bench: Path) -> list:
         lo, hi = min(by_k), max(by_k)
         parts = []
         for name in sets:
-            a_lo = [r["scores"][name]["accuracy"] for r in by_k[lo]]
-            a_hi = [r["scores"][name]["accuracy"] for r in by_k[hi]]
+            a_lo, a_hi = acc(lo, name), acc(hi, name)
             sep = ("the seeds' ranges do not overlap" if min(a_hi) > max(a_lo) or
                    max(a_hi) < min(a_lo) else "the seeds' ranges overlap")
             parts.append(f"{label(name)}: {np.mean(a_hi) - np.mean(a_lo):+.4f} ({sep})")
@@ -249,14 +250,14 @@ def learning_curve_markdown(bench: Path) -> list:
 
 
 def main():
+    bench = ROOT / "docs" / "bench"
     rows = []
     for new, old, n in SETS:
-        if (ROOT / "docs" / "bench" / new).is_dir():
-            rows += start_rows(ROOT / "docs" / "bench" / new, ROOT / "docs" / "bench" / old, n)
+        if (bench / new).is_dir():
+            rows += start_rows(bench / new, bench / old, n)
     summ = summary(rows)
-    atomic_write_text(ROOT / "docs" / "bench" / "arrest_summary.json",
+    atomic_write_text(bench / "arrest_summary.json",
                       json.dumps({"scenes": summ, "starts": rows}, indent=1))
-    bench = ROOT / "docs" / "bench"
     text = (markdown(rows, summ) + "\n".join(partial_markdown(bench) + learning_curve_markdown(bench))
             + "\n")
     atomic_write_text(ROOT / "docs" / "arrest.md", text.rstrip("\n") + "\n")

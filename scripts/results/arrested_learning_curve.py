@@ -39,6 +39,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from fcn_common.fileio import atomic_write_text  # noqa: E402
+from fcn_gnn.baselines import Majority  # noqa: E402
 from fcn_gnn.dataset import FCNDataset, graph_kwargs  # noqa: E402
 from fcn_gnn.fit import predict_graphs  # noqa: E402
 from fcn_gnn.jobs import compose_train_cfg  # noqa: E402
@@ -82,9 +83,9 @@ def score(preds: list, graphs: list) -> dict:
 
 
 def majority(train: list, graphs: list) -> dict:
-    """The training set's majority label for every node."""
-    lab = float(np.mean(np.concatenate([g.y.numpy() for g in train])) >= 0.5)
-    return score([np.full(g.y.shape[0], lab, dtype=bool) for g in graphs], graphs)
+    """The training set's majority label for every node (``fcn_gnn.baselines.Majority``)."""
+    base = Majority().fit(train)
+    return score([base.predict(g) for g in graphs], graphs)
 
 
 def main(argv=None) -> int:
