@@ -129,18 +129,20 @@ def test_paired_mcc_resamples_starts_and_keeps_the_graph_draws():
     assert list(m)[-1] == "mcc_ci" and "mcc_ci" not in binary_metrics(labels, preds)
 
 
+def _coverage(n, trials=300):
+    """Fraction of draws of ``n`` normal start means whose bootstrap interval holds 0."""
+    from fcn_gnn.metrics import bootstrap_ci
+
+    rng = np.random.default_rng(0)
+    return np.mean([lo <= 0.0 <= hi for lo, hi in
+                    (bootstrap_ci(rng.normal(0.0, 1.0, n), seed=t) for t in range(trials))])
+
+
 def test_the_documented_coverage_of_the_bootstrap_over_few_starts():
     """docs/studies.md says the nominal 95 % interval over starts covers about 80 % with 4
     starts and about 94 % with 80 (scripts/results/bootstrap_coverage.py): the same draws of
     normal start means, fewer trials."""
-    from fcn_gnn.metrics import bootstrap_ci
-
-    def cover(n, trials=300):
-        rng = np.random.default_rng(0)
-        return np.mean([lo <= 0.0 <= hi for lo, hi in
-                        (bootstrap_ci(rng.normal(0.0, 1.0, n), seed=t) for t in range(trials))])
-
-    four, eighty = cover(4), cover(80)
+    four, eighty = _coverage(4), _coverage(80)
     assert 0.70 < four < 0.88 and 0.90 < eighty < 0.98 and four < eighty - 0.05
 
 
@@ -160,8 +162,4 @@ def test_tables_mark_intervals_over_few_starts():
     assert row_ci(row, digits=4) == "[0.9900, 0.9950]‡"
     assert row_ci({**row, "n_starts": 80}, "mcc_ci") == "[0.900, 0.950]"
 
-    rng = np.random.default_rng(0)
-    from fcn_gnn.metrics import bootstrap_ci
-    two = np.mean([lo <= 0.0 <= hi for lo, hi in
-                   (bootstrap_ci(rng.normal(0.0, 1.0, 2), seed=t) for t in range(300))])
-    assert 0.35 < two < 0.65  # the documented 51 %
+    assert 0.35 < _coverage(2) < 0.65  # the documented 51 %
