@@ -275,6 +275,55 @@ def _grid_markdown(study) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _scored(rows, study, train, test) -> bool:
+    """Whether ``rows`` hold a DeepGCN row with numbers for training condition ``train`` on
+    test condition ``test`` (same parameters, size and state)."""
+    tp, sp = train.params(study.param), test.params(study.param)
+    state = "arrested" if test.arrested else "flowing"
+    return any(r["model"] == "deepgcn" and r["train"] == tp and r["test"] == sp
+               and r.get("n_particles", 400) == test.sim["n_particles"]
+               and r.get("state", "flowing") == state and r.get("accuracy") is not None
+               for r in rows)
+
+
+def pending_markdown(study, rows: list, cost: dict) -> str:
+    """The study's grid points without numbers at this commit, by cause: training conditions
+    with no model (not sampled or trained yet; or every start arrested, from ``cost.json``)
+    and test conditions no model has scored yet (a flowing test condition whose every start
+    arrested has a jammed row, its numbers on its arrested condition: not pending), each with
+    the command that samples it; empty when every grid point has numbers."""
+    untrainable = {u["train"] for sit in cost.get("sittings", [])
+                   for u in sit.get("untrainable", [])}
+    jammed = {(json.dumps(r["test"], sort_keys=True), r.get("n_particles", 400))
+              for r in rows if r.get("jammed") and r.get("state", "flowing") == "flowing"}
+    no_model, no_test = [], []
+    for _, trains, tests in study.group_conditions():
+        for tr in trains:
+            if not any(r["train"] == tr.params(study.param) for r in rows) \
+                    and tr.name not in untrainable:
+                no_model.append(tr.name)
+        for te in tests:
+            if (json.dumps(te.params(study.param), sort_keys=True),
+                    te.sim["n_particles"]) in jammed and not te.arrested:
+                continue
+            if not any(_scored(rows, study, tr, te) for tr in trains):
+                no_test.append(te.name)
+    if not no_model and not no_test:
+        return ""
+    out = ["Grid points without numbers at this commit (their data are being sampled; "
+           f"`python -m fcn_gnn.studies status {study.name}` shows what the cache holds, "
+           f"`python -m fcn_gnn.studies sample {study.name} --only '^NAME$'` samples one "
+           f"condition, then `python -m fcn_gnn.study {study.name} --no-sample` trains and "
+           "scores):\n"]
+    if no_model:
+        out.append("* training conditions with no model yet: "
+                   + ", ".join(f"`{n}`" for n in no_model))
+    if no_test:
+        out.append("* test conditions no model has scored yet: "
+                   + ", ".join(f"`{n}`" for n in no_test))
+    return "\n".join(out) + "\n"
+
+
 def near_jamming_markdown(summary_path: Path) -> str:
     """The opening statement of docs/studies.md: the arrest counts near jamming measured with
     confirmation (``docs/bench/arrest_summary.json``, written by ``scripts/results/arrest_report.py``);
@@ -447,14 +496,18 @@ def write_studies_doc(results_dir: Path, doc_path: Path, studies) -> Path:
         n_train = len({(json.dumps(r["train"], sort_keys=True), r["inputs"]) for r in rows})
         parts.append(f"{n_train} trained models (training condition × input set) in this "
                      "summary.\n")
+        cost = d / "cost.json"
+        cost_d = json.loads(cost.read_text()) if cost.is_file() else {}
+        pending = pending_markdown(study, rows, cost_d)
+        if pending:
+            parts.append(pending)
         parts.append(summary_markdown(rows, study.param))
         for fig in (f"accuracy_vs_{study.param}.png", f"rheology_vs_{study.param}.png"):
             if (d / fig).is_file():
                 rel = os.path.relpath(d / fig, doc_path.parent)
                 parts.append(f"![{fig}]({rel})\n")
-        cost = d / "cost.json"
-        if cost.is_file():
-            parts += study_cost_markdown(json.loads(cost.read_text()))
+        if cost_d:
+            parts += study_cost_markdown(cost_d)
     bench = results_dir / "bench_parallel.json"
     if bench.is_file():
         b = json.loads(bench.read_text())

@@ -261,6 +261,27 @@ def test_studies_doc_states_each_arrested_condition_with_its_score(arrest_study)
     assert arrested_markdown(out.parent / "nowhere", {study.name: study}) == ""
 
 
+def test_studies_doc_names_the_grid_points_that_have_no_numbers_yet(arrest_study):
+    """docs/studies.md lists, per study, the training conditions without a model and the test
+    conditions no model has scored; a flowing test condition whose every start arrested is a
+    result (its jammed row), not pending; an untrainable training condition is not pending."""
+    from fcn_gnn.report import pending_markdown
+
+    study, out, _, _, _ = arrest_study
+    rows = json.loads((out / "summary.json").read_text())
+    assert pending_markdown(study, rows, {}) == ""  # every grid point of the mini study scored
+    arrested = [r for r in rows if r["state"] == "arrested"]
+    md = pending_markdown(study, [r for r in rows if r not in arrested], {})
+    assert "test conditions no model has scored yet: `test_phi0.83_arrested`" in md
+    assert "training conditions" not in md and "test_phi0.74`" not in md
+    assert f"python -m fcn_gnn.studies sample {study.name} --only '^NAME$'" in md
+    md = pending_markdown(study, [], {})
+    assert "training conditions with no model yet: `train_phi0.7`" in md
+    assert "`test_phi0.7`, `test_phi0.74`, `test_phi0.83_arrested`" in md
+    unt = {"sittings": [{"untrainable": [{"train": "train_phi0.7"}]}]}
+    assert "training conditions" not in pending_markdown(study, [], unt)
+
+
 def test_accuracy_figure_marks_arrested_points_with_their_own_marker(arrest_study):
     from fcn_gnn.plots import ARRESTED_MARKERS, _accuracy_figure
 
