@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
+from hydra.errors import OverrideParseException
 
 from fcn_common.fileio import sha256_file
 from fcn_gnn import CONF_DIR, schema
@@ -115,8 +116,16 @@ def compose_train_cfg(inputs: str, overrides=(), model: str | None = None):
     schema.register()
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose("train", overrides=[f"+inputs={inputs}",
-                                          f"model={model or DEFAULT_MODELS[inputs]}", *overrides])
+        try:
+            cfg = compose("train", overrides=[f"+inputs={inputs}",
+                                              f"model={model or DEFAULT_MODELS[inputs]}",
+                                              *overrides])
+        except OverrideParseException as e:
+            # a stray word on the command line (e.g. a second group after --group) lands here
+            raise StudyError(f"a trainer override is invalid: {str(e).splitlines()[0]}; "
+                             "each is KEY=VALUE in Hydra syntax "
+                             "(every word after the options is read as one; repeat --group "
+                             "for several groups)") from None
     return schema.validate(cfg)
 
 

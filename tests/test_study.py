@@ -233,6 +233,12 @@ def test_study_option_errors(tmp_path):
         run_study("smoke", tmp_path, jobs=0, console=False)
     with pytest.raises(StudyError, match=r"groups \['stress7'\] are not groups.*allowed"):
         run_study("smoke", tmp_path, tmp_path / "c", groups=["stress7"], console=False)
+    # a stray word after the options (a second group after one --group) is no trainer
+    # override: named, with the way to give several groups
+    with pytest.raises(StudyError, match=r"trainer override is invalid: .*'stress50'.*"
+                                         r"KEY=VALUE.*repeat --group"):
+        run_study("smoke", tmp_path, tmp_path / "c", sample=False, overrides=["stress50"],
+                  console=False)
 
 
 def test_strain_study_grid():
