@@ -315,17 +315,21 @@ def condition_status(conditions, cache_dir) -> list[dict]:
     """Per condition, what the cache holds: ``runs`` of ``of`` run files present (a run file
     appears only when its run is complete), the simulation ``cpu_s`` they record, and an
     estimate ``cpu_s_left`` for the missing ones (their mean CPU per run so far; None when no
-    run is there yet)."""
-    from fcn_gnn.jobs import condition_run_paths
+    run is there yet), and ``arrested``: how many of the starts in those files ended in a
+    confirmed arrest (fcn_gnn.jobs.arrest_counts)."""
+    from fcn_gnn.jobs import arrest_counts, condition_run_paths
     from fcn_gnn.runner import run_file_cpu
 
     out = []
     for c in conditions:
         paths = condition_run_paths(c, cache_dir)
-        cpu = [x for x in (run_file_cpu(Path(p)) for p in paths) if x is not None]
+        cpus = [(Path(p), run_file_cpu(Path(p))) for p in paths]
+        cpu = [x for _, x in cpus if x is not None]
         left, sim = len(paths) - len(cpu), c.sim_config()
         out.append({"study": c.study, "condition": c.name, "n_particles": sim.n_particles,
                     "disp_max": sim.disp_max, "runs": len(cpu), "of": len(paths),
+                    "arrested": arrest_counts([p for p, x in cpus if x is not None])[
+                        "n_arrested"],
                     "cpu_s": float(sum(cpu)),
                     "cpu_s_left": float(left * sum(cpu) / len(cpu)) if cpu else None})
     return out
@@ -334,13 +338,13 @@ def condition_status(conditions, cache_dir) -> list[dict]:
 def status_table(rows: list[dict]) -> str:
     """:func:`condition_status` as a plain-text table with a total line per study."""
     lines = [f"{'study':10} {'condition':34} {'N':>5} {'disp_max':>8} {'runs':>9} "
-             f"{'CPU-s':>9} {'CPU-s left (est.)':>17}"]
+             f"{'arrested':>8} {'CPU-s':>9} {'CPU-s left (est.)':>17}"]
     for r in rows:
         left = "-" if r["runs"] == r["of"] else (
             "?" if r["cpu_s_left"] is None else f"{r['cpu_s_left']:.0f}")
         lines.append(f"{r['study']:10} {r['condition']:34} {r['n_particles']:>5} "
-                     f"{r['disp_max']:>8g} {r['runs']:>4}/{r['of']:<4} {r['cpu_s']:>9.0f} "
-                     f"{left:>17}")
+                     f"{r['disp_max']:>8g} {r['runs']:>4}/{r['of']:<4} {r['arrested']:>8} "
+                     f"{r['cpu_s']:>9.0f} {left:>17}")
     for s in dict.fromkeys(r["study"] for r in rows):
         rs = [r for r in rows if r["study"] == s]
         done = sum(r["runs"] == r["of"] for r in rs)
