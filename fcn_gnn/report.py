@@ -361,6 +361,51 @@ def near_jamming_markdown(summary_path: Path) -> str:
         + out[-1] + "\n"
 
 
+#: the per-start statistics of docs/bench/step_labels.json, as the table heads them
+_STEP_STATS = {"prevalence": "prevalence", "Z_mu": "Z_μ",
+               "frictional_fraction": "frictional fraction of contacts",
+               "gap_exact_accuracy": "gap_exact accuracy", "eta_r": "η_r"}
+
+
+def step_labels_markdown(path: Path) -> str:
+    """Issue 19 section 4 in docs/studies.md: the labels' statistics of the same test packings
+    at the beyond studies' step (2e-3) and the paper studies' converged one (5e-4), from
+    ``docs/bench/step_labels.json`` (``scripts/results/step_labels.py``); empty when that file
+    does not exist."""
+    path = Path(path)
+    if not path.is_file():
+        return ""
+    d = json.loads(path.read_text())
+    out = ["\n**The time step and the labels.**  The studies beyond the paper keep the 2e-3 data "
+           "they were run on; the same test packings (seeds 1000–1003) sampled at both steps, "
+           "per start the mean over its frames, then mean ± standard error over the flowing "
+           f"starts (`{d['command']}`):\n",
+           "| condition | disp_max | starts (arrested) | "
+           + " | ".join(_STEP_STATS.values()) + " |",
+           "|---|---|---|" + "---|" * len(_STEP_STATS)]
+    moved = []
+    for c in d["conditions"]:
+        for step in sorted(c["steps"], key=float, reverse=True):
+            st = c["steps"][step]
+            cells = []
+            for k in _STEP_STATS:
+                v = st["summary"][k]
+                cells.append("–" if v["mean"] is None else f"{v['mean']:.4g}" + (
+                    f" ± {v['se']:.2g}" if v["se"] else ""))
+            out.append(f"| {c['condition']} | {step} | {st['n_starts']} ({st['n_arrested']}) | "
+                       + " | ".join(cells) + " |")
+        far = [f"{_STEP_STATS[k]} (z = {v['z']:+.1f})" for k, v in c["difference"].items()
+               if v and v["z"] is not None and abs(v["z"]) > 2]
+        if far:
+            moved.append(f"{c['condition']}: " + ", ".join(far))
+    out.append("")
+    out.append("Beyond twice the combined standard error between the steps: "
+               + ("; ".join(moved) if moved else "nothing") + "."
+               + (f"  Not in the cache at both steps yet: {', '.join(d['missing'])}."
+                  if d.get("missing") else ""))
+    return "\n".join(out) + "\n\n"
+
+
 def arrested_markdown(results_dir: Path, studies) -> str:
     """The shear-jammed states of the studies' arrested conditions, one line each: how many
     independent starts arrested, the strain at arrest, Z_mu of the network at arrest (from
@@ -477,6 +522,7 @@ def write_studies_doc(results_dir: Path, doc_path: Path, studies) -> Path:
     opens with the near-jamming statement (:func:`near_jamming_markdown`)."""
     results_dir, doc_path = Path(results_dir), Path(doc_path)
     jamming = near_jamming_markdown(doc_path.parent / "bench" / "arrest_summary.json")
+    jamming += step_labels_markdown(doc_path.parent / "bench" / "step_labels.json")
     jamming += arrested_markdown(results_dir, studies)
     jamming += outside_arrested_markdown(doc_path.parent / "bench", results_dir, studies)
     parts = [template("studies_intro.md").replace(

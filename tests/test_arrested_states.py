@@ -561,18 +561,13 @@ def test_arrested_learning_curve_trains_on_nested_starts_and_resumes(arrest_stud
     starts, one frame each at arrest): one start held out, a model trained on the other two and
     scored on the held-out start and on another pool; a second call trains nothing (resumes),
     and a call with another split is refused by name."""
-    import importlib.util
-
     from fcn_gnn.studies import STUDIES
 
     study, _, cache, _, _ = arrest_study
     monkeypatch.setitem(STUDIES, study.name, study)
     arr = next(c for c in study.conditions() if c.arrested)
     pool = jobs.condition_paths(arr, cache, True)[0].parent
-    spec = importlib.util.spec_from_file_location(
-        "arrested_learning_curve", ROOT / "scripts" / "results" / "arrested_learning_curve.py")
-    lc = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(lc)
+    lc = _load_script("arrested_learning_curve")
     out = tmp_path / "curve.json"
     argv = [str(pool), "--other", str(pool), "--sizes", "2", "--test-starts", "1",
             "--model-seeds", "0", "--work-dir", str(tmp_path / "runs"), "--out", str(out),
@@ -594,3 +589,59 @@ def test_arrested_learning_curve_trains_on_nested_starts_and_resumes(arrest_stud
     assert lc.main(argv) == 0 and json.loads(out.read_text())["runs"] == d["runs"]
     with pytest.raises(SystemExit, match="another pool, split or overrides"):
         lc.main([*argv, "trainer.max_epochs=3"])
+
+
+def _load_script(name):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / "results" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_step_labels_compares_the_same_packings_at_two_steps(tmp_path):
+    """scripts/results/step_labels.py (issue 19 section 4): the same two packings sampled at two
+    time steps give per-start statistics at each; the geometric rule reproduces the simulator's
+    labels at both steps (independent of the step); a condition compared with itself differs by
+    exactly nothing; an arrested start is counted and left out of the flowing means."""
+    from fcn_gnn.conditions import Condition
+    from fcn_gnn.studies import sample_conditions
+
+    sl = _load_script("step_labels")
+
+    def cond(disp_max):
+        return Condition("smoke", "test", "test_phi0.8", dict(
+            n_particles=40, phi=0.78, stress=10.0, mu_s=0.5, disp_max=disp_max),
+            dict(mode="steady", n_frames=2, warmup_strain=0.02, frame_interval=0.01), (1000, 1001))
+
+    coarse, fine = cond(2e-3), cond(1e-3)
+    sample_conditions([coarse, fine], tmp_path, 1, log=lambda m: None)
+    res = sl.compare(coarse, fine, tmp_path)
+    assert set(res["steps"]) == {"0.002", "0.001"} and res["seeds"] == [1000, 1001]
+    for st in res["steps"].values():
+        assert st["n_starts"] == 2 and st["n_arrested"] == 0
+        s = st["summary"]
+        assert s["gap_exact_accuracy"]["mean"] == 1.0 and s["prevalence"]["n_starts"] == 2
+        assert 0.0 < s["prevalence"]["mean"] <= 1.0 and s["Z_mu"]["mean"] > 0.0
+    assert set(res["difference"]) == set(sl.STATS)
+    same = sl.compare(coarse, coarse, tmp_path)["difference"]
+    assert all(d["fine_minus_coarse"] == 0.0 for d in same.values())
+    # one start rewritten as arrested: counted, and out of the flowing means
+    p = jobs.condition_paths(fine, tmp_path, False)[0]
+    _mark_arrested(p)
+    st = sl.compare(coarse, fine, tmp_path)["steps"]["0.001"]
+    assert st["n_arrested"] == 1 and st["summary"]["Z_mu"]["n_starts"] == 1
+    assert st["summary"]["Z_mu"]["se"] is None
+    # docs/studies.md's table of it: one line per step, the moved statistics named
+    from fcn_gnn.report import step_labels_markdown
+
+    f = tmp_path / "step_labels.json"
+    f.write_text(json.dumps({"command": "CMD", "conditions": [res], "missing": ["test_x"]}))
+    md = step_labels_markdown(f)
+    assert md.count("| test_phi0.8 | ") == 2 and "| 0.002 | 2 (0) |" in md
+    assert "(`CMD`)" in md and "Not in the cache at both steps yet: test_x." in md
+    z = {k: v["z"] for k, v in res["difference"].items() if v and v["z"] is not None}
+    moved = [k for k, v in z.items() if abs(v) > 2]
+    assert ("nothing." in md) == (not moved)
+    assert step_labels_markdown(tmp_path / "none.json") == ""
