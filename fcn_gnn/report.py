@@ -398,9 +398,14 @@ def step_labels_markdown(path: Path) -> str:
                if v and v["z"] is not None and abs(v["z"]) > 2]
         if far:
             moved.append(f"{c['condition']}: " + ", ".join(far))
+    arrests = "; ".join(f"{c['condition']} " + ", ".join(
+        f"{st['n_arrested']} of {st['n_starts']} at {step}"
+        for step, st in sorted(c["steps"].items(), key=lambda x: -float(x[0])))
+        for c in d["conditions"])
     out.append("")
     out.append("Beyond twice the combined standard error between the steps: "
-               + ("; ".join(moved) if moved else "nothing") + "."
+               + ("; ".join(moved) if moved else "nothing") + ".  Starts arrested: "
+               + arrests + "."
                + (f"  Not in the cache at both steps yet: {', '.join(d['missing'])}."
                   if d.get("missing") else ""))
     return "\n".join(out) + "\n\n"

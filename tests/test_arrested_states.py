@@ -641,6 +641,7 @@ def test_step_labels_compares_the_same_packings_at_two_steps(tmp_path):
     md = step_labels_markdown(f)
     assert md.count("| test_phi0.8 | ") == 2 and "| 0.002 | 2 (0) |" in md
     assert "(`CMD`)" in md and "Not in the cache at both steps yet: test_x." in md
+    assert "Starts arrested: test_phi0.8 0 of 2 at 0.002, 0 of 2 at 0.001." in md
     z = {k: v["z"] for k, v in res["difference"].items() if v and v["z"] is not None}
     moved = [k for k, v in z.items() if abs(v) > 2]
     assert ("nothing." in md) == (not moved)
