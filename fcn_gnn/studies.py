@@ -314,8 +314,10 @@ def sample_conditions(conditions, cache_dir, workers: int = 2, log=print,
 def condition_status(conditions, cache_dir) -> list[dict]:
     """Per condition, what the cache holds: ``runs`` of ``of`` run files present (a run file
     appears only when its run is complete), the simulation ``cpu_s`` they record, and an
-    estimate ``cpu_s_left`` for the missing ones (their mean CPU per run so far; None when no
-    run is there yet), and ``arrested``: how many of the starts in those files ended in a
+    estimate ``cpu_s_left`` for the missing ones (the mean CPU per run of the condition's runs so
+    far or, before its first, of the other runs of its cache key: the same sampling from other
+    seeds, e.g. the test starts of a training condition; None when the key holds none), and
+    ``arrested``: how many of the starts in those files ended in a
     confirmed arrest (fcn_gnn.jobs.arrest_counts)."""
     from fcn_gnn.jobs import arrest_counts, condition_run_paths
     from fcn_gnn.runner import run_file_cpu
@@ -326,12 +328,17 @@ def condition_status(conditions, cache_dir) -> list[dict]:
         cpus = [(Path(p), run_file_cpu(Path(p))) for p in paths]
         cpu = [x for _, x in cpus if x is not None]
         left, sim = len(paths) - len(cpu), c.sim_config()
+        per_run = sum(cpu) / len(cpu) if cpu else None
+        if per_run is None and paths:  # the same sampling from other seeds
+            same = [x for x in (run_file_cpu(q) for q in Path(paths[0]).parent.glob("seed_*.h5"))
+                    if x is not None]
+            per_run = sum(same) / len(same) if same else None
         out.append({"study": c.study, "condition": c.name, "n_particles": sim.n_particles,
                     "disp_max": sim.disp_max, "runs": len(cpu), "of": len(paths),
                     "arrested": arrest_counts([p for p, x in cpus if x is not None])[
                         "n_arrested"],
                     "cpu_s": float(sum(cpu)),
-                    "cpu_s_left": float(left * sum(cpu) / len(cpu)) if cpu else None})
+                    "cpu_s_left": None if per_run is None else float(left * per_run)})
     return out
 
 
@@ -351,7 +358,8 @@ def status_table(rows: list[dict]) -> str:
         unknown = sum(r["runs"] < r["of"] and r["cpu_s_left"] is None for r in rs)
         est = sum(r["cpu_s_left"] or 0.0 for r in rs if r["runs"] < r["of"])
         lines.append(f"{s}: {done} of {len(rs)} conditions complete; about {est:.0f} CPU-s "
-                     f"left in those begun" + (f", {unknown} not begun" if unknown else ""))
+                     "left (estimated)" + (f", {unknown} conditions without an estimate (no "
+                                           "run of their sampling yet)" if unknown else ""))
     return "\n".join(lines)
 
 

@@ -149,8 +149,8 @@ def test_studies_status_counts_the_runs_in_the_cache_and_estimates_what_is_left(
                                                                                 capsys):
     """``python -m fcn_gnn.studies status``: a condition with one of two runs sampled shows
     1/2, the CPU its run file records and, for the missing run, that CPU again as the estimate;
-    an untouched condition 0/2 with no estimate; starts that ended in a confirmed arrest are
-    counted."""
+    an untouched condition 0/2 with no estimate, or with the CPU per run of its cache key's other
+    seeds where it has some; starts that ended in a confirmed arrest are counted."""
     from fcn_gnn.conditions import Condition
     from fcn_gnn.runner import run_file_cpu
     from fcn_gnn.studies import condition_status, sample_conditions, status_table
@@ -172,7 +172,10 @@ def test_studies_status_counts_the_runs_in_the_cache_and_estimates_what_is_left(
     assert rows[0]["cpu_s"] == pytest.approx(cpu) and rows[0]["cpu_s_left"] == pytest.approx(cpu)
     assert rows[1]["cpu_s"] == 0.0 and rows[1]["cpu_s_left"] is None
     text = status_table(rows)
-    assert "smoke: 0 of 2 conditions complete" in text and "1 not begun" in text
+    assert "smoke: 0 of 2 conditions complete" in text and "1 conditions without an" in text
+    # no run of its own yet, but its sampling (cache key) has one from another seed: estimated
+    other = condition_status([cond("a", (7, 8))], tmp_path)[0]
+    assert (other["runs"], other["cpu_s_left"]) == (0, pytest.approx(2 * cpu))
     assert rows[0]["arrested"] == 0 and "arrested" in text.splitlines()[0]
     # the start of the sampled run, rewritten as a confirmed arrest, is counted arrested
     from fcn_gnn.io import read_run, write_run
