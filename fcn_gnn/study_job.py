@@ -24,7 +24,7 @@ from omegaconf import OmegaConf
 from fcn_common.fileio import sha256_file
 from fcn_gnn.baselines import make_baselines
 from fcn_gnn.dataset import graph_kwargs
-from fcn_gnn.evaluate import evaluate, rheology_by_start
+from fcn_gnn.evaluate import evaluate, rheology_by_start, start_groups
 from fcn_gnn.fit import pick_device, predict_graphs
 from fcn_gnn.jobs import (
     RULE_VERSION,
@@ -98,11 +98,16 @@ def _job_data(job: dict, cfg) -> dict:
     load_kw = dict(graph_kwargs(cfg), noise_seed=int(cfg.data.noise_seed))
     train_paths = condition_paths(train_c, job["cache_dir"], True, cfg.data.on_corrupt)
     graphs = condition_graphs(train_c, train_paths, load_kw)
-    if len(graphs) < 2:
-        _, t_nj, t_n = condition_jammed(train_paths)
-        if t_n and t_nj == t_n:  # every start shear-jammed: a result to report, not an error
+    with_frames = len(set(start_groups(graphs) or range(len(graphs))))
+    _, t_nj, t_n = condition_jammed(train_paths)
+    # every start shear-jammed, with frames (taken while it flowed) from fewer than 2 starts
+    # (the fewest a split by start needs): a result to report, not an error
+    all_jammed = bool(t_n) and t_nj == t_n
+    if len(graphs) < 2 or (all_jammed and with_frames < 2):
+        if all_jammed:
             log.warning("%s/%s: all %d starts of training condition %s shear-jammed (%d "
-                        "frames): no model", study, key, t_n, train_c.name, len(graphs))
+                        "frames from %d of them): no model", study, key, t_n, train_c.name,
+                        len(graphs), with_frames)
             # a model and rows of an earlier sampling of this condition are stale now
             Path(job["rows_path"]).unlink(missing_ok=True)
             shutil.rmtree(job["model_dir"], ignore_errors=True)

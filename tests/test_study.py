@@ -350,12 +350,23 @@ def test_strain_test_conditions_select_their_frames_from_shared_runs(tmp_path):
     assert condition_jammed(pa) == (False, 0, 2)
 
 
-def test_training_condition_whose_starts_all_jammed_is_reported(tmp_path, cache, monkeypatch):
-    """A training condition whose every start shear-jammed before its first frame has no
+@pytest.mark.parametrize("frames_of", ["no start", "one start"])
+def test_training_condition_whose_starts_all_jammed_is_reported(tmp_path, cache, monkeypatch,
+                                                                frames_of):
+    """A training condition whose every start shear-jammed, before its first frame or with the
+    frames of a single start (taken while it flowed: too few starts to split by start), has no
     model: the runner reports it (result and cost.json) and finishes the other jobs."""
     real_graphs, real_jammed = condition_graphs, condition_jammed
-    monkeypatch.setattr(job_mod, "condition_graphs", lambda c, p, kw: [] if c.name == "train_phi0.74"
-                        else real_graphs(c, p, kw))
+
+    def graphs(c, p, kw):
+        if c.name != "train_phi0.74":
+            return real_graphs(c, p, kw)
+        if frames_of == "no start":
+            return []
+        g = real_graphs(c, p, kw)
+        return [x for x in g if int(x.seed.item()) == int(g[0].seed.item())]
+
+    monkeypatch.setattr(job_mod, "condition_graphs", graphs)
 
     def jammed(paths):
         # the training condition's runs: every start jammed
@@ -371,8 +382,10 @@ def test_training_condition_whose_starts_all_jammed_is_reported(tmp_path, cache,
     monkeypatch.setattr(job_mod, "condition_jammed", jammed)
     res = run_study("smoke", tmp_path, cache, jobs=1, inputs=["paper"], overrides=FAST,
                     console=False)
+    n_frames = 0 if frames_of == "no start" else c.sampling["n_frames"]
+    assert n_frames > 1 or frames_of == "no start"
     assert res["untrainable"] == [{"train": "train_phi0.74", "inputs": "paper",
-                                   "jammed_starts": 4, "starts": 4, "frames": 0}]
+                                   "jammed_starts": 4, "starts": 4, "frames": n_frames}]
     assert {r["train"]["phi"] for r in res["rows"]} == {0.7}  # the other job finished
     cost = json.loads((tmp_path / "smoke" / "cost.json").read_text())
     assert cost["sittings"][-1]["untrainable"] == res["untrainable"]
