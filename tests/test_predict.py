@@ -339,7 +339,9 @@ def test_committed_model_folders_carry_checksums_and_load():
 
     root = Path(__file__).resolve().parents[1] / "results"
     folders = sorted(p.parent for p in root.rglob("model.json"))
-    assert len(folders) >= 51
+    # 49 since 2026-12-18: the two phi = 0.80, sigma/sigma0 = 50 models of the old 2e-3 sampling
+    # were removed when every start of its converged-step resampling arrested (no model)
+    assert len(folders) >= 49
     loaded = {}
     for d in folders:
         assert (d / CHECKSUMS).is_file(), d
