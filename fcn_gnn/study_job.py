@@ -99,12 +99,11 @@ def _job_data(job: dict, cfg) -> dict:
     train_paths = condition_paths(train_c, job["cache_dir"], True, cfg.data.on_corrupt)
     graphs = condition_graphs(train_c, train_paths, load_kw)
     with_frames = len(set(start_groups(graphs) or range(len(graphs))))
-    _, t_nj, t_n = condition_jammed(train_paths)
-    # every start shear-jammed, with frames (taken while it flowed) from fewer than 2 starts
-    # (the fewest a split by start needs): a result to report, not an error
-    all_jammed = bool(t_n) and t_nj == t_n
-    if len(graphs) < 2 or (all_jammed and with_frames < 2):
-        if all_jammed:
+    if len(graphs) < 2 or with_frames < 2:  # the run files' arrest records read only then
+        _, t_nj, t_n = condition_jammed(train_paths)
+        # every start shear-jammed, with frames (taken while it flowed) from fewer than 2
+        # starts (the fewest a split by start needs): a result to report, not an error
+        if t_n and t_nj == t_n:
             log.warning("%s/%s: all %d starts of training condition %s shear-jammed (%d "
                         "frames from %d of them): no model", study, key, t_n, train_c.name,
                         len(graphs), with_frames)
@@ -114,6 +113,7 @@ def _job_data(job: dict, cfg) -> dict:
             return {"untrainable": {"train": train_c.name, "inputs": job["inputs"],
                                     "jammed_starts": t_nj, "starts": t_n,
                                     "frames": len(graphs)}}
+    if len(graphs) < 2:
         raise StudyError(f"{study}: training condition {train_c.name} has {len(graphs)} frames "
                          f"(its runs shear-jammed?): cannot train")
     tr, va = training_split(cfg, graphs)

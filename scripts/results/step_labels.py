@@ -36,7 +36,7 @@ from fcn_common.fileio import atomic_write_text  # noqa: E402
 from fcn_env.observables import coordination  # noqa: E402
 from fcn_gnn.baselines import GapExact  # noqa: E402
 from fcn_gnn.beyond_specs import sampled_conditions  # noqa: E402
-from fcn_gnn.dataset import FCNDataset  # noqa: E402
+from fcn_gnn.dataset import frame_to_data  # noqa: E402
 from fcn_gnn.io import read_run  # noqa: E402
 from fcn_gnn.jobs import arrest_counts, condition_paths  # noqa: E402
 from fcn_gnn.studies import STUDIES  # noqa: E402
@@ -70,9 +70,9 @@ def start_stats(path: Path) -> dict:
     if not run.frames:
         return {**out, **{k: None for k in STATS}}
     co = [coordination(len(f.radii), f.contact_pairs, f.contact_states) for f in run.frames]
-    graphs = FCNDataset.from_runs([path], name=path.stem, allow_empty=True).graphs
     ge = GapExact()
-    acc = [float(np.mean(ge.predict(g) == np.asarray(g.y).astype(bool))) for g in graphs]
+    acc = [float(np.mean(ge.predict(frame_to_data(f, run.config)) == f.node_labels.astype(bool)))
+           for f in run.frames]
     eta = np.array([f.eta_r for f in run.frames], dtype=float)
     eta = eta[np.isfinite(eta) & (eta > 0)]
     return {**out,
