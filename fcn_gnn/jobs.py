@@ -42,7 +42,7 @@ __all__ = ["ROOT", "RULE_VERSION", "StudyError", "INPUT_SETS", "DEFAULT_MODELS",
            "model_complete",
            "stamp_stale", "trained_on", "write_stamp", "condition_paths",
            "condition_run_paths",
-           "condition_graphs", "arrest_counts", "condition_jammed", "arrest_entry",
+           "condition_graphs", "arrest_counts", "arrest_counts_of", "condition_jammed", "arrest_entry",
            "summary_row"]
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -341,8 +341,12 @@ def arrest_counts(paths) -> dict:
     ``n_resumed_episodes`` (slow episodes that flowed again, all starts) and
     ``strain_at_arrest`` (per arrested start, None where a file predates the record) of a
     condition's run files."""
-    starts = [s for p in paths for s in _starts_of(read_run(p, frames=False).attrs.get(
-        "meta", {}))]
+    return arrest_counts_of([read_run(p, frames=False).attrs.get("meta", {}) for p in paths])
+
+
+def arrest_counts_of(metas) -> dict:
+    """:func:`arrest_counts` from the run files' metadata, already read."""
+    starts = [s for m in metas for s in _starts_of(m)]
     arrested = [s for s in starts if s[0] == "arrested"]
     return {"n_starts": len(starts), "n_arrested": len(arrested),
             "n_resumed_episodes": int(sum(s[2] for s in starts)),

@@ -189,15 +189,27 @@ def _phases(totals: dict) -> dict:
     return out
 
 
-def run_file_cpu(path: Path):
-    """Simulation CPU seconds recorded in run file ``path`` (``meta["cpu_time"]``), None when
-    it is missing or unreadable (sampling reports that)."""
+def run_file_meta(path: Path):
+    """The metadata of run file ``path`` (its frames are not read), None when it is missing or
+    unreadable (sampling reports that)."""
     if not path.is_file():
         return None
     try:
-        return float(read_run(path, frames=False).attrs["meta"].get("cpu_time", 0.0))
+        return read_run(path, frames=False).attrs["meta"]
     except Exception:  # noqa: BLE001 - an unreadable file is reported by sampling
         return None
+
+
+def meta_cpu(meta: dict) -> float:
+    """Simulation CPU seconds a run file's metadata records (``meta["cpu_time"]``)."""
+    return float(meta.get("cpu_time", 0.0))
+
+
+def run_file_cpu(path: Path):
+    """Simulation CPU seconds recorded in run file ``path``, None when it is missing or
+    unreadable (sampling reports that)."""
+    meta = run_file_meta(path)
+    return None if meta is None else meta_cpu(meta)
 
 
 def run_file_ledger(old: dict, run_paths) -> tuple[dict, dict | None]:

@@ -319,14 +319,14 @@ def condition_status(conditions, cache_dir) -> list[dict]:
     seeds, e.g. the test starts of a training condition; None when the key holds none), and
     ``arrested``: how many of the starts in those files ended in a
     confirmed arrest (fcn_gnn.jobs.arrest_counts)."""
-    from fcn_gnn.jobs import arrest_counts, condition_run_paths
-    from fcn_gnn.runner import run_file_cpu
+    from fcn_gnn.jobs import arrest_counts_of, condition_run_paths
+    from fcn_gnn.runner import meta_cpu, run_file_cpu, run_file_meta
 
     out = []
     for c in conditions:
         paths = condition_run_paths(c, cache_dir)
-        cpus = [(Path(p), run_file_cpu(Path(p))) for p in paths]
-        cpu = [x for _, x in cpus if x is not None]
+        metas = [m for m in (run_file_meta(Path(p)) for p in paths) if m is not None]
+        cpu = [meta_cpu(m) for m in metas]
         left, sim = len(paths) - len(cpu), c.sim_config()
         per_run = sum(cpu) / len(cpu) if cpu else None
         if per_run is None and paths:  # the same sampling from other seeds
@@ -335,8 +335,7 @@ def condition_status(conditions, cache_dir) -> list[dict]:
             per_run = sum(same) / len(same) if same else None
         out.append({"study": c.study, "condition": c.name, "n_particles": sim.n_particles,
                     "disp_max": sim.disp_max, "runs": len(cpu), "of": len(paths),
-                    "arrested": arrest_counts([p for p, x in cpus if x is not None])[
-                        "n_arrested"],
+                    "arrested": arrest_counts_of(metas)["n_arrested"],
                     "cpu_s": float(sum(cpu)),
                     "cpu_s_left": None if per_run is None else float(left * per_run)})
     return out

@@ -556,7 +556,7 @@ def test_a_model_trained_on_other_graphs_is_trained_afresh(arrest_study, tmp_pat
 
 
 def test_arrested_learning_curve_trains_on_nested_starts_and_resumes(arrest_study, tmp_path,
-                                                                    monkeypatch):
+                                                                    monkeypatch, load_script):
     """scripts/results/arrested_learning_curve.py on the mini study's arrested condition (three
     starts, one frame each at arrest): one start held out, a model trained on the other two and
     scored on the held-out start and on another pool; a second call trains nothing (resumes),
@@ -567,7 +567,7 @@ def test_arrested_learning_curve_trains_on_nested_starts_and_resumes(arrest_stud
     monkeypatch.setitem(STUDIES, study.name, study)
     arr = next(c for c in study.conditions() if c.arrested)
     pool = jobs.condition_paths(arr, cache, True)[0].parent
-    lc = _load_script("arrested_learning_curve")
+    lc = load_script("results/arrested_learning_curve")
     out = tmp_path / "curve.json"
     argv = [str(pool), "--other", str(pool), "--sizes", "2", "--test-starts", "1",
             "--model-seeds", "0", "--work-dir", str(tmp_path / "runs"), "--out", str(out),
@@ -591,16 +591,7 @@ def test_arrested_learning_curve_trains_on_nested_starts_and_resumes(arrest_stud
         lc.main([*argv, "trainer.max_epochs=3"])
 
 
-def _load_script(name):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / "results" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_step_labels_compares_the_same_packings_at_two_steps(tmp_path):
+def test_step_labels_compares_the_same_packings_at_two_steps(tmp_path, load_script):
     """scripts/results/step_labels.py (issue 19 section 4): the same two packings sampled at two
     time steps give per-start statistics at each; the geometric rule reproduces the simulator's
     labels at both steps (independent of the step); a condition compared with itself differs by
@@ -608,7 +599,7 @@ def test_step_labels_compares_the_same_packings_at_two_steps(tmp_path):
     from fcn_gnn.conditions import Condition
     from fcn_gnn.studies import sample_conditions
 
-    sl = _load_script("step_labels")
+    sl = load_script("results/step_labels")
 
     def cond(disp_max):
         return Condition("smoke", "test", "test_phi0.8", dict(

@@ -362,13 +362,8 @@ def test_doc_is_generated_from_the_summaries(smoke, tmp_path):
     assert doc.index("### Half-turn averaging") < doc.index("## edges")
 
 
-def test_half_turn_paired_bootstrap():
-    import importlib.util
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / "results" / "noise_half_turn.py"
-    spec = importlib.util.spec_from_file_location("noise_half_turn", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+def test_half_turn_paired_bootstrap(load_script):
+    mod = load_script("results/noise_half_turn")
     rng = np.random.default_rng(2)
     labels = [rng.random(80) < 0.6 for _ in range(40)]
     noisy = [np.where(rng.random(80) < 0.25, ~t, t) for t in labels]
@@ -442,11 +437,10 @@ def test_job_hashes_leave_the_cache_path_out(tmp_path, monkeypatch):
     assert all(a[k][1] != b[k][1] and a[k][0] != a[k][1] for k in a)
 
 
-def test_rehash_script_restamps_legacy_records(smoke, tmp_path, monkeypatch):
+def test_rehash_script_restamps_legacy_records(smoke, tmp_path, monkeypatch, load_script):
     """scripts/maintenance/rehash_records.py turns records stamped with the legacy hash (rows, model
     metas, and the checksums of the model.json files that change) back into finished jobs
     under the new hash, wherever the cache lies."""
-    import importlib.util
     import shutil
 
     from fcn_common.fileio import sha256_file
@@ -478,10 +472,7 @@ def test_rehash_script_restamps_legacy_records(smoke, tmp_path, monkeypatch):
     assert not any(beyond.job_finished(j) for j in beyond.study_jobs("noise", "smoke", out / "noise",
                                                           cache))
     monkeypatch.setenv("FCN_CACHE", str(cache))
-    spec_ = importlib.util.spec_from_file_location(
-        "rehash_records", Path(__file__).resolve().parents[1] / "scripts/maintenance/rehash_records.py")
-    mod = importlib.util.module_from_spec(spec_)
-    spec_.loader.exec_module(mod)
+    mod = load_script("maintenance/rehash_records")
     assert mod.main(["--results", str(out), "--scale", "smoke"]) == 0
     monkeypatch.setenv("FCN_CACHE", "/another/cache")
     moved = beyond.study_jobs("noise", "smoke", out / "noise", cache)

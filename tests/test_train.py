@@ -420,15 +420,10 @@ def test_loop_batches_equal_pyg_collation():
     assert sorted(sum(orders, [])) == list(range(11))
 
 
-def test_fast_trainer_is_the_benchmarked_schedule():
+def test_fast_trainer_is_the_benchmarked_schedule(load_script):
     """fcn_gnn/conf/trainer/fast.yaml composes to the trainer node that scripts/bench/bench_train.py measured
     as paper_gap_h32_cosine30_lr1e-2 (docs/benchmarks/training_schedule.md)."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("bench_train",
-                                                  ROOT / "scripts" / "bench" / "bench_train.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = load_script("bench/bench_train")
     measured = [o for o in bench.CONFIGS["paper_gap_h32_cosine30_lr1e-2"][1]
                 if o.startswith(("trainer.", "++trainer."))]
     a = compose_cfg(["trainer=fast"]).trainer
