@@ -40,6 +40,7 @@ from fcn_gnn.jobs import (
     condition_jammed,
     condition_paths,
     config_hashes,
+    earlier_record,
     hash_in,
     model_complete,
     rel_path,
@@ -108,19 +109,26 @@ def _reusable(model_dir: Path, chash, data_key: str) -> bool:
             and meta.get("data_key") == data_key)
 
 
-def _train(cfg_plain, graphs, run_dir, model_dir, meta, data_key: str):
+def _train(cfg_plain, graphs, run_dir, model_dir, meta, data_key: str, rows_path=None):
     """Train (resume, or reload a complete folder made with this config from data of cache key
     ``data_key``) a DeepGCN on ``graphs`` with the one trainer (:mod:`fcn_gnn.trainer`);
     returns ``(model, fit info, n_train, cpu_s, wall_s)``.  A folder or checkpoints of another
-    config or other data are discarded, so a resampled condition is trained again."""
+    config or other data are discarded, so a resampled condition is trained again.  A reloaded
+    model keeps the fit info and training seconds that the job's rows file ``rows_path``
+    recorded for it (:func:`fcn_gnn.jobs.earlier_record`), else its reload time."""
     cfg = validate(OmegaConf.create(cfg_plain))
     c0, w0 = time.process_time(), time.perf_counter()
     tr, va = training_split(cfg, graphs)
     run_dir, model_dir = Path(run_dir), Path(model_dir)
     hashes = config_hashes(cfg_plain)
     if _reusable(model_dir, hashes, data_key):
-        return (FCNPredictor.load(model_dir).model, {"reloaded": True}, len(tr),
-                time.process_time() - c0, time.perf_counter() - w0)
+        rec = earlier_record(rows_path, model_dir) if rows_path else {}
+        c = rec.get("cost") or {}
+        cpu, wall = c.get("training_cpu_s"), c.get("training_wall_s")
+        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in (cpu, wall)):
+            cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+        return (FCNPredictor.load(model_dir).model, {**(rec.get("fit") or {}), "reloaded": True},
+                len(tr), float(cpu), float(wall))
     shutil.rmtree(model_dir, ignore_errors=True)  # of another config or other data
     if stamp_stale(run_dir, hashes, data_key):
         shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
@@ -166,7 +174,7 @@ def _job_noise(job) -> dict:
         job["cfg"], graphs, job["run_dir"], job["model_dir"],
         {"study": "noise", "train_condition": sp["train"].name,
          "train": _params(sp["train"], noise_sigma=train_sigma), "noise_draws": sp["draws"]},
-        noise_data_key(sp))
+        noise_data_key(sp), job["rows_path"])
     c1 = time.process_time()
     tests = {}
     for lev in (levels if level == "mix" else [level]):
@@ -272,7 +280,7 @@ def _job_future(job) -> dict:
         model, info, n_tr, t_cpu, t_wall = _train(
             job["cfg"], graphs, job["run_dir"], job["model_dir"],
             {"study": "future", "train_condition": train_c.name, "delta_strain": dg,
-             "train": tp}, train_c.data_key())
+             "train": tp}, train_c.data_key(), job["rows_path"])
         c2 = time.process_time()
         cfg = OmegaConf.create(job["cfg"])
         tr, _ = split_train_val(graphs, cfg.data.val_fraction, cfg.data.split_seed,

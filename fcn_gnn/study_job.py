@@ -37,6 +37,7 @@ from fcn_gnn.jobs import (
     condition_paths,
     config_hashes,
     data_keys,
+    earlier_record,
     model_complete,
     rel_path,
     stamp_stale,
@@ -70,8 +71,10 @@ def run_job(job: dict) -> dict:
     cost = {"graphs": {"cpu_s": time.process_time() - c0, "wall_s": time.perf_counter() - w0}}
     c1, w1 = time.process_time(), time.perf_counter()
     device = pick_device(str(cfg.trainer.device))
-    model, fit_info, chash = _job_model(job, cfg, data["train"], data["val"], device)
-    cost["training"] = {"cpu_s": time.process_time() - c1, "wall_s": time.perf_counter() - w1}
+    model, fit_info, chash, earlier = _job_model(job, cfg, data["train"], data["val"], device)
+    # a model reloaded from an earlier sitting keeps the training seconds of that sitting
+    cost["training"] = earlier or {"cpu_s": time.process_time() - c1,
+                                   "wall_s": time.perf_counter() - w1}
     c2, w2 = time.process_time(), time.perf_counter()
     rows, rheo = _job_rows(job, cfg, data, model, device)
     cost["evaluation"] = {"cpu_s": time.process_time() - c2, "wall_s": time.perf_counter() - w2}
@@ -166,9 +169,11 @@ def _drop_stale(job: dict, chash: str, legacy: str, train_key: str, n_train: int
 
 
 def _job_model(job: dict, cfg, tr: list, va: list, device) -> tuple:
-    """``(model, fit info, config hash)``: the model of a complete folder (trained in an
-    earlier sitting), else one trained (or resumed) by :func:`fcn_gnn.trainer.train_model` and
-    saved as the job's model folder."""
+    """``(model, fit info, config hash, earlier training cost)``: the model of a complete
+    folder (trained in an earlier sitting; its fit info and training cost as the job's rows
+    file recorded them for this model, :func:`fcn_gnn.jobs.earlier_record`, the cost None if
+    not recorded), else one trained (or resumed) by :func:`fcn_gnn.trainer.train_model` and
+    saved as the job's model folder (cost None: the caller measures it)."""
     study, key, train_c = job["study"], job["key"], job["train"]
     model_dir = Path(job["model_dir"])
     chash, legacy = config_hashes(job["cfg"])
@@ -180,7 +185,11 @@ def _job_model(job: dict, cfg, tr: list, va: list, device) -> tuple:
                          "complete")
     if model_complete(model_dir):  # trained in an earlier sitting: evaluate only
         log.info("%s/%s: model folder complete, evaluating without retraining", study, key)
-        return FCNPredictor.load(model_dir).model.to(device), {"reloaded": True}, chash
+        rec = earlier_record(job["rows_path"], model_dir)
+        trained = (rec.get("cost") or {}).get("training")
+        return (FCNPredictor.load(model_dir).model.to(device),
+                {**(rec.get("fit") or {}), "reloaded": True}, chash,
+                trained if isinstance(trained, dict) else None)
     model, fit_info = train_model(cfg, tr, va, job["run_dir"], device, resume="auto")
     fit_info = {k: v for k, v in fit_info.items() if k != "history"}
     if fit_info["resumed_from_epoch"]:
@@ -195,7 +204,7 @@ def _job_model(job: dict, cfg, tr: list, va: list, device) -> tuple:
         "model_config": job["model_config"], "n_train_graphs": len(tr),
         "n_val_graphs": len(va), "val_accuracy": val_acc,
         "best_epoch": fit_info["best_epoch"], "epochs_run": fit_info["epochs_run"]})
-    return model.to(device), fit_info, chash
+    return model.to(device), fit_info, chash, None
 
 
 def _job_rows(job: dict, cfg, data: dict, model, device) -> tuple[list, dict]:

@@ -349,7 +349,11 @@ def test_old_rule_rows_are_recomputed_without_retraining(arrest_study, monkeypat
                                overrides=FAST, console=False, train=False)
     assert res2["ran_jobs"] == [key]
     new = json.loads(rows_path.read_text())
-    assert new["rule_version"] == jobs.RULE_VERSION and new["fit"] == {"reloaded": True}
+    assert new["rule_version"] == jobs.RULE_VERSION
+    # the reloaded model keeps what the sitting that trained it recorded: its fit and the
+    # training seconds (cost.json sums them), not the reload's
+    assert "reloaded" not in rec["fit"] and new["fit"] == {**rec["fit"], "reloaded": True}
+    assert new["cost"]["training"] == rec["cost"]["training"]
     assert new["rows"] == rec["rows"]  # the same model scores the same
     assert sha256_file(model_dir / "model.json") == model_json
     assert sha256_file(weights_file) == weights
@@ -392,7 +396,10 @@ def test_rows_with_intervals_over_graphs_are_scored_again_without_retraining(arr
                               overrides=FAST, console=False)
     assert res["ran_jobs"] == [key]
     new = json.loads(rows_path.read_text())
-    assert new["rows"] == rec["rows"] and new["fit"] == {"reloaded": True}
+    assert new["rows"] == rec["rows"] and new["fit"] == {**rec["fit"], "reloaded": True}
+    assert new["cost"]["training"] == rec["cost"]["training"]
+    cost = json.loads((out / "cost.json").read_text())
+    assert cost["jobs"][key]["training"] == rec["cost"]["training"]
     assert sha256_file(model_dir / "model.json") == model_json
     assert jobs.job_done(rows_path, model_dir, tests)
 

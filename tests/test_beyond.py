@@ -505,6 +505,40 @@ def test_more_noise_draws_rerun_the_noise_and_edge_jobs(tmp_path, monkeypatch):
     assert key_after != key_before and "draws=3" in key_after
 
 
+def test_reloaded_model_keeps_the_training_cost_of_the_sitting_that_trained_it(smoke, tmp_path,
+                                                                           monkeypatch):
+    """A noise job scored again (its record's intervals resampled graphs) reloads its model
+    and carries the fit and training seconds its record held, so cost.json does not lose them
+    to the reload time."""
+    import shutil
+
+    import fcn_gnn.fit as fit_mod
+
+    results, cache, _ = smoke
+    out = tmp_path / "results"
+    shutil.copytree(results / "noise", out / "noise")
+    before = {}
+    for rows in (out / "noise" / "rows").glob("*.json"):
+        rec = json.loads(rows.read_text())
+        assert rec["cost"]["training_cpu_s"] > 0 and "reloaded" not in rec["fit"]
+        before[rows.stem] = rec
+        rec["rows"] = [dict(r, ci_over="graphs") for r in rec["rows"]]
+        rows.write_text(json.dumps(rec))
+
+    def no_training(*a, **k):
+        raise AssertionError("retrained a complete model")
+
+    monkeypatch.setattr(fit_mod, "fit", no_training)
+    res = beyond.run("noise", "smoke", out, cache, jobs=1, console=False)
+    assert sorted(res["ran"]) == sorted(before)
+    cost = json.loads((out / "noise" / "cost.json").read_text())
+    for key, old in before.items():
+        new = json.loads((out / "noise" / "rows" / f"{key}.json").read_text())
+        assert new["fit"] == {**old["fit"], "reloaded": True}
+        for k in ("training_cpu_s", "training_wall_s"):
+            assert new["cost"][k] == old["cost"][k] == cost["jobs"][key][k]
+
+
 def test_resampled_training_data_retrain_the_model_and_rerun_its_users(smoke, tmp_path,
                                                                       monkeypatch):
     """A finished model folder is reused only with the config and the data it was trained on
