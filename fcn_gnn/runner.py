@@ -17,7 +17,9 @@ job's rows file (:mod:`fcn_gnn.jobs`).  Around that:
 - ``jobs``: ``{job key: cost}``, the ``cost`` of every finished job's rows file as the job
   wrote it (a paper study job: ``{"graphs" | "training" | "evaluation": {"cpu_s", "wall_s"},
   "threads"}``; a beyond job: flat ``training_cpu_s``, ``evaluation_cpu_s``, ``wall_s``, ...,
-  and the size study's ``per_size``); ``jobs_finished``: their number;
+  and the size study's ``per_size``; a job that reloaded a model trained in an earlier sitting
+  carries that sitting's training seconds, :func:`fcn_gnn.jobs.earlier_record`);
+  ``jobs_finished``: their number;
 - ``totals``: flat sums (:func:`cost_totals`): every job's seconds under one flat key each
   (``training_cpu_s`` whether the job wrote ``training_cpu_s`` or ``training: {cpu_s}``),
   summed over the finished jobs, and ``sampling_cpu_s`` / ``sampling_wall_s`` summed over
