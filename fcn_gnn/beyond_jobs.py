@@ -40,7 +40,7 @@ from fcn_gnn.jobs import (
     condition_jammed,
     condition_paths,
     config_hashes,
-    earlier_record,
+    earlier_training,
     hash_in,
     model_complete,
     rel_path,
@@ -50,7 +50,7 @@ from fcn_gnn.jobs import (
 )
 from fcn_gnn.metrics import binary_metrics
 from fcn_gnn.predict import FCNPredictor, save_model
-from fcn_gnn.runner import setup_logging
+from fcn_gnn.runner import is_number, setup_logging
 from fcn_gnn.schema import validate
 from fcn_gnn.trainer import train_model, training_split
 
@@ -115,20 +115,18 @@ def _train(cfg_plain, graphs, run_dir, model_dir, meta, data_key: str, rows_path
     returns ``(model, fit info, n_train, cpu_s, wall_s)``.  A folder or checkpoints of another
     config or other data are discarded, so a resampled condition is trained again.  A reloaded
     model keeps the fit info and training seconds that the job's rows file ``rows_path``
-    recorded for it (:func:`fcn_gnn.jobs.earlier_record`), else its reload time."""
+    recorded for it (:func:`fcn_gnn.jobs.earlier_training`), else its reload time."""
     cfg = validate(OmegaConf.create(cfg_plain))
     c0, w0 = time.process_time(), time.perf_counter()
     tr, va = training_split(cfg, graphs)
     run_dir, model_dir = Path(run_dir), Path(model_dir)
     hashes = config_hashes(cfg_plain)
     if _reusable(model_dir, hashes, data_key):
-        rec = earlier_record(rows_path, model_dir) if rows_path else {}
-        c = rec.get("cost") or {}
+        fit, c = earlier_training(rows_path, model_dir) if rows_path else ({"reloaded": True}, {})
         cpu, wall = c.get("training_cpu_s"), c.get("training_wall_s")
-        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in (cpu, wall)):
+        if not (is_number(cpu) and is_number(wall)):
             cpu, wall = time.process_time() - c0, time.perf_counter() - w0
-        return (FCNPredictor.load(model_dir).model, {**(rec.get("fit") or {}), "reloaded": True},
-                len(tr), float(cpu), float(wall))
+        return FCNPredictor.load(model_dir).model, fit, len(tr), float(cpu), float(wall)
     shutil.rmtree(model_dir, ignore_errors=True)  # of another config or other data
     if stamp_stale(run_dir, hashes, data_key):
         shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)

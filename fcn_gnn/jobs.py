@@ -9,8 +9,8 @@ A *job* trains (or reuses) one model and scores it; it is finished when its rows
   :data:`DEFAULT_MODELS`);
 - identity: :func:`config_hash` / :func:`config_hashes` (what a job computes, without progress
   bars, threads, locations), :func:`hash_in`, :func:`data_keys` (the cache keys of its data);
-- staleness: :func:`job_done`, :func:`model_complete`, :func:`earlier_record` (what the
-  sitting that trained a reloaded model recorded of it), the run folder's stamp
+- staleness: :func:`job_done`, :func:`model_complete`, :func:`earlier_training` (what
+  the sitting that trained a reloaded model recorded of it), the run folder's stamp
   (:func:`stamp_stale`, :func:`write_stamp`: a change of config or data drops the checkpoints);
 - data of a condition: :func:`condition_paths` (run files, sampled if asked),
   :func:`condition_graphs`, :func:`arrest_counts` / :func:`condition_jammed` (arrest rule
@@ -43,7 +43,7 @@ __all__ = ["ROOT", "RULE_VERSION", "StudyError", "INPUT_SETS", "DEFAULT_MODELS",
            "model_complete",
            "stamp_stale", "trained_on", "write_stamp", "condition_paths",
            "condition_run_paths",
-           "condition_graphs", "arrest_counts", "arrest_counts_of", "earlier_record", "condition_jammed", "arrest_entry",
+           "condition_graphs", "arrest_counts", "arrest_counts_of", "earlier_training", "condition_jammed", "arrest_entry",
            "summary_row"]
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -238,17 +238,20 @@ def trained_on(model_dir: Path) -> int | None:
         return None
 
 
-def earlier_record(rows_path: Path, model_dir: Path) -> dict:
-    """The rows file ``rows_path`` as an earlier sitting wrote it, when it was written for the
-    ``model.json`` that ``model_dir`` holds now, so that its ``fit`` and the training seconds of
-    its ``cost`` are this model's (a sitting that reloads the model carries them on instead of
-    its reload time); else {}."""
+def earlier_training(rows_path: Path, model_dir: Path) -> tuple[dict, dict]:
+    """``(fit info, cost)`` of a model reloaded from an earlier sitting: the ``fit`` that the
+    job's rows file ``rows_path`` recorded (marked ``"reloaded": True``) and its ``cost``, whose
+    training seconds are this model's, when the file was written for the ``model.json`` that
+    ``model_dir`` holds now (a sitting that reloads the model carries them on instead of its
+    reload time); else ``({"reloaded": True}, {})``."""
     try:
         rec = json.loads(Path(rows_path).read_text())
         same = rec.get("model_json_sha256") == sha256_file(Path(model_dir) / "model.json")
     except (OSError, ValueError, AttributeError):
-        return {}
-    return rec if same and isinstance(rec, dict) else {}
+        rec, same = {}, False
+    if not (same and isinstance(rec, dict)):
+        rec = {}
+    return {**(rec.get("fit") or {}), "reloaded": True}, rec.get("cost") or {}
 
 
 def job_done(rows_path: Path, model_dir: Path, test_names, cfg_hash=None,

@@ -18,7 +18,7 @@ job's rows file (:mod:`fcn_gnn.jobs`).  Around that:
   wrote it (a paper study job: ``{"graphs" | "training" | "evaluation": {"cpu_s", "wall_s"},
   "threads"}``; a beyond job: flat ``training_cpu_s``, ``evaluation_cpu_s``, ``wall_s``, ...,
   and the size study's ``per_size``; a job that reloaded a model trained in an earlier sitting
-  carries that sitting's training seconds, :func:`fcn_gnn.jobs.earlier_record`);
+  carries that sitting's training seconds, :func:`fcn_gnn.jobs.earlier_training`);
   ``jobs_finished``: their number;
 - ``totals``: flat sums (:func:`cost_totals`): every job's seconds under one flat key each
   (``training_cpu_s`` whether the job wrote ``training_cpu_s`` or ``training: {cpu_s}``),
@@ -54,7 +54,7 @@ from fcn_gnn.jobs import StudyError, atomic_json
 log = logging.getLogger("fcn_gnn.study")
 
 __all__ = ["RESULTS_LOCK", "PHASES", "open_results", "results_lock", "run_jobs",
-           "run_file_ledger", "setup_logging", "cost_totals", "write_cost"]
+           "run_file_ledger", "setup_logging", "is_number", "cost_totals", "write_cost"]
 
 #: the lock file of a results folder, relative to it (in ``runs/``, which git ignores)
 RESULTS_LOCK = Path("runs") / ".study.lock"
@@ -147,7 +147,8 @@ def _read_json(path: Path) -> dict:
     return old if isinstance(old, dict) else {}
 
 
-def _number(v) -> bool:
+def is_number(v) -> bool:
+    """A number (int or float, not a bool): what a cost record may hold as seconds."""
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
@@ -157,11 +158,11 @@ def _flat_seconds(cost: dict) -> dict:
     anything else (``threads``, the size study's ``per_size``) is not a time to sum."""
     out = {}
     for k, v in cost.items():
-        if _number(v) and k.endswith("_s"):
+        if is_number(v) and k.endswith("_s"):
             out[k] = float(v)
         elif isinstance(v, dict):
             out.update({f"{k}_{kk}": float(vv) for kk, vv in v.items()
-                        if kk in ("cpu_s", "wall_s") and _number(vv)})
+                        if kk in ("cpu_s", "wall_s") and is_number(vv)})
     return out
 
 
@@ -234,7 +235,7 @@ def run_file_ledger(old: dict, run_paths) -> tuple[dict, dict | None]:
         if cpu is not None:
             ledger[k] = cpu
     ledger = dict(sorted(ledger.items()))
-    if prev is None and _number(old.get("data_cpu_s")):  # seeding from an older format
+    if prev is None and is_number(old.get("data_cpu_s")):  # seeding from an older format
         before = {"cpu_s": float(old["data_cpu_s"]) - sum(ledger.values()),
                   "files": int(old.get("data_files", 0)) - len(ledger)}
     else:

@@ -37,7 +37,7 @@ from fcn_gnn.jobs import (
     condition_paths,
     config_hashes,
     data_keys,
-    earlier_record,
+    earlier_training,
     model_complete,
     rel_path,
     stamp_stale,
@@ -171,7 +171,7 @@ def _drop_stale(job: dict, chash: str, legacy: str, train_key: str, n_train: int
 def _job_model(job: dict, cfg, tr: list, va: list, device) -> tuple:
     """``(model, fit info, config hash, earlier training cost)``: the model of a complete
     folder (trained in an earlier sitting; its fit info and training cost as the job's rows
-    file recorded them for this model, :func:`fcn_gnn.jobs.earlier_record`, the cost None if
+    file recorded them for this model, :func:`fcn_gnn.jobs.earlier_training`, the cost None if
     not recorded), else one trained (or resumed) by :func:`fcn_gnn.trainer.train_model` and
     saved as the job's model folder (cost None: the caller measures it)."""
     study, key, train_c = job["study"], job["key"], job["train"]
@@ -185,10 +185,9 @@ def _job_model(job: dict, cfg, tr: list, va: list, device) -> tuple:
                          "complete")
     if model_complete(model_dir):  # trained in an earlier sitting: evaluate only
         log.info("%s/%s: model folder complete, evaluating without retraining", study, key)
-        rec = earlier_record(job["rows_path"], model_dir)
-        trained = (rec.get("cost") or {}).get("training")
-        return (FCNPredictor.load(model_dir).model.to(device),
-                {**(rec.get("fit") or {}), "reloaded": True}, chash,
+        fit, cost = earlier_training(job["rows_path"], model_dir)
+        trained = cost.get("training")
+        return (FCNPredictor.load(model_dir).model.to(device), fit, chash,
                 trained if isinstance(trained, dict) else None)
     model, fit_info = train_model(cfg, tr, va, job["run_dir"], device, resume="auto")
     fit_info = {k: v for k, v in fit_info.items() if k != "history"}

@@ -4,7 +4,7 @@ Until 2026-12-18 a study job that found its model folder complete (trained in an
 sitting) and scored it again wrote its rows file with ``fit = {"reloaded": True}`` and the
 reload's fraction of a second as its training cost, so ``cost.json`` lost the training
 seconds of every model that was scored again (fixed in fcn_gnn.study_job / beyond_jobs, which
-now carry them on: fcn_gnn.jobs.earlier_record).  This script walks the git history of each
+now carry them on: fcn_gnn.jobs.earlier_training).  This script walks the git history of each
 such rows file back to the version written by the sitting that trained the model now in its
 folder (the same ``model_json_sha256``, a fit without ``reloaded``), puts that version's fit
 (marked ``reloaded``) and training seconds into the record, and rewrites the study's
