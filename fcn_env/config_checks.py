@@ -9,15 +9,15 @@ allowed.  Units are those of :mod:`fcn_env.config`.
 from __future__ import annotations
 
 import math
-import numbers
 import os
 from dataclasses import fields
 
 import numpy as np
 
+from fcn_common.values import as_int, as_real
 from fcn_env.geometry import bidisperse_radii, box_for
 
-__all__ = ["ConfigError", "validate", "as_real", "as_int", "machine_memory_bytes", "PHI_MAX",
+__all__ = ["ConfigError", "validate", "machine_memory_bytes", "PHI_MAX",
            "CONTACT_LAWS", "MAX_SCALE", "MAX_STEPS_PER_UNIT", "MIN_BYTES_PER_PARTICLE"]
 
 
@@ -53,19 +53,6 @@ def _bad(name, value, allowed):
     return ConfigError(f"SimConfig.{name}={value!r} is invalid: {allowed}")
 
 
-def as_real(value):
-    """A Python float for any real number (numpy scalars included); None for non-numbers.
-
-    Booleans are not numbers here.  A single-precision numpy value becomes the float its decimal
-    form names (``np.float32(0.7)`` -> ``0.7``, not ``0.699999988``), as the user wrote it.
-    """
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        return None
-    if isinstance(value, np.floating) and np.dtype(type(value)).itemsize < 8:
-        return float(str(value))
-    return float(value)
-
-
 def machine_memory_bytes() -> int | None:
     """Physical memory of this machine in bytes (``os.sysconf``); None where it is unknown."""
     try:
@@ -73,13 +60,6 @@ def machine_memory_bytes() -> int | None:
     except (AttributeError, ValueError, OSError):
         return None
     return int(pages) * int(size) if pages > 0 and size > 0 else None
-
-
-def as_int(value):
-    """A Python int for any integer (numpy integers included); None for non-integers or bools."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
-        return None
-    return int(value)
 
 
 def validate(cfg, box=True) -> None:

@@ -15,8 +15,9 @@ import os
 
 import numpy as np
 
+from fcn_common.values import as_real
 from fcn_env.checkpoint import physics_differences
-from fcn_env.config_checks import ConfigError, as_real
+from fcn_env.config_checks import ConfigError
 from fcn_env.simulator import Simulator
 
 __all__ = ["RESET_OPTIONS", "checked_options", "from_state", "load_checkpoint", "real_value"]

@@ -27,6 +27,7 @@ import torch
 from omegaconf import OmegaConf
 
 from fcn_common.fileio import sha256_file
+from fcn_common.values import is_real
 from fcn_gnn.baselines import Persistence, as_numpy, make_baselines
 from fcn_gnn.beyond_report import model_meta
 from fcn_gnn.dataset import graph_kwargs, split_train_val
@@ -50,7 +51,7 @@ from fcn_gnn.jobs import (
 )
 from fcn_gnn.metrics import binary_metrics
 from fcn_gnn.predict import FCNPredictor, save_model
-from fcn_gnn.runner import is_number, setup_logging
+from fcn_gnn.runner import setup_logging
 from fcn_gnn.schema import validate
 from fcn_gnn.trainer import train_model, training_split
 
@@ -124,7 +125,7 @@ def _train(cfg_plain, graphs, run_dir, model_dir, meta, data_key: str, rows_path
     if _reusable(model_dir, hashes, data_key):
         fit, c = earlier_training(rows_path, model_dir) if rows_path else ({"reloaded": True}, {})
         cpu, wall = c.get("training_cpu_s"), c.get("training_wall_s")
-        if not (is_number(cpu) and is_number(wall)):
+        if not (is_real(cpu) and is_real(wall)):
             cpu, wall = time.process_time() - c0, time.perf_counter() - w0
         return FCNPredictor.load(model_dir).model, fit, len(tr), float(cpu), float(wall)
     shutil.rmtree(model_dir, ignore_errors=True)  # of another config or other data

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from fcn_common.values import as_int, is_real
 from fcn_env.config import ConfigError, SimConfig
 from fcn_gnn.sample import sampling_key
 
@@ -144,17 +145,17 @@ def _check_entry(d: dict, where: str) -> None:
         raise DatasetConfigError(
             f"{where}.mode={d['mode']!r} is invalid: allowed {list(TRAIN_MODES)}")
     n = d["n_frames"]
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+    if as_int(n) is None or n < 1:
         raise DatasetConfigError(f"{where}.n_frames={n!r} is invalid: must be an integer >= 1")
     seeds = list(d["seeds"])
-    if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
+    if not seeds or any(as_int(s) is None or s < 0 for s in seeds):
         raise DatasetConfigError(
             f"{where}.seeds={d['seeds']!r} is invalid: a non-empty list of integers >= 0")
     if len(set(seeds)) != len(seeds):
         raise DatasetConfigError(f"{where}.seeds={d['seeds']!r} has duplicates")
     ns = d["noise_sigma"]
     for s in ns if isinstance(ns, (list, tuple)) else [ns]:
-        if not isinstance(s, (int, float)) or s < 0:
+        if not is_real(s) or not s >= 0:
             raise DatasetConfigError(
                 f"{where}.noise_sigma={ns!r} is invalid: numbers >= 0")
 

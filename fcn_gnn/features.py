@@ -35,6 +35,7 @@ import time
 import numpy as np
 import torch
 
+from fcn_common.values import as_int
 from fcn_env.graph import edge_contact_states
 from fcn_gnn.dataset import split_train_val
 
@@ -179,7 +180,7 @@ class FeatureMLP:
         for nm, v in (("hidden", hidden), ("layers", layers), ("max_epochs", max_epochs),
                       ("patience", patience), ("batch_size", batch_size),
                       ("max_rows", max_rows)):
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            if as_int(v) is None or v < 1:
                 raise ValueError(f"FeatureMLP {nm}={v!r} is invalid: must be an integer >= 1")
         if not 0.0 < float(val_fraction) < 1.0:
             raise ValueError(f"FeatureMLP val_fraction={val_fraction!r} is invalid: must lie "

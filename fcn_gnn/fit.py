@@ -28,6 +28,7 @@ from hydra.utils import instantiate
 from tqdm.auto import tqdm
 
 from fcn_common.fileio import atomic_write, atomic_write_text, remove_stale_tmps, sha256_file
+from fcn_common.values import as_int, is_real
 from fcn_gnn.inference import concat_graphs, concat_logits
 from fcn_gnn.schema import TrainConfigError
 
@@ -54,16 +55,12 @@ _OPTIMIZER_BOUNDS = {"lr": (0.0, True), "weight_decay": (0.0, False),
                      "momentum": (0.0, False), "eps": (0.0, True)}
 
 
-def _is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
 def _finite_at_least(key: str, value, lo: float, strict: bool, nullable: bool = False) -> None:
     """``value`` must be a finite number >= ``lo`` (> ``lo`` if ``strict``), or null if
     ``nullable``; else :class:`TrainConfigError` naming ``key``, the value and the range."""
     if value is None and nullable:
         return
-    ok = _is_number(value) and math.isfinite(value) and (value > lo if strict else value >= lo)
+    ok = is_real(value) and math.isfinite(value) and (value > lo if strict else value >= lo)
     if not ok:
         raise TrainConfigError(
             f"{key}={value!r} is invalid: must be {'null or ' if nullable else ''}a finite "
@@ -78,7 +75,7 @@ def check_trainer(tcfg) -> None:
     ``momentum`` (>= 0), ``eps`` (> 0) and ``betas`` (two numbers in [0, 1)) where present.
     Raises :class:`TrainConfigError` naming the key, the value and what is allowed."""
     ce = tcfg.checkpoint_every
-    if isinstance(ce, bool) or not isinstance(ce, int) or ce < 1:
+    if as_int(ce) is None or ce < 1:
         raise TrainConfigError(
             f"trainer.checkpoint_every={ce!r} is invalid: must be an integer >= 1 (a checkpoint "
             "every that many epochs; resuming needs them)")
@@ -91,7 +88,7 @@ def check_trainer(tcfg) -> None:
             _finite_at_least(f"trainer.optimizer.{k}", opt[k], lo, strict)
     if "betas" in opt:
         b = list(opt["betas"]) if not isinstance(opt["betas"], (str, int, float)) else None
-        if b is None or len(b) != 2 or not all(_is_number(x) and 0.0 <= x < 1.0 for x in b):
+        if b is None or len(b) != 2 or not all(is_real(x) and 0.0 <= x < 1.0 for x in b):
             raise TrainConfigError(f"trainer.optimizer.betas={opt['betas']!r} is invalid: "
                                    "must be two numbers in [0, 1)")
 

@@ -43,6 +43,8 @@ from torch import nn
 from torch_geometric.nn import DeepGCNLayer, GENConv
 from torch_geometric.nn.aggr import SoftmaxAggregation
 
+from fcn_common.values import as_int, as_real
+
 __all__ = ["DeepGCN", "GapRBFEncoder", "softmax_aggregate", "AGGREGATIONS", "EDGE_ENCODERS", "GAP_TRANSFORMS"]
 
 #: aggregations accepted by :class:`DeepGCN` (those of GENConv)
@@ -53,14 +55,27 @@ EDGE_ENCODERS = ("linear", "gap_rbf")
 GAP_TRANSFORMS = ("asinh", "linear")
 
 
-def _check_int(owner, name, v, lo):
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+def _check_int(owner, name, v, lo) -> int:
+    """``v`` as a Python int (numpy integers included) if it is an integer >= ``lo``."""
+    n = as_int(v)
+    if n is None or n < lo:
         raise ValueError(f"{owner} {name}={v!r} is invalid: must be an integer >= {lo}")
+    return n
 
 
-def _check_pos(owner, name, v):
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+def _check_real(owner, name, v) -> float:
+    """``v`` as a Python float (numpy scalars included) if it is a finite number."""
+    x = as_real(v)
+    if x is None or not math.isfinite(x):
+        raise ValueError(f"{owner} {name}={v!r} is invalid: must be a finite number")
+    return x
+
+
+def _check_pos(owner, name, v) -> float:
+    x = as_real(v)
+    if x is None or not math.isfinite(x) or x <= 0:
         raise ValueError(f"{owner} {name}={v!r} is invalid: must be a finite number > 0")
+    return x
 
 
 class GapRBFEncoder(nn.Module):
@@ -90,38 +105,47 @@ class GapRBFEncoder(nn.Module):
                  raw_features: bool = True, r_index: int = 0, radius_index: int = 0):
         super().__init__()
         owner = "DeepGCN(edge_encoder='gap_rbf')"
-        _check_pos(owner, "gap_scale", gap_scale)
+        gap_scale = _check_pos(owner, "gap_scale", gap_scale)
         if gap_transform not in GAP_TRANSFORMS:
             raise ValueError(f"{owner} gap_transform={gap_transform!r} is invalid: "
                              f"allowed {list(GAP_TRANSFORMS)}")
-        _check_int(owner, "num_rbf", num_rbf, 0)
-        _check_int(owner, "edge_mlp_layers", edge_mlp_layers, 1)
+        edge_dim, node_dim = _check_int(owner, "edge_dim", edge_dim, 1), \
+            _check_int(owner, "node_dim", node_dim, 1)
+        out_dim = _check_int(owner, "out_dim", out_dim, 1)
+        num_rbf = _check_int(owner, "num_rbf", num_rbf, 0)
+        edge_mlp_layers = _check_int(owner, "edge_mlp_layers", edge_mlp_layers, 1)
         if edge_hidden is not None:
-            _check_int(owner, "edge_hidden", edge_hidden, 1)
-        if not (math.isfinite(rbf_min) and math.isfinite(rbf_max) and rbf_min < rbf_max):
+            edge_hidden = _check_int(owner, "edge_hidden", edge_hidden, 1)
+        rbf_min, rbf_max = _check_real(owner, "rbf_min", rbf_min), \
+            _check_real(owner, "rbf_max", rbf_max)
+        if not rbf_min < rbf_max:
             raise ValueError(f"{owner} rbf_min={rbf_min!r}, rbf_max={rbf_max!r} are invalid: "
                              "must be finite with rbf_min < rbf_max")
         if rbf_width is not None:
-            _check_pos(owner, "rbf_width", rbf_width)
-        if isinstance(r_index, bool) or not isinstance(r_index, int) \
-                or not 0 <= r_index < edge_dim:
+            rbf_width = _check_pos(owner, "rbf_width", rbf_width)
+        ri, rad = as_int(r_index), as_int(radius_index)
+        if ri is None or not 0 <= ri < edge_dim:
             raise ValueError(f"{owner} r_index={r_index!r} is invalid: must be an edge feature "
                              f"column in [0, {edge_dim})")
-        if isinstance(radius_index, bool) or not isinstance(radius_index, int) \
-                or not 0 <= radius_index < node_dim:
+        if rad is None or not 0 <= rad < node_dim:
             raise ValueError(f"{owner} radius_index={radius_index!r} is invalid: must be a "
                              f"node feature column in [0, {node_dim})")
-        self.gap_scale = float(gap_scale)
+        self.gap_scale = gap_scale
         self.gap_transform = gap_transform
         self.raw_features = bool(raw_features)
-        self.r_index, self.radius_index = int(r_index), int(radius_index)
-        centres = torch.linspace(float(rbf_min), float(rbf_max), num_rbf) if num_rbf else \
+        self.r_index, self.radius_index = ri, rad
+        #: the checked arguments as plain Python values (a model's saved hyperparameters)
+        self.config = dict(gap_scale=gap_scale, gap_transform=gap_transform, num_rbf=num_rbf,
+                           rbf_min=rbf_min, rbf_max=rbf_max, rbf_width=rbf_width,
+                           edge_hidden=edge_hidden, edge_mlp_layers=edge_mlp_layers,
+                           r_index=ri, radius_index=rad)
+        centres = torch.linspace(rbf_min, rbf_max, num_rbf) if num_rbf else \
             torch.zeros(0)
         spacing = (rbf_max - rbf_min) / max(num_rbf - 1, 1)
         self.register_buffer("centres", centres, persistent=False)
         self.inv_width = 1.0 / float(rbf_width if rbf_width is not None else spacing)
         in_dim = 1 + num_rbf + 2 + (edge_dim if self.raw_features else 0)
-        width = out_dim if edge_hidden is None else int(edge_hidden)
+        width = out_dim if edge_hidden is None else edge_hidden
         dims = [in_dim] + [width] * (edge_mlp_layers - 1) + [out_dim]
         layers: list[nn.Module] = []
         for k in range(edge_mlp_layers):
@@ -218,12 +242,17 @@ class DeepGCN(nn.Module):
         radius_index: int = 0,
     ):
         super().__init__()
-        for name, v, lo in (("node_dim", node_dim, 1), ("edge_dim", edge_dim, 1),
-                            ("hidden", hidden, 1), ("num_layers", num_layers, 1),
-                            ("mlp_layers", mlp_layers, 1), ("out_dim", out_dim, 1)):
-            _check_int("DeepGCN", name, v, lo)
-        if not 0.0 <= float(dropout) < 1.0:
+        node_dim, edge_dim, hidden, num_layers, mlp_layers, out_dim = (
+            _check_int("DeepGCN", name, v, lo) for name, v, lo in (
+                ("node_dim", node_dim, 1), ("edge_dim", edge_dim, 1), ("hidden", hidden, 1),
+                ("num_layers", num_layers, 1), ("mlp_layers", mlp_layers, 1),
+                ("out_dim", out_dim, 1)))
+        dropout, t, p = (_check_real("DeepGCN", name, v)
+                         for name, v in (("dropout", dropout), ("t", t), ("p", p)))
+        if not 0.0 <= dropout < 1.0:
             raise ValueError(f"DeepGCN dropout={dropout!r} is invalid: must lie in [0, 1)")
+        learn_t, learn_p, conv_bias, standardize = (bool(b) for b in (learn_t, learn_p,
+                                                                       conv_bias, standardize))
         if aggr not in AGGREGATIONS:
             raise ValueError(f"DeepGCN aggr={aggr!r} is invalid: allowed {list(AGGREGATIONS)}")
         if edge_encoder not in EDGE_ENCODERS:
@@ -247,7 +276,8 @@ class DeepGCN(nn.Module):
                           r_index=r_index, radius_index=radius_index)
             self.edge_encoder = GapRBFEncoder(edge_dim, node_dim, hidden,
                                               raw_features=raw_edge_features, **gap_kw)
-            self.hparams.update(gap_kw, raw_edge_features=bool(raw_edge_features))
+            self.hparams.update(self.edge_encoder.config,
+                                raw_edge_features=bool(raw_edge_features))
         self.node_dim, self.edge_dim = node_dim, edge_dim
         self.layers = nn.ModuleList()
         for _ in range(num_layers):

@@ -48,13 +48,14 @@ from pathlib import Path
 from joblib import Parallel, delayed
 
 from fcn_common.fileio import FolderLockedError, folder_lock, remove_stale_tmps
+from fcn_common.values import is_real
 from fcn_gnn.io import read_run
 from fcn_gnn.jobs import StudyError, atomic_json
 
 log = logging.getLogger("fcn_gnn.study")
 
 __all__ = ["RESULTS_LOCK", "PHASES", "open_results", "results_lock", "run_jobs",
-           "run_file_ledger", "setup_logging", "is_number", "cost_totals", "write_cost"]
+           "run_file_ledger", "setup_logging", "cost_totals", "write_cost"]
 
 #: the lock file of a results folder, relative to it (in ``runs/``, which git ignores)
 RESULTS_LOCK = Path("runs") / ".study.lock"
@@ -147,22 +148,17 @@ def _read_json(path: Path) -> dict:
     return old if isinstance(old, dict) else {}
 
 
-def is_number(v) -> bool:
-    """A number (int or float, not a bool): what a cost record may hold as seconds."""
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
 def _flat_seconds(cost: dict) -> dict:
     """The seconds of one job's cost under flat keys: a number under a key ending in ``_s``
     as it is, a phase's ``{"cpu_s": c, "wall_s": w}`` as ``<phase>_cpu_s`` / ``<phase>_wall_s``;
     anything else (``threads``, the size study's ``per_size``) is not a time to sum."""
     out = {}
     for k, v in cost.items():
-        if is_number(v) and k.endswith("_s"):
+        if is_real(v) and k.endswith("_s"):
             out[k] = float(v)
         elif isinstance(v, dict):
             out.update({f"{k}_{kk}": float(vv) for kk, vv in v.items()
-                        if kk in ("cpu_s", "wall_s") and is_number(vv)})
+                        if kk in ("cpu_s", "wall_s") and is_real(vv)})
     return out
 
 
@@ -235,7 +231,7 @@ def run_file_ledger(old: dict, run_paths) -> tuple[dict, dict | None]:
         if cpu is not None:
             ledger[k] = cpu
     ledger = dict(sorted(ledger.items()))
-    if prev is None and is_number(old.get("data_cpu_s")):  # seeding from an older format
+    if prev is None and is_real(old.get("data_cpu_s")):  # seeding from an older format
         before = {"cpu_s": float(old["data_cpu_s"]) - sum(ledger.values()),
                   "files": int(old.get("data_files", 0)) - len(ledger)}
     else:

@@ -1,4 +1,4 @@
-"""Bad input (issue 7 §5): numpy scalars, boxes too small for the pair range, damaged
+"""Bad input (issue 7 §5): numpy scalars (simulator, model, sampler), boxes too small for the pair range, damaged
 checkpoints.  Every refusal must name the parameter or file and say what is allowed."""
 
 from __future__ import annotations
@@ -10,6 +10,9 @@ import numpy as np
 import pytest
 
 from fcn_env import ConfigError, SimConfig, SimulationError, Simulator
+from fcn_gnn.features import FeatureMLP
+from fcn_gnn.model import DeepGCN
+from fcn_gnn.sample.spec import SamplingSpec
 
 
 # --------------------------------------------------------------------------- numpy scalars
@@ -35,6 +38,41 @@ def test_bools_and_non_integers_stay_refused(name, value):
 def test_numpy_scalar_out_of_range_names_the_value():
     with pytest.raises(ConfigError, match=r"phi=0\.9 .*\(0, 0\.84\]"):
         SimConfig(phi=np.float32(0.9))
+
+
+def test_numpy_scalars_are_numbers_for_the_model_and_the_sampler():
+    """The learning side takes numpy scalars as the numbers they stand for and stores plain
+    Python values (a model's hyperparameters and a sampling key are JSON)."""
+    m = DeepGCN(np.int64(1), np.int32(5), hidden=np.int64(8), num_layers=np.int64(2),
+                dropout=np.float32(0.1), t=np.float32(1.0), edge_encoder="gap_rbf",
+                gap_scale=np.float32(1e-4), num_rbf=np.int64(4), rbf_min=np.float32(-8.0))
+    hp = json.loads(json.dumps(m.hparams))  # serialisable: plain ints and floats
+    assert hp["hidden"] == 8 and type(m.hparams["hidden"]) is int
+    assert m.hparams["dropout"] == 0.1 and m.hparams["gap_scale"] == 1e-4  # the decimals written
+    assert type(m.hparams["num_rbf"]) is int
+    assert m.hparams == DeepGCN(1, 5, hidden=8, dropout=0.1, edge_encoder="gap_rbf",
+                                num_rbf=4).hparams
+    spec = SamplingSpec(mode="steady", n_frames=np.int64(2), rheology_interval=np.float32(0.01),
+                        frame_interval=np.float64(0.05))
+    assert spec == SamplingSpec(mode="steady", n_frames=2, rheology_interval=0.01,
+                                frame_interval=0.05)
+    assert type(spec.n_frames) is int and type(spec.rheology_interval) is float
+    assert FeatureMLP("node", hidden=np.int64(16), max_epochs=np.int32(2)).hidden == 16
+
+
+@pytest.mark.parametrize("build,match", [
+    (lambda: DeepGCN(1, 5, hidden=np.True_), "hidden=np.True_"),
+    (lambda: DeepGCN(1, 5, hidden=8.0), "hidden=8.0"),
+    (lambda: DeepGCN(1, 5, edge_encoder="gap_rbf", gap_scale=np.float32("nan")), "gap_scale="),
+    (lambda: DeepGCN(1, 5, edge_encoder="gap_rbf", r_index=np.int64(7)),
+     r"r_index=np.int64\(7\) .*\[0, 5\)"),
+    (lambda: SamplingSpec(mode="steady", n_frames=2, frame_interval=np.float32(-0.1)),
+     r"frame_interval=.*> 0"),
+    (lambda: SamplingSpec(mode="strains", n_frames=1, strains=[0.1, "x"]), "strains="),
+])
+def test_bad_numbers_of_the_learning_side_are_refused_by_name(build, match):
+    with pytest.raises(ValueError, match=match):
+        build()
 
 
 # --------------------------------------------------------------------------- box size

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from fcn_common.values import as_int, as_real
 from fcn_gnn.episodes import Protocol
 from fcn_gnn.keys import SPEC_FLOATS, float_fields
 
@@ -59,17 +60,19 @@ class SamplingSpec:
     def __post_init__(self):
         if self.mode not in MODES:
             raise ValueError(f"mode={self.mode!r} is not supported; allowed: {list(MODES)}")
-        if isinstance(self.n_frames, bool) or not isinstance(self.n_frames, (int, np.integer)) \
-                or self.n_frames < 1:
+        n = as_int(self.n_frames)
+        if n is None or n < 1:
             raise ValueError(f"n_frames={self.n_frames!r} is invalid: must be an integer >= 1")
+        object.__setattr__(self, "n_frames", n)
         for name, lo_open in (("rheology_interval", True), ("frame_interval", True),
                               ("target_strain", True), ("warmup_strain", False),
                               ("max_strain", True)):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                    or v < 0 or (lo_open and v == 0):
+            x = as_real(v)
+            if x is None or not math.isfinite(x) or x < 0 or (lo_open and x == 0):
                 raise ValueError(f"{name}={v!r} is invalid: must be a finite number "
                                  f"{'> 0' if lo_open else '>= 0'}")
+            object.__setattr__(self, name, x)
         if self.mode in ("steady", "episode"):
             self.increments("frame_interval")
             self.increments("warmup_strain")
@@ -89,20 +92,26 @@ class SamplingSpec:
 
     def _check_strains(self):
         try:
-            st = tuple(float(x) for x in self.strains)
-        except (TypeError, ValueError):
-            raise ValueError(f"strains={self.strains!r} is invalid: a list of numbers") from None
+            st = tuple(as_real(x) for x in self.strains)
+        except TypeError:
+            st = (None,)
+        if None in st:
+            raise ValueError(f"strains={self.strains!r} is invalid: a list of numbers")
         object.__setattr__(self, "strains", st)
         if not st or any(not math.isfinite(x) or x <= 0 for x in st) or list(st) != sorted(
                 set(st)):
             raise ValueError(f"strains={list(self.strains)!r} is invalid: a non-empty, "
                              "increasing list of distinct finite strains > 0")
-        fa = self.frames_after
-        if isinstance(fa, bool) or not isinstance(fa, (int, np.integer)) or fa < 0:
-            raise ValueError(f"frames_after={fa!r} is invalid: must be an integer >= 0")
-        v = self.steady_from
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ValueError(f"steady_from={v!r} is invalid: must be a finite number")
+        fa = as_int(self.frames_after)
+        if fa is None or fa < 0:
+            raise ValueError(f"frames_after={self.frames_after!r} is invalid: must be an "
+                             "integer >= 0")
+        v = as_real(self.steady_from)
+        if v is None or not math.isfinite(v):
+            raise ValueError(f"steady_from={self.steady_from!r} is invalid: must be a finite "
+                             "number")
+        object.__setattr__(self, "frames_after", fa)
+        object.__setattr__(self, "steady_from", v)
         self.strain_increments()
         if fa:
             self.increments("frame_interval")
