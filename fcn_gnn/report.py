@@ -30,7 +30,7 @@ from pathlib import Path
 from fcn_common.fileio import atomic_write_text
 from fcn_gnn import plots
 from fcn_gnn.metrics import METRIC_NAMES
-from fcn_gnn.studies import STUDIES
+from fcn_gnn.studies import BASE_SIM, N_LARGE, STUDIES
 
 __all__ = ["atomic_text", "main", "template", "write_metrics", "metrics_markdown", "write_plots",
            "SUMMARY_KEYS", "write_summary", "summary_markdown", "study_figures",
@@ -175,9 +175,9 @@ def summary_markdown(rows, param: str) -> str:
             tr, te = json.loads(tr), json.loads(te)
             train_l = ", ".join(f"{k}={tr[k]:g}" for k in tr if k in varying)
             test_l = ", ".join(f"{k}={te[k]:g}" for k in te if te[k] != tr.get(k))
+            if n is not None and n != base_n:  # the training parameters at another size
+                test_l = (test_l or "same parameters") + f", N={n}"
             test_l = test_l or "(training condition)"
-            if n is not None and n != base_n:
-                test_l += f", N={n}"
             any_r = next(iter(by_model.values()))
             if state == "arrested":
                 test_l += f" (arrested: {any_r.get('n_arrested')} starts)"
@@ -450,6 +450,51 @@ def arrested_markdown(results_dir: Path, studies) -> str:
             + "\n".join(f"* {x}" for x in lines) + "\n\n")
 
 
+def large_system_markdown(results_dir: Path, studies) -> str:
+    """The test conditions at a larger N than their study's (the grid points where N = 400
+    shear-jams, :data:`fcn_gnn.studies.N_LARGE`), one line each: how many independent starts
+    arrest and how many slow episodes resumed, eta_r and Z_mu over the starts' frames (mean
+    ± standard error over starts, ``rheology.json``), the frames' strain window, and the
+    DeepGCN's score (paper inputs, trained at the study's N) with its interval over starts;
+    empty when no study has one."""
+    lines = []
+    for name, study in studies.items():
+        d = Path(results_dir) / name
+        if name == "smoke" or not (d / "rheology.json").is_file():
+            continue
+        rheo = json.loads((d / "rheology.json").read_text())
+        rows = json.loads((d / "summary.json").read_text()) if (d / "summary.json").is_file() \
+            else []
+        base_n = study.base.get("n_particles", BASE_SIM["n_particles"])
+        for c in study.conditions("test"):
+            e = rheo.get(c.name)
+            if not e or e.get("role") != "test" or c.sim["n_particles"] == base_n:
+                continue
+            smp = c.sampling
+            g0 = smp.get("warmup_strain", 0.0)
+            g1 = g0 + smp.get("frame_interval", 0.0) * (smp["n_frames"] - 1)
+            scores = [f"train {_changed(r['train'], r['test']).replace('the same', 'these parameters')}"
+                      f": {r['accuracy']:.4f} {row_ci(r, digits=4)}"
+                      for r in rows if r["model"] == "deepgcn" and r["inputs"] == "paper"
+                      and r.get("n_particles") == c.sim["n_particles"]
+                      and r["test"] == e["params"] and r["accuracy"] is not None]
+            par = ", ".join(f"{k} = {v:g}" for k, v in e["params"].items())
+            eta = (f"η_r {e['eta_r']:.0f} ± {e['eta_r_err']:.2g}, Z_μ {e['Z_mu']:.2f} ± "
+                   f"{e['Z_mu_err']:.2g} (mean ± standard error over starts; per start its "
+                   f"frames at γ = {g0:g}–{g1:g})" if e.get("eta_r") is not None
+                   else "no flowing frames")
+            lines.append(f"{name} {par}, N = {c.sim['n_particles']} ({c.name}): "
+                         f"{e.get('n_arrested', 0)} of {e['n_starts']} independent starts "
+                         f"arrest, {e.get('n_resumed_episodes', 0)} slow episodes resumed; "
+                         f"{eta}.  DeepGCN (paper inputs, trained at N = {base_n}): "
+                         + ("; ".join(scores) or "not scored yet") + ".")
+    if not lines:
+        return ""
+    return ("\nWhere N = 400 shear-jams, the larger system (test conditions at N = "
+            f"{N_LARGE}, disp_max = 5e-4 at φ ≥ 0.78):\n\n"
+            + "\n".join(f"* {x}" for x in lines) + "\n\n")
+
+
 def study_rows_by_key(results_dir: Path, studies) -> dict:
     """``{cache key: "results/<study> (<condition>)"}`` of the arrested conditions that a
     paper study has scored (an entry with ``state: "arrested"`` in its ``rheology.json``)."""
@@ -529,6 +574,7 @@ def write_studies_doc(results_dir: Path, doc_path: Path, studies) -> Path:
     jamming = near_jamming_markdown(doc_path.parent / "bench" / "arrest_summary.json")
     jamming += step_labels_markdown(doc_path.parent / "bench" / "step_labels.json")
     jamming += arrested_markdown(results_dir, studies)
+    jamming += large_system_markdown(results_dir, studies)
     jamming += outside_arrested_markdown(doc_path.parent / "bench", results_dir, studies)
     parts = [template("studies_intro.md").replace(
         "\n\nStudies beyond the paper", "\n\n" + jamming + "\nStudies beyond the paper", 1)]

@@ -451,6 +451,12 @@ def test_large_system_test_conditions_are_in_the_grid_and_apart_in_tables_and_fi
     rows = [r for r in rows if r["n_particles"] == 400 or r["test"]["phi"] == 0.80]
     md = summary_markdown(rows, "phi")
     assert md.count("| phi=0.7 | phi=0.8, N=1600 |") == 1 and md.count("| phi=0.7 | phi=0.8 |") == 1
+    # the training parameters at N = 1600 are other starts at another size, not the training
+    # condition
+    same = [{**r, "test": dict(tr)} for r in rows if r["n_particles"] == 1600]
+    md_same = summary_markdown(rows + same, "phi")
+    assert md_same.count("| phi=0.7 | same parameters, N=1600 |") == 1
+    assert "(training condition), N=1600" not in md_same
     fig = _accuracy_figure(rows, "phi", [("stress10", {"stress": 10.0})])
     ax = fig.axes[0]
     large = [ln for ln in ax.get_lines() if ln.get_gid() == "large_n"]
@@ -644,3 +650,32 @@ def test_step_labels_compares_the_same_packings_at_two_steps(tmp_path, load_scri
     moved = [k for k, v in z.items() if abs(v) > 2]
     assert ("nothing." in md) == (not moved)
     assert step_labels_markdown(tmp_path / "none.json") == ""
+
+
+def test_large_system_line_reports_arrests_rheology_and_scores(tmp_path):
+    """docs/studies.md opens with a line per larger-N test condition: its arrest counts, eta_r
+    and Z_mu over starts, and the N = 400 models' scores on it (only the rows at that N)."""
+    from fcn_gnn.report import large_system_markdown
+    from fcn_gnn.studies import STUDIES
+
+    d = tmp_path / "phi_sigma"
+    d.mkdir()
+    te = {"phi": 0.8, "stress": 10.0, "mu_s": 0.5, "mu_r": 0.0}
+    rheo = {"test_phi0.8_stress10_N1600": {
+        "role": "test", "params": te, "n_particles": 1600, "n_starts": 4, "n_arrested": 1,
+        "n_resumed_episodes": 2, "eta_r": 1074.3, "eta_r_err": 88.6, "Z_mu": 2.302,
+        "Z_mu_err": 0.012, "state": "flowing"},
+        "test_phi0.8_stress10": {"role": "test", "params": te, "n_particles": 400,
+                                 "n_starts": 4, "eta_r": 955.0, "eta_r_err": 130.0,
+                                 "Z_mu": 2.26, "Z_mu_err": 0.07}}
+    rows = [{"train": {**te, "phi": 0.7}, "test": te, "inputs": "paper", "model": "deepgcn",
+             "accuracy": acc, "accuracy_ci": [acc - 2e-4, acc + 1e-4], "ci_over": "starts",
+             "n_starts": 4, "n_particles": n} for n, acc in ((1600, 0.9991), (400, 0.9500))]
+    (d / "rheology.json").write_text(json.dumps(rheo))
+    (d / "summary.json").write_text(json.dumps(rows))
+    md = large_system_markdown(tmp_path, {"phi_sigma": STUDIES["phi_sigma"]})
+    assert md.count("\n* ") == 1 and "(test_phi0.8_stress10_N1600)" in md
+    assert "1 of 4 independent starts arrest, 2 slow episodes resumed" in md
+    assert "η_r 1074 ± 89" in md and "γ = 1–1.2" in md
+    assert "train phi = 0.7: 0.9991 [0.9989, 0.9992]" in md and "0.9500" not in md
+    assert large_system_markdown(tmp_path / "none", {"phi_sigma": STUDIES["phi_sigma"]}) == ""
