@@ -411,6 +411,19 @@ def step_labels_markdown(path: Path) -> str:
     return "\n".join(out) + "\n\n"
 
 
+def _scored_studies(results_dir: Path, studies):
+    """``(name, study, rheology.json, summary.json rows)`` of every paper study (not the
+    smoke study) that has a ``rheology.json`` under ``results_dir``; rows ``[]`` without a
+    summary."""
+    for name, study in studies.items():
+        d = Path(results_dir) / name
+        if name == "smoke" or not (d / "rheology.json").is_file():
+            continue
+        summ = d / "summary.json"
+        yield (name, study, json.loads((d / "rheology.json").read_text()),
+               json.loads(summ.read_text()) if summ.is_file() else [])
+
+
 def arrested_markdown(results_dir: Path, studies) -> str:
     """The shear-jammed states of the studies' arrested conditions, one line each: how many
     independent starts arrested, the strain at arrest, Z_mu of the network at arrest (from
@@ -418,13 +431,7 @@ def arrested_markdown(results_dir: Path, studies) -> str:
     starts (``summary.json``, paper inputs, every training condition); empty when no study
     has scored one yet."""
     lines = []
-    for name in studies:
-        d = Path(results_dir) / name
-        if name == "smoke" or not (d / "rheology.json").is_file():
-            continue
-        rheo = json.loads((d / "rheology.json").read_text())
-        rows = json.loads((d / "summary.json").read_text()) if (d / "summary.json").is_file() \
-            else []
+    for name, _, rheo, rows in _scored_studies(results_dir, studies):
         for cname, e in rheo.items():
             if e.get("state") != "arrested" or not e.get("n_starts"):
                 continue
@@ -458,13 +465,7 @@ def large_system_markdown(results_dir: Path, studies) -> str:
     DeepGCN's score (paper inputs, trained at the study's N) with its interval over starts;
     empty when no study has one."""
     lines = []
-    for name, study in studies.items():
-        d = Path(results_dir) / name
-        if name == "smoke" or not (d / "rheology.json").is_file():
-            continue
-        rheo = json.loads((d / "rheology.json").read_text())
-        rows = json.loads((d / "summary.json").read_text()) if (d / "summary.json").is_file() \
-            else []
+    for name, study, rheo, rows in _scored_studies(results_dir, studies):
         base_n = study.base.get("n_particles", BASE_SIM["n_particles"])
         for c in study.conditions("test"):
             e = rheo.get(c.name)
