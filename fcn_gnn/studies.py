@@ -363,22 +363,32 @@ def status_table(rows: list[dict]) -> str:
 
 
 def main(argv=None) -> None:
-    """``python -m fcn_gnn.studies sample|list|status NAME [NAME ...] [--role R] [--only RE]``."""
-    ap = argparse.ArgumentParser(description="Sample the data of paper studies into the cache")
+    """``python -m fcn_gnn.studies sample|list|status NAME [NAME ...] [--role R] [--only RE]``.
+    NAME: a paper study, or a study beyond the paper (:mod:`fcn_gnn.beyond`; the conditions it
+    reads, so that its data can be sampled ahead, ``--workers`` at a time)."""
+    from fcn_gnn import beyond_specs  # imports this module
+
+    ap = argparse.ArgumentParser(description="Sample the data of paper studies (and of the "
+                                             "studies beyond the paper) into the cache")
     ap.add_argument("command", choices=["sample", "list", "status"],
                     help="sample what is missing; list the conditions; status: what the "
                          "cache holds of each (runs, CPU, an estimate of what is left)")
-    ap.add_argument("studies", nargs="+", choices=sorted(STUDIES))
+    ap.add_argument("studies", nargs="+", choices=sorted(STUDIES) + list(beyond_specs.STUDY_NAMES))
     ap.add_argument("--role", choices=["train", "test"], default=None)
     ap.add_argument("--only", default=None,
                     help="regular expression a condition name must match (e.g. 'stress10$')")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--cache-dir", default=os.environ.get("FCN_CACHE", "data/cache"))
     a = ap.parse_args(argv)
-    conds = [c for name in a.studies for c in STUDIES[name].conditions(a.role)
-             if a.only is None or re.search(a.only, c.name)]
+    def of(name):
+        if name in STUDIES:
+            return STUDIES[name].conditions()
+        return beyond_specs.sampled_conditions(beyond_specs.data_study(name))
+
+    conds = [c for name in a.studies for c in of(name)
+             if (a.role is None or c.role == a.role) and (a.only is None or re.search(a.only, c.name))]
     for name in a.studies:
-        check_disjoint(STUDIES[name].conditions())
+        check_disjoint(of(name))
     if a.command == "list":
         for c in conds:
             print(c.study, c.name, c.n_graphs, c.sim, c.sampling)

@@ -186,3 +186,20 @@ def test_studies_status_counts_the_runs_in_the_cache_and_estimates_what_is_left(
                                   strain_at_arrest=0.01)]
     write_run(path, run.config, run.frames, run.rheology, meta, complete=True)
     assert condition_status([half], tmp_path)[0]["arrested"] == 1
+
+
+def test_studies_cli_lists_the_conditions_of_a_study_beyond_the_paper(tmp_path, capsys):
+    """``python -m fcn_gnn.studies list|status|sample`` takes a study beyond the paper: the
+    conditions it reads (sliding reads the noise study's), filtered by --role and --only."""
+    from fcn_gnn.beyond_specs import sampled_conditions
+    from fcn_gnn.studies import main
+
+    main(["list", "sliding", "--role", "train", "--cache-dir", str(tmp_path)])
+    listed = [ln.split()[1] for ln in capsys.readouterr().out.splitlines()]
+    assert listed == [c.name for c in sampled_conditions("noise") if c.role == "train"]
+    assert listed  # the noise study trains on something
+    main(["status", "noise", "--only", "^test_phi0.7_", "--cache-dir", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert "test_phi0.7_stress10" in out and "0/4" in out and "train_" not in out
+    with pytest.raises(SystemExit):
+        main(["list", "nonsense"])
