@@ -480,7 +480,9 @@ def large_system_markdown(results_dir: Path, studies) -> str:
                       and r.get("n_particles") == c.sim["n_particles"]
                       and r["test"] == e["params"] and r["accuracy"] is not None]
             par = ", ".join(f"{k} = {v:g}" for k, v in e["params"].items())
-            eta = (f"η_r {e['eta_r']:.0f} ± {e['eta_r_err']:.2g}, Z_μ {e['Z_mu']:.2f} ± "
+            err = e.get("eta_r_err")
+            err = "–" if err is None else f"{err:.0f}" if err >= 10 else f"{err:.2g}"
+            eta = (f"η_r {e['eta_r']:.0f} ± {err}, Z_μ {e['Z_mu']:.2f} ± "
                    f"{e['Z_mu_err']:.2g} (mean ± standard error over starts; per start its "
                    f"frames at γ = {g0:g}–{g1:g})" if e.get("eta_r") is not None
                    else "no flowing frames")
@@ -492,7 +494,7 @@ def large_system_markdown(results_dir: Path, studies) -> str:
     if not lines:
         return ""
     return ("\nWhere N = 400 shear-jams, the larger system (test conditions at N = "
-            f"{N_LARGE}, disp_max = 5e-4 at φ ≥ 0.78):\n\n"
+            f"{N_LARGE}; disp_max 2e-3 below φ = 0.78, 5e-4 at φ ≥ 0.78, as at N = 400):\n\n"
             + "\n".join(f"* {x}" for x in lines) + "\n\n")
 
 
