@@ -328,7 +328,10 @@ def half_turn_markdown(doc: dict) -> str:
              "the DeepGCN's signed edge features do not have; the saved models, no "
              f"retraining.  `{meta['command']}` ({meta['date']}; evaluation "
              f"{meta['cpu_s']:.0f} CPU-s, test data cached); "
-             "test graphs as above; Δ with its paired 95 % bootstrap interval over graphs.", "",
+             "test graphs as above; Δ with its paired 95 % bootstrap interval over "
+             + ("independent starts (the same resampled starts for both)"
+                if doc["rows"] and all(r.get("ci_over") == "starts" for r in doc["rows"])
+                else "graphs (frames of one start are correlated: too narrow)") + ".", "",
              "| model | test φ | σ_x | MCC plain [95 %] | MCC half-turn averaged [95 %] | "
              "Δ [95 %] |",
              "|---|---|---|---|---|---|"]

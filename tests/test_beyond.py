@@ -367,12 +367,20 @@ def test_half_turn_paired_bootstrap(load_script):
     rng = np.random.default_rng(2)
     labels = [rng.random(80) < 0.6 for _ in range(40)]
     noisy = [np.where(rng.random(80) < 0.25, ~t, t) for t in labels]
-    same = mod.paired(labels, noisy, noisy)
+    starts = [i // 4 for i in range(40)]  # 10 independent starts, 4 frames each
+    same = mod.paired(labels, noisy, noisy, starts)
     assert same["delta"] == 0.0 and same["delta_ci"] == [0.0, 0.0]
     assert same["mcc_plain"] == pytest.approx(binary_metrics(labels, noisy)["mcc"])
+    assert (same["ci_over"], same["n_starts"]) == ("starts", 10)
     better = [np.where(rng.random(80) < 0.1, ~t, t) for t in labels]
-    r = mod.paired(labels, noisy, better)
+    r = mod.paired(labels, noisy, better, starts)
     assert r["delta"] > 0 and 0 < r["delta_ci"][0] < r["delta"] < r["delta_ci"][1]
+    # the frames of each start repeated 5 times: the interval over starts does not narrow
+    rep = mod.paired([x for x in labels for _ in range(5)], [x for x in noisy for _ in range(5)],
+                     [x for x in better for _ in range(5)], [s for s in starts for _ in range(5)])
+    width = r["delta_ci"][1] - r["delta_ci"][0]
+    assert rep["delta_ci"][1] - rep["delta_ci"][0] == pytest.approx(width, rel=0.35)
+    assert mod.paired(labels, noisy, better, None)["ci_over"] == "graphs"
 
 
 def _resampled_spec(real):

@@ -7,8 +7,9 @@ model of ``results/noise`` (each level's own model at its level, the mixture mod
 σ_x = 1e-2 variants at 1e-2) on the noise study's test graphs, plain and half-turn averaged,
 and writes ``results/noise/half_turn.json`` (whose table
 :func:`fcn_gnn.beyond_report.half_turn_markdown` puts in docs/beyond.md, ``python -m
-fcn_gnn.beyond docs``) and that table as ``half_turn.md``.  The MCC difference has a paired 95 % bootstrap
-interval (the same resampled graphs for both).
+fcn_gnn.beyond docs``) and that table as ``half_turn.md``.  The MCCs and their difference have
+paired 95 % bootstrap intervals that resample independent starts (each start's graphs
+together, the same resampled starts for both; ``ci_over: "starts"``).
 
     python scripts/results/noise_half_turn.py [--phis 0.70 0.78]
 
@@ -33,15 +34,18 @@ sys.path.insert(0, str(ROOT))
 from fcn_gnn.beyond_jobs import TEST_NOISE_SEED, load_condition  # noqa: E402
 from fcn_gnn.beyond_report import half_turn_markdown  # noqa: E402
 from fcn_gnn.beyond_specs import NOISE_LEVELS, spec  # noqa: E402
+from fcn_gnn.evaluate import start_groups  # noqa: E402
 from fcn_gnn.metrics import paired_mcc  # noqa: E402
 from fcn_gnn.predict import FCNPredictor  # noqa: E402
 
 
-def paired(labels, plain, sym) -> dict:
+def paired(labels, plain, sym, groups) -> dict:
     """Pooled MCC of both predictions, their 95 % intervals and that of the difference, from
-    one bootstrap over graphs (:func:`fcn_gnn.metrics.paired_mcc`), under this file's keys."""
-    r = paired_mcc(labels, plain, sym)
-    return {"mcc_plain": r["mcc_a"], "mcc_plain_ci": r["mcc_a_ci"], "mcc_half_turn": r["mcc_b"],
+    one bootstrap over the independent starts ``groups`` of the graphs
+    (:func:`fcn_gnn.metrics.paired_mcc`), under this file's keys."""
+    r = paired_mcc(labels, plain, sym, groups=groups)
+    return {"ci_over": "graphs" if groups is None else "starts",
+            "n_starts": None if groups is None else len(set(groups)), "mcc_plain": r["mcc_a"], "mcc_plain_ci": r["mcc_a_ci"], "mcc_half_turn": r["mcc_b"],
             "mcc_half_turn_ci": r["mcc_b_ci"], "delta": r["delta"], "delta_ci": r["delta_ci"]}
 
 
@@ -84,7 +88,7 @@ def main(argv=None) -> int:
                 r = {"model": name, "model_dir": os.path.relpath(d, ROOT),
                      "train_noise_sigma": lev, "test_phi": float(cond.sim["phi"]),
                      "test_noise_sigma": float(test_lev), "graphs": len(g),
-                     **paired(y, plain, sym)}
+                     **paired(y, plain, sym, start_groups(g))}
                 rows.append(r)
                 print(f"phi {phi:g} {name:22s} σ_x {test_lev:g}: MCC {r['mcc_plain']:.3f} -> "
                       f"{r['mcc_half_turn']:.3f} (Δ {r['delta']:+.3f} "
