@@ -56,7 +56,8 @@ def study_markdown(study: str, rows) -> str:
     tk, sk = SHOW[study]
     models = STUDY_MODELS[study]
     lines = [f"level = {rows[0]['level'] if rows else '?'}; accuracy = mean over graphs "
-             "[95 % bootstrap interval] / MCC (pooled) [95 % bootstrap interval over graphs]\n",
+             "[95 % bootstrap interval] / MCC (pooled) [95 % bootstrap interval over "
+             "independent starts; † over graphs, rows scored before 2026-12-17]\n",
              "| inputs | train | test | prevalence | " + " | ".join(models) + " | graphs |",
              "|---|---|---|---|" + "---|" * len(models) + "---|"]
     cells = {}
