@@ -513,22 +513,27 @@ def test_more_noise_draws_rerun_the_noise_and_edge_jobs(tmp_path, monkeypatch):
     assert key_after != key_before and "draws=3" in key_after
 
 
-def test_reloaded_model_keeps_the_training_cost_of_the_sitting_that_trained_it(smoke, tmp_path,
-                                                                           monkeypatch):
-    """A noise job scored again (its record's intervals resampled graphs) reloads its model
-    and carries the fit and training seconds its record held, so cost.json does not lose them
-    to the reload time."""
+@pytest.mark.parametrize("study", ["noise", "future"])
+def test_reloaded_model_keeps_the_training_cost_of_the_sitting_that_trained_it(
+        smoke, tmp_path, monkeypatch, study):
+    """A job scored again (its record's intervals resampled graphs) reloads its model and
+    carries the fit and training seconds its record held, so cost.json does not lose them to
+    the reload time; the job's other phases are this sitting's own (none negative: the future
+    job once took the carried training seconds off its graphs' time)."""
     import shutil
 
     import fcn_gnn.fit as fit_mod
 
     results, cache, _ = smoke
     out = tmp_path / "results"
-    shutil.copytree(results / "noise", out / "noise")
+    shutil.copytree(results / study, out / study)
     before = {}
-    for rows in (out / "noise" / "rows").glob("*.json"):
+    for rows in (out / study / "rows").glob("*.json"):
         rec = json.loads(rows.read_text())
+        if rec["fit"].get("untrainable"):
+            continue
         assert rec["cost"]["training_cpu_s"] > 0 and "reloaded" not in rec["fit"]
+        rec["cost"]["training_cpu_s"] = 1e4  # more than any phase of a smoke job takes
         before[rows.stem] = rec
         rec["rows"] = [dict(r, ci_over="graphs") for r in rec["rows"]]
         rows.write_text(json.dumps(rec))
@@ -537,14 +542,15 @@ def test_reloaded_model_keeps_the_training_cost_of_the_sitting_that_trained_it(s
         raise AssertionError("retrained a complete model")
 
     monkeypatch.setattr(fit_mod, "fit", no_training)
-    res = beyond.run("noise", "smoke", out, cache, jobs=1, console=False)
-    assert sorted(res["ran"]) == sorted(before)
-    cost = json.loads((out / "noise" / "cost.json").read_text())
+    res = beyond.run(study, "smoke", out, cache, jobs=1, console=False)
+    assert before and set(before) <= set(res["ran"])
+    cost = json.loads((out / study / "cost.json").read_text())
     for key, old in before.items():
-        new = json.loads((out / "noise" / "rows" / f"{key}.json").read_text())
+        new = json.loads((out / study / "rows" / f"{key}.json").read_text())
         assert new["fit"] == {**old["fit"], "reloaded": True}
         for k in ("training_cpu_s", "training_wall_s"):
             assert new["cost"][k] == old["cost"][k] == cost["jobs"][key][k]
+        assert all(v >= 0 for k, v in new["cost"].items() if k.endswith("_s")), new["cost"]
 
 
 def test_resampled_training_data_retrain_the_model_and_rerun_its_users(smoke, tmp_path,
@@ -579,6 +585,46 @@ def test_resampled_training_data_retrain_the_model_and_rerun_its_users(smoke, tm
     # the edge jobs read the noise models, which changed: they run again
     again = beyond.run("edges", "smoke", out, cache, jobs=1, console=False)
     assert again["ran"] and not again["skipped"]
+
+
+def test_model_trained_on_other_frames_of_the_same_key_is_trained_again_once(smoke, tmp_path,
+                                                                           monkeypatch):
+    """The cache key names the data, but a condition sampled again (the cache lost) may give
+    other frames under it (near jamming a start arrests at another strain): a job scored again
+    whose model's training set had another size than the split gives now trains the model
+    again instead of reloading it with rows naming a training set it never saw, and the next
+    run counts the job finished (it scored the reloaded model again on every run)."""
+    import shutil
+
+    results, cache, _ = smoke
+    out = tmp_path / "results"
+    shutil.copytree(results / "future", out / "future")
+    mdir = out / "future" / "models"
+    before = {p.parent.name: json.loads(p.read_text())["weights"]["sha256"]
+              for p in mdir.glob("*/model.json")}
+    assert before
+    real = beyond_jobs.load_condition
+
+    def one_start_fewer(cond, cache_dir, *a, **kw):
+        g, jammed = real(cond, cache_dir, *a, **kw)
+        if cond.role == "train" and g:
+            last = max(int(x.seed.item()) for x in g)
+            g = [x for x in g if int(x.seed.item()) != last]
+        return g, jammed
+
+    monkeypatch.setattr(beyond_jobs, "load_condition", one_start_fewer)
+    for p in (out / "future" / "rows").glob("*.json"):  # scored again (intervals over graphs)
+        rec = json.loads(p.read_text())
+        p.write_text(json.dumps({**rec, "rows": [dict(r, ci_over="graphs") for r in rec["rows"]]}))
+    res = beyond.run("future", "smoke", out, cache, jobs=1, console=False)
+    assert set(before) <= set(res["ran"])
+    for name, sha in before.items():
+        new = json.loads((mdir / name / "model.json").read_text())
+        assert new["weights"]["sha256"] != sha  # trained again on the smaller set
+        rows = json.loads((out / "future" / "rows" / f"{name}.json").read_text())
+        assert {r["n_train_graphs"] for r in rows["rows"] if r["model"] == "deepgcn"} == {
+            new["meta"]["n_train_graphs"]}
+    assert beyond.run("future", "smoke", out, cache, jobs=1, console=False)["ran"] == []
 
 
 def test_future_job_whose_training_starts_all_jam_is_reported_untrainable(smoke, tmp_path,
