@@ -36,6 +36,7 @@ from fcn_gnn.evaluate import start_groups
 from fcn_gnn.features import FeatureMLP
 from fcn_gnn.io import read_run
 from fcn_gnn.jobs import (
+    RULE_VERSION,
     atomic_json,
     condition_graphs,
     condition_jammed,
@@ -390,8 +391,10 @@ def run_job(job) -> dict:
     torch.set_num_threads(1)
     log.info("%s/%s: started", job["study"], job["key"])
     rec = JOBS[job["study"]](job)
+    # the jammed rule the rows were classified under: without it a record with a jammed row
+    # reads as one of rule 1 (fcn_gnn.jobs._old_rule) and its job would run on every call
     rec.update({"study": job["study"], "key": job["key"], "config_hash": job["hash"],
-                "overrides": list(job.get("overrides", []))})
+                "overrides": list(job.get("overrides", [])), "rule_version": RULE_VERSION})
     mj = Path(job["model_dir"]) / "model.json" if job.get("model_dir") else None
     if mj is not None and mj.is_file():
         rec["model_json_sha256"] = sha256_file(mj)

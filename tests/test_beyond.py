@@ -587,6 +587,28 @@ def test_resampled_training_data_retrain_the_model_and_rerun_its_users(smoke, tm
     assert again["ran"] and not again["skipped"]
 
 
+def test_job_records_name_the_jammed_rule_so_a_jammed_row_does_not_rerun_the_job(smoke,
+                                                                                tmp_path):
+    """Every record carries ``rule_version``: a record with a jammed row and no version reads
+    as one of the old half-jammed rule, so its job ran again on every call (the future
+    study's phi = 0.80, sigma/sigma0 = 100 tests at 2e-3 arrest)."""
+    import shutil
+
+    from fcn_gnn.jobs import RULE_VERSION
+
+    results, cache, _ = smoke
+    for s in ("noise", "edges", "sliding", "future", "size"):
+        for p in (results / s / "rows").glob("*.json"):
+            assert json.loads(p.read_text())["rule_version"] == RULE_VERSION, p
+    out = tmp_path / "results"
+    shutil.copytree(results / "future", out / "future")
+    for p in (out / "future" / "rows").glob("*.json"):  # a jammed test row in every record
+        rec = json.loads(p.read_text())
+        rec["rows"].append(dict(rec["rows"][0], jammed=True, accuracy=None, mcc=None))
+        p.write_text(json.dumps(rec))
+    assert beyond.run("future", "smoke", out, cache, jobs=1, console=False)["ran"] == []
+
+
 def test_model_trained_on_other_frames_of_the_same_key_is_trained_again_once(smoke, tmp_path,
                                                                            monkeypatch):
     """The cache key names the data, but a condition sampled again (the cache lost) may give
