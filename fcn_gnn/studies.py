@@ -380,15 +380,18 @@ def main(argv=None) -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--cache-dir", default=os.environ.get("FCN_CACHE", "data/cache"))
     a = ap.parse_args(argv)
-    def of(name):
+
+    def conditions_of(name):  # a beyond study: the conditions it reads (sliding: noise's)
         if name in STUDIES:
             return STUDIES[name].conditions()
         return beyond_specs.sampled_conditions(beyond_specs.data_study(name))
 
-    conds = [c for name in a.studies for c in of(name)
-             if (a.role is None or c.role == a.role) and (a.only is None or re.search(a.only, c.name))]
-    for name in a.studies:
-        check_disjoint(of(name))
+    by_study = {name: conditions_of(name) for name in a.studies}
+    for cs in by_study.values():
+        check_disjoint(cs)
+    conds = [c for cs in by_study.values() for c in cs
+             if (a.role is None or c.role == a.role)
+             and (a.only is None or re.search(a.only, c.name))]
     if a.command == "list":
         for c in conds:
             print(c.study, c.name, c.n_graphs, c.sim, c.sampling)
