@@ -103,18 +103,13 @@ def node_scores(preds, graphs) -> dict:
                           groups=start_groups(graphs), mcc_ci=True)
 
 
-def _reusable(model_dir: Path, chash, data_key: str, n_train: int) -> bool:
+def _reusable(model_dir: Path, chash, data_key: str) -> bool:
     """A complete model folder trained with config hash ``chash`` (a str or the tuple of
     :func:`fcn_gnn.jobs.config_hashes`) on data of cache key ``data_key`` (both recorded in
-    its meta; a folder without them predates the record) and on ``n_train`` graphs, the size
-    of the training split now (another size: the cache holds other frames under that key,
-    e.g. a condition sampled again whose chaotic trajectories differ, and the job's rows
-    would name a training set the model never saw; :func:`fcn_gnn.jobs.job_done` refuses
-    such a record)."""
+    its meta; a folder without them predates the record)."""
     meta = model_meta(model_dir)
     return (model_complete(model_dir) and hash_in(meta.get("config_hash"), chash)
-            and meta.get("data_key") == data_key
-            and trained_on(model_dir) in (None, n_train))
+            and meta.get("data_key") == data_key)
 
 
 def _train(cfg_plain, graphs, run_dir, model_dir, meta, data_key: str, rows_path=None):
@@ -129,19 +124,23 @@ def _train(cfg_plain, graphs, run_dir, model_dir, meta, data_key: str, rows_path
     tr, va = training_split(cfg, graphs)
     run_dir, model_dir = Path(run_dir), Path(model_dir)
     hashes = config_hashes(cfg_plain)
-    if _reusable(model_dir, hashes, data_key, len(tr)):
+    # a model trained on another number of graphs than the split gives now: the cache holds
+    # other frames under that key (a condition sampled again, whose chaotic trajectories
+    # differ), and the job's rows would name a training set the model never saw
+    # (fcn_gnn.jobs.job_done refuses such a record): drop it and its checkpoints
+    n_old = trained_on(model_dir) if model_complete(model_dir) else None
+    other_set = n_old not in (None, len(tr))
+    if not other_set and _reusable(model_dir, hashes, data_key):
         fit, c = earlier_training(rows_path, model_dir) if rows_path else ({"reloaded": True}, {})
         cpu, wall = c.get("training_cpu_s"), c.get("training_wall_s")
         if not (is_real(cpu) and is_real(wall)):
             cpu, wall = time.process_time() - c0, time.perf_counter() - w0
         return FCNPredictor.load(model_dir).model, fit, len(tr), float(cpu), float(wall)
-    n_old = trained_on(model_dir) if model_complete(model_dir) else None
-    shutil.rmtree(model_dir, ignore_errors=True)  # of another config or other data
-    if stamp_stale(run_dir, hashes, data_key) or n_old not in (None, len(tr)):
-        # checkpoints of another config, other data or another training set: start afresh
-        if n_old not in (None, len(tr)):
-            log.warning("%s: the model was trained on %d graphs and the training data now "
-                        "give %d: training afresh", model_dir.name, n_old, len(tr))
+    shutil.rmtree(model_dir, ignore_errors=True)  # of another config, data or training set
+    if other_set:
+        log.warning("%s: the model was trained on %d graphs and the training data now give "
+                    "%d: training afresh", model_dir.name, n_old, len(tr))
+    if other_set or stamp_stale(run_dir, hashes, data_key):
         shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)
     write_stamp(run_dir, hashes[0], data_key)
     model, info = train_model(cfg, tr, va, run_dir, torch.device("cpu"), resume="auto",

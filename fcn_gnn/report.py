@@ -438,11 +438,7 @@ def arrested_markdown(results_dir: Path, studies) -> str:
             g = [x for x in e.get("strain_at_arrest") or [] if x is not None]
             at = (f", at γ = {statistics.median(g):.2f} (median; {min(g):.2f}–{max(g):.2f})"
                   if g else "")
-            scores = [f"train {_changed(r['train'], r['test'])}: {r['accuracy']:.4f} "
-                      f"{row_ci(r, digits=4)}"
-                      for r in rows if r.get("state") == "arrested" and r["model"] == "deepgcn"
-                      and r["inputs"] == "paper" and r["test"] == e["params"]
-                      and r["accuracy"] is not None]
+            scores = _paper_scores(rows, e["params"], lambda r: r.get("state") == "arrested")
             par = ", ".join(f"{k} = {v:g}" for k, v in e["params"].items())
             lines.append(f"{name} {par} ({cname}): {e.get('n_arrested')} of {e['n_starts']} "
                          f"independent starts arrest{at}, {e.get('n_resumed_episodes', 0)} slow "
@@ -474,11 +470,9 @@ def large_system_markdown(results_dir: Path, studies) -> str:
             smp = c.sampling
             g0 = smp.get("warmup_strain", 0.0)
             g1 = g0 + smp.get("frame_interval", 0.0) * (smp["n_frames"] - 1)
-            scores = [f"train {_changed(r['train'], r['test']).replace('the same', 'these parameters')}"
-                      f": {r['accuracy']:.4f} {row_ci(r, digits=4)}"
-                      for r in rows if r["model"] == "deepgcn" and r["inputs"] == "paper"
-                      and r.get("n_particles") == c.sim["n_particles"]
-                      and r["test"] == e["params"] and r["accuracy"] is not None]
+            scores = _paper_scores(
+                rows, e["params"], lambda r, n=c.sim["n_particles"]: r.get("n_particles") == n,
+                same="these parameters")
             par = ", ".join(f"{k} = {v:g}" for k, v in e["params"].items())
             err = e.get("eta_r_err")
             err = "–" if err is None else f"{err:.0f}" if err >= 10 else f"{err:.2g}"
@@ -540,9 +534,19 @@ def outside_arrested_markdown(bench_dir: Path, results_dir: Path, studies) -> st
             + "\n".join(f"* {x}" for x in lines) + "\n\n")
 
 
-def _changed(train: dict, test: dict) -> str:
-    """``"phi = 0.7"``: the training parameters that differ from the test's."""
-    return ", ".join(f"{k} = {v:g}" for k, v in train.items() if v != test.get(k)) or "the same"
+def _changed(train: dict, test: dict, same: str = "the same") -> str:
+    """``"phi = 0.7"``: the training parameters that differ from the test's (``same`` when
+    none does)."""
+    return ", ".join(f"{k} = {v:g}" for k, v in train.items() if v != test.get(k)) or same
+
+
+def _paper_scores(rows, params: dict, keep, same: str = "the same") -> list:
+    """``"train phi = 0.7: 0.9991 [0.9989, 0.9992]"`` for every scored DeepGCN row with the
+    paper's inputs on the test parameters ``params`` that ``keep(row)`` accepts."""
+    return [f"train {_changed(r['train'], r['test'], same)}: {r['accuracy']:.4f} "
+            f"{row_ci(r, digits=4)}"
+            for r in rows if r["model"] == "deepgcn" and r["inputs"] == "paper"
+            and r["test"] == params and r["accuracy"] is not None and keep(r)]
 
 
 def study_cost_markdown(c: dict) -> list:
